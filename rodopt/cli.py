@@ -1,0 +1,71 @@
+"""Command line: ``rodopt solve CONFIG [--set KEY=VALUE ...] [--out DIR] [--quiet]``.
+
+Thin by design: parse arguments, build a :class:`~rodopt.config.Config`, call the API.
+Exit codes: 0 solved; 1 solver failure (files written, success false); 2 bad
+configuration or usage (nothing written); 3 constraints infeasible before solving.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INFEASIBLE = 0, 1, 2, 3
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own exit code is 2 already; keep its one-line style
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"rodopt: error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="rodopt", description="Self-contact of a rod on a cylinder (Problem (A)).")
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("solve", help="solve one configuration, write solution.nc and summary.json")
+    s.add_argument("config", help="YAML configuration file")
+    s.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a key, e.g. --set domain.T=7.3 (repeatable)")
+    s.add_argument("--out", help="output folder (default: output.dir, else results/<config name>)")
+    s.add_argument("--quiet", action="store_true", help="print nothing on success")
+    return p
+
+
+def _report(sol, out: Path) -> str:
+    s = sol.summary()
+    iv = s["contact"]["intervals"]
+    where = ", ".join(f"[{a:.4f}, {b:.4f}]" for a, b in iv) or "none"
+    return (f"{'solved' if sol.success else 'FAILED'}: {s['status']} after {s['iterations']} iterations "
+            f"({s['build_seconds']:.2f} s build, {s['solve_seconds']:.2f} s solve)\n"
+            f"  energy {s['energy']:.12g}   T {s['T']:g}   nodes {s['nodes']}   |u|max {s['u_max_abs']:.4g}\n"
+            f"  contact mass {s['contact']['total_mass']:.6g}   contact windows {where}\n"
+            + ("" if sol.success else f"  {s['message']}\n")
+            + f"  wrote {out / 'solution.nc'} and {out / 'summary.json'}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``rodopt`` console script; returns the exit code."""
+    args = _parser().parse_args(argv)
+    from .api import InfeasibleError, run
+    from .config import Config, ConfigError
+    try:
+        cfg = Config.from_yaml(args.config, args.sets)
+        out = Path(args.out or cfg.output.dir or Path("results") / Path(args.config).stem)
+        if not args.quiet:
+            print(f"rodopt: solving {args.config} (T = {cfg.domain.T:g}, model {cfg.model.name}, "
+                  f"{cfg.mesh.per_turn} per turn)", flush=True)
+        sol = run(cfg, out)
+    except InfeasibleError as exc:
+        print(f"rodopt: infeasible: {exc}", file=sys.stderr)
+        return EXIT_INFEASIBLE
+    except ConfigError as exc:
+        print(f"rodopt: config error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if not args.quiet or not sol.success:
+        print(_report(sol, out), file=sys.stdout if sol.success else sys.stderr)
+    return EXIT_OK if sol.success else EXIT_FAILED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,123 @@
+"""Shift-closed grids on [0, T]: every window [x_i, x_i + w] starts and ends on a node.
+
+The grid is the union of {k h} and {T - k h} with h = w / n, n = round(per_turn * w).
+Both families are closed under the shift by w = n h (index +n), so a window that
+starts on a node ends on one, whatever T is; the union is also mirror symmetric
+(x -> T - x maps one family onto the other).  Window pairs are found by index
+arithmetic, never by comparing floats, so they are exact by construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Mesh", "make_mesh", "MERGE_TOL"]
+
+#: Nodes of the two families closer than MERGE_TOL * h are one node.  This only
+#: catches floating-point twins (T a multiple of h up to rounding); a true small
+#: cell is kept, because merging it would make the windows through it inexact.
+MERGE_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """Nodes and window pairs.
+
+    Attributes
+    ----------
+    x : ndarray, shape (N,)
+        Strictly increasing nodes, x[0] = 0, x[-1] = T.
+    pairs : ndarray of int, shape (M, 2)
+        Window (i, j) with x[j] = x[i] + window, sorted by i.
+    T, window, h : float
+        Domain length, window length, nominal spacing.
+    per_turn : int
+        The requested nodes per unit of x.
+    """
+
+    x: np.ndarray
+    pairs: np.ndarray
+    T: float
+    window: float
+    h: float
+    per_turn: int
+
+    @property
+    def n(self) -> int:
+        """Number of nodes."""
+        return self.x.size
+
+    @property
+    def cells(self) -> np.ndarray:
+        """Cell lengths x[k+1] - x[k]."""
+        return np.diff(self.x)
+
+    def is_symmetric(self, rtol: float = 1e-12) -> bool:
+        """Whether x -> T - x maps the node set onto itself."""
+        return bool(np.allclose(self.x + self.x[::-1], self.T, rtol=0, atol=rtol * max(1.0, self.T)))
+
+
+def make_mesh(T: float, per_turn: int, window: float = 1.0) -> Mesh:
+    """Build the shift-closed grid.
+
+    Parameters
+    ----------
+    T : float
+        Domain length, > 0.  For T < window there are no windows.
+    per_turn : int
+        Nodes per unit of x (one turn of the cylinder is x -> x + 1), ≥ 2.
+    window : float
+        Window length (default 1, one turn).
+
+    Returns
+    -------
+    Mesh
+
+    Examples
+    --------
+    >>> m = make_mesh(4.91635, 100)
+    >>> bool(np.all(np.abs(m.x[m.pairs[:, 1]] - m.x[m.pairs[:, 0]] - 1) < 1e-12))
+    True
+    """
+    if not (np.isfinite(T) and T > 0):
+        raise ValueError(f"domain.T: must be a finite number > 0, got {T!r}")
+    if not (np.isfinite(window) and window > 0):
+        raise ValueError(f"constraint.window: must be a finite number > 0, got {window!r}")
+    if int(per_turn) != per_turn or per_turn < 2:
+        raise ValueError(f"mesh.per_turn: must be an integer >= 2, got {per_turn!r}")
+    n = max(1, int(round(per_turn * window)))
+    h = window / n
+    K = int(np.floor(T / h * (1 + 1e-14)))
+    k = np.arange(K + 1)
+    left = k * h                      # family A: k h
+    right = T - k * h                 # family B: T - k h
+    left = left[left <= T]
+    right = right[right >= 0]
+    # Label each node (family, k), sort all, merge twins.
+    vals = np.concatenate([left, right])
+    fam = np.concatenate([np.zeros(left.size, int), np.ones(right.size, int)])
+    kk = np.concatenate([np.arange(left.size), np.arange(right.size)])
+    order = np.argsort(vals, kind="stable")
+    vals, fam, kk = vals[order], fam[order], kk[order]
+    new = np.ones(vals.size, bool)
+    new[1:] = np.diff(vals) > MERGE_TOL * h
+    node_of = np.cumsum(new) - 1       # merged node id of each labelled point
+    x = vals[new].copy()
+    x[0], x[-1] = 0.0, T
+    # The mirror partner of a B node is an A node: snap B values to T - (A value)
+    # so the mesh is symmetric to the last bit.
+    idA = np.full(left.size, -1)
+    idB = np.full(right.size, -1)
+    idA[kk[fam == 0]] = node_of[fam == 0]
+    idB[kk[fam == 1]] = node_of[fam == 1]
+    # Windows: A node k -> A node k + n; B node k -> B node k - n (T - kh + w = T - (k-n)h).
+    pa = np.arange(left.size - n) if left.size > n else np.arange(0)
+    pb = np.arange(n, right.size) if right.size > n else np.arange(0)
+    pairs = np.concatenate([np.stack([idA[pa], idA[pa + n]], 1),
+                            np.stack([idB[pb], idB[pb - n]], 1)]).reshape(-1, 2)
+    pairs = np.unique(pairs, axis=0)
+    x = 0.5 * (x + (T - x[::-1]))     # exact mirror symmetry of the stored values
+    return Mesh(x=x, pairs=pairs.astype(np.int64), T=float(T), window=float(window), h=h,
+                per_turn=int(per_turn))

@@ -1,0 +1,321 @@
+"""Energy densities a(u), b(u) of Problem (A): presets and safe custom expressions.
+
+A :class:`Model` holds two callables that accept CasADi symbols *or* NumPy
+arrays and act elementwise, so the transcription can apply them to a whole
+vector of nodal values at once (no per-node Python loop) and post-processing can
+evaluate them on plain arrays.  Derivatives are never written by hand: they come
+from CasADi's algorithmic differentiation (:meth:`Model.derivatives`).
+
+Custom models are parsed by a small recursive-descent parser into a tree of
+CasADi operations; nothing is ever passed to ``eval``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Model", "ModelError", "make_model", "parse_expression", "PRESETS"]
+
+
+class ModelError(ValueError):
+    """A model definition or a model evaluation that cannot be used."""
+
+
+Density = Callable[[object], object]
+
+
+@dataclass(frozen=True)
+class Model:
+    """The integrand a(u)u'^2 + b(u) of the energy.
+
+    Parameters
+    ----------
+    name : str
+        Preset name (``simple``, ``rod``, ``double-well``) or ``custom``.
+    params : dict
+        Numeric parameters, already baked into `a` and `b`.
+    a, b : callable
+        Elementwise densities; accept CasADi SX/MX or NumPy arrays.
+    convex : bool
+        Known convex energy (a constant > 0, b convex), so the discrete problem
+        is a convex program; the solver then uses Mehrotra's predictor-corrector.
+    """
+
+    name: str
+    params: dict = field(default_factory=dict)
+    a: Density = field(default=None, repr=False, compare=False)
+    b: Density = field(default=None, repr=False, compare=False)
+    convex: bool = False
+
+    def derivatives(self) -> dict[str, ca.Function]:
+        """CasADi functions ``a, da, b, db, ddb`` of one scalar u (AD, not by hand)."""
+        u = ca.SX.sym("u")
+        a, b = self.a(u), self.b(u)
+        da, db = ca.jacobian(a, u), ca.jacobian(b, u)
+        ddb = ca.jacobian(db, u)
+        return {k: ca.Function(k, [u], [e]) for k, e in
+                dict(a=a, da=da, b=b, db=db, ddb=ddb).items()}
+
+    def evaluate(self, which: str, u: np.ndarray) -> np.ndarray:
+        """Evaluate ``a``, ``da``, ``b``, ``db`` or ``ddb`` on a NumPy array."""
+        u = np.asarray(u, dtype=float)
+        f = self.derivatives()[which]
+        return np.asarray(f(u.reshape(1, -1))).reshape(u.shape)
+
+    def check(self, lo: float, hi: float, samples: int = 2001) -> None:
+        """Sample a(u), b(u) on [lo, hi]; raise :class:`ModelError` if a ≤ 0 or a value is not finite.
+
+        Existence of a minimizer needs a(u) ≥ a0 > 0 (MATH.md); a sign change of
+        `a` makes the discrete problem unbounded, so it is refused before IPOPT runs.
+        """
+        u = np.linspace(lo, hi, samples)
+        for which in ("a", "b"):
+            with np.errstate(all="ignore"):
+                v = self.evaluate(which, u)
+            bad = ~np.isfinite(v)
+            if bad.any():
+                raise ModelError(f"model.{which}: {which}(u) is not finite at u = {u[bad][0]:.6g} "
+                                 f"(sampled range [{lo:g}, {hi:g}])")
+        av = self.evaluate("a", u)
+        if (av <= 0).any():
+            k = int(np.argmax(av <= 0))
+            raise ModelError(f"model.a: a(u) must be positive, but a({u[k]:.6g}) = {av[k]:.6g} "
+                             f"(sampled range [{lo:g}, {hi:g}])")
+
+
+# ---------------------------------------------------------------------------
+# Elementwise operations that work on CasADi symbols and on NumPy arrays alike
+# ---------------------------------------------------------------------------
+
+def _is_casadi(x) -> bool:
+    return isinstance(x, (ca.SX, ca.MX, ca.DM))
+
+
+def _op(cafun, npfun):
+    return lambda x: cafun(x) if _is_casadi(x) else npfun(x)
+
+
+_FUNCTIONS: dict[str, Callable] = {
+    "sqrt": _op(ca.sqrt, np.sqrt), "exp": _op(ca.exp, np.exp), "log": _op(ca.log, np.log),
+    "sin": _op(ca.sin, np.sin), "cos": _op(ca.cos, np.cos), "tanh": _op(ca.tanh, np.tanh),
+    "abs": _op(ca.fabs, np.abs),
+}
+_CONSTANTS = {"pi": math.pi}
+
+
+# ---------------------------------------------------------------------------
+# Presets
+# ---------------------------------------------------------------------------
+
+def _simple(p):
+    return (lambda u: 0.5 + 0.0 * u), (lambda u: 0.5 * (u + 1) ** 2)
+
+
+def _rod(p):
+    r, alpha = p["r"], p["alpha"]
+    sq = _FUNCTIONS["sqrt"]
+
+    def a(u):
+        return 1.0 / (4 * math.pi ** 2 * (1 + u ** 2) ** 2.5)
+
+    def b(u):
+        s = sq(1 + u ** 2)
+        return 1.0 / (r ** 2 * s ** 3) - alpha * (s - u) / s
+
+    return a, b
+
+
+def _double_well(p):
+    alpha = p["alpha"]
+    return (lambda u: 1.0 + 0.0 * u), (lambda u: alpha * (1 - u ** 2) ** 2)
+
+
+#: preset name -> (required parameters with a range check and its wording, constructor)
+PRESETS: dict[str, tuple[dict[str, tuple[Callable[[float], bool], str]], Callable]] = {
+    "simple": ({}, _simple),
+    "rod": ({"r": (lambda v: v > 0, "the cylinder radius must be > 0"),
+             "alpha": (lambda v: True, "")}, _rod),
+    "double-well": ({"alpha": (lambda v: True, "")}, _double_well),
+}
+
+
+def make_model(name: str, params: dict | None = None, a: str | None = None,
+               b: str | None = None) -> Model:
+    """Build a :class:`Model` from a preset name or from custom expressions.
+
+    Parameters
+    ----------
+    name : {'simple', 'rod', 'double-well', 'custom'}
+    params : dict, optional
+        Parameters; presets check names and ranges, ``custom`` makes them
+        available by name inside the expressions.
+    a, b : str, optional
+        Expressions in ``u`` and the parameters (``custom`` only).
+
+    Examples
+    --------
+    >>> m = make_model("custom", {"k": 2.0}, a="1/2", b="k*(u+1)^2/2")
+    >>> float(m.b(1.0))
+    4.0
+    """
+    params = {k: float(v) for k, v in (params or {}).items()}
+    for k, v in params.items():
+        if not math.isfinite(v):
+            raise ModelError(f"model.params.{k}: must be finite (got {v!r})")
+    if name == "custom":
+        if a is None or b is None:
+            missing = "model.a" if a is None else "model.b"
+            raise ModelError(f"{missing}: a custom model needs both 'a' and 'b' expressions")
+        return Model(name, params, parse_expression(a, params, key="model.a"),
+                     parse_expression(b, params, key="model.b"))
+    if name not in PRESETS:
+        raise ModelError(f"model.name: unknown model {name!r}; valid: "
+                         + ", ".join([*PRESETS, "custom"]))
+    if a is not None or b is not None:
+        raise ModelError(f"model.a/model.b: expressions are only allowed with name 'custom', not {name!r}")
+    required, build = PRESETS[name]
+    for k in params:
+        if k not in required:
+            raise ModelError(f"model.params.{k}: unknown parameter for model {name!r}"
+                             + (f"; valid: {', '.join(required)}" if required else " (it takes none)"))
+    for k, (ok, why) in required.items():
+        if k not in params:
+            raise ModelError(f"model.params.{k}: required by model {name!r}")
+        if not math.isfinite(params[k]) or not ok(params[k]):
+            raise ModelError(f"model.params.{k}: {why or 'must be finite'} (got {params[k]!r})")
+    fa, fb = build(params)
+    return Model(name, params, fa, fb, convex=name == "simple")
+
+
+# ---------------------------------------------------------------------------
+# Safe expression parser: + - * / ^, unary minus, parentheses, calls, names
+# ---------------------------------------------------------------------------
+
+_TOKEN = re.compile(r"\s*(?:(\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?)|([A-Za-z_]\w*)|(\*\*|[-+*/^(),]))")
+
+
+def _tokenize(text: str, key: str) -> list[tuple[str, str, int]]:
+    tokens, pos = [], 0
+    text = text.rstrip()
+    while pos < len(text):
+        m = _TOKEN.match(text, pos)
+        if not m or m.end() == pos:
+            raise ModelError(f"{key}: unexpected character {text[pos:].lstrip()[:1]!r} "
+                             f"at position {pos} in {text!r}")
+        num, name, op = m.groups()
+        kind = "num" if num is not None else "name" if name is not None else "op"
+        tokens.append((kind, num or name or ("^" if op == "**" else op), m.start(m.lastindex)))
+        pos = m.end()
+    tokens.append(("end", "", len(text)))
+    return tokens
+
+
+def parse_expression(text: str, params: dict[str, float], key: str = "expression") -> Density:
+    """Parse an expression in ``u`` and `params` into an elementwise callable.
+
+    Grammar: ``expr := term (('+'|'-') term)*``, ``term := unary (('*'|'/') unary)*``,
+    ``unary := '-' unary | power``, ``power := atom ('^' unary)?`` (right
+    associative, so ``-u^2 = -(u^2)`` and ``2^-1`` work), ``atom := number | name |
+    name '(' expr ')' | '(' expr ')'``.  Names are ``u``, the parameters, ``pi``
+    and the functions sqrt, exp, log, sin, cos, tanh, abs.
+
+    Raises
+    ------
+    ModelError
+        With the key, the offending token and its position.
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise ModelError(f"{key}: expected a non-empty expression string, got {text!r}")
+    toks = _tokenize(text, key)
+    i = 0
+
+    def peek():
+        return toks[i]
+
+    def take(expect=None):
+        nonlocal i
+        t = toks[i]
+        if expect is not None and t[1] != expect:
+            found = "end of input" if t[0] == "end" else repr(t[1])
+            raise ModelError(f"{key}: expected {expect!r} at position {t[2]} in {text!r}, found {found}")
+        i += 1
+        return t
+
+    def expr():
+        node = term()
+        while peek()[1] in ("+", "-") and peek()[0] == "op":
+            op = take()[1]
+            lhs, rhs = node, term()
+            node = (lambda l, r: lambda u: l(u) + r(u))(lhs, rhs) if op == "+" else \
+                   (lambda l, r: lambda u: l(u) - r(u))(lhs, rhs)
+        return node
+
+    def term():
+        node = unary()
+        while peek()[1] in ("*", "/") and peek()[0] == "op":
+            op = take()[1]
+            lhs, rhs = node, unary()
+            node = (lambda l, r: lambda u: l(u) * r(u))(lhs, rhs) if op == "*" else \
+                   (lambda l, r: lambda u: l(u) / r(u))(lhs, rhs)
+        return node
+
+    def unary():
+        if peek()[0] == "op" and peek()[1] in ("-", "+"):
+            op = take()[1]
+            inner = unary()
+            return inner if op == "+" else (lambda f: lambda u: -f(u))(inner)
+        return power()
+
+    def power():
+        base = atom()
+        if peek()[0] == "op" and peek()[1] == "^":
+            take()
+            ex = unary()
+            return (lambda l, r: lambda u: l(u) ** r(u))(base, ex)
+        return base
+
+    def atom():
+        kind, val, pos = take()
+        if kind == "num":
+            c = float(val)
+            return lambda u: c
+        if kind == "name":
+            if val in _FUNCTIONS:
+                take("(")
+                arg = expr()
+                take(")")
+                fn = _FUNCTIONS[val]
+                return (lambda f, g: lambda u: f(g(u)))(fn, arg)
+            if peek()[1] == "(" and peek()[0] == "op":
+                raise ModelError(f"{key}: unknown function {val!r} at position {pos} in {text!r}; "
+                                 f"valid: {', '.join(_FUNCTIONS)}")
+            if val == "u":
+                return lambda u: u
+            if val in params:
+                c = params[val]
+                return lambda u: c
+            if val in _CONSTANTS:
+                c = _CONSTANTS[val]
+                return lambda u: c
+            known = ["u", *params, *_CONSTANTS]
+            raise ModelError(f"{key}: unknown name {val!r} at position {pos} in {text!r}; "
+                             f"known names: {', '.join(known)}")
+        if kind == "op" and val == "(":
+            node = expr()
+            take(")")
+            return node
+        found = "end of input" if kind == "end" else repr(val)
+        raise ModelError(f"{key}: unexpected {found} at position {pos} in {text!r}")
+
+    tree = expr()
+    if peek()[0] != "end":
+        t = peek()
+        raise ModelError(f"{key}: unexpected {t[1]!r} at position {t[2]} in {text!r}")
+    # Constants must still broadcast like u, so the result always has u's shape.
+    return lambda u: tree(u) + 0.0 * u
