@@ -60,7 +60,17 @@ class SolverConfig(_Strict):
     initial_guess: str = "constant"
     bounds: tuple[float | None, float | None] | None = None
     symmetric: bool = False
-    ipopt: dict[str, str | int | float] = Field(default_factory=dict)
+    ipopt: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("ipopt")
+    @classmethod
+    def _scalars(cls, v):
+        for k, val in v.items():
+            if isinstance(val, bool) or not isinstance(val, (str, int, float)):
+                raise ValueError(f"option {k!r} must be a number or a string, got {val!r}")
+            if isinstance(val, float) and not math.isfinite(val):
+                raise ValueError(f"option {k!r} must be finite, got {val!r}")
+        return v
 
     @field_validator("bounds")
     @classmethod
@@ -266,6 +276,8 @@ def _format_errors(exc: ValidationError, data: dict) -> str:
         if msg.split(":", 1)[0] in ("domain.u_left", "domain.u_right", "solver.symmetric"):
             lines.append(msg)
             continue
-        value = _lookup(data, loc)
-        lines.append(f"{key}: {msg} (got {value!r})")
+        if "got" in msg:            # our own validators already echo the value
+            lines.append(f"{key}: {msg}")
+            continue
+        lines.append(f"{key}: {msg} (got {_lookup(data, loc)!r})")
     return "\n".join(lines)

@@ -1,0 +1,58 @@
+"""Every shipped configuration solves, pinned to its measured result (regression)."""
+
+import numpy as np
+import pytest
+
+from rodopt import Config, make_model, solve
+
+# energy measured with rodopt 0.1.0 (casadi 3.8.2); features that must hold
+PINNED = {
+    "simple.yaml": 12.147037635973968,       # contact interval ≈ [1.31, 17.69]
+    "rod.yaml": -1.3418178820046225,         # coil in contact, |u| ≤ 1
+    "paper-rod.yaml": 0.08186775803713332,   # nearly axial rod at a critical point of b, no contact
+    "double-well.yaml": 15.775297913735068,  # positive bump, window inactive
+}
+
+
+def test_every_config_is_pinned(root):
+    assert sorted(p.name for p in (root / "configs").glob("*.yaml")) == sorted(PINNED)
+
+
+@pytest.fixture(scope="module")
+def solved(root):
+    return {name: solve(Config.from_yaml(root / "configs" / name)) for name in PINNED}
+
+
+@pytest.mark.parametrize("name", sorted(PINNED))
+def test_config_solves_to_pinned_energy(solved, name):
+    s = solved[name]
+    assert s.success, (s.status, s.message)
+    assert s.energy == pytest.approx(PINNED[name], rel=1e-8, abs=1e-9)
+
+
+def test_simple_config_contact(solved):
+    s = solved["simple.yaml"]
+    (a, b), = s.contact_intervals()
+    assert 1.25 < a < 1.35 and 17.65 < b < 17.75
+    assert s.force.sum() == pytest.approx(17.3652, rel=1e-4)
+
+
+def test_rod_config_is_a_clean_coil_in_contact(solved):
+    s = solved["rod.yaml"]
+    assert np.abs(s.u).max() <= 1.0 + 1e-9
+    assert len(s.contact_intervals()) == 1 and s.force.sum() > 1.0
+
+
+def test_paper_rod_config_escapes_to_an_axial_rod(solved):
+    s = solved["paper-rod.yaml"]
+    assert s.force.sum() < 1e-6 and s.contact_intervals() == []
+    # the interior plateau sits at a local minimum of b (b' = 0, b'' > 0), u ≈ 18.8
+    umax = float(s.u.max())
+    m = make_model("rod", {"r": 1.0, "alpha": 1 / (2 * np.pi)})
+    assert 18 < umax < 20
+    assert abs(m.evaluate("db", np.array([umax]))[0]) < 1e-6 and m.evaluate("ddb", np.array([umax]))[0] > 0
+
+
+def test_double_well_config(solved):
+    s = solved["double-well.yaml"]
+    assert s.u.max() == pytest.approx(0.989, abs=2e-3) and s.B.min() > 0.5
