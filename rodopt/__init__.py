@@ -6,7 +6,7 @@ solve, run, load, Config, ConfigError, Solution, Result, Problem, SolverOptions,
 make_model, make_mesh
 """
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 from .api import build_problem, run, solve
 from .config import Config, ConfigError

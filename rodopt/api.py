@@ -30,7 +30,7 @@ def versions() -> dict:
     import casadi
     import scipy
 
-    from . import __version__
+    from ._version import __version__
     return {"rodopt": __version__, "casadi": casadi.__version__, "numpy": np.__version__,
             "scipy": scipy.__version__, "python": platform.python_version()}
 

@@ -13,6 +13,7 @@ CasADi operations; nothing is ever passed to ``eval``.
 from __future__ import annotations
 
 import math
+import operator
 import re
 from dataclasses import dataclass, field
 from typing import Callable
@@ -107,6 +108,8 @@ _FUNCTIONS: dict[str, Callable] = {
     "abs": _op(ca.fabs, np.abs),
 }
 _CONSTANTS = {"pi": math.pi}
+_ADDITIVE = {"+": operator.add, "-": operator.sub}
+_MULTIPLICATIVE = {"*": operator.mul, "/": operator.truediv}
 
 
 # ---------------------------------------------------------------------------
@@ -247,23 +250,21 @@ def parse_expression(text: str, params: dict[str, float], key: str = "expression
         i += 1
         return t
 
+    def binary(operand, ops):
+        """Left-associative chain ``operand (op operand)*`` for the operators in `ops`."""
+        def level():
+            node = operand()
+            while peek()[0] == "op" and peek()[1] in ops:
+                combine = ops[take()[1]]
+                node = (lambda c, l, r: lambda u: c(l(u), r(u)))(combine, node, operand())
+            return node
+        return level
+
     def expr():
-        node = term()
-        while peek()[1] in ("+", "-") and peek()[0] == "op":
-            op = take()[1]
-            lhs, rhs = node, term()
-            node = (lambda l, r: lambda u: l(u) + r(u))(lhs, rhs) if op == "+" else \
-                   (lambda l, r: lambda u: l(u) - r(u))(lhs, rhs)
-        return node
+        return binary(term, _ADDITIVE)()
 
     def term():
-        node = unary()
-        while peek()[1] in ("*", "/") and peek()[0] == "op":
-            op = take()[1]
-            lhs, rhs = node, unary()
-            node = (lambda l, r: lambda u: l(u) * r(u))(lhs, rhs) if op == "*" else \
-                   (lambda l, r: lambda u: l(u) / r(u))(lhs, rhs)
-        return node
+        return binary(unary, _MULTIPLICATIVE)()
 
     def unary():
         if peek()[0] == "op" and peek()[1] in ("-", "+"):
