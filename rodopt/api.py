@@ -7,15 +7,18 @@ from pathlib import Path
 
 import numpy as np
 
+from dataclasses import replace
+
+from .analysis import Analysis, add_analysis, analyze, merge_summary
 from .config import Config, ConfigError
-from .io import write_json
+from .io import atomic_path, write_json
 from .mesh import make_mesh
 from .models import ModelError, make_model
 from .solution import Solution
 from .solve import SolverOptions, solve_problem, validate_ipopt_options
 from .transcribe import Problem
 
-__all__ = ["solve", "run", "build_problem", "versions", "InfeasibleError"]
+__all__ = ["solve", "run", "check", "write_results", "build_problem", "versions", "InfeasibleError"]
 
 
 class InfeasibleError(ConfigError):
@@ -126,14 +129,50 @@ def solve(problem, options: SolverOptions | None = None) -> Solution:
         raise ConfigError(str(exc)) from None
 
 
-def run(cfg: Config, out_dir: str | Path) -> Solution:
-    """Solve `cfg` and write ``solution.nc`` and ``summary.json`` into `out_dir`.
+def check(sol: Solution, problem: Problem | None = None) -> Analysis:
+    """Polish the multipliers, find the atoms of f and run the theory checks.
+
+    `problem` defaults to the one rebuilt from ``sol.config`` (as stored in solution.nc).
+    The unconstrained problem is solved too, for Corollary `cor:contact`, when the
+    solution is in contact.
+    """
+    if problem is None:
+        problem, _ = build_problem(Config.from_dict(sol.config))
+    if problem.mesh.n != sol.x.size:
+        raise ConfigError("solution.nc: its nodes do not match the mesh of its stored config")
+    B_free = None
+    if problem.constrained and sol.force.size and sol.force.max() > 0:
+        free = solve_problem(replace(problem, constrained=False), SolverOptions(tol=sol.tol, max_iter=500))
+        if free.success:
+            z, pairs = free.zeta, problem.mesh.pairs
+            B_free = float((z[pairs[:, 1]] - z[pairs[:, 0]]).min())
+    return analyze(problem, sol, unconstrained_B=B_free)
+
+
+def write_results(sol: Solution, an: Analysis | None, out_dir: str | Path) -> None:
+    """Write ``solution.nc`` and ``summary.json`` (each atomically) into `out_dir`."""
+    out = Path(out_dir)
+    ds = sol.to_dataset()
+    summary = sol.summary()
+    if an is not None:
+        ds = add_analysis(ds, sol, an)
+        summary = merge_summary(summary, an.summary())
+    with atomic_path(out / "solution.nc") as tmp:
+        ds.to_netcdf(tmp, engine="h5netcdf")
+    write_json(out / "summary.json", summary)
+
+
+def run(cfg: Config, out_dir: str | Path) -> tuple[Solution, Analysis | None]:
+    """Solve `cfg`, analyse the contact force, write ``solution.nc`` and ``summary.json``.
 
     Bad configurations raise :class:`ConfigError` before anything is written.
-    A failed solve still writes both files, with ``success: false``.
+    A failed solve still writes both files, with ``success: false`` (and no analysis).
     """
-    sol = solve(cfg)
-    out = Path(out_dir)
-    sol.to_netcdf(out / "solution.nc")
-    write_json(out / "summary.json", sol.summary())
-    return sol
+    problem, opts = build_problem(cfg)
+    try:
+        sol = solve_problem(problem, opts, config=cfg.to_dict(), versions=versions())
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    an = check(sol, problem) if sol.success else None
+    write_results(sol, an, out_dir)
+    return sol, an

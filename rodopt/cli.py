@@ -2,7 +2,8 @@
 
 Thin by design: parse arguments, build a :class:`~rodopt.config.Config`, call the API.
 Exit codes: 0 solved; 1 solver failure (files written, success false); 2 bad
-configuration or usage (nothing written); 3 constraints infeasible before solving.
+configuration or usage (nothing written); 3 constraints infeasible before solving;
+4 (``rodopt check``) a theory check failed.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INFEASIBLE = 0, 1, 2, 3
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INFEASIBLE, EXIT_CHECK_FAILED = 0, 1, 2, 3, 4
 
 
 class _Parser(argparse.ArgumentParser):
@@ -29,7 +30,25 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a key, e.g. --set domain.T=7.3 (repeatable)")
     s.add_argument("--out", help="output folder (default: output.dir, else results/<config name>)")
     s.add_argument("--quiet", action="store_true", help="print nothing on success")
+    c = sub.add_parser("check", help="re-run the theory checks on a saved solution (exit 4 if one fails)")
+    c.add_argument("dir", help="folder with solution.nc")
+    q = sub.add_parser("plot", help="draw g, f, u (Figure fig:fg) and the contact forces, PNG and PDF")
+    q.add_argument("dir", help="folder with solution.nc")
     return p
+
+
+def _check_table(an) -> str:
+    rows = [f"{'check':<30} {'error':>11} {'tolerance':>11}  result"]
+    for name, c in an.theory.items():
+        rows.append(f"{name:<30} {c['error']:>11.3e} {c['tolerance']:>11.3e}  {'pass' if c['passed'] else 'FAIL'}")
+    k = an.kkt
+    rows.append(f"KKT residual {k.residual_before['max']:.2e} (IPOPT) -> {k.residual_after['max']:.2e} "
+                f"(polished{'' if k.converged else ', NOT converged'})")
+    if an.atoms.size:
+        rows.append(f"contact [{an.x0:.6f}, {an.x1:.6f}], G = {an.G:.6f}, {an.atoms.shape[0]} atoms, "
+                    f"diffuse mass {an.diffuse_mass:.2e}")
+    rows.append("all checks passed" if an.passed else "SOME CHECKS FAILED")
+    return "\n".join(rows)
 
 
 def _report(sol, out: Path) -> str:
@@ -44,9 +63,38 @@ def _report(sol, out: Path) -> str:
             + f"  wrote {out / 'solution.nc'} and {out / 'summary.json'}")
 
 
+def _load_dir(d: str):
+    from .config import ConfigError
+    from .solution import load
+    try:
+        return load(Path(d) / "solution.nc")
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _check_or_plot(args) -> int:
+    from .api import check
+    from .config import ConfigError
+    try:
+        sol = _load_dir(args.dir)
+        an = check(sol)
+    except ConfigError as exc:
+        print(f"rodopt: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if args.command == "check":
+        print(_check_table(an))
+        return EXIT_OK if an.passed else EXIT_CHECK_FAILED
+    from .plot import plot_all
+    for path in plot_all(sol, an, args.dir):
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rodopt`` console script; returns the exit code."""
     args = _parser().parse_args(argv)
+    if args.command in ("check", "plot"):
+        return _check_or_plot(args)
     from .api import InfeasibleError, run
     from .config import Config, ConfigError
     try:
@@ -55,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.quiet:
             print(f"rodopt: solving {args.config} (T = {cfg.domain.T:g}, model {cfg.model.name}, "
                   f"{cfg.mesh.per_turn} per turn)", flush=True)
-        sol = run(cfg, out)
+        sol, an = run(cfg, out)
     except InfeasibleError as exc:
         print(f"rodopt: infeasible: {exc}", file=sys.stderr)
         return EXIT_INFEASIBLE
@@ -64,6 +112,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     if not args.quiet or not sol.success:
         print(_report(sol, out), file=sys.stdout if sol.success else sys.stderr)
+    if an is not None and not args.quiet:
+        print(f"  theory checks: {'all passed' if an.passed else 'SOME FAILED (rodopt check ' + str(out) + ')'}; "
+              f"KKT residual {an.kkt.residual_before['max']:.1e} -> {an.kkt.residual_after['max']:.1e}")
     return EXIT_OK if sol.success else EXIT_FAILED
 
 

@@ -33,3 +33,50 @@ def contact_intervals(starts: np.ndarray, B: np.ndarray, h_max: float, tol: floa
     first = np.concatenate([[0], breaks + 1])
     last = np.concatenate([breaks, [idx.size - 1]])
     return [[float(s[a]), float(s[b])] for a, b in zip(first, last)]
+
+
+def window_g(n_nodes: int, pairs: np.ndarray, force: np.ndarray) -> np.ndarray:
+    """g on the cells: g_k = Σ of the forces of the windows covering cell k, the discrete ∫_{x−1}^x f."""
+    d = np.zeros(n_nodes)
+    np.add.at(d, pairs[:, 0], force)
+    np.add.at(d, pairs[:, 1], -force)
+    return np.cumsum(d)[: n_nodes - 1]
+
+
+#: A run of windows whose mass is below this fraction of the heaviest run is diffuse, not an atom.
+ATOM_MIN_FRACTION = 1e-3
+
+
+def find_atoms(starts: np.ndarray, force: np.ndarray, rel_zero: float = 1e-12):
+    """Group a discrete measure into atoms by the gaps where it vanishes.
+
+    A run is a maximal set of consecutive windows with force > rel_zero · max force (a
+    Dirac between two nodes spreads over the two or three windows around it).  Each
+    run of mass ≥ ATOM_MIN_FRACTION of the heaviest run is an atom: position = the
+    mass-weighted mean of its window starts, weight = its mass, width = its extent.
+    What is left (runs below the fraction, and negative weights) is the diffuse mass.
+
+    Returns
+    -------
+    atoms : ndarray (n, 3)
+        Rows (position, weight, width), sorted by position.
+    diffuse : float
+    """
+    force = np.asarray(force, float)
+    if force.size == 0 or force.max() <= 0:
+        return np.zeros((0, 3)), float(np.abs(force).sum())
+    idx = np.flatnonzero(force > rel_zero * force.max())
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    mass = np.array([force[r].sum() for r in runs])
+    keep = mass >= ATOM_MIN_FRACTION * mass.max()
+    rows = [(float(np.dot(starts[r], force[r]) / m), float(m), float(starts[r[-1]] - starts[r[0]]))
+            for r, m, k in zip(runs, mass, keep) if k]
+    diffuse = float(mass[~keep].sum() + np.abs(force[force < 0]).sum())
+    return np.array(rows).reshape(-1, 3), diffuse
+
+
+def first_integral(model, x: np.ndarray, u: np.ndarray, g_cells: np.ndarray) -> np.ndarray:
+    """H = −a(u)u'² + b(u) − g u at the cell midpoints (constant where g is, since H' = −g'u)."""
+    um = 0.5 * (u[1:] + u[:-1])
+    du = np.diff(u) / np.diff(x)
+    return -model.evaluate("a", um) * du ** 2 + model.evaluate("b", um) - g_cells * um

@@ -212,7 +212,10 @@ class Solution:
         return ds
 
     def to_netcdf(self, path) -> Path:
-        """Write the solution to `path` (netCDF4 via h5netcdf), atomically."""
+        """Write the solution to `path` (netCDF4 via h5netcdf), atomically.
+
+        ``rodopt.api.write_results`` writes the same file with the contact analysis added.
+        """
         with atomic_path(path) as tmp:
             self.to_dataset().to_netcdf(tmp, engine="h5netcdf")
         return Path(path)

@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from .mesh import Mesh
 from .models import Model
 
-__all__ = ["Problem", "Transcription", "transcribe", "cell_energy"]
+__all__ = ["Problem", "Transcription", "transcribe", "cell_energy", "cell_derivatives"]
 
 _GAUSS = 0.5 / np.sqrt(3.0)   # two-point Gauss nodes at the cell midpoint ± h/(2√3)
 
@@ -119,6 +119,16 @@ def cell_energy(model: Model) -> ca.Function:
     um = 0.5 * (ul + ur)
     e = h * model.a(um) * (du / h) ** 2 + 0.5 * h * (model.b(um - _GAUSS * du) + model.b(um + _GAUSS * du))
     return ca.Function("cell_energy", [ul, ur, h], [e])
+
+
+def cell_derivatives(model: Model) -> ca.Function:
+    """Cell energy with its gradient and Hessian in (u_k, u_{k+1}): (ul, ur, h) -> (e, [2], [2x2])."""
+    f = cell_energy(model)
+    ul, ur, h = ca.SX.sym("ul"), ca.SX.sym("ur"), ca.SX.sym("h")
+    uu = ca.vertcat(ul, ur)
+    e = f(ul, ur, h)
+    H, g = ca.hessian(e, uu)
+    return ca.Function("cell_derivatives", [ul, ur, h], [e, g, ca.reshape(H, 4, 1)])
 
 
 def _constraint_matrix(mesh: Mesh, pairs: np.ndarray, u_index: np.ndarray, n_v: int) -> sp.csr_matrix:

@@ -1,0 +1,71 @@
+"""Figures: the paper's Figure `fig:fg` (g, f, u on one x axis) and the contact forces per turn."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .analysis import Analysis
+from .io import atomic_path
+from .solution import Solution
+
+__all__ = ["plot_fg", "plot_forces", "plot_all"]
+
+
+def _save(fig, stem: Path) -> list[Path]:
+    paths = []
+    for ext in ("png", "pdf"):
+        path = stem.with_suffix(f".{ext}")
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
+        paths.append(path)
+    return paths
+
+
+def plot_fg(sol: Solution, an: Analysis, stem: Path):
+    """g on top, f as stems in the middle, u at the bottom (as Figure `fig:fg` of the paper)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (ax_g, ax_f, ax_u) = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
+    x = sol.x
+    ax_g.stairs(an.g, x, color="C0")
+    ax_g.set_ylabel("g")
+    if an.atoms.size:
+        ax_f.stem(an.atoms[:, 0], an.atoms[:, 1], basefmt=" ")
+    ax_f.set_ylabel("f (atom weights)")
+    ax_u.plot(x, sol.u, color="C2")
+    ax_u.axhline(0, color="0.7", lw=0.8)
+    ax_u.set_ylabel("u")
+    ax_u.set_xlabel("x (turns)")
+    for ax in (ax_g, ax_f, ax_u):
+        if np.isfinite(an.x0):
+            ax.axvspan(an.x0, an.x1 + 1, color="0.93", zorder=0)
+    ax_g.set_title(f"T = {sol.T:g}: {an.atoms.shape[0]} atoms, total mass {an.force.sum():.6g}")
+    paths = _save(fig, stem)
+    plt.close(fig)
+    return paths
+
+
+def plot_forces(sol: Solution, an: Analysis, stem: Path):
+    """Bar chart of the contact force per turn: the atom weights, one bar per atom."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    if an.atoms.size:
+        turn = np.floor(an.atoms[:, 0] - (an.x0 if np.isfinite(an.x0) else 0)).astype(int)
+        ax.bar(an.atoms[:, 0], an.atoms[:, 1], width=0.06, color=np.where(np.arange(turn.size) % 2, "C1", "C0"))
+    ax.set_xlabel("contact position x (turns)")
+    ax.set_ylabel("contact force (atom weight)")
+    ax.set_xlim(0, sol.T)
+    paths = _save(fig, stem)
+    plt.close(fig)
+    return paths
+
+
+def plot_all(sol: Solution, an: Analysis, out_dir) -> list[Path]:
+    """Write ``fg.png/pdf`` and ``forces.png/pdf`` into `out_dir`."""
+    out = Path(out_dir)
+    return plot_fg(sol, an, out / "fg") + plot_forces(sol, an, out / "forces")

@@ -1,0 +1,90 @@
+"""The paper's predictions for the contact force, and checks of a solution against them.
+
+Theorem `thm:structure_g_3` as its proof derives it (MATH.md): for a contact interval
+[x0, x1], L = x1 − x0, P = ⌈L⌉, p = L − (P − 1), X_i = x0 + i, Y_i = x0 + p + i,
+g1 = G P/(P + 1 − p), g2 = (P + 1) g1 / P, and f = Σ_{i<P} [a_i δ(X_i) + b_i δ(Y_i)] with
+a_i = g1 (1 − i/P), b_i = g1 (i + 1)/P.  If L is an integer, f = G Σ_{i≤P} δ(X_i).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Prediction", "predict", "statement_weights"]
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Predicted contact force.
+
+    Attributes
+    ----------
+    case : {'none', 'point', 'integer', 'interval'}
+    atoms : ndarray (n, 2)
+        Positions and weights, sorted by position.
+    P, p, g1, g2, G, x0, x1 : float
+        As in the theorem (NaN where they do not apply).
+    """
+
+    case: str
+    atoms: np.ndarray
+    x0: float = math.nan
+    x1: float = math.nan
+    G: float = math.nan
+    P: int = 0
+    p: float = math.nan
+    g1: float = math.nan
+    g2: float = math.nan
+
+    def g(self, x: np.ndarray) -> np.ndarray:
+        """g(x) = ∫_{x−1}^x f of the predicted atoms."""
+        x = np.asarray(x, float)
+        z, w = self.atoms[:, 0], self.atoms[:, 1]
+        return ((z[None, :] <= x[:, None]) & (z[None, :] > x[:, None] - 1)) @ w
+
+    @property
+    def jumps(self) -> np.ndarray:
+        """Points where g jumps: the atoms and the atoms + 1."""
+        z = self.atoms[:, 0]
+        return np.unique(np.concatenate([z, z + 1]))
+
+
+def predict(x0: float, x1: float, G: float, integer_tol: float = 1e-9) -> Prediction:
+    """Delta train for a contact interval [x0, x1] with ∫_x^{x+1} g = G on it.
+
+    ``x1 == x0`` is the single-point case (f = G δ(x0), g = G on [x0, x0 + 1]).
+    """
+    L = x1 - x0
+    if L < -integer_tol:
+        raise ValueError(f"contact interval with x1 < x0: [{x0}, {x1}]")
+    if L <= integer_tol:
+        return Prediction("point", np.array([[x0, G]]), x0, x0, G, 0, math.nan, G, math.nan)
+    P = int(math.ceil(L - integer_tol))
+    p = L - (P - 1)
+    if abs(p - 1) <= integer_tol:
+        atoms = np.array([[x0 + i, G] for i in range(P + 1)])
+        return Prediction("integer", atoms, x0, x1, G, P, 1.0, G, G)
+    g1 = G * P / (P + 1 - p)
+    i = np.arange(P)
+    atoms = np.concatenate([np.stack([x0 + i, g1 * (1 - i / P)], 1),
+                            np.stack([x0 + p + i, g1 * (i + 1) / P], 1)])
+    atoms = atoms[np.argsort(atoms[:, 0])]
+    return Prediction("interval", atoms, x0, x1, G, P, p, g1, (P + 1) * g1 / P)
+
+
+def statement_weights(pred: Prediction) -> np.ndarray:
+    """The weights as the theorem's *statement* prints them: a_i = (G − i/P) g1, b_i = (G + i)/P g1.
+
+    They agree with the proof's formulas only when G = 1 (MATH.md); kept to show the misprint.
+    """
+    if pred.case != "interval":
+        return pred.atoms[:, 1].copy()
+    P, G, g1 = pred.P, pred.G, pred.g1
+    i = np.arange(P)
+    a = (G - i / P) * g1
+    b = (G + i) / P * g1
+    pos = np.concatenate([pred.x0 + i, pred.x0 + pred.p + i])
+    return np.concatenate([a, b])[np.argsort(pos)]
