@@ -83,7 +83,7 @@ def analyze(problem: Problem, sol: Solution, unconstrained_B: float | None = Non
     kkt = polish(problem, sol.u, sol.force, sol.contact_tolerance, tol=sol.tol)
     f = kkt.force
     u, x = kkt.u, problem.mesh.x
-    atoms, diffuse = find_atoms(sol.window_start, f)
+    atoms, diffuse = find_atoms(sol.window_start, f, problem.mesh.h)
     g = window_g(x.size, problem.windows, f)
     H = first_integral(problem.model, x, u, g)
     if atoms.shape[0] == 0:

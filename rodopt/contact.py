@@ -47,12 +47,15 @@ def window_g(n_nodes: int, pairs: np.ndarray, force: np.ndarray) -> np.ndarray:
 ATOM_MIN_FRACTION = 1e-3
 
 
-def find_atoms(starts: np.ndarray, force: np.ndarray, rel_zero: float = 1e-12):
+def find_atoms(starts: np.ndarray, force: np.ndarray, h: float, rel_zero: float = 1e-12):
     """Group a discrete measure into atoms by the gaps where it vanishes.
 
-    A run is a maximal set of consecutive windows with force > rel_zero · max force (a
-    Dirac between two nodes spreads over the two or three windows around it).  Each
-    run of mass ≥ ATOM_MIN_FRACTION of the heaviest run is an atom: position = the
+    A run is a maximal set of windows with force > rel_zero · max force whose starts
+    follow each other at most 1.5 h apart (h the nominal spacing).  A Dirac between
+    two nodes spreads over the two or three windows around it, and on a two-family
+    mesh (T not a multiple of h) over windows of one family, h apart with a node of
+    the other family between them: so the gap is measured in x, not in index.  Each
+    run of mass ≥ ATOM_MIN_FRACTION of the heaviest run and at most 3.5 h wide is an atom: position = the
     mass-weighted mean of its window starts, weight = its mass, width = its extent.
     What is left (runs below the fraction, and negative weights) is the diffuse mass.
 
@@ -66,9 +69,12 @@ def find_atoms(starts: np.ndarray, force: np.ndarray, rel_zero: float = 1e-12):
     if force.size == 0 or force.max() <= 0:
         return np.zeros((0, 3)), float(np.abs(force).sum())
     idx = np.flatnonzero(force > rel_zero * force.max())
-    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    runs = np.split(idx, np.flatnonzero(np.diff(starts[idx]) > 1.5 * h) + 1)
     mass = np.array([force[r].sum() for r in runs])
-    keep = mass >= ATOM_MIN_FRACTION * mass.max()
+    width = np.array([starts[r[-1]] - starts[r[0]] for r in runs])
+    # An atom spreads over at most three windows; a wider run is an unresolved spread
+    # (e.g. interior-point multipliers when the polish did not converge), not a Dirac.
+    keep = (mass >= ATOM_MIN_FRACTION * mass.max()) & (width <= 3.5 * h)
     rows = [(float(np.dot(starts[r], force[r]) / m), float(m), float(starts[r[-1]] - starts[r[0]]))
             for r, m, k in zip(runs, mass, keep) if k]
     diffuse = float(mass[~keep].sum() + np.abs(force[force < 0]).sum())

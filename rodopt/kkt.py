@@ -173,13 +173,28 @@ def _newton(tr: Transcription, u0: np.ndarray, active: np.ndarray, fixed: np.nda
     return u, y[N - 1: A.shape[0]], it, converged
 
 
+def _most_violated(starts: np.ndarray, B: np.ndarray, violated: np.ndarray, h: float) -> np.ndarray:
+    """The most violated window of each run of violated windows (runs split at gaps > 1.5 h).
+
+    Adding every violated window at once closes whole runs of nearly degenerate windows
+    and makes the active-set steps cycle; one per run lets the next Newton solve decide
+    whether its neighbours are still violated.
+    """
+    idx = np.flatnonzero(violated)
+    out = np.zeros_like(violated)
+    if idx.size:
+        for run in np.split(idx, np.flatnonzero(np.diff(starts[idx]) > 1.5 * h) + 1):
+            out[run[np.argmin(B[run])]] = True
+    return out
+
+
 #: A window starts in the active set when its multiplier is at least this fraction of
 #: the largest one (the interior-point tail is ~1e-4 of it, true atoms ≳ 1e-2).
 START_FRACTION = 1e-2
 
 
 def polish(problem: Problem, u: np.ndarray, force: np.ndarray, active_tol: float,
-           transcription: Transcription | None = None, max_rounds: int = 30,
+           transcription: Transcription | None = None, max_rounds: int = 100,
            tol: float = 1e-10) -> KKTPoint:
     """Exact multipliers of the discrete problem near the interior-point solution (u, force).
 
@@ -235,7 +250,7 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, active_tol: float
         zeta = np.concatenate([[0.0], np.cumsum(h * 0.5 * (uu[1:] + uu[:-1]))])
         B = zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
         drop = active & (f < -eps_f)
-        add = ~active & (B < -eps_b)
+        add = _most_violated(problem.mesh.x[pairs[:, 0]], B, ~active & (B < -eps_b), problem.mesh.h)
         if not drop.any() and not add.any():
             after = kkt_residual(problem, uu, f)
             return KKTPoint(uu, f, active, before, after, True, total_it, changes)

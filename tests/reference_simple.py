@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import fsolve
+from scipy.optimize import root
 
 ARCCOSH_T = 2 * np.arccosh(4 * np.sinh(0.5))   # ≈ 2.72872: first contact
 
@@ -132,7 +132,7 @@ def exact_simple(T: float) -> Exact:
         s = _make(T, "interval", theorem_atoms(x0, T - 1 - x0, G), x0, G)
         return [s.u(x0) - s.u(x0 + 1), s.B(x0)]
 
-    x0, G = fsolve(resid, [min(np.log(2 + np.sqrt(3)), xc - 0.05), 1.0], xtol=1e-12)
+    x0, G = root(resid, [min(np.log(2 + np.sqrt(3)), xc - 0.05), 1.0], method="hybr", tol=1e-13).x
     return _certify(_make(T, "interval", theorem_atoms(x0, T - 1 - x0, G), x0, G), xs)
 
 
