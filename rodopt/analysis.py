@@ -36,6 +36,7 @@ class Analysis:
     x1: float
     G: float
     prediction: Prediction | None
+    omega_c: list = field(default_factory=list)     # [start, end] runs of closed windows, polished u
     theory: dict = field(default_factory=dict)
 
     @property
@@ -49,6 +50,8 @@ class Analysis:
             "contact": {
                 "atoms": [[float(a), float(w)] for a, w, _ in self.atoms],
                 "atom_widths": [float(d) for d in self.atoms[:, 2]],
+                "omega_c": self.omega_c,
+                "omega_c_hull": [self.omega_c[0][0], self.omega_c[-1][1]] if self.omega_c else [],
                 "diffuse_mass": self.diffuse_mass,
                 "polished_mass": float(self.force.sum()),
                 "x0": self.x0, "x1": self.x1, "G": self.G,
@@ -98,7 +101,15 @@ def analyze(problem: Problem, sol: Solution, unconstrained_B: float | None = Non
         at = inner if inner.size else np.array([x0])
         G = float(np.mean(np.interp(at + 1, x, cg) - np.interp(at, x, cg)))
         pred = predict(x0, x1, G, integer_tol=0.5 * problem.mesh.h)
-    an = Analysis(kkt, f, atoms, diffuse, g, H, x0, x1, G, pred)
+    # ω_c from the polished u: there B is ±10·tol on the contact set instead of ≈ √μ,
+    # so a threshold of 100·tol places the ends within (100 tol / c)^{1/3} (B ≈ c d³ outside).
+    h = problem.mesh.cells
+    zeta = np.concatenate([[0.0], np.cumsum(h * 0.5 * (u[1:] + u[:-1]))])
+    pairs = problem.windows
+    B = zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
+    omega = contact_intervals(x[pairs[:, 0]], B, float(h.max()) if h.size else 0.0,
+                              100 * sol.tol * max(1.0, float(np.abs(u).max())))
+    an = Analysis(kkt, f, atoms, diffuse, g, H, x0, x1, G, pred, omega)
     return Analysis(**{**an.__dict__, "theory": run_checks(problem, an, unconstrained_B)})
 
 

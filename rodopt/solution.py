@@ -161,6 +161,7 @@ class Solution:
     def summary(self) -> dict:
         """The JSON summary written as ``summary.json``."""
         intervals = self.contact_intervals()
+        h = float(np.diff(self.x).max()) if self.x.size > 1 else 0.0
         return {
             "success": self.success,
             "status": self.status,
@@ -178,7 +179,9 @@ class Solution:
             "B_min": float(self.B.min()) if self.B.size else None,
             "contact": {
                 "total_mass": float(self.force.sum()),
-                "intervals": intervals,
+                # a run of at most three windows is an isolated contact point, not an interval
+                "intervals": [iv for iv in intervals if iv[1] - iv[0] > 2.5 * h],
+                "points": [0.5 * (iv[0] + iv[1]) for iv in intervals if iv[1] - iv[0] <= 2.5 * h],
                 "tolerance": self.contact_tolerance,
             },
             "versions": self.versions,

@@ -66,6 +66,20 @@ def test_contact_interval_ends_from_B(case):
     assert abs(a - ex.x0) < 0.04 and abs(b - (T - 1 - ex.x0)) < 0.04
 
 
+def test_contact_set_from_the_polished_solution(case):
+    # With the polished u, B is ±10·tol on ω_c and the threshold 100·tol finds the ends
+    # to 7e-4 (T = 20) / 9e-4–2.3e-3 (T = 4.91635) at 100–200 per turn.
+    T, n, ex, p, s, an = case
+    a, b = an.summary()["contact"]["omega_c_hull"]
+    assert abs(a - ex.x0) < 3e-3 and abs(b - (T - 1 - ex.x0)) < 3e-3
+
+
+def test_single_contact_point_is_reported_as_a_point():
+    s = solve(Problem(SIMPLE, make_mesh(3.3, 100)))
+    c = s.summary()["contact"]
+    assert c["intervals"] == [] and c["points"] == [pytest.approx(1.15, abs=0.011)]
+
+
 def test_atom_positions_converge_first_order():
     ex = exact_simple(20.0)
     ns = np.array([100, 200, 400])
