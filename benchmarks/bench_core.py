@@ -16,19 +16,15 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from reference_simple import exact_simple  # noqa: E402  (the test reference, until rodopt.exact exists)
-
-from rodopt import Problem, SolverOptions, make_mesh, make_model  # noqa: E402
-from rodopt.solve import solve_problem  # noqa: E402
-from rodopt.transcribe import transcribe  # noqa: E402
+from rodopt import Problem, SolverOptions, make_mesh, make_model
+from rodopt.exact import exact_simple
+from rodopt.solve import solve_problem
+from rodopt.transcribe import transcribe
 
 SIMPLE = make_model("simple")
 

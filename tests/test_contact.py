@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from reference_simple import exact_simple
+from rodopt.exact import exact_simple
 from rodopt import Problem, make_mesh, make_model, solve
 from rodopt.analysis import analyze, run_checks
 from rodopt.api import check

@@ -1,9 +1,9 @@
-"""The simple model against its semi-analytic solution (tests/reference_simple.py)."""
+"""The direct solver on the simple model against its exact solution (rodopt.exact)."""
 
 import numpy as np
 import pytest
 
-from reference_simple import ARCCOSH_T, exact_simple
+from rodopt.exact import exact_simple
 from rodopt import Problem, SolverOptions, make_mesh, make_model, solve
 
 SIMPLE = make_model("simple")
@@ -23,7 +23,6 @@ def t20():
 
 
 def test_reference_regimes():
-    assert ARCCOSH_T == pytest.approx(2.72872, abs=1e-5)
     assert exact_simple(2.5).regime == "none"
     assert exact_simple(3.3).regime == "point"
     ex = exact_simple(20.0)
