@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .contact import contact_intervals, find_atoms, first_integral, window_g
-from .kkt import KKTPoint, polish
+from .kkt import KKTPoint, kkt_residual, polish
 from .solution import Solution
 from .theory import Prediction, predict
 from .transcribe import Problem
@@ -71,7 +71,8 @@ def _cum_integral(x, g):
     return np.concatenate([[0.0], np.cumsum(np.diff(x) * g)])
 
 
-def analyze(problem: Problem, sol: Solution, unconstrained_B: float | None = None) -> Analysis:
+def analyze(problem: Problem, sol: Solution, unconstrained_B: float | None = None,
+            polish_multipliers: bool = True) -> Analysis:
     """Polish the multipliers of `sol`, find the atoms of f, and run the theory checks.
 
     Parameters
@@ -82,8 +83,14 @@ def analyze(problem: Problem, sol: Solution, unconstrained_B: float | None = Non
     unconstrained_B : float, optional
         Most negative B(u) of the unconstrained minimizer (Corollary `cor:contact`);
         the check is skipped when not given.
+    polish_multipliers : bool
+        False takes ``sol.force`` as it is (for the exact solution).
     """
-    kkt = polish(problem, sol.u, sol.force, sol.contact_tolerance, tol=sol.tol)
+    if polish_multipliers:
+        kkt = polish(problem, sol.u, sol.force, sol.contact_tolerance, tol=sol.tol)
+    else:
+        r = kkt_residual(problem, sol.u, sol.force)
+        kkt = KKTPoint(sol.u, sol.force, sol.force > 0, r, r, True, 0)
     f = kkt.force
     u, x = kkt.u, problem.mesh.x
     atoms, diffuse = find_atoms(sol.window_start, f, problem.mesh.h)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import platform
+import time
 from pathlib import Path
 
 import numpy as np
@@ -14,11 +15,13 @@ from .config import Config, ConfigError
 from .io import atomic_path, write_json
 from .mesh import make_mesh
 from .models import ModelError, make_model
-from .solution import Solution
+from .bvp import solve_structured
+from .exact import exact_simple
+from .solution import Result, Solution
 from .solve import SolverOptions, solve_problem, validate_ipopt_options
 from .transcribe import Problem
 
-__all__ = ["solve", "run", "check", "write_results", "build_problem", "versions", "InfeasibleError"]
+__all__ = ["solve", "run", "check", "verify", "write_results", "build_problem", "versions", "InfeasibleError"]
 
 
 class InfeasibleError(ConfigError):
@@ -74,6 +77,31 @@ def build_problem(cfg: Config) -> tuple[Problem, SolverOptions]:
     return problem, SolverOptions(tol=s.tol, max_iter=s.max_iter, initial_guess=guess, ipopt=dict(s.ipopt))
 
 
+def exact_solution(problem: Problem, cfg: Config) -> Solution:
+    """The exact simple-model minimizer (rodopt.exact) sampled on the mesh of `problem`.
+
+    u and ζ are exact at the nodes, the energy is the exact F(u) (not the discrete one),
+    and each atom of f is split over the two window starts around it so that its mass
+    and its position (the mass-weighted mean) are kept.
+    """
+    t0 = time.perf_counter()
+    ex = exact_simple(problem.mesh.T, problem.u_left)
+    x, pairs = problem.mesh.x, problem.windows
+    zeta = ex.U(x)
+    starts = x[pairs[:, 0]]
+    force = np.zeros(starts.size)
+    for z, w in ex.atoms:
+        k = int(np.clip(np.searchsorted(starts, z) - 1, 0, max(starts.size - 2, 0)))
+        theta = (z - starts[k]) / (starts[k + 1] - starts[k]) if starts.size > 1 else 0.0
+        force[k] += w * (1 - theta)
+        force[k + 1] += w * theta
+    return Solution(x=x, u=ex.u(x), zeta=zeta, window_start=starts, window_end=x[pairs[:, 1]],
+                    B=zeta[pairs[:, 1]] - zeta[pairs[:, 0]], force=force, energy=ex.energy,
+                    result=Result.SUCCESS, status=f"exact ({ex.regime})", iterations=0,
+                    build_seconds=0.0, solve_seconds=time.perf_counter() - t0, tol=cfg.solver.tol,
+                    per_turn=problem.mesh.per_turn, config=cfg.to_dict(), versions=versions())
+
+
 def _check_box(cfg: Config, mesh, hi: float) -> None:
     """Refuse a box under which no u meets the windows (before IPOPT is called)."""
     if cfg.constraint.kind == "none" or not mesh.pairs.size:
@@ -123,6 +151,8 @@ def solve(problem, options: SolverOptions | None = None) -> Solution:
     if options is not None:
         raise TypeError("options go with a Problem; a Config carries its own solver settings")
     prob, opts = build_problem(cfg)
+    if cfg.solver.method == "exact":
+        return exact_solution(prob, cfg)
     try:
         return solve_problem(prob, opts, config=cfg.to_dict(), versions=versions())
     except ValueError as exc:   # e.g. an initial-guess file that cannot be used
@@ -146,7 +176,40 @@ def check(sol: Solution, problem: Problem | None = None) -> Analysis:
         if free.success:
             z, pairs = free.zeta, problem.mesh.pairs
             B_free = float((z[pairs[:, 1]] - z[pairs[:, 0]]).min())
-    return analyze(problem, sol, unconstrained_B=B_free)
+    exact = sol.config.get("solver", {}).get("method") == "exact"
+    return analyze(problem, sol, unconstrained_B=B_free, polish_multipliers=not exact)
+
+
+def verify(sol: Solution, problem: Problem | None = None) -> dict:
+    """Solve the structured BVP (rodopt.bvp) from a direct solution and compare the two.
+
+    Tolerances scale with the mesh spacing h: max |u_direct − u_bvp| ≤ h, |ΔF| ≤ h²,
+    |Δx0| ≤ h/10, |ΔG| ≤ h (measured at 100 per turn: 7e-6–9e-5, 6e-6–2e-5, 4e-6–4e-5 and
+    ≤ 1e-6 on the simple model at T = 4.91635 and 20 and the rod coil).
+
+    Raises
+    ------
+    ConfigError
+        When the solution has no contact interval of positive length.
+    """
+    if problem is None:
+        problem, _ = build_problem(Config.from_dict(sol.config))
+    an = check(sol, problem)
+    if not np.isfinite(an.x0) or an.x1 - an.x0 <= 0.5 * problem.mesh.h:
+        raise ConfigError("verify: the structured BVP needs a contact interval of positive length; "
+                          f"this solution has {'no contact' if not np.isfinite(an.x0) else 'a single contact point'}")
+    b = solve_structured(problem.model, problem.mesh.T, problem.u_left, problem.u_right, an.x0, an.G,
+                         sol.x, an.kkt.u)
+    h = problem.mesh.h
+    order = np.argsort(b.x, kind="stable")
+    du = float(np.abs(np.interp(sol.x, b.x[order], b.u[order]) - an.kkt.u).max())
+    diffs = {"max_abs_u_difference": du, "energy_difference": b.energy - sol.energy,
+             "x0_difference": b.x0 - an.x0, "G_difference": b.G - an.G}
+    tols = {"max_abs_u_difference": h, "energy_difference": h * h, "x0_difference": h / 10, "G_difference": h}
+    agree = all(abs(diffs[k]) <= tols[k] for k in diffs)
+    return {**diffs, "tolerances": tols, "success": bool(b.success and agree), "bvp_success": b.success,
+            "bvp_message": b.message, "bvp": {"x0": b.x0, "G": b.G, "energy": b.energy, "P": b.P, "p": b.p},
+            "direct": {"x0": an.x0, "G": an.G, "energy": sol.energy}}
 
 
 def write_results(sol: Solution, an: Analysis | None, out_dir: str | Path) -> None:
@@ -168,11 +231,8 @@ def run(cfg: Config, out_dir: str | Path) -> tuple[Solution, Analysis | None]:
     Bad configurations raise :class:`ConfigError` before anything is written.
     A failed solve still writes both files, with ``success: false`` (and no analysis).
     """
-    problem, opts = build_problem(cfg)
-    try:
-        sol = solve_problem(problem, opts, config=cfg.to_dict(), versions=versions())
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+    problem, _ = build_problem(cfg)
+    sol = solve(cfg)
     an = check(sol, problem) if sol.success else None
     write_results(sol, an, out_dir)
     return sol, an

@@ -32,6 +32,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="print nothing on success")
     c = sub.add_parser("check", help="re-run the theory checks on a saved solution (exit 4 if one fails)")
     c.add_argument("dir", help="folder with solution.nc")
+    v = sub.add_parser("verify", help="solve the structured BVP from a saved solution, write verify.json")
+    v.add_argument("dir", help="folder with solution.nc")
     q = sub.add_parser("plot", help="draw g, f, u (Figure fig:fg) and the contact forces, PNG and PDF")
     q.add_argument("dir", help="folder with solution.nc")
     return p
@@ -42,7 +44,7 @@ def _check_table(an) -> str:
     for name, c in an.theory.items():
         rows.append(f"{name:<30} {c['error']:>11.3e} {c['tolerance']:>11.3e}  {'pass' if c['passed'] else 'FAIL'}")
     k = an.kkt
-    rows.append(f"KKT residual {k.residual_before['max']:.2e} (IPOPT) -> {k.residual_after['max']:.2e} "
+    rows.append(f"KKT residual of the discrete problem {k.residual_before['max']:.2e} (solver) -> {k.residual_after['max']:.2e} "
                 f"(polished{'' if k.converged else ', NOT converged'})")
     if an.atoms.size:
         rows.append(f"contact [{an.x0:.6f}, {an.x1:.6f}], G = {an.G:.6f}, {an.atoms.shape[0]} atoms, "
@@ -84,6 +86,19 @@ def _check_or_plot(args) -> int:
     if args.command == "check":
         print(_check_table(an))
         return EXIT_OK if an.passed else EXIT_CHECK_FAILED
+    if args.command == "verify":
+        from .api import verify
+        from .io import write_json
+        try:
+            rep = verify(sol)
+        except ConfigError as exc:
+            print(f"rodopt: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        write_json(Path(args.dir) / "verify.json", rep)
+        for k in ("max_abs_u_difference", "energy_difference", "x0_difference", "G_difference"):
+            print(f"{k:<22} {rep[k]:>12.3e}  (tolerance {rep['tolerances'][k]:.1e})")
+        print(f"{'agree' if rep['success'] else 'DISAGREE'}; wrote {Path(args.dir) / 'verify.json'}")
+        return EXIT_OK if rep["success"] else EXIT_CHECK_FAILED
     from .plot import plot_all
     for path in plot_all(sol, an, args.dir):
         print(f"wrote {path}")
@@ -93,7 +108,7 @@ def _check_or_plot(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rodopt`` console script; returns the exit code."""
     args = _parser().parse_args(argv)
-    if args.command in ("check", "plot"):
+    if args.command in ("check", "plot", "verify"):
         return _check_or_plot(args)
     from .api import InfeasibleError, run
     from .config import Config, ConfigError

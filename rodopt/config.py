@@ -54,7 +54,7 @@ class MeshConfig(_Strict):
 class SolverConfig(_Strict):
     """``solver``: method, tolerances, start, bounds, symmetry, IPOPT pass-through."""
 
-    method: Literal["direct"] = "direct"
+    method: Literal["direct", "exact"] = "direct"
     tol: float = Field(1e-10, gt=0)
     max_iter: int = Field(3000, ge=1)
     initial_guess: str = "constant"
@@ -109,6 +109,14 @@ class Config(_Strict):
         for key, val in (("domain.u_left", self.domain.u_left), ("domain.u_right", self.domain.u_right)):
             if (lo is not None and val < lo) or (hi is not None and val > hi):
                 raise ValueError(f"{key}: end value {val} is outside solver.bounds [{lo}, {hi}]")
+        if self.solver.method == "exact":
+            if self.model.name != "simple" or self.constraint.kind != ">=" or self.constraint.window != 1:
+                raise ValueError(f"solver.method: 'exact' is the simple model with '>=' windows of length 1, "
+                                 f"not model {self.model.name!r}, kind {self.constraint.kind!r}, "
+                                 f"window {self.constraint.window}")
+            if self.domain.u_left != self.domain.u_right:
+                raise ValueError(f"solver.method: 'exact' needs domain.u_left == domain.u_right, got "
+                                 f"{self.domain.u_left} and {self.domain.u_right}")
         if self.solver.symmetric and self.domain.u_left != self.domain.u_right:
             raise ValueError(f"solver.symmetric: needs domain.u_left == domain.u_right, got "
                              f"{self.domain.u_left} and {self.domain.u_right}")
@@ -273,7 +281,7 @@ def _format_errors(exc: ValidationError, data: dict) -> str:
         if err["type"] == "missing":
             lines.append(f"{key}: required key is missing")
             continue
-        if msg.split(":", 1)[0] in ("domain.u_left", "domain.u_right", "solver.symmetric"):
+        if msg.split(":", 1)[0] in ("domain.u_left", "domain.u_right", "solver.symmetric", "solver.method"):
             lines.append(msg)
             continue
         if "got" in msg:            # our own validators already echo the value

@@ -55,13 +55,13 @@ class Model:
     convex: bool = False
 
     def derivatives(self) -> dict[str, ca.Function]:
-        """CasADi functions ``a, da, b, db, ddb`` of one scalar u (AD, not by hand)."""
+        """CasADi functions ``a, da, dda, b, db, ddb`` of one scalar u (AD, not by hand)."""
         u = ca.SX.sym("u")
         a, b = self.a(u), self.b(u)
         da, db = ca.jacobian(a, u), ca.jacobian(b, u)
-        ddb = ca.jacobian(db, u)
+        dda, ddb = ca.jacobian(da, u), ca.jacobian(db, u)
         return {k: ca.Function(k, [u], [e]) for k, e in
-                dict(a=a, da=da, b=b, db=db, ddb=ddb).items()}
+                dict(a=a, da=da, dda=dda, b=b, db=db, ddb=ddb).items()}
 
     def evaluate(self, which: str, u: np.ndarray) -> np.ndarray:
         """Evaluate ``a``, ``da``, ``b``, ``db`` or ``ddb`` on a NumPy array."""
