@@ -167,6 +167,8 @@ def check(sol: Solution, problem: Problem | None = None) -> Analysis:
     solution is in contact.
     """
     if problem is None:
+        if not sol.config:
+            raise ConfigError("check: this solution carries no config (solved from a Problem); pass the problem")
         problem, _ = build_problem(Config.from_dict(sol.config))
     if problem.mesh.n != sol.x.size:
         raise ConfigError("solution.nc: its nodes do not match the mesh of its stored config")
