@@ -60,6 +60,8 @@ def test_bvp_agrees_with_exact_to_solver_tolerance():
     assert b.success
     assert abs(b.energy - ex.energy) < 1e-9 and abs(b.x0 - ex.x0) < 1e-9 and abs(b.G - 1) < 1e-9
     assert np.abs(b.u - ex.u(b.x)).max() < 1e-6        # at the BVP's own nodes
+    # and the direct solution is within its O(h²) of both
+    assert abs(s.energy - b.energy) < (1 / 50) ** 2 and abs(an.x0 - b.x0) < 1 / 500
 
 
 def test_verify_rod_coil(root, tmp_path):
