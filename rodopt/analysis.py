@@ -15,6 +15,7 @@ import numpy as np
 
 from .contact import contact_intervals, find_atoms, first_integral, window_g
 from .kkt import KKTPoint, kkt_residual, polish
+from .mesh import window_integrals
 from .solution import Solution
 from .theory import Prediction, predict
 from .transcribe import Problem
@@ -111,9 +112,8 @@ def analyze(problem: Problem, sol: Solution, unconstrained_B: float | None = Non
     # ω_c from the polished u: there B is ±10·tol on the contact set instead of ≈ √μ,
     # so a threshold of 100·tol places the ends within (100 tol / c)^{1/3} (B ≈ c d³ outside).
     h = problem.mesh.cells
-    zeta = np.concatenate([[0.0], np.cumsum(h * 0.5 * (u[1:] + u[:-1]))])
     pairs = problem.windows
-    B = zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
+    B = window_integrals(x, u, pairs)
     omega = contact_intervals(x[pairs[:, 0]], B, float(h.max()) if h.size else 0.0,
                               100 * sol.tol * max(1.0, float(np.abs(u).max())))
     an = Analysis(kkt, f, atoms, diffuse, g, H, x0, x1, G, pred, omega)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_bvp
 
+from .mesh import primitive
 from .models import Model
 from .theory import predict
 
@@ -138,7 +139,7 @@ def solve_structured(model: Model, T: float, u_left: float, u_right: float, x0: 
 
     y0 = np.zeros((3 * K, s.size))
     du_guess = np.gradient(u_guess, x_guess)
-    U_guess = np.concatenate([[0.0], np.cumsum(np.diff(x_guess) * 0.5 * (u_guess[1:] + u_guess[:-1]))])
+    U_guess = primitive(x_guess, u_guess)
     for k in range(K):
         xs = br0[k] + s * (br0[k + 1] - br0[k])
         y0[3 * k] = np.interp(xs, x_guess, u_guess)

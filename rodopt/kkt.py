@@ -28,6 +28,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .contact import window_g
+from .mesh import window_integrals
 from .transcribe import Problem, Transcription, cell_derivatives, transcribe
 
 __all__ = ["KKTPoint", "energy_derivatives", "kkt_residual", "polish"]
@@ -81,16 +83,6 @@ def energy_derivatives(problem: Problem, u: np.ndarray) -> tuple[float, np.ndarr
     return float(e.sum()), grad, hess
 
 
-def window_g(problem: Problem, force: np.ndarray) -> np.ndarray:
-    """g on the cells: g_k = Σ of the forces of the windows that cover cell k (discrete ∫_{x−1}^x f)."""
-    N = problem.mesh.n
-    pairs = problem.windows
-    d = np.zeros(N)
-    np.add.at(d, pairs[:, 0], force)
-    np.add.at(d, pairs[:, 1], -force)
-    return np.cumsum(d)[: N - 1]
-
-
 def _free_nodes(problem: Problem, u: np.ndarray, eps: float = 1e-12) -> np.ndarray:
     lo, hi = problem.bounds
     free = np.ones(problem.mesh.n, bool)
@@ -108,15 +100,13 @@ def kkt_residual(problem: Problem, u: np.ndarray, force: np.ndarray) -> dict:
     ``complementarity``: max |f_i B_i|; ``max``: the largest of the four.
     """
     u = np.asarray(u, float)
-    x, h = problem.mesh.x, problem.mesh.cells
+    h = problem.mesh.cells
     _, grad, _ = energy_derivatives(problem, u)
-    gc = window_g(problem, force)
+    gc = window_g(problem.mesh.n, problem.windows, force)
     r = grad.copy()
     r[1:-1] -= 0.5 * (h[:-1] * gc[:-1] + h[1:] * gc[1:])
     free = _free_nodes(problem, u)
-    zeta = np.concatenate([[0.0], np.cumsum(h * 0.5 * (u[1:] + u[:-1]))])
-    pairs = problem.windows
-    B = zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
+    B = window_integrals(problem.mesh.x, u, problem.windows)
     eq = problem.kind == "="
     out = {
         "stationarity": float(np.abs(r[free]).max()) if free.any() else 0.0,
@@ -127,7 +117,6 @@ def kkt_residual(problem: Problem, u: np.ndarray, force: np.ndarray) -> dict:
     # stationarity is a density (per unit x): compare it per cell, like the others
     out["stationarity"] /= float(h.mean()) if h.size else 1.0
     out["max"] = max(out.values())
-    del x
     return out
 
 
@@ -224,10 +213,8 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, active_tol: float
     if M == 0 or problem.kind == "=":
         return KKTPoint(u, force, np.ones(M, bool), before, before, True, 0)
     tr = transcription or transcribe(problem)
-    h = problem.mesh.cells
-    zeta = np.concatenate([[0.0], np.cumsum(h * 0.5 * (u[1:] + u[:-1]))])
     pairs = problem.windows
-    active = ((zeta[pairs[:, 1]] - zeta[pairs[:, 0]]) <= active_tol) & \
+    active = (window_integrals(problem.mesh.x, u, pairs) <= active_tol) & \
         (force >= START_FRACTION * max(float(force.max()), 0.0)) & (force > 0)
     fixed = ~_free_nodes(problem, u)
     scale = max(1.0, float(np.abs(force).max()))
@@ -247,8 +234,7 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, active_tol: float
             return KKTPoint(u, force, active, before, before, False, total_it, changes)
         f = np.zeros(M)
         f[active] = -y
-        zeta = np.concatenate([[0.0], np.cumsum(h * 0.5 * (uu[1:] + uu[:-1]))])
-        B = zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
+        B = window_integrals(problem.mesh.x, uu, pairs)
         drop = active & (f < -eps_f)
         add = _most_violated(problem.mesh.x[pairs[:, 0]], B, ~active & (B < -eps_b), problem.mesh.h)
         if not drop.any() and not add.any():

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Mesh", "make_mesh", "MERGE_TOL"]
+__all__ = ["Mesh", "make_mesh", "primitive", "window_integrals", "MERGE_TOL"]
 
 #: Nodes of the two families closer than MERGE_TOL * h are one node.  This only
 #: catches floating-point twins (T a multiple of h up to rounding); a true small
@@ -57,6 +57,17 @@ class Mesh:
     def is_symmetric(self, rtol: float = 1e-12) -> bool:
         """Whether x -> T - x maps the node set onto itself."""
         return bool(np.allclose(self.x + self.x[::-1], self.T, rtol=0, atol=rtol * max(1.0, self.T)))
+
+
+def primitive(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """ζ(x_k) = ∫_0^{x_k} u for piecewise-linear u (the trapezoid rule is exact)."""
+    return np.concatenate([[0.0], np.cumsum(np.diff(x) * 0.5 * (u[1:] + u[:-1]))])
+
+
+def window_integrals(x: np.ndarray, u: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """B(u)(x_i) = ζ_j − ζ_i for the window pairs (i, j)."""
+    zeta = primitive(x, u)
+    return zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
 
 
 def make_mesh(T: float, per_turn: int, window: float = 1.0) -> Mesh:

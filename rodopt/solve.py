@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from .mesh import primitive
 from .solution import IPOPT_STATUS, Result, Solution
 from .transcribe import Problem, Transcription, transcribe
 
@@ -133,8 +134,7 @@ def _feasibility(tr: Transcription, u: np.ndarray, tol: float,
                  lower: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
     """Recompute ζ and the windows from u alone; check B ≥ lower − tol (or |B − lower| ≤ tol for '=')."""
     p = tr.problem
-    x = p.mesh.x
-    zeta = np.concatenate([[0.0], np.cumsum(np.diff(x) * 0.5 * (u[1:] + u[:-1]))])
+    zeta = primitive(p.mesh.x, u)
     pairs = p.windows
     B = zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
     # Tolerance relative to the size of the windows' terms: ζ accumulates O(T) of rounding.

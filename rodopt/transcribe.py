@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from .mesh import Mesh
+from .mesh import Mesh, primitive
 from .models import Model
 
 __all__ = ["Problem", "Transcription", "transcribe", "cell_energy", "cell_derivatives"]
@@ -105,8 +105,7 @@ class Transcription:
     def pack(self, u: np.ndarray) -> np.ndarray:
         """Decision vector for nodal values u, with ζ consistent with u."""
         u = np.asarray(u, float).ravel()
-        x = self.problem.mesh.x
-        zeta = np.concatenate([[0.0], np.cumsum(np.diff(x) * 0.5 * (u[1:] + u[:-1]))])
+        zeta = primitive(self.problem.mesh.x, u)
         v = np.empty(self.n_v)
         v[self.u_index] = u
         return np.concatenate([v, zeta])
