@@ -4,19 +4,18 @@ from __future__ import annotations
 
 import platform
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from dataclasses import replace
-
 from .analysis import Analysis, add_analysis, analyze, merge_summary
+from .bvp import solve_structured
 from .config import Config, ConfigError
+from .exact import exact_simple
 from .io import atomic_path, write_json
 from .mesh import make_mesh
 from .models import ModelError, make_model
-from .bvp import solve_structured
-from .exact import exact_simple
 from .solution import Result, Solution
 from .solve import SolverOptions, solve_problem, validate_ipopt_options
 from .transcribe import Problem
@@ -26,6 +25,7 @@ __all__ = ["solve", "run", "check", "verify", "write_results", "build_problem", 
 
 class InfeasibleError(ConfigError):
     """A configuration whose constraints no u can satisfy (found before solving)."""
+
 
 #: a(u) is sampled on the end values ± this margin (and within solver.bounds) before solving.
 CHECK_MARGIN = 10.0
@@ -109,7 +109,7 @@ def _check_box(cfg: Config, mesh, hi: float) -> None:
     ends = (cfg.domain.u_left, cfg.domain.u_right)
     # u ≤ hi < 0 makes every window integral negative; u ≤ 0 with B ≥ 0 forces u ≡ 0 on
     # the windows, which cover [0, T], so the ends would have to be 0 as well.
-    if hi < 0 or (hi == 0 and any(e != 0 for e in ends)) or (cfg.constraint.kind == "=" and hi < 0):
+    if hi < 0 or (hi == 0 and any(e != 0 for e in ends)):
         raise InfeasibleError(f"solver.bounds: upper bound {hi} leaves no u with ∫u ≥ 0 over every "
                               f"window (end values {ends[0]}, {ends[1]})")
 
@@ -150,11 +150,15 @@ def solve(problem, options: SolverOptions | None = None) -> Solution:
     cfg = _as_config(problem)
     if options is not None:
         raise TypeError("options go with a Problem; a Config carries its own solver settings")
+    return _solve_config(cfg)[1]
+
+
+def _solve_config(cfg: Config) -> tuple[Problem, Solution]:
     prob, opts = build_problem(cfg)
     if cfg.solver.method == "exact":
-        return exact_solution(prob, cfg)
+        return prob, exact_solution(prob, cfg)
     try:
-        return solve_problem(prob, opts, config=cfg.to_dict(), versions=versions())
+        return prob, solve_problem(prob, opts, config=cfg.to_dict(), versions=versions())
     except ValueError as exc:   # e.g. an initial-guess file that cannot be used
         raise ConfigError(str(exc)) from None
 
@@ -233,8 +237,7 @@ def run(cfg: Config, out_dir: str | Path) -> tuple[Solution, Analysis | None]:
     Bad configurations raise :class:`ConfigError` before anything is written.
     A failed solve still writes both files, with ``success: false`` (and no analysis).
     """
-    problem, _ = build_problem(cfg)
-    sol = solve(cfg)
+    problem, sol = _solve_config(cfg)
     an = check(sol, problem) if sol.success else None
     write_results(sol, an, out_dir)
     return sol, an

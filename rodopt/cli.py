@@ -55,8 +55,9 @@ def _check_table(an) -> str:
 
 def _report(sol, out: Path) -> str:
     s = sol.summary()
-    iv = s["contact"]["intervals"]
-    where = ", ".join(f"[{a:.4f}, {b:.4f}]" for a, b in iv) or "none"
+    c = s["contact"]
+    where = ", ".join([f"[{a:.4f}, {b:.4f}]" for a, b in c["intervals"]] +
+                      [f"point {x:.4f}" for x in c["points"]]) or "none"
     return (f"{'solved' if sol.success else 'FAILED'}: {s['status']} after {s['iterations']} iterations "
             f"({s['build_seconds']:.2f} s build, {s['solve_seconds']:.2f} s solve)\n"
             f"  energy {s['energy']:.12g}   T {s['T']:g}   nodes {s['nodes']}   |u|max {s['u_max_abs']:.4g}\n"
