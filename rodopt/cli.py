@@ -30,6 +30,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a key, e.g. --set domain.T=7.3 (repeatable)")
     s.add_argument("--out", help="output folder (default: output.dir, else results/<config name>)")
     s.add_argument("--quiet", action="store_true", help="print nothing on success")
+    w = sub.add_parser("sweep", help="solve a sweep over T (and params, per_turn); resumable")
+    w.add_argument("config", help="YAML configuration with a 'sweep' section")
+    w.add_argument("--out", required=True, help="output folder (points/*.nc, sweep.csv)")
+    w.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    w.add_argument("--cold", action="store_true", help="no continuation: every point from the constant guess")
+    w.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     c = sub.add_parser("check", help="re-run the theory checks on a saved solution (exit 4 if one fails)")
     c.add_argument("dir", help="folder with solution.nc")
     v = sub.add_parser("verify", help="solve the structured BVP from a saved solution, write verify.json")
@@ -106,11 +112,29 @@ def _check_or_plot(args) -> int:
     return EXIT_OK
 
 
+def _sweep(args) -> int:
+    from .config import ConfigError, apply_sets, load_yaml
+    from .sweep import run_sweep
+    if args.workers < 1:
+        print(f"rodopt: --workers: must be ≥ 1, got {args.workers}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        data = apply_sets(load_yaml(args.config), args.sets)
+        rows = run_sweep(data, args.out, workers=args.workers, warm=not args.cold,
+                         log=lambda line: print(line, flush=True))
+    except ConfigError as exc:
+        print(f"rodopt: config error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return EXIT_OK if all(r["success"] for r in rows) else EXIT_FAILED
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rodopt`` console script; returns the exit code."""
     args = _parser().parse_args(argv)
     if args.command in ("check", "plot", "verify"):
         return _check_or_plot(args)
+    if args.command == "sweep":
+        return _sweep(args)
     from .api import InfeasibleError, run
     from .config import Config, ConfigError
     try:

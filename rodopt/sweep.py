@@ -1,0 +1,237 @@
+"""Sweeps over T (and model parameters, resolution): chains, continuation, stored points, resume.
+
+A sweep expands into *points* (one resolved config each).  Points that differ only
+in T form a *chain*, solved in increasing T; each solve starts from the previous
+solution of its chain mapped onto the new mesh (boundary layers kept at the ends),
+and a failed warm start is retried cold.  Every point is stored as
+``points/<id>.nc`` (id = hash of the canonical point config and the rodopt
+version), written atomically, so re-running the same sweep skips what is done and
+a killed run resumes with every point exactly once.  ``sweep.csv`` has one row per
+point.  Chains run in a pool of worker processes, one thread each.
+
+Not yet here (issue 5): event detection by bisection, the dask.distributed
+scheduler, a progress bar, sweep figures.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from itertools import product
+from pathlib import Path
+
+import numpy as np
+
+from ._version import __version__
+from .config import Config, ConfigError
+from .io import atomic_path
+from .solution import load
+
+__all__ = ["SweepPoint", "expand", "run_sweep", "COLUMNS"]
+
+#: sweep.csv columns
+COLUMNS = ["id", "T", "params", "per_turn", "success", "status", "energy", "x0", "x1", "G", "P", "p",
+           "atoms", "iterations", "seconds", "warm"]
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One point of a sweep: its id, chain key and resolved configuration (a plain dict)."""
+
+    id: str
+    chain: str
+    T: float
+    config: dict
+
+
+def _T_values(spec) -> list[float]:
+    if isinstance(spec, dict):
+        try:
+            start, stop, step = float(spec["start"]), float(spec["stop"]), float(spec["step"])
+        except (KeyError, TypeError, ValueError):
+            raise ConfigError(f"sweep.T: expected a list or {{start, stop, step}}, got {spec!r}") from None
+        if not step > 0 or stop < start:
+            raise ConfigError(f"sweep.T: need step > 0 and stop ≥ start, got {spec!r}")
+        n = int(np.floor((stop - start) / step + 1e-9)) + 1
+        return [round(start + k * step, 12) for k in range(n)]
+    if isinstance(spec, (list, tuple)) and spec:
+        return [float(t) for t in spec]
+    raise ConfigError(f"sweep.T: expected a non-empty list or {{start, stop, step}}, got {spec!r}")
+
+
+def _point_id(cfg: dict) -> str:
+    canon = json.dumps({"config": cfg, "rodopt": __version__}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canon.encode()).hexdigest()[:16]
+
+
+def expand(data: dict) -> list[SweepPoint]:
+    """Expand a config dict with a ``sweep`` section into validated points.
+
+    ``sweep.T``: a list or ``{start, stop, step}``; ``sweep.params``: ``{name: [values]}``
+    (grid over ``model.params``); ``sweep.per_turn``: a list.  Every point is validated
+    as an ordinary config, so a bad value is reported before anything runs.
+    """
+    data = copy.deepcopy(data)
+    spec = data.pop("sweep", None)
+    if not isinstance(spec, dict) or "T" not in spec:
+        raise ConfigError("sweep: a sweep config needs a 'sweep' section with at least 'T'")
+    unknown = set(spec) - {"T", "params", "per_turn"}
+    if unknown:
+        raise ConfigError(f"sweep.{sorted(unknown)[0]}: unknown key; valid keys: T, params, per_turn")
+    Ts = _T_values(spec["T"])
+    grid = spec.get("params") or {}
+    if not isinstance(grid, dict) or not all(isinstance(v, list) and v for v in grid.values()):
+        raise ConfigError(f"sweep.params: expected {{name: [values, ...]}}, got {grid!r}")
+    per_turns = spec.get("per_turn") or [data.get("mesh", {}).get("per_turn", 100)]
+    names = sorted(grid)
+    points = []
+    for combo in product(*(grid[n] for n in names)):
+        for pt in per_turns:
+            base = copy.deepcopy(data)
+            base.setdefault("model", {}).setdefault("params", {}).update(dict(zip(names, combo)))
+            base.setdefault("mesh", {})["per_turn"] = pt
+            base.setdefault("domain", {})["T"] = Ts[0]
+            chain = _point_id(base)
+            for T in Ts:
+                d = copy.deepcopy(base)
+                d["domain"]["T"] = T
+                d.setdefault("output", {})["dir"] = None
+                cfg = Config.from_dict(d).to_dict()
+                points.append(SweepPoint(_point_id(cfg), chain, T, cfg))
+    return points
+
+
+def _map_guess(prev, x: np.ndarray, T: float) -> np.ndarray:
+    """Previous solution onto a new mesh, each half measured from its own end (keeps the layers)."""
+    Tp = prev.T
+    left = np.interp(np.minimum(x, 0.5 * Tp), prev.x, prev.u)
+    right = np.interp(Tp - (T - np.maximum(x, T - 0.5 * Tp)), prev.x, prev.u)
+    return np.where(x <= 0.5 * T, left, right)
+
+
+def _row(pt: SweepPoint, sol, an, seconds: float, warm: bool) -> dict:
+    c = an.summary()["contact"] if an is not None else {}
+    return {"id": pt.id, "T": pt.T, "params": json.dumps(pt.config["model"]["params"], sort_keys=True),
+            "per_turn": pt.config["mesh"]["per_turn"], "success": sol.success, "status": sol.status,
+            "energy": sol.energy, "x0": c.get("x0"), "x1": c.get("x1"), "G": c.get("G"), "P": c.get("P"),
+            "p": c.get("p"), "atoms": len(c.get("atoms", [])), "iterations": sol.iterations,
+            "seconds": round(seconds, 4), "warm": warm}
+
+
+def _stored_row(pt: SweepPoint, path: Path) -> dict | None:
+    """The row of a finished point, or None if its file is missing or unreadable (then recompute)."""
+    import xarray as xr
+    try:
+        load(path)                                   # a complete rodopt solution file
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            row = json.loads(ds.attrs.get("sweep_row", "{}"))
+    except (ValueError, OSError):
+        return None
+    return row if row.get("id") == pt.id else None
+
+
+def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True) -> list[dict]:
+    """Solve one chain in order of T (in this process); return its rows."""
+    from .api import _solve_config, check
+    from .solve import SolverOptions, solve_problem
+    out = Path(out_dir) / "points"
+    out.mkdir(parents=True, exist_ok=True)
+    rows, prev = [], None
+    for pt in sorted(points, key=lambda p: p.T):
+        path = out / f"{pt.id}.nc"
+        if path.exists():
+            row = _stored_row(pt, path)
+            if row is not None:
+                rows.append(row)
+                prev = load(path)
+                continue
+        cfg = Config.from_dict(pt.config)
+        t0 = time.perf_counter()
+        used_warm = False
+        if warm and prev is not None and prev.success and cfg.solver.method == "direct":
+            from .api import build_problem, versions
+            problem, opts = build_problem(cfg)
+            guess = _map_guess(prev, problem.mesh.x, pt.T)
+            sol = solve_problem(problem, SolverOptions(opts.tol, opts.max_iter, guess, opts.ipopt),
+                                config=cfg.to_dict(), versions=versions())
+            used_warm = sol.success
+            if not sol.success:                      # cold restart
+                problem, sol = _solve_config(cfg)
+        else:
+            problem, sol = _solve_config(cfg)
+        an = check(sol, problem) if sol.success else None
+        row = _row(pt, sol, an, time.perf_counter() - t0, used_warm)
+        _write_point(path, sol, an, row)
+        rows.append(row)
+        prev = sol
+    return rows
+
+
+def _write_point(path: Path, sol, an, row: dict) -> None:
+    from .analysis import add_analysis
+    ds = sol.to_dataset()
+    if an is not None:
+        ds = add_analysis(ds, sol, an)
+    ds.attrs["sweep_row"] = json.dumps(row)
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="h5netcdf")
+
+
+def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = True,
+              log=print) -> list[dict]:
+    """Run (or resume) a sweep; write ``points/*.nc`` and ``sweep.csv``; return the rows by T.
+
+    Parameters
+    ----------
+    data : dict
+        A config dict with a ``sweep`` section.
+    out_dir : path
+    workers : int
+        Worker processes; chains are distributed over them (one thread each).
+    warm : bool
+        Continuation along each chain (False: every point cold).
+    """
+    points = expand(data)
+    chains: dict[str, list[SweepPoint]] = {}
+    for pt in points:
+        chains.setdefault(pt.chain, []).append(pt)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    if workers <= 1:
+        for i, ch in enumerate(chains.values(), 1):
+            rows += run_chain(ch, str(out), warm)
+            log(f"chain {i}/{len(chains)} done: {len(rows)}/{len(points)} points")
+    else:
+        # One thread per worker: MUMPS and OpenBLAS would otherwise spin on both cores.
+        env = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+        os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+        try:
+            import multiprocessing as mp
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+                futs = [pool.submit(run_chain, ch, str(out), warm) for ch in chains.values()]
+                for i, f in enumerate(as_completed(futs), 1):
+                    rows += f.result()
+                    log(f"chain {i}/{len(chains)} done: {len(rows)}/{len(points)} points")
+        finally:
+            for k, v in env.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+    rows.sort(key=lambda r: (r["params"], r["per_turn"], r["T"]))
+    with atomic_path(out / "sweep.csv") as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=COLUMNS)
+            w.writeheader()
+            w.writerows(rows)
+    failed = sum(not r["success"] for r in rows)
+    log(f"sweep: {len(rows)} points, {failed} failed, "
+        f"{sum(r['iterations'] for r in rows)} IPOPT iterations; wrote {out / 'sweep.csv'}")
+    return rows

@@ -1,0 +1,84 @@
+"""Sweeps: same results as independent cold solves, resume after SIGKILL, bad sweep specs."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from rodopt import Config, solve
+from rodopt.cli import main
+from rodopt.sweep import expand, run_sweep
+
+SPEC = {"domain": {"T": 3}, "mesh": {"per_turn": 30},
+        "sweep": {"T": {"start": 3.0, "stop": 5.25, "step": 0.25}}}       # 10 points
+
+
+def read_csv(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_sweep_matches_independent_cold_solves(tmp_path):
+    rows = run_sweep(SPEC, tmp_path / "s", workers=2, log=lambda s: None)
+    assert len(rows) == 10 and all(r["success"] for r in rows)
+    for r in rows:
+        cold = solve(Config.from_dict({"domain": {"T": r["T"]}, "mesh": {"per_turn": 30}}))
+        assert r["energy"] == pytest.approx(cold.energy, abs=1e-9)
+    table = read_csv(tmp_path / "s" / "sweep.csv")
+    assert [float(t["T"]) for t in table] == [r["T"] for r in rows]
+    assert {t["P"] for t in table} >= {"1", "2"}                            # the interval grows
+    assert len(list((tmp_path / "s" / "points").glob("*.nc"))) == 10
+
+
+def test_rerun_skips_finished_points(tmp_path):
+    out = tmp_path / "s"
+    run_sweep(SPEC, out, log=lambda s: None)
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.nc")}
+    rows = run_sweep(SPEC, out, log=lambda s: None)
+    assert len(rows) == 10
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.nc")} == mtimes
+
+
+def test_resume_after_sigkill(tmp_path):
+    spec = tmp_path / "sweep.yaml"
+    spec.write_text("domain: {T: 3}\nmesh: {per_turn: 60}\nsweep: {T: {start: 3.0, stop: 7.5, step: 0.5}}\n")
+    out = tmp_path / "s"
+    cmd = [sys.executable, "-m", "rodopt.cli", "sweep", str(spec), "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while time.time() < deadline and len(list((out / "points").glob("*.nc"))) < 3:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done_before = len(list((out / "points").glob("*.nc")))
+    assert 3 <= done_before < 10
+    # a half-written temporary may be left; it is never taken for a point
+    (out / "points" / "corrupt.nc").write_bytes(b"junk")
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    table = read_csv(out / "sweep.csv")
+    assert len(table) == 10 and len({r["id"] for r in table}) == 10
+    assert sorted(float(r["T"]) for r in table) == list(np.arange(3.0, 7.51, 0.5))
+
+
+@pytest.mark.parametrize("sweep, message", [
+    ({"T": {"start": 3, "stop": 2, "step": 0.5}}, "sweep.T: need step > 0"),
+    ({"T": []}, "sweep.T: expected a non-empty list"),
+    ({"T": [3], "when": 1}, "sweep.when: unknown key"),
+    ({"T": [-1.0]}, "domain.T"),
+])
+def test_bad_sweep_specs(sweep, message):
+    from rodopt.config import ConfigError
+    with pytest.raises(ConfigError, match=message):
+        expand({"domain": {"T": 3}, "sweep": sweep})
+
+
+def test_sweep_cli_bad_config_exit_2(tmp_path, capsys):
+    c = tmp_path / "c.yaml"
+    c.write_text("domain: {T: 3}\n")
+    assert main(["sweep", str(c), "--out", str(tmp_path / "o")]) == 2
+    assert "sweep: a sweep config needs" in capsys.readouterr().err
