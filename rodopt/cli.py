@@ -35,6 +35,7 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--out", required=True, help="output folder (points/*.nc, sweep.csv)")
     w.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     w.add_argument("--cold", action="store_true", help="no continuation: every point from the constant guess")
+    w.add_argument("--no-events", action="store_true", help="skip locating contact events by bisection")
     w.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     c = sub.add_parser("check", help="re-run the theory checks on a saved solution (exit 4 if one fails)")
     c.add_argument("dir", help="folder with solution.nc")
@@ -121,7 +122,7 @@ def _sweep(args) -> int:
     try:
         data = apply_sets(load_yaml(args.config), args.sets)
         rows = run_sweep(data, args.out, workers=args.workers, warm=not args.cold,
-                         log=lambda line: print(line, flush=True))
+                         log=lambda line: print(line, flush=True), events=not args.no_events)
     except ConfigError as exc:
         print(f"rodopt: config error: {exc}", file=sys.stderr)
         return EXIT_USAGE

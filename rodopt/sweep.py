@@ -9,8 +9,11 @@ version), written atomically, so re-running the same sweep skips what is done an
 a killed run resumes with every point exactly once.  ``sweep.csv`` has one row per
 point.  Chains run in a pool of worker processes, one thread each.
 
-Not yet here (issue 5): event detection by bisection, the dask.distributed
-scheduler, a progress bar, sweep figures.
+Events (a change of the contact case, of P or of the number of atoms, a failed
+solve) between consecutive points are located by bisection in T with cold solves.
+
+Not yet here (issue 5): the dask.distributed scheduler, a progress bar, sweep
+figures, jumps in x0 or energy as events.
 """
 
 from __future__ import annotations
@@ -36,8 +39,11 @@ from .solution import load
 __all__ = ["SweepPoint", "expand", "run_sweep", "COLUMNS"]
 
 #: sweep.csv columns
-COLUMNS = ["id", "T", "params", "per_turn", "success", "status", "energy", "x0", "x1", "G", "P", "p",
-           "atoms", "iterations", "seconds", "warm"]
+COLUMNS = ["id", "T", "params", "per_turn", "success", "status", "energy", "case", "x0", "x1", "G", "P",
+           "p", "atoms", "iterations", "seconds", "warm"]
+
+#: Events are located by bisection in T to this width.
+EVENT_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -119,7 +125,8 @@ def _row(pt: SweepPoint, sol, an, seconds: float, warm: bool) -> dict:
     c = an.summary()["contact"] if an is not None else {}
     return {"id": pt.id, "T": pt.T, "params": json.dumps(pt.config["model"]["params"], sort_keys=True),
             "per_turn": pt.config["mesh"]["per_turn"], "success": sol.success, "status": sol.status,
-            "energy": sol.energy, "x0": c.get("x0"), "x1": c.get("x1"), "G": c.get("G"), "P": c.get("P"),
+            "energy": sol.energy, "case": c.get("case", "none") if sol.success else "failed",
+            "x0": c.get("x0"), "x1": c.get("x1"), "G": c.get("G"), "P": c.get("P"),
             "p": c.get("p"), "atoms": len(c.get("atoms", [])), "iterations": sol.iterations,
             "seconds": round(seconds, 4), "warm": warm}
 
@@ -136,8 +143,55 @@ def _stored_row(pt: SweepPoint, path: Path) -> dict | None:
     return row if row.get("id") == pt.id else None
 
 
-def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True) -> list[dict]:
-    """Solve one chain in order of T (in this process); return its rows."""
+def _classify(cfg: dict):
+    """(case, P, number of atoms) of a cold solve of `cfg`: what an event changes."""
+    from .api import _solve_config, check
+    problem, sol = _solve_config(Config.from_dict(cfg))
+    if not sol.success:
+        return ("failed", None, None)
+    c = check(sol, problem).summary()["contact"]
+    return (c["case"], c["P"], len(c["atoms"]))
+
+
+def _key(row: dict):
+    return (row["case"], row["P"], row["atoms"]) if row["success"] else ("failed", None, None)
+
+
+_EVENT_NAMES = {("none", "point"): "onset of contact", ("point", "none"): "contact lost",
+                ("point", "interval"): "single point → interval", ("interval", "point"): "interval → single point"}
+
+
+def find_events(rows: list[dict], points: list[SweepPoint], tol: float = EVENT_TOL) -> list[dict]:
+    """Changes of (case, P, atoms) between consecutive points of a chain, bisected in T to `tol`."""
+    by_T = {p.T: p for p in points}
+    rows = sorted(rows, key=lambda r: r["T"])
+    events = []
+    for a, b in zip(rows, rows[1:]):
+        ka, kb = _key(a), _key(b)
+        if ka == kb:
+            continue
+        lo, hi, klo, khi = a["T"], b["T"], ka, kb
+        base = by_T[a["T"]].config
+        while hi - lo > tol:
+            mid = 0.5 * (lo + hi)
+            cfg = {**base, "domain": {**base["domain"], "T": mid}}
+            km = _classify(cfg)
+            if km == klo:
+                lo = mid
+            else:
+                hi, khi = mid, km
+        kind = _EVENT_NAMES.get((klo[0], khi[0]))
+        if kind is None:
+            kind = "solve failed" if "failed" in (klo[0], khi[0]) else \
+                f"number of atoms {klo[2]} → {khi[2]}" + (f" (P {klo[1]} → {khi[1]})" if klo[1] != khi[1] else "")
+        events.append({"event": kind, "T_low": lo, "T_high": hi, "T": 0.5 * (lo + hi),
+                       "before": list(klo), "after": list(khi), "params": a["params"], "per_turn": a["per_turn"]})
+    return events
+
+
+def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True,
+              events: bool = False) -> tuple[list[dict], list[dict]]:
+    """Solve one chain in order of T (in this process); return its rows and (optionally) events."""
     from .api import _solve_config, check
     from .solve import SolverOptions, solve_problem
     out = Path(out_dir) / "points"
@@ -170,7 +224,7 @@ def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True) -> list
         _write_point(path, sol, an, row)
         rows.append(row)
         prev = sol
-    return rows
+    return rows, (find_events(rows, points) if events else [])
 
 
 def _write_point(path: Path, sol, an, row: dict) -> None:
@@ -184,7 +238,7 @@ def _write_point(path: Path, sol, an, row: dict) -> None:
 
 
 def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = True,
-              log=print) -> list[dict]:
+              log=print, events: bool = True) -> list[dict]:
     """Run (or resume) a sweep; write ``points/*.nc`` and ``sweep.csv``; return the rows by T.
 
     Parameters
@@ -196,6 +250,9 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
         Worker processes; chains are distributed over them (one thread each).
     warm : bool
         Continuation along each chain (False: every point cold).
+    events : bool
+        Locate changes of the contact structure between consecutive points by bisection in
+        T (cold solves, to EVENT_TOL) and write ``events.json``.
     """
     points = expand(data)
     chains: dict[str, list[SweepPoint]] = {}
@@ -204,9 +261,11 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
+    evs: list[dict] = []
     if workers <= 1:
         for i, ch in enumerate(chains.values(), 1):
-            rows += run_chain(ch, str(out), warm)
+            r, e = run_chain(ch, str(out), warm, events)
+            rows, evs = rows + r, evs + e
             log(f"chain {i}/{len(chains)} done: {len(rows)}/{len(points)} points")
     else:
         # One thread per worker: MUMPS and OpenBLAS would otherwise spin on both cores.
@@ -215,9 +274,10 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
         try:
             import multiprocessing as mp
             with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-                futs = [pool.submit(run_chain, ch, str(out), warm) for ch in chains.values()]
+                futs = [pool.submit(run_chain, ch, str(out), warm, events) for ch in chains.values()]
                 for i, f in enumerate(as_completed(futs), 1):
-                    rows += f.result()
+                    r, e = f.result()
+                    rows, evs = rows + r, evs + e
                     log(f"chain {i}/{len(chains)} done: {len(rows)}/{len(points)} points")
         finally:
             for k, v in env.items():
@@ -231,6 +291,12 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
             w = csv.DictWriter(fh, fieldnames=COLUMNS)
             w.writeheader()
             w.writerows(rows)
+    if events:
+        from .io import write_json
+        evs.sort(key=lambda e: (e["params"], e["per_turn"], e["T"]))
+        write_json(out / "events.json", {"tolerance": EVENT_TOL, "events": evs})
+        for e in evs:
+            log(f"event: {e['event']} at T = {e['T']:.4f} (between {e['T_low']:.4f} and {e['T_high']:.4f})")
     failed = sum(not r["success"] for r in rows)
     log(f"sweep: {len(rows)} points, {failed} failed, "
         f"{sum(r['iterations'] for r in rows)} IPOPT iterations; wrote {out / 'sweep.csv'}")

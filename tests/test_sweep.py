@@ -24,7 +24,7 @@ def read_csv(path):
 
 
 def test_sweep_matches_independent_cold_solves(tmp_path):
-    rows = run_sweep(SPEC, tmp_path / "s", workers=2, log=lambda s: None)
+    rows = run_sweep(SPEC, tmp_path / "s", workers=2, log=lambda s: None, events=False)
     assert len(rows) == 10 and all(r["success"] for r in rows)
     for r in rows:
         cold = solve(Config.from_dict({"domain": {"T": r["T"]}, "mesh": {"per_turn": 30}}))
@@ -37,9 +37,9 @@ def test_sweep_matches_independent_cold_solves(tmp_path):
 
 def test_rerun_skips_finished_points(tmp_path):
     out = tmp_path / "s"
-    run_sweep(SPEC, out, log=lambda s: None)
+    run_sweep(SPEC, out, log=lambda s: None, events=False)
     mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.nc")}
-    rows = run_sweep(SPEC, out, log=lambda s: None)
+    rows = run_sweep(SPEC, out, log=lambda s: None, events=False)
     assert len(rows) == 10
     assert {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.nc")} == mtimes
 
@@ -48,7 +48,7 @@ def test_resume_after_sigkill(tmp_path):
     spec = tmp_path / "sweep.yaml"
     spec.write_text("domain: {T: 3}\nmesh: {per_turn: 60}\nsweep: {T: {start: 3.0, stop: 7.5, step: 0.5}}\n")
     out = tmp_path / "s"
-    cmd = [sys.executable, "-m", "rodopt.cli", "sweep", str(spec), "--out", str(out)]
+    cmd = [sys.executable, "-m", "rodopt.cli", "sweep", str(spec), "--out", str(out), "--no-events"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 60
     while time.time() < deadline and len(list((out / "points").glob("*.nc"))) < 3:
@@ -82,3 +82,20 @@ def test_sweep_cli_bad_config_exit_2(tmp_path, capsys):
     c.write_text("domain: {T: 3}\n")
     assert main(["sweep", str(c), "--out", str(tmp_path / "o")]) == 2
     assert "sweep: a sweep config needs" in capsys.readouterr().err
+
+
+def test_events_contact_onset_and_point_to_interval(tmp_path):
+    import json
+    from rodopt.exact import regime_thresholds
+    t1, tc = regime_thresholds()
+    spec = {"domain": {"T": 3}, "mesh": {"per_turn": 100}, "sweep": {"T": [2.5, 3.0, 4.0]}}
+    run_sweep(spec, tmp_path / "e", log=lambda s: None)
+    ev = json.loads((tmp_path / "e" / "events.json").read_text())["events"]
+    kinds = [e["event"] for e in ev]
+    assert kinds == ["onset of contact", "single point → interval"]
+    onset, split = ev
+    assert onset["T_high"] - onset["T_low"] <= 1e-3
+    assert onset["T_low"] - 1e-3 <= t1 <= onset["T_high"] + 1e-3          # 2.72872, to the tolerance
+    # the discrete point → interval change is resolved only to O(h): two atoms closer than
+    # about h are one atom (measured: 3.6665 at 50, 3.6392 at 200 per turn against 3.6342)
+    assert abs(split["T"] - tc) <= 2 / 100
