@@ -36,6 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     w.add_argument("--cold", action="store_true", help="no continuation: every point from the constant guess")
     w.add_argument("--no-events", action="store_true", help="skip locating contact events by bisection")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="run the chains on a dask.distributed scheduler, "
+                   "e.g. tcp://host:8786")
     w.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     c = sub.add_parser("check", help="re-run the theory checks on a saved solution (exit 4 if one fails)")
     c.add_argument("dir", help="folder with solution.nc")
@@ -85,6 +87,11 @@ def _load_dir(d: str):
 def _check_or_plot(args) -> int:
     from .api import check
     from .config import ConfigError
+    if args.command == "plot" and (Path(args.dir) / "sweep.csv").is_file():
+        from .plot import plot_sweep
+        for path in plot_sweep(args.dir):
+            print(f"wrote {path}")
+        return EXIT_OK
     try:
         sol = _load_dir(args.dir)
         an = check(sol)
@@ -122,7 +129,7 @@ def _sweep(args) -> int:
     try:
         data = apply_sets(load_yaml(args.config), args.sets)
         rows = run_sweep(data, args.out, workers=args.workers, warm=not args.cold,
-                         log=lambda line: print(line, flush=True), events=not args.no_events)
+                         log=print, events=not args.no_events, scheduler=args.scheduler)
     except ConfigError as exc:
         print(f"rodopt: config error: {exc}", file=sys.stderr)
         return EXIT_USAGE

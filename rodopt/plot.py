@@ -69,3 +69,55 @@ def plot_all(sol: Solution, an: Analysis, out_dir) -> list[Path]:
     """Write ``fg.png/pdf`` and ``forces.png/pdf`` into `out_dir`."""
     out = Path(out_dir)
     return plot_fg(sol, an, out / "fg") + plot_forces(sol, an, out / "forces")
+
+
+def plot_sweep(out_dir) -> list[Path]:
+    """Figures of a sweep folder: x0(T) with ln(2+√3) (fig:x0t), F − T/2 (fig:FvsT), an atom map.
+
+    One curve per chain (params, per_turn); the atom map puts every atom at (T, position) with
+    marker area proportional to its weight.
+    """
+    import csv
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import xarray as xr
+    out = Path(out_dir)
+    with open(out / "sweep.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["success"] == "True"]
+    chains: dict = {}
+    for r in rows:
+        chains.setdefault((r["params"], r["per_turn"]), []).append(r)
+
+    def num(v):
+        return float(v) if v not in ("", "None") else np.nan
+
+    figs = {}
+    fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    for (params, pt), rs in chains.items():
+        ax.plot([num(r["T"]) for r in rs], [num(r["x0"]) for r in rs], ".-", label=f"{params} {pt}/turn")
+    ax.axhline(np.log(2 + np.sqrt(3)), color="0.5", ls=":", label="ln(2+√3)")
+    ax.set_xlabel("T"), ax.set_ylabel("x0"), ax.legend(fontsize=7)
+    figs["x0T"] = fig
+    fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    for (params, pt), rs in chains.items():
+        ax.plot([num(r["T"]) for r in rs], [num(r["energy"]) - num(r["T"]) / 2 for r in rs], ".-",
+                label=f"{params} {pt}/turn")
+    ax.axhline(2 * np.sqrt(3) - np.log(2 + np.sqrt(3)), color="0.5", ls=":", label="2√3 − ln(2+√3)")
+    ax.set_xlabel("T"), ax.set_ylabel("F − T/2"), ax.legend(fontsize=7)
+    figs["FvsT"] = fig
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for r in rows:
+        path = out / "points" / f"{r['id']}.nc"
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            if "atom_position" in ds:
+                z, w = ds["atom_position"].values, ds["atom_weight"].values
+                ax.scatter(np.full(z.size, num(r["T"])), z, s=40 * w / max(w.max(), 1e-300), color="C0")
+    ax.set_xlabel("T"), ax.set_ylabel("atom position x"), ax.set_title("atoms of f (area ∝ weight)")
+    figs["atom_map"] = fig
+    paths = []
+    for name, f in figs.items():
+        paths += _save(f, out / name)
+        plt.close(f)
+    return paths

@@ -12,8 +12,8 @@ point.  Chains run in a pool of worker processes, one thread each.
 Events (a change of the contact case, of P or of the number of atoms, a failed
 solve) between consecutive points are located by bisection in T with cold solves.
 
-Not yet here (issue 5): the dask.distributed scheduler, a progress bar, sweep
-figures, jumps in x0 or energy as events.
+Chains run in local worker processes or, given a scheduler address, on an existing
+dask.distributed cluster.  Not yet here: jumps in x0 or energy as events.
 """
 
 from __future__ import annotations
@@ -237,8 +237,46 @@ def _write_point(path: Path, sol, an, row: dict) -> None:
         ds.to_netcdf(tmp, engine="h5netcdf")
 
 
+class _Progress:
+    """A tqdm bar on a terminal (points, failures, ETA); plain lines otherwise."""
+
+    def __init__(self, total: int, log):
+        import sys
+        self.log, self.done, self.failed = log, 0, 0
+        self.bar = None
+        if log is print and sys.stderr.isatty():
+            from tqdm import tqdm
+            self.bar = tqdm(total=total, unit="point", desc="sweep")
+
+    def update(self, rows: list[dict], total: int) -> None:
+        self.done += len(rows)
+        self.failed += sum(not r["success"] for r in rows)
+        if self.bar is not None:
+            self.bar.update(len(rows))
+            self.bar.set_postfix(failed=self.failed)
+        else:
+            self.log(f"{self.done}/{total} points done, {self.failed} failed")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _run_dask(address: str, chains, out: Path, warm: bool, events: bool, progress, total: int):
+    """The same chains on an existing dask.distributed cluster (workers import rodopt themselves)."""
+    from distributed import Client, as_completed as dask_completed
+    rows, evs = [], []
+    with Client(address) as client:
+        futs = [client.submit(run_chain, ch, str(out), warm, events, pure=False) for ch in chains]
+        for f in dask_completed(futs):
+            r, e = f.result()
+            rows, evs = rows + r, evs + e
+            progress.update(r, total)
+    return rows, evs
+
+
 def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = True,
-              log=print, events: bool = True) -> list[dict]:
+              log=print, events: bool = True, scheduler: str | None = None) -> list[dict]:
     """Run (or resume) a sweep; write ``points/*.nc`` and ``sweep.csv``; return the rows by T.
 
     Parameters
@@ -253,6 +291,8 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
     events : bool
         Locate changes of the contact structure between consecutive points by bisection in
         T (cold solves, to EVENT_TOL) and write ``events.json``.
+    scheduler : str, optional
+        Address of a dask.distributed scheduler (``tcp://host:port``); `workers` is then unused.
     """
     points = expand(data)
     chains: dict[str, list[SweepPoint]] = {}
@@ -260,13 +300,25 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
         chains.setdefault(pt.chain, []).append(pt)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    n_par = workers if not scheduler else max(workers, 2 * len(chains))
+    if len(chains) < n_par:
+        # fewer chains than workers: cut each chain into contiguous segments in T, each
+        # continued on its own (an event between two segments is then not bisected)
+        pieces = -(-n_par // len(chains))
+        chains = {f"{k}/{i}": seg for k, ch in chains.items()
+                  for i, seg in enumerate(np.array_split(np.array(sorted(ch, key=lambda p: p.T), dtype=object),
+                                                         min(pieces, len(ch))))}
+        chains = {k: list(v) for k, v in chains.items() if len(v)}
     rows: list[dict] = []
     evs: list[dict] = []
-    if workers <= 1:
-        for i, ch in enumerate(chains.values(), 1):
+    progress = _Progress(len(points), log)
+    if scheduler:
+        rows, evs = _run_dask(scheduler, list(chains.values()), out, warm, events, progress, len(points))
+    elif workers <= 1:
+        for ch in chains.values():
             r, e = run_chain(ch, str(out), warm, events)
             rows, evs = rows + r, evs + e
-            log(f"chain {i}/{len(chains)} done: {len(rows)}/{len(points)} points")
+            progress.update(r, len(points))
     else:
         # One thread per worker: MUMPS and OpenBLAS would otherwise spin on both cores.
         env = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
@@ -275,16 +327,17 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
             import multiprocessing as mp
             with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
                 futs = [pool.submit(run_chain, ch, str(out), warm, events) for ch in chains.values()]
-                for i, f in enumerate(as_completed(futs), 1):
+                for f in as_completed(futs):
                     r, e = f.result()
                     rows, evs = rows + r, evs + e
-                    log(f"chain {i}/{len(chains)} done: {len(rows)}/{len(points)} points")
+                    progress.update(r, len(points))
         finally:
             for k, v in env.items():
                 if v is None:
                     os.environ.pop(k, None)
                 else:
                     os.environ[k] = v
+    progress.close()
     rows.sort(key=lambda r: (r["params"], r["per_turn"], r["T"]))
     with atomic_path(out / "sweep.csv") as tmp:
         with open(tmp, "w", newline="") as fh:

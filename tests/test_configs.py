@@ -15,7 +15,21 @@ PINNED = {
 
 
 def test_every_config_is_pinned(root):
-    assert sorted(p.name for p in (root / "configs").glob("*.yaml")) == sorted(PINNED)
+    names = sorted(p.name for p in (root / "configs").glob("*.yaml") if not p.name.startswith("sweep-"))
+    assert names == sorted(PINNED)
+
+
+@pytest.mark.parametrize("name, n_points, sets", [
+    ("sweep-simple.yaml", 149, ["sweep.T=[3.0, 20.0]", "mesh.per_turn=50"]),
+    ("sweep-rod.yaml", 11, ["sweep.T=[5.5, 6.0]"]),
+])
+def test_sweep_configs_expand_and_run_shortened(root, tmp_path, name, n_points, sets):
+    from rodopt.config import apply_sets, load_yaml
+    from rodopt.sweep import expand, run_sweep
+    data = load_yaml(root / "configs" / name)
+    assert len(expand(data)) == n_points                     # every point is a valid config
+    rows = run_sweep(apply_sets(data, sets), tmp_path / "s", events=False, log=lambda s: None)
+    assert all(r["success"] for r in rows) and all(r["atoms"] >= 1 for r in rows)
 
 
 @pytest.fixture(scope="module")

@@ -99,3 +99,24 @@ def test_events_contact_onset_and_point_to_interval(tmp_path):
     # the discrete point → interval change is resolved only to O(h): two atoms closer than
     # about h are one atom (measured: 3.6665 at 50, 3.6392 at 200 per turn against 3.6342)
     assert abs(split["T"] - tc) <= 2 / 100
+
+
+def test_dask_local_cluster_gives_the_same_table(tmp_path):
+    from distributed import LocalCluster
+    spec = {"domain": {"T": 3}, "mesh": {"per_turn": 30},
+            "sweep": {"T": [3.0, 3.5, 4.0], "per_turn": [20, 30]}}          # two chains
+    local = run_sweep(spec, tmp_path / "a", events=False, log=lambda s: None)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+        remote = run_sweep(spec, tmp_path / "b", events=False, log=lambda s: None, scheduler=cl.scheduler_address)
+    assert len(remote) == 6
+    assert [(r["T"], r["per_turn"]) for r in remote] == [(r["T"], r["per_turn"]) for r in local]
+    assert np.allclose([r["energy"] for r in remote], [r["energy"] for r in local], atol=1e-10)
+
+
+def test_plot_a_sweep(tmp_path):
+    out = tmp_path / "s"
+    run_sweep({"domain": {"T": 3}, "mesh": {"per_turn": 30}, "sweep": {"T": [3.0, 4.0, 5.0]}}, out,
+              events=False, log=lambda s: None)
+    assert main(["plot", str(out)]) == 0
+    for name in ("x0T", "FvsT", "atom_map"):
+        assert (out / f"{name}.png").stat().st_size > 1000 and (out / f"{name}.pdf").is_file()
