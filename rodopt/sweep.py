@@ -275,6 +275,13 @@ def _run_dask(address: str, chains, out: Path, warm: bool, events: bool, progres
     return rows, evs
 
 
+def _costliest_first(chains: dict) -> list[list[SweepPoint]]:
+    """Chains by estimated cost (Σ T · per_turn, the node count), largest first."""
+    def cost(ch):
+        return sum(p.T * p.config["mesh"]["per_turn"] for p in ch)
+    return sorted(chains.values(), key=cost, reverse=True)
+
+
 def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = True,
               log=print, events: bool = True, scheduler: str | None = None) -> list[dict]:
     """Run (or resume) a sweep; write ``points/*.nc`` and ``sweep.csv``; return the rows by T.
@@ -303,8 +310,10 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
     n_par = workers if not scheduler else max(workers, 2 * len(chains))
     if len(chains) < n_par:
         # fewer chains than workers: cut each chain into contiguous segments in T, each
-        # continued on its own (an event between two segments is then not bisected)
-        pieces = -(-n_par // len(chains))
+        # continued on its own (an event between two segments is then not bisected).  Four
+        # segments per worker, handed out costliest first, balance the load: the cost of a
+        # point grows with T (measured: two halves of T = 3 … 40 gave 1.42× on 2 workers).
+        pieces = -(-4 * n_par // len(chains))
         chains = {f"{k}/{i}": seg for k, ch in chains.items()
                   for i, seg in enumerate(np.array_split(np.array(sorted(ch, key=lambda p: p.T), dtype=object),
                                                          min(pieces, len(ch))))}
@@ -313,7 +322,7 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
     evs: list[dict] = []
     progress = _Progress(len(points), log)
     if scheduler:
-        rows, evs = _run_dask(scheduler, list(chains.values()), out, warm, events, progress, len(points))
+        rows, evs = _run_dask(scheduler, _costliest_first(chains), out, warm, events, progress, len(points))
     elif workers <= 1:
         for ch in chains.values():
             r, e = run_chain(ch, str(out), warm, events)
@@ -326,7 +335,7 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
         try:
             import multiprocessing as mp
             with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-                futs = [pool.submit(run_chain, ch, str(out), warm, events) for ch in chains.values()]
+                futs = [pool.submit(run_chain, ch, str(out), warm, events) for ch in _costliest_first(chains)]
                 for f in as_completed(futs):
                     r, e = f.result()
                     rows, evs = rows + r, evs + e
