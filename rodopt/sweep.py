@@ -131,16 +131,16 @@ def _row(pt: SweepPoint, sol, an, seconds: float, warm: bool) -> dict:
             "seconds": round(seconds, 4), "warm": warm}
 
 
-def _stored_row(pt: SweepPoint, path: Path) -> dict | None:
-    """The row of a finished point, or None if its file is missing or unreadable (then recompute)."""
+def _stored(pt: SweepPoint, path: Path):
+    """(row, solution) of a finished point, or None if its file is unreadable or foreign (recompute)."""
     import xarray as xr
     try:
-        load(path)                                   # a complete rodopt solution file
+        sol = load(path)                              # a complete rodopt solution file
         with xr.open_dataset(path, engine="h5netcdf") as ds:
             row = json.loads(ds.attrs.get("sweep_row", "{}"))
     except (ValueError, OSError):
         return None
-    return row if row.get("id") == pt.id else None
+    return (row, sol) if row.get("id") == pt.id else None
 
 
 def _classify(cfg: dict):
@@ -200,10 +200,10 @@ def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True,
     for pt in sorted(points, key=lambda p: p.T):
         path = out / f"{pt.id}.nc"
         if path.exists():
-            row = _stored_row(pt, path)
-            if row is not None:
-                rows.append(row)
-                prev = load(path)
+            done = _stored(pt, path)
+            if done is not None:
+                rows.append(done[0])
+                prev = done[1]
                 continue
         cfg = Config.from_dict(pt.config)
         t0 = time.perf_counter()
