@@ -14,13 +14,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .contact import contact_intervals, find_atoms, first_integral, window_g
+from .io import atomic_path
 from .kkt import KKTPoint, kkt_residual, polish
 from .mesh import window_integrals
 from .solution import Solution
 from .theory import Prediction, predict
 from .transcribe import Problem
 
-__all__ = ["Analysis", "analyze", "run_checks", "add_analysis", "merge_summary"]
+__all__ = ["Analysis", "analyze", "run_checks", "add_analysis", "merge_summary", "write_solution_nc"]
 
 
 @dataclass(frozen=True)
@@ -184,6 +185,16 @@ def merge_summary(base: dict, extra: dict) -> dict:
     for k, v in extra.items():
         out[k] = {**out.get(k, {}), **v} if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
+
+
+def write_solution_nc(path, sol: Solution, an: Analysis | None, attrs: dict | None = None) -> None:
+    """Write ``solution.nc`` (with the analysis, when there is one, and extra attributes) atomically."""
+    ds = sol.to_dataset()
+    if an is not None:
+        ds = add_analysis(ds, sol, an)
+    ds.attrs.update(attrs or {})
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="h5netcdf")
 
 
 def add_analysis(ds, sol: Solution, an: Analysis):

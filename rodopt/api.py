@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import Analysis, add_analysis, analyze, merge_summary
+from .analysis import Analysis, analyze, merge_summary, write_solution_nc
 from .bvp import solve_structured
 from .config import Config, ConfigError
 from .exact import exact_simple
-from .io import atomic_path, write_json
+from .io import write_json
 from .mesh import make_mesh
 from .models import ModelError, make_model
 from .solution import Result, Solution
@@ -221,13 +221,8 @@ def verify(sol: Solution, problem: Problem | None = None) -> dict:
 def write_results(sol: Solution, an: Analysis | None, out_dir: str | Path) -> None:
     """Write ``solution.nc`` and ``summary.json`` (each atomically) into `out_dir`."""
     out = Path(out_dir)
-    ds = sol.to_dataset()
-    summary = sol.summary()
-    if an is not None:
-        ds = add_analysis(ds, sol, an)
-        summary = merge_summary(summary, an.summary())
-    with atomic_path(out / "solution.nc") as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+    write_solution_nc(out / "solution.nc", sol, an)
+    summary = sol.summary() if an is None else merge_summary(sol.summary(), an.summary())
     write_json(out / "summary.json", summary)
 
 

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
+from .analysis import write_solution_nc
 from .config import Config, ConfigError
 from .io import atomic_path
 from .solution import load
@@ -221,20 +222,11 @@ def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True,
             problem, sol = _solve_config(cfg)
         an = check(sol, problem) if sol.success else None
         row = _row(pt, sol, an, time.perf_counter() - t0, used_warm)
-        _write_point(path, sol, an, row)
+        write_solution_nc(path, sol, an, {"sweep_row": json.dumps(row)})
         rows.append(row)
         prev = sol
     return rows, (find_events(rows, points) if events else [])
 
-
-def _write_point(path: Path, sol, an, row: dict) -> None:
-    from .analysis import add_analysis
-    ds = sol.to_dataset()
-    if an is not None:
-        ds = add_analysis(ds, sol, an)
-    ds.attrs["sweep_row"] = json.dumps(row)
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
 
 
 class _Progress:
