@@ -40,6 +40,7 @@ class Analysis:
     prediction: Prediction | None
     omega_c: list = field(default_factory=list)     # [start, end] runs of closed windows, polished u
     theory: dict = field(default_factory=dict)
+    diagnostics: dict = field(default_factory=dict)   # {'diagnostics': …} from rodopt.diagnostics
 
     @property
     def passed(self) -> bool:
@@ -66,6 +67,7 @@ class Analysis:
                     "before": self.kkt.residual_before, "after": self.kkt.residual_after,
                     "polished": self.kkt.converged, "newton_steps": self.kkt.iterations},
             "theory": {**self.theory, "passed": self.passed},
+            **self.diagnostics,
         }
 
 

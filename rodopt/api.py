@@ -12,12 +12,13 @@ import numpy as np
 from .analysis import Analysis, analyze, merge_summary, write_solution_nc
 from .bvp import solve_structured
 from .config import Config, ConfigError
+from .diagnostics import diagnose
 from .exact import exact_simple
 from .io import write_json
 from .mesh import make_mesh
 from .models import ModelError, make_model
 from .solution import Result, Solution
-from .solve import SolverOptions, solve_problem, validate_ipopt_options
+from .solve import STARTS, SolverOptions, perturbed_starts, solve_homotopy, solve_problem, validate_ipopt_options
 from .transcribe import Problem
 
 __all__ = ["solve", "run", "check", "verify", "write_results", "build_problem", "versions", "InfeasibleError"]
@@ -68,12 +69,21 @@ def build_problem(cfg: Config) -> tuple[Problem, SolverOptions]:
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     _check_box(cfg, mesh, hi)
+    c = cfg.constraint
+    integral = ("length", c.length) if c.length is not None else \
+        ("shortening", c.shortening) if c.shortening is not None else None
+    radius = float(m.params.get("r", 1.0))
+    if integral is not None and integral[0] == "length" and c.length <= 2 * np.pi * radius * d.T:
+        raise ConfigError(f"constraint.length: a rod over T = {d.T:g} turns of radius {radius:g} is longer "
+                          f"than 2πrT = {2 * np.pi * radius * d.T:.6g} (u = 0); got {c.length!r}")
     problem = Problem(model=model, mesh=mesh, u_left=d.u_left, u_right=d.u_right,
-                      kind=">=" if cfg.constraint.kind == "none" else cfg.constraint.kind,
-                      bounds=(lo, hi), symmetric=s.symmetric, constrained=cfg.constraint.kind != "none")
+                      kind=">=" if c.kind == "none" else c.kind,
+                      bounds=(lo, hi), symmetric=s.symmetric, constrained=c.kind != "none",
+                      integral=integral, radius=radius)
     guess = s.initial_guess
-    if guess != "constant" and not Path(guess).is_file():
-        raise ConfigError(f"solver.initial_guess: no such file {guess!r} (use 'constant' or a solution.nc)")
+    if guess not in STARTS and not Path(guess).is_file():
+        raise ConfigError(f"solver.initial_guess: no such file {guess!r} (use one of "
+                          f"{', '.join(STARTS)} or a solution.nc)")
     return problem, SolverOptions(tol=s.tol, max_iter=s.max_iter, initial_guess=guess, ipopt=dict(s.ipopt))
 
 
@@ -157,18 +167,69 @@ def _solve_config(cfg: Config) -> tuple[Problem, Solution]:
     prob, opts = build_problem(cfg)
     if cfg.solver.method == "exact":
         return prob, exact_solution(prob, cfg)
+    s = cfg.solver
     try:
-        return prob, solve_problem(prob, opts, config=cfg.to_dict(), versions=versions())
+        if s.multistart:
+            return prob, _multistart(prob, opts, cfg)
+        return prob, _single(prob, opts, cfg)
     except ValueError as exc:   # e.g. an initial-guess file that cannot be used
         raise ConfigError(str(exc)) from None
 
 
-def check(sol: Solution, problem: Problem | None = None) -> Analysis:
-    """Polish the multipliers, find the atoms of f and run the theory checks.
+def _single(prob: Problem, opts: SolverOptions, cfg: Config) -> Solution:
+    if isinstance(opts.initial_guess, str) and opts.initial_guess == "homotopy":
+        return solve_homotopy(prob, opts, cfg.solver.homotopy_steps, config=cfg.to_dict(), versions=versions())
+    return solve_problem(prob, opts, config=cfg.to_dict(), versions=versions())
+
+
+#: Two minima are the same if their energies agree to this (relative) and their atoms match.
+SAME_MINIMUM = 1e-6
+
+
+def _multistart(prob: Problem, opts: SolverOptions, cfg: Config) -> Solution:
+    """The configured start plus ``solver.multistart`` smooth random ones; the best non-degenerate wins.
+
+    ``info['multistart']['minima']`` lists the distinct end states (energy and number of
+    atoms), each with success, u_max_abs, degenerate (+ reasons), the second-order
+    eigenvalue and how many starts reached it.
+    """
+    s = cfg.solver
+    starts = [("initial guess: " + (s.initial_guess if isinstance(s.initial_guess, str) else "array"), None)]
+    starts += [(f"perturbed #{k + 1} (seed {s.seed})", g)
+               for k, g in enumerate(perturbed_starts(prob, s.multistart, s.seed))]
+    minima, sols = [], []
+    for label, guess in starts:
+        sol = _single(prob, opts if guess is None else replace(opts, initial_guess=guess), cfg)
+        an = analyze(_effective(prob, sol), sol) if sol.success else None
+        d = diagnose(prob, sol, an, refine=s.refine_check, options=opts)
+        rec = {"energy": sol.energy, "success": sol.success, "u_min": float(sol.u.min()),
+               "u_max": float(sol.u.max()), "u_max_abs": d.u_max_abs,
+               "atoms": len(an.atoms) if an is not None else None, "degenerate": d.degenerate,
+               "reasons": d.reasons, "min_reduced_hessian_eig": d.min_reduced_hessian_eig,
+               "local_min": d.local_min, "iterations": sol.iterations, "starts": [label]}
+        same = next((m for m in minima if m["success"] == rec["success"] and m["atoms"] == rec["atoms"]
+                     and abs(m["energy"] - rec["energy"]) <= SAME_MINIMUM * max(1.0, abs(rec["energy"]))), None)
+        if same is not None:
+            same["starts"].append(label)
+            continue
+        minima.append(rec)
+        sols.append(sol)
+    ok = [i for i, m in enumerate(minima) if m["success"] and not m["degenerate"]] or \
+         [i for i, m in enumerate(minima) if m["success"]] or [0]
+    best = min(ok, key=lambda i: minima[i]["energy"])
+    order = sorted(range(len(minima)), key=lambda i: (not minima[i]["success"], minima[i]["energy"]))
+    info = {**sols[best].info, "multistart": {"starts": len(starts), "seed": s.seed,
+                                              "chosen": order.index(best), "minima": [minima[i] for i in order]}}
+    return replace(sols[best], info=info)
+
+
+def check(sol: Solution, problem: Problem | None = None, refine: bool | None = None) -> Analysis:
+    """Polish the multipliers, find the atoms of f, run the theory checks and the diagnostics.
 
     `problem` defaults to the one rebuilt from ``sol.config`` (as stored in solution.nc).
     The unconstrained problem is solved too, for Corollary `cor:contact`, when the
-    solution is in contact.
+    solution is in contact.  ``refine`` (default: ``solver.refine_check`` of the stored
+    config) re-solves on a 2× finer mesh for the degeneracy check.
     """
     if problem is None:
         if not sol.config:
@@ -177,13 +238,25 @@ def check(sol: Solution, problem: Problem | None = None) -> Analysis:
     if problem.mesh.n != sol.x.size:
         raise ConfigError("solution.nc: its nodes do not match the mesh of its stored config")
     B_free = None
-    if problem.constrained and sol.force.size and sol.force.max() > 0:
+    if problem.constrained and sol.force.size and sol.force.max() > 0 and problem.integral is None:
         free = solve_problem(replace(problem, constrained=False), SolverOptions(tol=sol.tol, max_iter=500))
         if free.success:
             z, pairs = free.zeta, problem.mesh.pairs
             B_free = float((z[pairs[:, 1]] - z[pairs[:, 0]]).min())
-    exact = sol.config.get("solver", {}).get("method") == "exact"
-    return analyze(problem, sol, unconstrained_B=B_free, polish_multipliers=not exact)
+    solver = sol.config.get("solver", {})
+    # with a length or shortening constraint the KKT point is one of Problem (A) with
+    # the tension on b (Problem.effective): the contact analysis runs on that problem
+    an = analyze(_effective(problem, sol), sol, unconstrained_B=B_free,
+                 polish_multipliers=solver.get("method") != "exact")
+    refine = bool(solver.get("refine_check", False)) if refine is None else refine
+    diag = diagnose(problem, sol, an, refine=refine, options=SolverOptions(tol=sol.tol))
+    return replace(an, diagnostics=diag.summary())
+
+
+def _effective(problem: Problem, sol: Solution) -> Problem:
+    if problem.integral is None:
+        return problem
+    return problem.effective(sol.info["constraint"][problem.integral[0]]["tension"])
 
 
 def verify(sol: Solution, problem: Problem | None = None) -> dict:
@@ -222,7 +295,11 @@ def write_results(sol: Solution, an: Analysis | None, out_dir: str | Path) -> No
     """Write ``solution.nc`` and ``summary.json`` (each atomically) into `out_dir`."""
     out = Path(out_dir)
     write_solution_nc(out / "solution.nc", sol, an)
-    summary = sol.summary() if an is None else merge_summary(sol.summary(), an.summary())
+    if an is not None:
+        summary = merge_summary(sol.summary(), an.summary())
+    else:                         # a failed solve: still say what its last iterate is
+        problem, _ = build_problem(Config.from_dict(sol.config)) if sol.config else (None, None)
+        summary = sol.summary() if problem is None else {**sol.summary(), **diagnose(problem, sol).summary()}
     write_json(out / "summary.json", summary)
 
 

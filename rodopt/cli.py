@@ -45,6 +45,8 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("dir", help="folder with solution.nc")
     q = sub.add_parser("plot", help="draw g, f, u (Figure fig:fg) and the contact forces, PNG and PDF")
     q.add_argument("dir", help="folder with solution.nc")
+    q.add_argument("--3d", dest="three_d", action="store_true",
+                   help="also the centre line on its cylinder (front, back) with the forces per turn: rod3d.png/pdf")
     return p
 
 
@@ -115,7 +117,7 @@ def _check_or_plot(args) -> int:
         print(f"{'agree' if rep['success'] else 'DISAGREE'}; wrote {Path(args.dir) / 'verify.json'}")
         return EXIT_OK if rep["success"] else EXIT_CHECK_FAILED
     from .plot import plot_all
-    for path in plot_all(sol, an, args.dir):
+    for path in plot_all(sol, an, args.dir, three_d=args.three_d):
         print(f"wrote {path}")
     return EXIT_OK
 
@@ -163,7 +165,30 @@ def main(argv: list[str] | None = None) -> int:
     if an is not None and not args.quiet:
         print(f"  theory checks: {'all passed' if an.passed else 'SOME FAILED (rodopt check ' + str(out) + ')'}; "
               f"KKT residual {an.kkt.residual_before['max']:.1e} -> {an.kkt.residual_after['max']:.1e}")
+        print(_diagnostics_line(an.diagnostics.get("diagnostics", {}), sol.info))
     return EXIT_OK if sol.success else EXIT_FAILED
+
+
+def _diagnostics_line(d: dict, info: dict) -> str:
+    """What the diagnostics say, in one or a few lines (the details are in summary.json)."""
+    eig = d.get("min_reduced_hessian_eig")
+    lines = [f"  {'DEGENERATE: ' + '; '.join(d['reasons']) if d.get('degenerate') else 'not degenerate'}; "
+             f"second order: {'strict local minimizer' if d.get('local_min') else 'not certified'}"
+             + (f" (min eigenvalue {eig:.4g})" if eig is not None else "")]
+    ms = info.get("multistart")
+    if ms:
+        lines.append(f"  multistart: {ms['starts']} starts, {len(ms['minima'])} distinct end states:")
+        for k, m in enumerate(ms["minima"]):
+            lines.append(f"    {'*' if k == ms['chosen'] else ' '} F = {m['energy']:.8g}  |u|max {m['u_max_abs']:.4g}  "
+                         f"atoms {m['atoms']}  {'degenerate' if m['degenerate'] else 'ok' if m['success'] else 'failed'}"
+                         f"  ({len(m['starts'])} start{'s' if len(m['starts']) > 1 else ''})")
+    st = info.get("start")
+    if st and st.get("kind") == "homotopy":
+        lost = st["contact_lost_at"]
+        lines.append(f"  homotopy from the simple model: {'contact lost at s = ' + format(lost, 'g') if lost is not None else 'contact kept'}")
+    for kind, c in info.get("constraint", {}).items():
+        lines.append(f"  {kind} {c['value']:.8g} (achieved {c['achieved']:.8g}): tension {c['tension']:.6g}")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -39,10 +39,21 @@ class DomainConfig(_Strict):
 
 
 class ConstraintConfig(_Strict):
-    """``constraint``: windows as ``>=`` (Problem (A)), ``=``, or ``none`` (unconstrained)."""
+    """``constraint``: windows as ``>=`` (Problem (A)), ``=``, or ``none`` (unconstrained);
+    optionally the rod's length L = 2πr ∫ √(1+u²) or shortening σ = 2πr ∫ (√(1+u²) − u)
+    (r = ``model.params.r``, 1 for models without it)."""
 
     kind: Literal[">=", "=", "none"] = ">="
     window: float = Field(1.0, gt=0)
+    length: float | None = Field(None, gt=0)
+    shortening: float | None = Field(None, gt=0)
+
+    @model_validator(mode="after")
+    def _one_integral(self):
+        if self.length is not None and self.shortening is not None:
+            raise ValueError(f"constraint.length: give length or shortening, not both "
+                             f"(got length {self.length}, shortening {self.shortening})")
+        return self
 
 
 class MeshConfig(_Strict):
@@ -60,6 +71,10 @@ class SolverConfig(_Strict):
     initial_guess: str = "constant"
     bounds: tuple[float | None, float | None] | None = None
     symmetric: bool = False
+    refine_check: bool = False
+    multistart: int = Field(0, ge=0, le=1000)
+    seed: int = 0
+    homotopy_steps: int = Field(10, ge=1, le=10_000)
     ipopt: dict[str, Any] = Field(default_factory=dict)
 
     @field_validator("ipopt")

@@ -22,17 +22,19 @@ a window ``ζ_j − ζ_i ≥ 0`` is f = −y ≥ 0.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from .contact import window_g
 from .mesh import window_integrals
 from .transcribe import Problem, Transcription, cell_derivatives, transcribe
 
-__all__ = ["KKTPoint", "energy_derivatives", "kkt_residual", "polish"]
+__all__ = ["KKTPoint", "SecondOrder", "energy_derivatives", "kkt_residual", "polish", "second_order"]
 
 
 @dataclass(frozen=True)
@@ -154,7 +156,9 @@ def _newton(tr: Transcription, u0: np.ndarray, active: np.ndarray, fixed: np.nda
         prev = size
         H = sp.block_diag([(P.T @ hess_u @ P), sp.csr_matrix((N, N))]).tocsr()
         K = sp.bmat([[H, E.T], [E, None]], format="csc")
-        sol = spla.spsolve(K, -np.concatenate([grad, E @ w - target]))
+        with warnings.catch_warnings():       # a singular K (a dependent active set) is a failed step
+            warnings.simplefilter("ignore", spla.MatrixRankWarning)
+            sol = spla.spsolve(K, -np.concatenate([grad, E @ w - target]))
         if not np.all(np.isfinite(sol)):
             break
         w, y = w + sol[: w.size], sol[w.size:]
@@ -176,6 +180,9 @@ def _most_violated(starts: np.ndarray, B: np.ndarray, violated: np.ndarray, h: f
             out[run[np.argmin(B[run])]] = True
     return out
 
+
+#: Up to this many free nodes the second-order check is dense (null-space basis + eigh).
+DENSE_MAX = 1500
 
 #: A window starts in the active set when its multiplier is at least this fraction of
 #: the largest one (the interior-point tail is ~1e-4 of it, true atoms ≳ 1e-2).
@@ -243,3 +250,142 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, active_tol: float
         changes.append((int(add.sum()), int(drop.sum())))
         active = (active & ~drop) | add
     return KKTPoint(u, force, active, before, before, False, total_it, changes)
+
+
+# ---- second-order check ------------------------------------------------------
+# A KKT point is a strict local minimizer if the Hessian of the Lagrangian is
+# positive definite on the critical cone.  The cone contains the null space of the
+# strongly active constraints (windows with f > 0, the fixed nodes); checking on
+# that null space is *sufficient*: local_min = True is a certificate, False means
+# "not certified" (a direction may exist there that a weakly active window forbids).
+# Eigenvalues are those of the pencil (H, M) with M the lumped mass (cell lengths),
+# so they approximate the second variation's spectrum and do not scale with h.
+
+@dataclass(frozen=True)
+class SecondOrder:
+    """Result of :func:`second_order`.
+
+    Attributes
+    ----------
+    min_eig : float
+        Smallest eigenvalue of the reduced Hessian (mass-normalized).
+    local_min : bool
+        min_eig > `threshold` (strict local minimizer certified).
+    n_active : int
+        Strongly active windows in the null-space constraint.
+    n_free : int
+        Free nodal values.
+    """
+
+    min_eig: float
+    local_min: bool
+    n_active: int
+    n_free: int
+
+
+def _window_rows(problem: Problem, rows: np.ndarray) -> sp.csr_matrix:
+    """B_i(u) = ζ_j − ζ_i as rows in the nodal u (trapezoid weights over each window)."""
+    x, pairs = problem.mesh.x, problem.windows[rows]
+    h = problem.mesh.cells
+    N = x.size
+    r, c, v = [], [], []
+    for k, (i, j) in enumerate(pairs):
+        # ∫_{x_i}^{x_j} u = Σ_{cells m in [i, j)} h_m (u_m + u_{m+1}) / 2
+        w = np.zeros(j - i + 1)
+        w[:-1] += 0.5 * h[i:j]
+        w[1:] += 0.5 * h[i:j]
+        r.append(np.full(w.size, k))
+        c.append(np.arange(i, j + 1))
+        v.append(w)
+    if not pairs.size:
+        return sp.csr_matrix((0, N))
+    return sp.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))), shape=(len(pairs), N))
+
+
+def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: float = 1e-6,
+                 threshold: float = 1e-8, extra_hessian: sp.spmatrix | None = None,
+                 extra_rows: sp.spmatrix | None = None) -> SecondOrder:
+    """Smallest eigenvalue of the Hessian of the Lagrangian on the active null space.
+
+    Parameters
+    ----------
+    problem : Problem
+    u, force : ndarray
+        A KKT point (the polished one gives a clean strongly active set).
+    strong : float
+        A window is strongly active if its force exceeds ``strong · max(force)``.
+    threshold : float
+        local_min needs min_eig > threshold.
+    extra_hessian, extra_rows : sparse, optional
+        Multiplier-weighted Hessian and gradient rows (in u) of further equality
+        constraints, e.g. a length constraint.
+
+    Returns
+    -------
+    SecondOrder
+
+    Notes
+    -----
+    Up to DENSE_MAX free nodes: an orthonormal basis Z of {C v = 0} and the dense
+    pencil (ZᵀHZ, ZᵀMZ).  Beyond: shift-invert Lanczos on (H, M) restricted to
+    {C v = 0}, each application solving the saddle system [[H − σM, Cᵀ], [C, 0]] so
+    no basis is formed; σ lies below the spectrum (a Gershgorin bound of
+    M^{-1/2} H M^{-1/2}).  If Lanczos does not converge, min_eig is NaN and
+    local_min False.
+    """
+    u = np.asarray(u, float)
+    force = np.asarray(force, float)
+    _, _, H = energy_derivatives(problem, u)
+    if extra_hessian is not None:
+        H = H + extra_hessian
+    free = _free_nodes(problem, u)
+    fmax = float(force.max()) if force.size else 0.0
+    rows = np.flatnonzero(force > strong * fmax) if fmax > 0 else np.zeros(0, int)
+    if problem.kind == "=":                     # equality windows are all in the null-space constraint
+        rows = np.arange(problem.windows.shape[0])
+    C = _window_rows(problem, rows)
+    if extra_rows is not None:
+        C = sp.vstack([C, extra_rows]).tocsr()
+    C = C[:, free]
+    H = H[free][:, free].tocsc()
+    n = H.shape[0]
+    h = problem.mesh.cells
+    m = np.zeros(problem.mesh.n)
+    m[:-1] += 0.5 * h
+    m[1:] += 0.5 * h
+    m = m[free]
+    if n <= DENSE_MAX:
+        # small: an orthonormal null-space basis and a dense generalized eigenproblem
+        # (robust when the spectrum is clustered, as for an escaped state where a ≈ 0)
+        Z = sla.null_space(C.toarray()) if C.shape[0] else np.eye(n)
+        if Z.shape[1] == 0:
+            return SecondOrder(np.inf, True, int(rows.size), n)
+        lam = float(sla.eigh(Z.T @ (H @ Z), Z.T @ (m[:, None] * Z), eigvals_only=True,
+                             subset_by_index=[0, 0])[0])
+        return SecondOrder(lam, bool(lam > threshold), int(rows.size), n)
+    k = C.shape[0]
+    Hs = (sp.diags(1 / np.sqrt(m)) @ H @ sp.diags(1 / np.sqrt(m))).tocsr()
+    diag = Hs.diagonal()
+    radius = np.asarray(abs(Hs).sum(axis=1)).ravel() - np.abs(diag)
+    sigma = float((diag - radius).min()) - 1.0
+    K = (H - sigma * sp.diags(m)).tocsc()
+    if k:
+        K = sp.bmat([[K, C.T], [C, None]], format="csc")
+    try:
+        lu = spla.splu(K)
+    except RuntimeError:                   # dependent active rows: no certificate
+        return SecondOrder(float("nan"), False, int(rows.size), n)
+
+    def solve_saddle(w):
+        return lu.solve(np.concatenate([w, np.zeros(k)]))[:n]
+
+    # ARPACK mode 3: Lanczos on (H − σM)^{-1} M in the M inner product; the constrained
+    # solve keeps every Krylov vector in the null space.  σ is below the spectrum, so the
+    # eigenvalue nearest σ is the smallest.
+    Minv = spla.LinearOperator((n, n), matvec=solve_saddle, dtype=float)
+    try:
+        lam = float(spla.eigsh(H, k=1, M=sp.diags(m).tocsc(), sigma=sigma, which="LM", OPinv=Minv,
+                               tol=1e-10, maxiter=20 * n, v0=solve_saddle(m), return_eigenvectors=False)[0])
+    except spla.ArpackNoConvergence:
+        return SecondOrder(float("nan"), False, int(rows.size), n)
+    return SecondOrder(lam, bool(lam > threshold), int(rows.size), n)

@@ -63,6 +63,14 @@ class Model:
         return {k: ca.Function(k, [u], [e]) for k, e in
                 dict(a=a, da=da, dda=dda, b=b, db=db, ddb=ddb).items()}
 
+    def blend(self, other: "Model", s: float) -> "Model":
+        """The homotopy model a_s = (1 − s) a + s a_other, b_s likewise (convex only at s = 0 if self is)."""
+        s = float(s)
+        return Model(f"{self.name}->{other.name}@{s:g}", {**self.params, **other.params, "s": s},
+                     lambda u: (1 - s) * self.a(u) + s * other.a(u),
+                     lambda u: (1 - s) * self.b(u) + s * other.b(u),
+                     convex=(self.convex and other.convex) or (self.convex and s == 0))
+
     def evaluate(self, which: str, u: np.ndarray) -> np.ndarray:
         """Evaluate ``a``, ``da``, ``b``, ``db`` or ``ddb`` on a NumPy array."""
         u = np.asarray(u, dtype=float)

@@ -10,7 +10,7 @@ from .analysis import Analysis
 from .io import atomic_path
 from .solution import Solution
 
-__all__ = ["plot_fg", "plot_forces", "plot_all"]
+__all__ = ["plot_fg", "plot_forces", "plot_3d", "plot_all"]
 
 
 def _save(fig, stem: Path) -> list[Path]:
@@ -65,10 +65,57 @@ def plot_forces(sol: Solution, an: Analysis, stem: Path):
     return paths
 
 
-def plot_all(sol: Solution, an: Analysis, out_dir) -> list[Path]:
-    """Write ``fg.png/pdf`` and ``forces.png/pdf`` into `out_dir`."""
+def plot_3d(sol: Solution, an: Analysis, stem: Path, radius: float | None = None, pitch: float = 0.3):
+    """The paper's Figure `fig:typical`: the centre line on its cylinder, front and back, and the forces.
+
+    The centre line is (r cos 2πx, r sin 2πx, r ζ(x)) with ζ = 2π ∫_0^x u (u = dζ/dψ,
+    ψ = 2πx).  Problem (A) measures heights relative to a rod thickness scaled out of
+    the model, so turns in contact have equal ζ; ``pitch · r · x`` (the thickness per
+    turn, default 0.3 r) is added to make them visible.  Each atom of f at x_a is a
+    contact between the points x_a and x_a + 1 (one turn apart); both are marked.
+    Beside: the contact force per turn.
+    """
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    r = float(radius if radius is not None else sol.config.get("model", {}).get("params", {}).get("r", 1.0))
+    x = np.linspace(0, sol.T, max(400, int(60 * sol.T)))
+    z = r * 2 * np.pi * np.interp(x, sol.x, sol.zeta) + pitch * r * x
+    X, Y = r * np.cos(2 * np.pi * x), r * np.sin(2 * np.pi * x)
+    fig = plt.figure(figsize=(12, 5))
+    th, zz = np.meshgrid(np.linspace(0, 2 * np.pi, 60), np.linspace(z.min(), z.max(), 2))
+    for k, azim in enumerate((-60, 120)):
+        ax = fig.add_subplot(1, 3, k + 1, projection="3d")
+        ax.plot_surface(0.98 * r * np.cos(th), 0.98 * r * np.sin(th), zz, color="0.8", alpha=0.25, linewidth=0)
+        ax.plot(X, Y, z, color="C0", lw=1.2)
+        if an.atoms.size:
+            for off, colour in ((0.0, "C3"), (1.0, "C1")):
+                xa = an.atoms[:, 0] + off
+                za = r * 2 * np.pi * np.interp(xa, sol.x, sol.zeta) + pitch * r * xa
+                ax.scatter(r * np.cos(2 * np.pi * xa), r * np.sin(2 * np.pi * xa), za, color=colour, s=12,
+                           depthshade=False)
+        ax.view_init(elev=12, azim=azim)
+        ax.set_title(("front" if k == 0 else "back") + f" (thickness {pitch:g} r per turn added)", fontsize=9)
+        ax.set_box_aspect((1, 1, max(1.0, (z.max() - z.min()) / (2 * r))))
+        ax.set_axis_off()
+    ax = fig.add_subplot(1, 3, 3)
+    if an.atoms.size:
+        turns = np.floor(an.atoms[:, 0]).astype(int)
+        per = np.bincount(turns - turns.min(), weights=an.atoms[:, 1])
+        ax.bar(np.arange(turns.min(), turns.max() + 1), per, color="C0")
+    ax.set_xlabel("turn (⌊x⌋ of the contact)")
+    ax.set_ylabel("contact force in the turn")
+    ax.set_title(f"{an.atoms.shape[0]} contacts, total {an.force.sum():.4g}")
+    paths = _save(fig, stem)
+    plt.close(fig)
+    return paths
+
+
+def plot_all(sol: Solution, an: Analysis, out_dir, three_d: bool = False) -> list[Path]:
+    """Write ``fg.png/pdf``, ``forces.png/pdf`` (and with `three_d` ``rod3d.png/pdf``) into `out_dir`."""
     out = Path(out_dir)
-    return plot_fg(sol, an, out / "fg") + plot_forces(sol, an, out / "forces")
+    paths = plot_fg(sol, an, out / "fg") + plot_forces(sol, an, out / "forces")
+    return paths + (plot_3d(sol, an, out / "rod3d") if three_d else [])
 
 
 def plot_sweep(out_dir) -> list[Path]:

@@ -113,6 +113,10 @@ class Solution:
     config : dict
         The resolved configuration (JSON-able).
     versions : dict
+    info : dict
+        Further records merged into the summary (JSON-able): ``start`` (how the
+        initial guess was made, e.g. the homotopy path), ``multistart`` (the minima
+        found), ``constraint`` (multipliers of a length or shortening constraint).
     """
 
     x: np.ndarray
@@ -132,6 +136,7 @@ class Solution:
     per_turn: int = 0
     config: dict = field(default_factory=dict)
     versions: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -184,6 +189,7 @@ class Solution:
                 "points": [0.5 * (iv[0] + iv[1]) for iv in intervals if iv[1] - iv[0] <= 2.5 * h],
                 "tolerance": self.contact_tolerance,
             },
+            **self.info,
             "versions": self.versions,
         }
 
@@ -211,6 +217,7 @@ class Solution:
             "per_turn": int(self.per_turn),
             "config": json.dumps(self.config),
             "versions": json.dumps(self.versions),
+            "info": json.dumps(self.info),
         })
         return ds
 
@@ -254,4 +261,5 @@ def load(path) -> Solution:
                     build_seconds=float(ds.attrs["build_seconds"]),
                     solve_seconds=float(ds.attrs["solve_seconds"]),
                     tol=float(ds.attrs["tol"]), per_turn=int(ds.attrs["per_turn"]),
-                    config=json.loads(ds.attrs["config"]), versions=json.loads(ds.attrs["versions"]))
+                    config=json.loads(ds.attrs["config"]), versions=json.loads(ds.attrs["versions"]),
+                    info=json.loads(ds.attrs.get("info", "{}")))

@@ -6,21 +6,34 @@ import os
 import sys
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
 
 from .mesh import primitive
 from .solution import IPOPT_STATUS, Result, Solution
-from .transcribe import Problem, Transcription, transcribe
+from .transcribe import Problem, Transcription, integral_cells, transcribe
 
-__all__ = ["SolverOptions", "solve_problem", "validate_ipopt_options", "IPOPT_DEFAULTS"]
+__all__ = ["SolverOptions", "solve_problem", "solve_homotopy", "perturbed_starts", "validate_ipopt_options",
+           "IPOPT_DEFAULTS", "WARM_IPOPT", "STARTS"]
 
 #: Defaults rodopt sets on IPOPT.  bound_relax_factor = 0: IPOPT's default 1e-8
 #: silently relaxes every window to B(u) ≥ −1e-8, which is wrong for a contact
 #: problem (FINDINGS.md).
 IPOPT_DEFAULTS = {"bound_relax_factor": 0.0, "print_level": 0, "sb": "yes"}
+
+#: IPOPT options added to a warm start of a nonconvex model.  IPOPT's default
+#: mu_init = 0.1 pushes a good start far into the interior: on the rod (r = 2,
+#: α = 0.5, 50 per turn, T = 6 … 8 from the solution 0.5 before) warm starts took
+#: 291/342/414 iterations with it and 17/18/18 with 1e-6 (cold: 313/360/440).  On
+#: the convex simple model Mehrotra's method sets μ itself and no warm option helped
+#: (measured: mapped primal 16–22, mapped duals with warm_start_init_point 20, cold
+#: 15–20 iterations), so convex models get the primal start alone.
+WARM_IPOPT = {"mu_init": 1e-6}
+
+#: Named initial guesses (besides a solution.nc path).
+STARTS = ("constant", "simple", "homotopy")
 
 
 @dataclass(frozen=True)
@@ -35,8 +48,10 @@ class SolverOptions:
         IPOPT's ``max_iter``, default 3000.
     initial_guess : str or ndarray
         ``'constant'`` (linear between the end values; u ≡ 1 for the paper's
-        ends), a path to a previous ``solution.nc`` (interpolated onto this
-        mesh), or an array of nodal values.
+        ends), ``'simple'`` (the simple model's solution on the same mesh),
+        ``'homotopy'`` (see :func:`solve_homotopy`; only through that function
+        or a config), a path to a previous ``solution.nc`` (interpolated onto
+        this mesh), or an array of nodal values.
     ipopt : dict
         Further IPOPT options, validated by :func:`validate_ipopt_options`.
     """
@@ -46,7 +61,7 @@ class SolverOptions:
     initial_guess: object = "constant"
     ipopt: dict = field(default_factory=dict)
 
-    def ipopt_options(self, convex: bool = False) -> dict:
+    def ipopt_options(self, convex: bool = False, linear: bool = True) -> dict:
         """IPOPT options: rodopt's defaults, then tol/max_iter, then the user's `ipopt`.
 
         For a convex model (a quadratic program in the simple case) Mehrotra's
@@ -57,7 +72,8 @@ class SolverOptions:
         opts = dict(IPOPT_DEFAULTS, tol=self.tol, max_iter=self.max_iter)
         # The constraints are linear by construction (g = A w): say so, IPOPT then
         # evaluates the Jacobian once.
-        opts.update(jac_c_constant="yes", jac_d_constant="yes")
+        # (A length or shortening constraint adds nonlinear equality rows: `linear` False.)
+        opts.update(jac_c_constant="yes" if linear else "no", jac_d_constant="yes")
         if convex:
             opts["mehrotra_algorithm"] = "yes"
         # Feasibility of the windows is what a contact problem is about: hold the
@@ -112,6 +128,11 @@ def initial_values(tr: Transcription, guess) -> np.ndarray:
             raise ValueError(f"solver.initial_guess: array of shape {u0.shape}, mesh has {x.shape}")
     elif isinstance(guess, str) and guess == "constant":
         u0 = p.u_left + (p.u_right - p.u_left) * x / p.mesh.T
+    elif isinstance(guess, str) and guess == "simple":
+        from .models import make_model
+        u0 = solve_problem(replace(p, model=make_model("simple"))).u
+    elif isinstance(guess, str) and guess == "homotopy":
+        raise ValueError("solver.initial_guess: 'homotopy' is a path of solves; use solve_homotopy")
     else:
         from .solution import load
         try:
@@ -167,7 +188,8 @@ def solve_problem(problem: Problem, options: SolverOptions | None = None, *,
     t0 = time.perf_counter()
     tr = transcription or transcribe(problem)
     solver = ca.nlpsol("rodopt", "ipopt", tr.nlp,
-                       {"ipopt": options.ipopt_options(problem.model.convex), "print_time": False})
+                       {"ipopt": options.ipopt_options(problem.convex, problem.integral is None),
+                        "print_time": False})
     build = time.perf_counter() - t0
 
     u0 = initial_values(tr, options.initial_guess)
@@ -185,6 +207,14 @@ def solve_problem(problem: Problem, options: SolverOptions | None = None, *,
     force = -lam   # CasADi: lam_g < 0 at an active lower bound, so f = −λ ≥ 0 for ζ_j − ζ_i ≥ 0
     status = stats.get("return_status", "unknown")
     result = IPOPT_STATUS.get(status, Result.ERROR)
+    info = {}
+    if problem.integral is not None:
+        # τ = −λ of the fixed end value S_N: ∇F = τ ∇I, and τ = dF*/d(value)
+        kind, value = problem.integral
+        achieved = float(integral_cells(problem, u).sum())
+        tension = -float(np.asarray(out["lam_x"]).ravel()[-1])
+        info["constraint"] = {kind: {"value": float(value), "achieved": achieved, "tension": tension}}
+        feasible = feasible and abs(achieved - value) <= max(10 * options.tol, 1e-12) * max(1.0, abs(value))
     if result is Result.SUCCESS and not feasible:
         result = Result.FEASIBILITY_CHECK_FAILED
     pairs = problem.windows
@@ -193,4 +223,61 @@ def solve_problem(problem: Problem, options: SolverOptions | None = None, *,
                     B=B, force=force, energy=float(out["f"]), result=result, status=status,
                     iterations=int(stats.get("iter_count", 0)), build_seconds=build,
                     solve_seconds=seconds, tol=options.tol, per_turn=problem.mesh.per_turn,
-                    config=config or {}, versions=versions or {})
+                    config=config or {}, versions=versions or {}, info=info)
+
+
+def warm_options(problem: Problem, options: SolverOptions, guess) -> SolverOptions:
+    """`options` for a start from a nearby solution `guess` (WARM_IPOPT unless convex)."""
+    ipopt = options.ipopt if problem.convex else {**WARM_IPOPT, **options.ipopt}
+    return replace(options, initial_guess=guess, ipopt=ipopt)
+
+
+def solve_homotopy(problem: Problem, options: SolverOptions | None = None, steps: int = 10, *,
+                   config: dict | None = None, versions: dict | None = None) -> Solution:
+    """Continue from the simple model (s = 0) to ``problem.model`` (s = 1), warm-started.
+
+    a_s = (1 − s) a_simple + s a and b_s likewise, for s = 0, 1/steps, …, 1.  Each
+    solve starts from the previous one.  ``info['start']`` records the path (s,
+    energy, iterations, contact mass, u_max_abs) and ``contact_lost_at``, the first s
+    without contact after a step with contact (FINDINGS.md: the paper's rod loses
+    it near s = 0.7).
+    """
+    from .models import make_model
+    options = options or SolverOptions()
+    simple = make_model("simple")
+    target = problem.model
+    path, guess, sol, lost = [], options.initial_guess, None, None
+    if isinstance(guess, str) and guess == "homotopy":
+        guess = "constant"
+    for k in range(steps + 1):
+        s = k / steps
+        model = target if k == steps else simple.blend(target, s)
+        step = replace(problem, model=model)
+        opts = replace(options, initial_guess=guess) if sol is None else warm_options(step, options, sol.u)
+        sol = solve_problem(step, opts, config=config, versions=versions)
+        mass = float(sol.force.sum()) if sol.force.size else 0.0
+        contact = bool(mass > 1e3 * sol.tol)
+        if path and path[-1]["contact"] and not contact and lost is None:
+            lost = s
+        path.append({"s": s, "energy": sol.energy, "iterations": sol.iterations, "success": sol.success,
+                     "contact": contact, "contact_mass": mass, "u_max_abs": float(np.abs(sol.u).max())})
+        if sol.success:
+            guess = sol.u
+    info = {**sol.info, "start": {"kind": "homotopy", "steps": steps, "path": path, "contact_lost_at": lost,
+                                  "iterations": sum(p["iterations"] for p in path)}}
+    return replace(sol, info=info, iterations=sum(p["iterations"] for p in path))
+
+
+def perturbed_starts(problem: Problem, count: int, seed: int = 0, amplitude: float = 2.0,
+                     modes: int = 8) -> list[np.ndarray]:
+    """`count` smooth random starts: the constant start plus Σ_k c_k sin(kπx/T)/k, c_k ~ N(0, amplitude²).
+
+    A fixed `seed` makes a multistart reproducible; amplitude 2 puts about half of
+    the starts below u = −1 somewhere, where the rod model's escapes begin.
+    """
+    rng = np.random.default_rng(seed)
+    x, T = problem.mesh.x, problem.mesh.T
+    base = problem.u_left + (problem.u_right - problem.u_left) * x / T
+    k = np.arange(1, modes + 1)
+    basis = np.sin(np.pi * np.outer(x / T, k)) / k
+    return [base + basis @ (amplitude * rng.standard_normal(modes)) for _ in range(count)]

@@ -9,11 +9,14 @@ version), written atomically, so re-running the same sweep skips what is done an
 a killed run resumes with every point exactly once.  ``sweep.csv`` has one row per
 point.  Chains run in a pool of worker processes, one thread each.
 
-Events (a change of the contact case, of P or of the number of atoms, a failed
-solve) between consecutive points are located by bisection in T with cold solves.
+Events between consecutive points of a chain, once all points are done: a change
+of the contact case, of P or of the number of atoms, or a failed solve, and a jump
+of the energy or of x0 with the structure unchanged (a switch of the continuation to
+another local minimizer); each is bisected in T with trial solves continued from the
+left end of its bracket.  Written to ``events.json``.
 
-Chains run in local worker processes or, given a scheduler address, on an existing
-dask.distributed cluster.  Not yet here: jumps in x0 or energy as events.
+Chains and event bisections run in local worker processes or, given a scheduler
+address, on an existing dask.distributed cluster.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass
 from itertools import product
 from pathlib import Path
@@ -122,6 +126,24 @@ def _map_guess(prev, x: np.ndarray, T: float) -> np.ndarray:
     return np.where(x <= 0.5 * T, left, right)
 
 
+def _solve_point(cfg: Config, prev, warm: bool):
+    """Solve one point: warm from `prev` (a Solution on another T) when possible, else cold.
+
+    Returns (problem, solution, warm_used); a failed warm start is retried cold.
+    """
+    from .api import _solve_config, build_problem, versions
+    from .solve import solve_problem, warm_options
+    if warm and prev is not None and prev.success and cfg.solver.method == "direct":
+        problem, opts = build_problem(cfg)
+        guess = _map_guess(prev, problem.mesh.x, cfg.domain.T)
+        sol = solve_problem(problem, warm_options(problem, opts, guess),
+                            config=cfg.to_dict(), versions=versions())
+        if sol.success:
+            return problem, sol, True
+    problem, sol = _solve_config(cfg)
+    return problem, sol, False
+
+
 def _row(pt: SweepPoint, sol, an, seconds: float, warm: bool) -> dict:
     c = an.summary()["contact"] if an is not None else {}
     return {"id": pt.id, "T": pt.T, "params": json.dumps(pt.config["model"]["params"], sort_keys=True),
@@ -144,89 +166,175 @@ def _stored(pt: SweepPoint, path: Path):
     return (row, sol) if row.get("id") == pt.id else None
 
 
-def _classify(cfg: dict):
-    """(case, P, number of atoms) of a cold solve of `cfg`: what an event changes."""
-    from .api import _solve_config, check
-    problem, sol = _solve_config(Config.from_dict(cfg))
-    if not sol.success:
-        return ("failed", None, None)
-    c = check(sol, problem).summary()["contact"]
-    return (c["case"], c["P"], len(c["atoms"]))
-
-
-def _key(row: dict):
-    return (row["case"], row["P"], row["atoms"]) if row["success"] else ("failed", None, None)
-
-
-_EVENT_NAMES = {("none", "point"): "onset of contact", ("point", "none"): "contact lost",
-                ("point", "interval"): "single point → interval", ("interval", "point"): "interval → single point"}
-
-
-def find_events(rows: list[dict], points: list[SweepPoint], tol: float = EVENT_TOL) -> list[dict]:
-    """Changes of (case, P, atoms) between consecutive points of a chain, bisected in T to `tol`."""
-    by_T = {p.T: p for p in points}
-    rows = sorted(rows, key=lambda r: r["T"])
-    events = []
-    for a, b in zip(rows, rows[1:]):
-        ka, kb = _key(a), _key(b)
-        if ka == kb:
-            continue
-        lo, hi, klo, khi = a["T"], b["T"], ka, kb
-        base = by_T[a["T"]].config
-        while hi - lo > tol:
-            mid = 0.5 * (lo + hi)
-            cfg = {**base, "domain": {**base["domain"], "T": mid}}
-            km = _classify(cfg)
-            if km == klo:
-                lo = mid
-            else:
-                hi, khi = mid, km
-        kind = _EVENT_NAMES.get((klo[0], khi[0]))
-        if kind is None:
-            kind = "solve failed" if "failed" in (klo[0], khi[0]) else \
-                f"number of atoms {klo[2]} → {khi[2]}" + (f" (P {klo[1]} → {khi[1]})" if klo[1] != khi[1] else "")
-        events.append({"event": kind, "T_low": lo, "T_high": hi, "T": 0.5 * (lo + hi),
-                       "before": list(klo), "after": list(khi), "params": a["params"], "per_turn": a["per_turn"]})
-    return events
-
-
-def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True,
-              events: bool = False) -> tuple[list[dict], list[dict]]:
-    """Solve one chain in order of T (in this process); return its rows and (optionally) events."""
-    from .api import _solve_config, check
-    from .solve import SolverOptions, solve_problem
+def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True) -> list[dict]:
+    """Solve one chain in order of T (in this process), store each point, return the rows."""
+    from .api import check
     out = Path(out_dir) / "points"
     out.mkdir(parents=True, exist_ok=True)
     rows, prev = [], None
     for pt in sorted(points, key=lambda p: p.T):
         path = out / f"{pt.id}.nc"
-        if path.exists():
-            done = _stored(pt, path)
-            if done is not None:
-                rows.append(done[0])
-                prev = done[1]
-                continue
-        cfg = Config.from_dict(pt.config)
+        done = _stored(pt, path) if path.exists() else None
+        if done is not None:
+            rows.append(done[0])
+            prev = done[1]
+            continue
         t0 = time.perf_counter()
-        used_warm = False
-        if warm and prev is not None and prev.success and cfg.solver.method == "direct":
-            from .api import build_problem, versions
-            problem, opts = build_problem(cfg)
-            guess = _map_guess(prev, problem.mesh.x, pt.T)
-            sol = solve_problem(problem, SolverOptions(opts.tol, opts.max_iter, guess, opts.ipopt),
-                                config=cfg.to_dict(), versions=versions())
-            used_warm = sol.success
-            if not sol.success:                      # cold restart
-                problem, sol = _solve_config(cfg)
-        else:
-            problem, sol = _solve_config(cfg)
+        problem, sol, used_warm = _solve_point(Config.from_dict(pt.config), prev, warm)
         an = check(sol, problem) if sol.success else None
         row = _row(pt, sol, an, time.perf_counter() - t0, used_warm)
         write_solution_nc(path, sol, an, {"sweep_row": json.dumps(row)})
         rows.append(row)
         prev = sol
-    return rows, (find_events(rows, points) if events else [])
+    return rows
 
+
+# ---- events ----------------------------------------------------------------
+# Two kinds: a change of the contact structure (case, P, number of atoms, failure),
+# and a jump of the energy or of x0 with the structure unchanged, a switch of the
+# continuation path to another local minimizer.  Both are bisected with trial
+# solves continued from the left, like the chain itself.
+
+def _key(row: dict):
+    # (case, P): the number of atoms follows from them (2P, or P + 1 when L is an
+    # integer) and its count from the polished measure is noisier (measured: 24 instead
+    # of 18 at T = 12.5 from a cold start, 18 from a warm one)
+    return (_case(row["case"]), row["P"]) if row["success"] else ("failed", None)
+
+
+def _case(case: str) -> str:
+    # L within the analysis' tolerance of an integer is the moment P changes, not a case
+    return "interval" if case == "integer" else case
+
+
+_EVENT_NAMES = {("none", "point"): "onset of contact", ("point", "none"): "contact lost",
+                ("point", "interval"): "single point → interval", ("interval", "point"): "interval → single point"}
+
+#: A jump must exceed this many times the chain's median second difference …
+JUMP_FACTOR = 10.0
+#: … and this fraction of its median step |v_{k+1} − v_k| (the rod's branch switch at
+#: T = 7.5 is 7 % of a step; the simple model's kinks at integer L are below 2 %).
+JUMP_FRACTION = 0.05
+
+
+def find_jumps(T: np.ndarray, v: np.ndarray) -> list[int]:
+    """Indices k where `v` may jump between T[k] and T[k+1] (a branch switch).
+
+    A jump J between k and k+1 puts second differences ≈ +J at k and ≈ −J at k+1
+    (opposite signs, similar size); a kink puts one.  Flagged when both exceed
+    JUMP_FACTOR × the median |second difference|, JUMP_FRACTION × the median step
+    and 1e-8·max(1, |v|).  A candidate is confirmed only if the difference survives
+    bisection (:func:`locate_event`): a kink's shrinks with the bracket, a jump's does not.
+    """
+    T, v = np.asarray(T, float), np.asarray(v, float)
+    if v.size < 4:
+        return []
+    d1 = np.diff(v) / np.diff(T)
+    d2 = np.diff(d1) * np.diff(T)[1:]          # ≈ v'' ΔT², a jump J shows as ±J
+    floor = max(JUMP_FACTOR * float(np.median(np.abs(d2))), JUMP_FRACTION * float(np.median(np.abs(np.diff(v)))),
+                1e-8 * max(1.0, float(np.abs(v).max())))
+    out = []
+    for k in range(d2.size - 1):               # d2[k] is centred at point k+1
+        a, b = d2[k], d2[k + 1]
+        if a * b < 0 and min(abs(a), abs(b)) > max(floor, 0.5 * max(abs(a), abs(b))):
+            out.append(k + 1)
+    return out
+
+
+def _brackets(rows: list[dict], points: list[SweepPoint]) -> list[dict]:
+    """Pairs of consecutive points of one (uncut) chain between which something changed."""
+    chain_of = {p.id: p.chain for p in points}
+    by_id = {p.id: p for p in points}
+    chains: dict[str, list[dict]] = {}
+    for r in rows:
+        chains.setdefault(chain_of[r["id"]], []).append(r)
+    out = []
+    for ch in chains.values():
+        ch.sort(key=lambda r: r["T"])
+        for a, b in zip(ch, ch[1:]):
+            if _key(a) != _key(b):
+                out.append({"kind": "structure", "a": a, "b": b, "config": by_id[a["id"]].config})
+        ok = [r for r in ch if r["success"]]
+        # a convex model has one minimizer: no branch to switch to
+        for name in (() if _convex(by_id[ch[0]["id"]]) else ("energy", "x0")):
+            sel = [r for r in ok if r[name] is not None]
+            for k in find_jumps([r["T"] for r in sel], [r[name] for r in sel]):
+                a, b = sel[k], sel[k + 1]
+                if _key(a) == _key(b):             # else already a structure event
+                    out.append({"kind": "jump", "quantity": name, "a": a, "b": b,
+                                "left": [(r["T"], r[name]) for r in sel[k - 1:k + 1]],
+                                "right": [(r["T"], r[name]) for r in sel[k + 1:k + 3]],
+                                "config": by_id[a["id"]].config})
+    return out
+
+
+def _extrapolate(pts, T):
+    (t0, v0), (t1, v1) = pts
+    return v1 + (v1 - v0) * (T - t1) / (t1 - t0)
+
+
+def locate_event(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_TOL) -> dict:
+    """Bisect one bracket from :func:`_brackets` in T to `tol`; return the event record.
+
+    None for a jump candidate that does not survive: its difference shrank with the bracket.
+
+    With `warm`, each trial point is continued from the last point on the left side, as
+    the chain itself was, so the bisection follows the same branch of local minimizers
+    (cold trial solves of the rod land on other branches: measured); else trial solves
+    are cold, like the points of a cold sweep.
+    """
+    from .analysis import analyze
+    a, b, base = br["a"], br["b"], br["config"]
+    lo, hi = a["T"], b["T"]
+    klo, khi = _key(a), _key(b)
+    q = br.get("quantity")
+    prev = load(Path(out_dir) / "points" / f"{a['id']}.nc")
+    v_lo, v_hi = (a[q], b[q]) if q else (None, None)
+    failures = []
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        problem, sol, _ = _solve_point(Config.from_dict({**base, "domain": {**base["domain"], "T": mid}}),
+                                       prev, warm)
+        if not sol.success and "failed" not in (klo[0], khi[0]):
+            # an isolated failed trial (IPOPT stopping at its acceptable level at one T)
+            # must not hide the change being bisected: note it, try a nearby T once
+            failures.append({"T": mid, "status": sol.status})
+            mid = lo + 0.6 * (hi - lo)
+            problem, sol, _ = _solve_point(Config.from_dict({**base, "domain": {**base["domain"], "T": mid}}),
+                                           prev, warm)
+        # the contact structure only: no unconstrained solve, no diagnostics
+        c = analyze(problem, sol).summary()["contact"] if sol.success else {}
+        km = (_case(c["case"]), c["P"]) if sol.success else ("failed", None)
+        v = None
+        if br["kind"] == "structure":
+            left = km == klo
+        else:
+            v = sol.energy if q == "energy" else c.get("x0")
+            left = km == klo and v is not None and \
+                abs(v - _extrapolate(br["left"], mid)) <= abs(v - _extrapolate(br["right"], mid))
+        if left:
+            lo, prev, v_lo = mid, sol, v
+        else:
+            hi, khi, v_hi = mid, km, v
+    if q:
+        jump = b[q] - _extrapolate(br["left"], b["T"])     # what the candidate looked like
+        if v_lo is None or v_hi is None or abs(v_hi - v_lo) < 0.5 * abs(jump):
+            return None      # the difference shrank with the bracket: a kink, not a jump
+    if br["kind"] == "structure":
+        kind = _EVENT_NAMES.get((klo[0], khi[0]))
+        if kind is None:
+            kind = "solve failed" if "failed" in (klo[0], khi[0]) else \
+                f"{klo[0]} → {khi[0]}" if klo[0] != khi[0] else f"P {klo[1]} → {khi[1]}"
+        before, after = list(klo), list(khi)
+    else:
+        kind, before, after = f"jump in {q} (branch switch)", a[q], b[q]
+    return {"event": kind, "T_low": lo, "T_high": hi, "T": 0.5 * (lo + hi), "before": before,
+            "after": after, "params": a["params"], "per_turn": a["per_turn"], "failed_trials": failures}
+
+
+def find_events(rows: list[dict], points: list[SweepPoint], out_dir: str, warm: bool = True) -> list[dict]:
+    """All events of a finished sweep, located one after another in this process."""
+    return [e for e in (locate_event(br, out_dir, warm) for br in _brackets(rows, points)) if e is not None]
 
 
 class _Progress:
@@ -254,17 +362,50 @@ class _Progress:
             self.bar.close()
 
 
-def _run_dask(address: str, chains, out: Path, warm: bool, events: bool, progress, total: int):
-    """The same chains on an existing dask.distributed cluster (workers import rodopt themselves)."""
-    from distributed import Client, as_completed as dask_completed
-    rows, evs = [], []
-    with Client(address) as client:
-        futs = [client.submit(run_chain, ch, str(out), warm, events, pure=False) for ch in chains]
-        for f in dask_completed(futs):
-            r, e = f.result()
-            rows, evs = rows + r, evs + e
-            progress.update(r, total)
-    return rows, evs
+@contextmanager
+def _one_thread_env():
+    """OMP/OpenBLAS threads 1 in the environment the worker processes inherit.
+
+    MUMPS and OpenBLAS otherwise spin a thread per core in every worker.
+    """
+    env = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+    os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    try:
+        yield
+    finally:
+        for k, v in env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _run_tasks(fn, tasks: list[tuple], workers: int, scheduler: str | None):
+    """Yield fn(*task) for every task as each finishes: in this process, a local pool or Dask.
+
+    Only configs, rows and paths travel; each worker builds its own CasADi solvers.
+    """
+    if not tasks:
+        return
+    if scheduler:
+        from distributed import Client, as_completed as dask_completed
+        with Client(scheduler) as client:
+            for f in dask_completed([client.submit(fn, *t, pure=False) for t in tasks]):
+                yield f.result()
+    elif workers <= 1 or len(tasks) == 1:
+        for t in tasks:
+            yield fn(*t)
+    else:
+        import multiprocessing as mp
+        with _one_thread_env(), ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            for f in as_completed([pool.submit(fn, *t) for t in tasks]):
+                yield f.result()
+
+
+def _convex(pt: SweepPoint) -> bool:
+    from .models import make_model
+    m = pt.config["model"]
+    return make_model(m["name"], m.get("params"), m.get("a"), m.get("b")).convex
 
 
 def _costliest_first(chains: dict) -> list[list[SweepPoint]]:
@@ -288,8 +429,9 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
     warm : bool
         Continuation along each chain (False: every point cold).
     events : bool
-        Locate changes of the contact structure between consecutive points by bisection in
-        T (cold solves, to EVENT_TOL) and write ``events.json``.
+        Locate the events between consecutive points (structure changes, failures,
+        branch switches; see the module docstring) by bisection in T to EVENT_TOL and
+        write ``events.json``.
     scheduler : str, optional
         Address of a dask.distributed scheduler (``tcp://host:port``); `workers` is then unused.
     """
@@ -300,9 +442,13 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n_par = workers if not scheduler else max(workers, 2 * len(chains))
-    if len(chains) < n_par:
+    if len(chains) < n_par and all(_convex(ch[0]) for ch in chains.values()):
         # fewer chains than workers: cut each chain into contiguous segments in T, each
-        # continued on its own (an event between two segments is then not bisected).  Four
+        # continued on its own (events are found afterwards on the uncut chain).  Only for
+        # convex models, whose minimizer does not depend on the start: a nonconvex chain
+        # cut in two restarts cold mid-way and may land on another branch (the rod at
+        # T = 7.5 did: 17 atoms instead of the continued 12), and loses the warm starts
+        # that make it 12× cheaper (measured, configs/sweep-rod.yaml).  Four
         # segments per worker, handed out costliest first, balance the load: the cost of a
         # point grows with T (measured: two halves of T = 3 … 40 gave 1.42× on 2 workers).
         pieces = -(-4 * n_par // len(chains))
@@ -311,33 +457,11 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
                                                          min(pieces, len(ch))))}
         chains = {k: list(v) for k, v in chains.items() if len(v)}
     rows: list[dict] = []
-    evs: list[dict] = []
     progress = _Progress(len(points), log)
-    if scheduler:
-        rows, evs = _run_dask(scheduler, _costliest_first(chains), out, warm, events, progress, len(points))
-    elif workers <= 1:
-        for ch in chains.values():
-            r, e = run_chain(ch, str(out), warm, events)
-            rows, evs = rows + r, evs + e
-            progress.update(r, len(points))
-    else:
-        # One thread per worker: MUMPS and OpenBLAS would otherwise spin on both cores.
-        env = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
-        os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-        try:
-            import multiprocessing as mp
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-                futs = [pool.submit(run_chain, ch, str(out), warm, events) for ch in _costliest_first(chains)]
-                for f in as_completed(futs):
-                    r, e = f.result()
-                    rows, evs = rows + r, evs + e
-                    progress.update(r, len(points))
-        finally:
-            for k, v in env.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+    tasks = [(ch, str(out), warm) for ch in _costliest_first(chains)]
+    for r in _run_tasks(run_chain, tasks, workers, scheduler):
+        rows += r
+        progress.update(r, len(points))
     progress.close()
     rows.sort(key=lambda r: (r["params"], r["per_turn"], r["T"]))
     with atomic_path(out / "sweep.csv") as tmp:
@@ -347,6 +471,11 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
             w.writerows(rows)
     if events:
         from .io import write_json
+        brackets = _brackets(rows, points)
+        if brackets:
+            log(f"locating {len(brackets)} event(s) by bisection in T (to {EVENT_TOL:g})")
+        evs = [e for e in _run_tasks(locate_event, [(br, str(out), warm) for br in brackets], workers, scheduler)
+               if e is not None]
         evs.sort(key=lambda e: (e["params"], e["per_turn"], e["T"]))
         write_json(out / "events.json", {"tolerance": EVENT_TOL, "events": evs})
         for e in evs:

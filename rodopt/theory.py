@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Prediction", "predict", "statement_weights"]
+__all__ = ["Prediction", "predict", "statement_weights", "coil_stability"]
 
 
 @dataclass(frozen=True)
@@ -88,3 +88,21 @@ def statement_weights(pred: Prediction) -> np.ndarray:
     b = (G + i) / P * g1
     pos = np.concatenate([pred.x0 + i, pred.x0 + pred.p + i])
     return np.concatenate([a, b])[np.argsort(pos)]
+
+
+def coil_stability(model, u: float = 0.0) -> dict:
+    """Linear stability of the uniform coil u ≡ `u` against period-one modes.
+
+    The mode v = sin 2πx keeps every window integral at zero, so it is admissible on
+    a contact interval; the second variation along it, per ∫v², is
+
+        κ = 8π² a(u) + b''(u)       (∫ 2a v'² + b'' v² with ∫v'² = 4π² ∫v²).
+
+    κ > 0: stable.  For the rod, a(0) = 1/(4π²) and b''(0) = −3/r², so κ = 2 − 3/r²
+    and the coil is stable iff r² > 3/2 (FINDINGS.md).  κ is also the smallest
+    eigenvalue of the reduced Hessian of the coil with two contact windows per turn
+    (``kkt.second_order``: 1.24974 at r = 2, 80 per turn, against 1.25).
+    """
+    d = model.derivatives()
+    kappa = float(8 * math.pi ** 2 * float(d["a"](u)) + float(d["ddb"](u)))
+    return {"u": float(u), "kappa": kappa, "stable": bool(kappa > 0)}

@@ -25,7 +25,8 @@ import scipy.sparse as sp
 from .mesh import Mesh, primitive
 from .models import Model
 
-__all__ = ["Problem", "Transcription", "transcribe", "cell_energy", "cell_derivatives"]
+__all__ = ["Problem", "Transcription", "transcribe", "cell_energy", "cell_derivatives",
+           "integral_density", "integral_cells", "integral_gradient"]
 
 _GAUSS = 0.5 / np.sqrt(3.0)   # two-point Gauss nodes at the cell midpoint ± h/(2√3)
 
@@ -48,6 +49,11 @@ class Problem:
         Impose u(x) = u(T − x) (needs u_left == u_right).
     constrained : bool
         False drops the windows (the unconstrained problem of Corollary `cor:contact`).
+    integral : (str, float) or None
+        ``('length', L)``: 2πr ∫ √(1+u²) dx = L, or ``('shortening', σ)``:
+        2πr ∫ (√(1+u²) − u) dx = σ — the paper's original loading.
+    radius : float
+        r in those integrals.
     """
 
     model: Model
@@ -58,6 +64,8 @@ class Problem:
     bounds: tuple[float, float] = (-np.inf, np.inf)
     symmetric: bool = False
     constrained: bool = True
+    integral: tuple | None = None
+    radius: float = 1.0
 
     def __post_init__(self):
         if self.kind not in (">=", "="):
@@ -65,6 +73,26 @@ class Problem:
         if self.symmetric and self.u_left != self.u_right:
             raise ValueError(f"solver.symmetric: needs u_left == u_right, got "
                              f"{self.u_left!r} and {self.u_right!r}")
+
+    @property
+    def convex(self) -> bool:
+        """A convex program: convex model, and no (nonlinear) length constraint."""
+        return self.model.convex and self.integral is None
+
+    def effective(self, tension: float) -> "Problem":
+        """Problem (A) whose KKT points are this problem's at multiplier `tension`.
+
+        Stationarity of F − τ (I − value) is that of F with b replaced by b − τ q:
+        the length or shortening constraint acts as a tension on b.
+        """
+        if self.integral is None:
+            return self
+        q = integral_density(self.integral[0], self.radius)
+        m = self.model
+        model = Model(f"{m.name}+tension", {**m.params, "tension": tension}, m.a,
+                      lambda u: m.b(u) - tension * q(u))
+        return Problem(model, self.mesh, self.u_left, self.u_right, self.kind, self.bounds,
+                       self.symmetric, self.constrained)
 
     @property
     def windows(self) -> np.ndarray:
@@ -100,7 +128,7 @@ class Transcription:
     def split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Nodal u and ζ from a decision vector."""
         w = np.asarray(w).ravel()
-        return w[: self.n_v][self.u_index], w[self.n_v:]
+        return w[: self.n_v][self.u_index], w[self.n_v: self.n_v + self.problem.mesh.n]
 
     def pack(self, u: np.ndarray) -> np.ndarray:
         """Decision vector for nodal values u, with ζ consistent with u."""
@@ -108,7 +136,51 @@ class Transcription:
         zeta = primitive(self.problem.mesh.x, u)
         v = np.empty(self.n_v)
         v[self.u_index] = u
-        return np.concatenate([v, zeta])
+        parts = [v, zeta]
+        if self.problem.integral is not None:
+            parts.append(np.concatenate([[0.0], np.cumsum(integral_cells(self.problem, u))]))
+        return np.concatenate(parts)
+
+
+def integral_density(kind: str, radius: float):
+    """q(u) of the length (2πr√(1+u²)) or shortening (2πr(√(1+u²) − u)) integral."""
+    from .models import _FUNCTIONS
+    sqrt = _FUNCTIONS["sqrt"]
+    c = 2 * np.pi * radius
+    if kind == "length":
+        return lambda u: c * sqrt(1 + u ** 2)
+    if kind == "shortening":
+        return lambda u: c * (sqrt(1 + u ** 2) - u)
+    raise ValueError(f"constraint: unknown integral constraint {kind!r} (use 'length' or 'shortening')")
+
+
+def integral_cells(problem: Problem, u: np.ndarray) -> np.ndarray:
+    """Per-cell values of the length or shortening integral at nodal u (the NLP's quadrature)."""
+    q = integral_density(problem.integral[0], problem.radius)
+    h = problem.mesh.cells
+    du, um = np.diff(u), 0.5 * (u[1:] + u[:-1])
+    return 0.5 * h * (q(um - _GAUSS * du) + q(um + _GAUSS * du))
+
+
+def integral_gradient(problem: Problem, u: np.ndarray):
+    """∇ of the length or shortening integral in the nodal u, as a 1 × N sparse row."""
+    f = _cell_integral(integral_density(problem.integral[0], problem.radius))
+    ul, ur, h = ca.SX.sym("ul"), ca.SX.sym("ur"), ca.SX.sym("h")
+    grad = ca.Function("g", [ul, ur, h], [ca.gradient(f(ul, ur, h), ca.vertcat(ul, ur))])
+    N = problem.mesh.n
+    gr = np.asarray(grad.map(N - 1)(u[:-1].reshape(1, -1), u[1:].reshape(1, -1),
+                                    problem.mesh.cells.reshape(1, -1)))
+    row = np.zeros(N)
+    np.add.at(row, np.arange(N - 1), gr[0])
+    np.add.at(row, np.arange(1, N), gr[1])
+    return sp.csr_matrix(row.reshape(1, -1))
+
+
+def _cell_integral(q) -> ca.Function:
+    """h ∫ q over one cell with two-point Gauss, like b."""
+    ul, ur, h = ca.SX.sym("ul"), ca.SX.sym("ur"), ca.SX.sym("h")
+    du, um = ur - ul, 0.5 * (ul + ur)
+    return ca.Function("cell_integral", [ul, ur, h], [0.5 * h * (q(um - _GAUSS * du) + q(um + _GAUSS * du))])
 
 
 def cell_energy(model: Model) -> ca.Function:
@@ -160,7 +232,8 @@ def transcribe(problem: Problem) -> Transcription:
     idx = np.arange(N)
     u_index = np.minimum(idx, N - 1 - idx) if problem.symmetric else idx
     n_v = int(u_index.max()) + 1
-    w = ca.MX.sym("w", n_v + N)
+    n_s = N if problem.integral is not None else 0     # lifted running integral S
+    w = ca.MX.sym("w", n_v + N + n_s)
     v = w[:n_v]
     u = v[u_index.tolist()] if problem.symmetric else v
 
@@ -171,17 +244,31 @@ def transcribe(problem: Problem) -> Transcription:
     # ---- constraints: ζ recursion and windows, all linear ------------------
     pairs = problem.windows
     A = _constraint_matrix(mesh, pairs, u_index, n_v)
-    g = ca.mtimes(_casadi_sparse(A), w)
     M = pairs.shape[0]
     lbg = np.zeros(N - 1 + M)
     ubg = np.concatenate([np.zeros(N - 1), np.full(M, 0.0 if problem.kind == "=" else np.inf)])
+    if n_s:
+        A = sp.hstack([A, sp.csr_matrix((A.shape[0], n_s))]).tocsr()
+    g = ca.mtimes(_casadi_sparse(A), w)
+
+    # ---- length or shortening: lifted like ζ, S_{k+1} − S_k = h_k q̄_k, S_N = value
+    if n_s:
+        S = w[n_v + N:]
+        qcell = _cell_integral(integral_density(problem.integral[0], problem.radius)).map(N - 1, "serial")
+        rec = S[1:] - S[:-1] - qcell(u[: N - 1].T, u[1:].T, ca.DM(mesh.cells).T).T
+        g = ca.vertcat(g, rec)
+        lbg = np.concatenate([lbg, np.zeros(N - 1)])
+        ubg = np.concatenate([ubg, np.zeros(N - 1)])
 
     # ---- bounds: box on u, fixed ends, ζ_0 = 0 -----------------------------
     lo, hi = problem.bounds
-    lbx = np.concatenate([np.full(n_v, lo, float), np.full(N, -np.inf)])
-    ubx = np.concatenate([np.full(n_v, hi, float), np.full(N, np.inf)])
+    lbx = np.concatenate([np.full(n_v, lo, float), np.full(N + n_s, -np.inf)])
+    ubx = np.concatenate([np.full(n_v, hi, float), np.full(N + n_s, np.inf)])
     lbx[u_index[0]] = ubx[u_index[0]] = problem.u_left
     lbx[u_index[-1]] = ubx[u_index[-1]] = problem.u_right
     lbx[n_v] = ubx[n_v] = 0.0
+    if n_s:
+        lbx[n_v + N] = ubx[n_v + N] = 0.0
+        lbx[-1] = ubx[-1] = float(problem.integral[1])
 
     return Transcription(problem, {"x": w, "f": J, "g": g}, A, u_index, lbx, ubx, lbg, ubg, n_v)

@@ -120,3 +120,39 @@ def test_plot_a_sweep(tmp_path):
     assert main(["plot", str(out)]) == 0
     for name in ("x0T", "FvsT", "atom_map"):
         assert (out / f"{name}.png").stat().st_size > 1000 and (out / f"{name}.pdf").is_file()
+
+
+def test_find_jumps_flags_a_jump_not_a_kink_or_a_smooth_curve():
+    from rodopt.sweep import find_jumps
+    T = np.arange(3.0, 8.01, 0.25)
+    smooth = 0.5 * T + np.exp(-T)
+    assert find_jumps(T, smooth) == []
+    kink = np.where(T < 5.1, 0.5 * (T - 1), 2.0 + 0.01 * (T - 5.1))         # x0 at point → interval
+    assert find_jumps(T, kink) == []
+    jump = smooth + np.where(T > 6.1, -0.01, 0.0)                           # another branch after 6.1
+    k = find_jumps(T, jump)
+    assert k == [int(np.flatnonzero(T < 6.1)[-1])]
+    assert find_jumps(T[:3], jump[:3]) == []                                 # too short to tell
+
+
+def test_rod_continuation_is_much_cheaper_than_cold_and_stays_on_its_branch(tmp_path):
+    # rod r = 2, α = 0.5: continued starts need far fewer IPOPT iterations (measured 18
+    # against 313-440 per point at 50 per turn); results equal where both find the coil
+    spec = {"model": {"name": "rod", "params": {"r": 2.0, "alpha": 0.5}}, "mesh": {"per_turn": 30},
+            "sweep": {"T": [5.0, 5.5, 6.0]}}
+    warm = run_sweep(spec, tmp_path / "w", workers=2, events=False, log=lambda s: None)
+    cold = run_sweep(spec, tmp_path / "c", warm=False, events=False, log=lambda s: None)
+    assert [r["warm"] for r in warm] == [False, True, True]                 # one chain, not cut
+    assert sum(r["iterations"] for r in warm[1:]) * 4 < sum(r["iterations"] for r in cold[1:])
+    assert np.allclose([r["energy"] for r in warm], [r["energy"] for r in cold], atol=1e-7)
+
+
+def test_rod_events_are_p_changes_continued_along_the_branch(tmp_path):
+    import json
+    spec = {"model": {"name": "rod", "params": {"r": 2.0, "alpha": 0.5}}, "mesh": {"per_turn": 30},
+            "sweep": {"T": [3.0, 3.5, 4.0, 4.5]}}
+    run_sweep(spec, tmp_path / "r", log=lambda s: None)
+    ev = json.loads((tmp_path / "r" / "events.json").read_text())["events"]
+    assert [e["event"] for e in ev] == ["P 2 → 3"]                     # no spurious branch switches
+    # L = T − 2 x0 − 1 crosses 1 here (measured 3.854 at 50 per turn)
+    assert 3.5 < ev[0]["T"] < 4.0 and ev[0]["T_high"] - ev[0]["T_low"] <= 1e-3
