@@ -6,7 +6,14 @@ solve, run, load, Config, ConfigError, Solution, Result, Problem, SolverOptions,
 make_model, make_mesh
 """
 
-from ._version import __version__
+import os
+
+# One BLAS thread unless the user chose otherwise: MUMPS and OpenBLAS threads spin on a
+# small machine (T = 20, 200 per turn, 2 cores: 1.87 s solve with the default, 1.42 s with 1).
+# Read when CasADi loads IPOPT, so setting it here, before any solve, is enough.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from ._version import __version__  # noqa: E402
 
 from .api import build_problem, run, solve
 from .config import Config, ConfigError

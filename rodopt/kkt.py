@@ -65,8 +65,23 @@ class KKTPoint:
     active_set_changes: list = field(default_factory=list)
 
 
+#: Mapped cell-derivative functions by (model, cells): building the map costs more than
+#: evaluating it (T = 100, 100 per turn: 0.72 s of 6.1 s of a polish went into map()).
+_MAPPED: dict = {}
+
+
+def _mapped_cells(model, n_cells: int):
+    key = (id(model), n_cells)
+    hit = _MAPPED.get(key)
+    if hit is None or hit[0] is not model:
+        if len(_MAPPED) > 16:
+            _MAPPED.clear()
+        hit = _MAPPED[key] = (model, cell_derivatives(model).map(n_cells))
+    return hit[1]
+
+
 def _cells(problem: Problem, u: np.ndarray):
-    fn = cell_derivatives(problem.model).map(problem.mesh.n - 1)
+    fn = _mapped_cells(problem.model, problem.mesh.n - 1)
     e, g, H = fn(u[:-1].reshape(1, -1), u[1:].reshape(1, -1), problem.mesh.cells.reshape(1, -1))
     return np.asarray(e).ravel(), np.asarray(g), np.asarray(H)
 

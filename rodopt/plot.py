@@ -118,6 +118,10 @@ def plot_all(sol: Solution, an: Analysis, out_dir, three_d: bool = False) -> lis
     return paths + (plot_3d(sol, an, out / "rod3d") if three_d else [])
 
 
+def _label(params: str, per_turn: str) -> str:
+    return f"{per_turn} per turn" if params in ("{}", "") else f"{params}, {per_turn} per turn"
+
+
 def plot_sweep(out_dir) -> list[Path]:
     """Figures of a sweep folder: x0(T) with ln(2+√3) (fig:x0t), F − T/2 (fig:FvsT), an atom map.
 
@@ -143,24 +147,30 @@ def plot_sweep(out_dir) -> list[Path]:
     figs = {}
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
     for (params, pt), rs in chains.items():
-        ax.plot([num(r["T"]) for r in rs], [num(r["x0"]) for r in rs], ".-", label=f"{params} {pt}/turn")
+        ax.plot([num(r["T"]) for r in rs], [num(r["x0"]) for r in rs], ".-", label=_label(params, pt))
     ax.axhline(np.log(2 + np.sqrt(3)), color="0.5", ls=":", label="ln(2+√3)")
     ax.set_xlabel("T"), ax.set_ylabel("x0"), ax.legend(fontsize=7)
     figs["x0T"] = fig
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
     for (params, pt), rs in chains.items():
         ax.plot([num(r["T"]) for r in rs], [num(r["energy"]) - num(r["T"]) / 2 for r in rs], ".-",
-                label=f"{params} {pt}/turn")
+                label=_label(params, pt))
     ax.axhline(2 * np.sqrt(3) - np.log(2 + np.sqrt(3)), color="0.5", ls=":", label="2√3 − ln(2+√3)")
     ax.set_xlabel("T"), ax.set_ylabel("F − T/2"), ax.legend(fontsize=7)
     figs["FvsT"] = fig
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    atoms = []
     for r in rows:
         path = out / "points" / f"{r['id']}.nc"
         with xr.open_dataset(path, engine="h5netcdf") as ds:
             if "atom_position" in ds:
-                z, w = ds["atom_position"].values, ds["atom_weight"].values
-                ax.scatter(np.full(z.size, num(r["T"])), z, s=40 * w / max(w.max(), 1e-300), color="C0")
+                atoms.append((num(r["T"]), ds["atom_position"].values, ds["atom_weight"].values))
+    if atoms:
+        # one weight scale for the whole map; markers no wider than the spacing in T
+        wmax = max(float(w.max()) for _, _, w in atoms if w.size) if any(w.size for _, _, w in atoms) else 1.0
+        smax = float(np.clip((400 / len({T for T, _, _ in atoms})) ** 2, 1, 40))
+        for T, z, w in atoms:
+            ax.scatter(np.full(z.size, T), z, s=smax * w / wmax, color="C0", linewidths=0)
     ax.set_xlabel("T"), ax.set_ylabel("atom position x"), ax.set_title("atoms of f (area ∝ weight)")
     figs["atom_map"] = fig
     paths = []
