@@ -63,6 +63,14 @@ class Model:
         return {k: ca.Function(k, [u], [e]) for k, e in
                 dict(a=a, da=da, dda=dda, b=b, db=db, ddb=ddb).items()}
 
+    @property
+    def quadratic(self) -> bool:
+        """a constant and b quadratic (found symbolically): the discrete energy is a quadratic form."""
+        u = ca.SX.sym("u")
+        a, b = self.a(u), self.b(u)
+        ddb = ca.jacobian(ca.jacobian(b, u), u)
+        return not (ca.depends_on(a, u) or ca.depends_on(ddb, u))
+
     def blend(self, other: "Model", s: float) -> "Model":
         """The homotopy model a_s = (1 − s) a + s a_other, b_s likewise (convex only at s = 0 if self is)."""
         s = float(s)

@@ -61,7 +61,7 @@ class SolverOptions:
     initial_guess: object = "constant"
     ipopt: dict = field(default_factory=dict)
 
-    def ipopt_options(self, convex: bool = False, linear: bool = True) -> dict:
+    def ipopt_options(self, convex: bool = False, linear: bool = True, quadratic: bool = False) -> dict:
         """IPOPT options: rodopt's defaults, then tol/max_iter, then the user's `ipopt`.
 
         For a convex model (a quadratic program in the simple case) Mehrotra's
@@ -76,6 +76,10 @@ class SolverOptions:
         opts.update(jac_c_constant="yes" if linear else "no", jac_d_constant="yes")
         if convex:
             opts["mehrotra_algorithm"] = "yes"
+        if quadratic and linear:
+            # a quadratic energy with linear constraints: the Lagrangian's Hessian is constant
+            # (T = 20, 100/200 per turn: 0.81 → 0.72 s and 1.55 → 1.42 s, same iterates)
+            opts["hessian_constant"] = "yes"
         # Feasibility of the windows is what a contact problem is about: hold the
         # unscaled constraint violation to the same tolerance (IPOPT's 1e-4 is far too loose).
         opts["constr_viol_tol"] = self.tol
@@ -188,7 +192,8 @@ def solve_problem(problem: Problem, options: SolverOptions | None = None, *,
     t0 = time.perf_counter()
     tr = transcription or transcribe(problem)
     solver = ca.nlpsol("rodopt", "ipopt", tr.nlp,
-                       {"ipopt": options.ipopt_options(problem.convex, problem.integral is None),
+                       {"ipopt": options.ipopt_options(problem.convex, problem.integral is None,
+                                                       problem.model.quadratic),
                         "print_time": False})
     build = time.perf_counter() - t0
 
