@@ -106,13 +106,14 @@ def run_rodopt(T, n, cap):
 def run_rodopt_polished(T, n, cap):
     """rodopt as a user gets it from `rodopt solve`: the solve plus the KKT polish of the multipliers."""
     from rodopt.contact import contact_tolerance
-    from rodopt.kkt import polish
+    from rodopt.kkt import energy_derivatives, polish
     t0 = time.perf_counter()
     p = Problem(SIMPLE, make_mesh(T, n))
     s = solve_problem(p, SolverOptions())
     k = polish(p, s.u, s.force, contact_tolerance(s.tol, float(np.abs(s.u).max())))
+    energy = energy_derivatives(p, k.u)[0] if k.converged else s.energy    # the polished point's F_h
     return time.perf_counter() - t0, s.iterations, s.status + ("" if k.converged else " (polish failed)"), \
-        s.energy, k.force
+        energy, k.force
 
 
 def run_clarabel(T, n, cap):
@@ -264,6 +265,8 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--cap", type=float, default=60.0, help="seconds allowed per scipy/CasADi-dense run")
     ap.add_argument("--out", required=True)
+    ap.add_argument("--only", help="comma-separated solvers to run (default all of the list)")
+    ap.add_argument("--per-turn", type=int, help="only this resolution (T = 20)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -271,7 +274,13 @@ def main(argv=None):
     exact = {}
     print(f"{'solver':<13} {'T':>5} {'n/turn':>6} {'nodes':>6} {'seconds':>9} {'iters':>6} "
           f"{'energy err':>10} {'atom err':>9}  status", flush=True)
-    for name, T, n in (QUICK if a.quick else FULL):
+    runs_list = QUICK if a.quick else FULL
+    if a.per_turn:
+        runs_list = [(s, 20.0, a.per_turn) for s in SOLVERS]
+    if a.only:
+        keep = a.only.split(",")
+        runs_list = [r for r in runs_list if r[0] in keep]
+    for name, T, n in runs_list:
         ex = exact.setdefault(T, exact_simple(T))
         runs = []
         for _ in range(a.repeat):
