@@ -47,11 +47,17 @@ def window_g(n_nodes: int, pairs: np.ndarray, force: np.ndarray) -> np.ndarray:
 ATOM_MIN_FRACTION = 1e-3
 
 
+#: Windows of one atom are at most this many h apart.  The polished discrete measure
+#: can put an atom on two windows 2h apart (T = 4.91635, 800 per turn: 8 "atoms" in
+#: pairs with 1.5 h, the theorem's 4 with 2.5 h, positions within 2.9e-6).
+ATOM_GAP = 2.5
+
+
 def find_atoms(starts: np.ndarray, force: np.ndarray, h: float, rel_zero: float = 1e-12):
     """Group a discrete measure into atoms by the gaps where it vanishes.
 
     A run is a maximal set of windows with force > rel_zero · max force whose starts
-    follow each other at most 1.5 h apart (h the nominal spacing).  A Dirac between
+    follow each other at most ATOM_GAP · h apart (h the nominal spacing).  A Dirac between
     two nodes spreads over the two or three windows around it, and on a two-family
     mesh (T not a multiple of h) over windows of one family, h apart with a node of
     the other family between them: so the gap is measured in x, not in index.  Each
@@ -69,7 +75,7 @@ def find_atoms(starts: np.ndarray, force: np.ndarray, h: float, rel_zero: float 
     if force.size == 0 or force.max() <= 0:
         return np.zeros((0, 3)), float(np.abs(force).sum())
     idx = np.flatnonzero(force > rel_zero * force.max())
-    runs = np.split(idx, np.flatnonzero(np.diff(starts[idx]) > 1.5 * h) + 1)
+    runs = np.split(idx, np.flatnonzero(np.diff(starts[idx]) > ATOM_GAP * h) + 1)
     mass = np.array([force[r].sum() for r in runs])
     width = np.array([starts[r[-1]] - starts[r[0]] for r in runs])
     # An atom spreads over at most three windows; a wider run is an unresolved spread

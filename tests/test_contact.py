@@ -197,3 +197,18 @@ def test_check_exit_4_when_a_check_fails(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(A, "predict", lambda x0, x1, G, **kw: real(x0, x1, 1.3 * G, **kw))
     assert main(["check", str(out)]) == 4
     assert "FAIL" in capsys.readouterr().out
+
+
+def test_fine_mesh_atoms_split_over_two_windows_are_one_atom():
+    # at 800 per turn the polished measure puts some atoms on two windows 2h apart; they
+    # are one atom each (with a 1.5 h gap this gave 8 atoms instead of the theorem's 4)
+    from rodopt import Problem, SolverOptions, make_mesh, make_model
+    from rodopt.analysis import analyze
+    from rodopt.exact import exact_simple
+    from rodopt.solve import solve_problem
+    T = 4.91635
+    p = Problem(make_model("simple"), make_mesh(T, 800))
+    an = analyze(p, solve_problem(p, SolverOptions()))
+    ex = exact_simple(T)
+    assert an.atoms.shape[0] == len(ex.atoms) == 4
+    assert np.abs(an.atoms[:, 0] - ex.atoms[:, 0]).max() < 1e-4
