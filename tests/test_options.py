@@ -77,3 +77,39 @@ def test_options_do_not_combine_with_a_config():
     cfg = Config.from_dict({"domain": {"T": 2}})
     with pytest.raises(TypeError, match="options go with a Problem"):
         solve(cfg, SolverOptions())
+
+
+def test_quadratic_models_get_a_constant_hessian():
+    from rodopt import make_model
+    from rodopt.solve import SolverOptions
+    assert make_model("simple").quadratic
+    assert make_model("custom", {"k": 2.0}, a="3", b="k*(u - 1)^2 + u").quadratic
+    assert not make_model("rod", {"r": 2.0, "alpha": 0.5}).quadratic
+    assert not make_model("double-well", {"alpha": 1.0}).quadratic
+    assert not make_model("custom", {}, a="1 + u^2", b="u^2").quadratic       # a not constant
+    o = SolverOptions()
+    assert o.ipopt_options(True, True, True)["hessian_constant"] == "yes"
+    assert "hessian_constant" not in o.ipopt_options(False, True, False)
+    assert "hessian_constant" not in o.ipopt_options(True, False, True)        # a length constraint
+
+
+def test_importing_rodopt_sets_one_blas_thread_unless_chosen():
+    import os
+    import subprocess
+    import sys
+    code = "import os, rodopt; print(os.environ['OMP_NUM_THREADS'])"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}
+    assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True).stdout.strip() == "1"
+    env["OMP_NUM_THREADS"] = "2"
+    assert subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True).stdout.strip() == "2"
+
+
+def test_blended_model_interpolates_a_and_b():
+    import numpy as np
+    from rodopt import make_model
+    s, r = make_model("simple"), make_model("rod", {"r": 2.0, "alpha": 0.5})
+    m = s.blend(r, 0.25)
+    u = np.linspace(-2, 2, 7)
+    assert np.allclose(m.evaluate("a", u), 0.75 * s.evaluate("a", u) + 0.25 * r.evaluate("a", u))
+    assert np.allclose(m.evaluate("b", u), 0.75 * s.evaluate("b", u) + 0.25 * r.evaluate("b", u))
+    assert s.blend(r, 0.0).convex and not m.convex
