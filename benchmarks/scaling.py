@@ -30,22 +30,28 @@ from rodopt.solve import solve_problem
 T, n = float(sys.argv[1]), int(sys.argv[2])
 p = Problem(make_model("simple"), make_mesh(T, n))
 s = solve_problem(p, SolverOptions())
-t0 = time.perf_counter()
-an = analyze(p, s)
-ana = time.perf_counter() - t0
-from rodopt.kkt import second_order
-t0 = time.perf_counter()
-so = second_order(p, an.kkt.u, an.force)
-sec = time.perf_counter() - t0
+if sys.argv[3] == "solve":
+    an = so = None
+    ana = sec = float("nan")
+else:
+    t0 = time.perf_counter()
+    an = analyze(p, s)
+    ana = time.perf_counter() - t0
+    from rodopt.kkt import second_order
+    t0 = time.perf_counter()
+    so = second_order(p, an.kkt.u, an.force)
+    sec = time.perf_counter() - t0
 print(json.dumps({"T": T, "per_turn": n, "nodes": int(s.x.size), "build": s.build_seconds,
-                  "solve": s.solve_seconds, "analysis": ana, "second_order": sec, "min_eig": so.min_eig, "iterations": s.iterations,
-                  "status": s.status, "polished": bool(an.kkt.converged), "atoms": int(an.atoms.shape[0]),
+                  "solve": s.solve_seconds, "analysis": ana, "second_order": sec, "min_eig": so.min_eig if so else None, "iterations": s.iterations,
+                  "status": s.status, "polished": bool(an.kkt.converged) if an else True,
+                  "atoms": int(an.atoms.shape[0]) if an else -1,
                   "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
 
-def measure(T: float, n: int) -> dict:
-    out = subprocess.run([sys.executable, "-c", CHILD, str(T), str(n)], capture_output=True, text=True,
+def measure(T: float, n: int, analysis: bool = True) -> dict:
+    out = subprocess.run([sys.executable, "-c", CHILD, str(T), str(n), "all" if analysis else "solve"],
+                         capture_output=True, text=True,
                          env={"OMP_NUM_THREADS": "1", **__import__("os").environ})
     if out.returncode:
         raise RuntimeError(out.stderr[-2000:])
@@ -66,22 +72,25 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", help="also write scaling.json and scaling.md here")
+    ap.add_argument("--analysis-max-nodes", type=int, default=20001,
+                    help="skip the contact analysis above this many nodes (it is not O(N): ~88 s at 50001)")
     a = ap.parse_args(argv)
     Ts = (20, 50, 100, 200) if a.quick else (20, 50, 100, 200, 500, 1000)
     ns = (50, 100, 200, 400) if a.quick else (50, 100, 200, 400, 800)
     by_T, by_n = [], []
     for T in Ts:
-        by_T.append(measure(float(T), 100))
+        by_T.append(measure(float(T), 100, 100 * T + 1 <= a.analysis_max_nodes))
         print("\n".join(table("", by_T[-1:])[1:]), flush=True)
     for n in ns:
-        by_n.append(measure(20.0, n))
+        by_n.append(measure(20.0, n, 20 * n + 1 <= a.analysis_max_nodes))
         print("\n".join(table("", by_n[-1:])[1:]), flush=True)
     lines = table("Simple model, 100 per turn", by_T) + [""] + table("Simple model, T = 20", by_n)
     tot = [r["build"] + r["solve"] for r in by_T]
     e_T = np.polyfit(np.log(Ts), np.log(tot), 1)[0]
     nodes = [r["nodes"] for r in by_T + by_n]
-    e_a = np.polyfit(np.log(nodes), np.log([r["analysis"] for r in by_T + by_n]), 1)[0]
-    e_s = np.polyfit(np.log(nodes), np.log([r["second_order"] for r in by_T + by_n]), 1)[0]
+    done = [r for r in by_T + by_n if np.isfinite(r["analysis"])]
+    e_a = np.polyfit(np.log([r["nodes"] for r in done]), np.log([r["analysis"] for r in done]), 1)[0]
+    e_s = np.polyfit(np.log([r["nodes"] for r in done]), np.log([r["second_order"] for r in done]), 1)[0]
     lines += ["", f"fitted exponent of build + solve time against T (100 per turn): {e_T:.3f}",
               f"fitted exponent of the analysis time against nodes: {e_a:.3f}, of the second-order check: {e_s:.3f}",
               f"largest run: {max(nodes)} nodes, peak RSS {max(r['rss_mb'] for r in by_T + by_n):.0f} MB, "
