@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import platform
 import time
 from dataclasses import replace
@@ -63,6 +64,7 @@ def build_problem(cfg: Config) -> tuple[Problem, SolverOptions]:
         model.check(max(lo, min(ends) - CHECK_MARGIN), min(hi, max(ends) + CHECK_MARGIN))
     except ModelError as exc:
         raise ConfigError(str(exc)) from None
+    _check_memory(d.T, cfg.mesh.per_turn)
     try:
         mesh = make_mesh(d.T, cfg.mesh.per_turn, cfg.constraint.window)
         validate_ipopt_options(s.ipopt)
@@ -110,6 +112,27 @@ def exact_solution(problem: Problem, cfg: Config) -> Solution:
                     result=Result.SUCCESS, status=f"exact ({ex.regime})", iterations=0,
                     build_seconds=0.0, solve_seconds=time.perf_counter() - t0, tol=cfg.solver.tol,
                     per_turn=problem.mesh.per_turn, config=cfg.to_dict(), versions=versions())
+
+
+#: Peak memory of a solve: about this much per node plus a base (measured, simple model, 100
+#: per turn: 121 MB at 2001 nodes, 480 MB at 50001, 807 MB at 100001 → ~7 kB per node; the
+#: contact analysis needs more, so twice that is budgeted).
+BYTES_PER_NODE = 14e3
+BASE_BYTES = 150e6
+
+
+def _check_memory(T: float, per_turn: int) -> None:
+    """Refuse a mesh whose estimated peak memory exceeds this machine's, before building it."""
+    nodes = 2 * T * per_turn + 1          # the shift-closed mesh has up to two node families
+    need = BASE_BYTES + BYTES_PER_NODE * nodes
+    try:
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return
+    if need > have:
+        raise ConfigError(f"mesh.per_turn: {per_turn} per turn over T = {T:g} is up to {nodes:.3g} nodes, "
+                          f"about {need / 1e9:.3g} GB ({BYTES_PER_NODE / 1e3:g} kB per node, measured), more "
+                          f"than this machine's {have / 1e9:.3g} GB; lower mesh.per_turn or domain.T")
 
 
 def _check_box(cfg: Config, mesh, hi: float) -> None:

@@ -74,6 +74,7 @@ def test_set_overrides_keys(tmp_path):
     ("domain: {T: 2}\n", ["domain.T=[1,"], "cannot parse value"),
     ("domain: {T: 2}\n", ["domain.T=.nan"], "domain.T"),
     ("domain: {T: 2}\nsolver: {initial_guess: nowhere.nc}\n", [], "solver.initial_guess: no such file"),
+    ("domain: {T: 100000}\nmesh: {per_turn: 100000}\n", [], "mesh.per_turn: 100000 per turn over T = 100000 is up to 2e+10 nodes"),
 ])
 def test_bad_config_exit_2_names_key_and_writes_nothing(tmp_path, capsys, text, sets, message):
     out = tmp_path / "out"
