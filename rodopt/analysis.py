@@ -189,12 +189,11 @@ def merge_summary(base: dict, extra: dict) -> dict:
     return out
 
 
-def write_solution_nc(path, sol: Solution, an: Analysis | None, attrs: dict | None = None) -> None:
-    """Write ``solution.nc`` (with the analysis, when there is one, and extra attributes) atomically."""
+def write_solution_nc(path, sol: Solution, an: Analysis | None) -> None:
+    """Write ``solution.nc`` (with the analysis, when there is one) atomically."""
     ds = sol.to_dataset()
     if an is not None:
         ds = add_analysis(ds, sol, an)
-    ds.attrs.update(attrs or {})
     with atomic_path(path) as tmp:
         ds.to_netcdf(tmp, engine="h5netcdf")
 

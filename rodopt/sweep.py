@@ -29,7 +29,7 @@ import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import product
 from pathlib import Path
 
@@ -156,13 +156,11 @@ def _row(pt: SweepPoint, sol, an, seconds: float, warm: bool) -> dict:
 
 def _stored(pt: SweepPoint, path: Path):
     """(row, solution) of a finished point, or None if its file is unreadable or foreign (recompute)."""
-    import xarray as xr
     try:
-        sol = load(path)                              # a complete rodopt solution file
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            row = json.loads(ds.attrs.get("sweep_row", "{}"))
+        sol = load(path)                              # a complete rodopt solution file, read once
     except (ValueError, OSError):
         return None
+    row = sol.info.get("sweep_row", {})
     return (row, sol) if row.get("id") == pt.id else None
 
 
@@ -183,7 +181,7 @@ def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True) -> list
         problem, sol, used_warm = _solve_point(Config.from_dict(pt.config), prev, warm)
         an = check(sol, problem) if sol.success else None
         row = _row(pt, sol, an, time.perf_counter() - t0, used_warm)
-        write_solution_nc(path, sol, an, {"sweep_row": json.dumps(row)})
+        write_solution_nc(path, replace(sol, info={**sol.info, "sweep_row": row}), an)
         rows.append(row)
         prev = sol
     return rows
@@ -196,15 +194,16 @@ def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True) -> list
 # solves continued from the left, like the chain itself.
 
 def _key(row: dict):
-    # (case, P): the number of atoms follows from them (2P, or P + 1 when L is an
-    # integer) and its count from the polished measure is noisier (measured: 24 instead
-    # of 18 at T = 12.5 from a cold start, 18 from a warm one)
-    return (_case(row["case"]), row["P"]) if row["success"] else ("failed", None)
+    """(case, P) of a row (or of a contact summary with ``success``): what an event changes.
 
-
-def _case(case: str) -> str:
-    # L within the analysis' tolerance of an integer is the moment P changes, not a case
-    return "interval" if case == "integer" else case
+    The number of atoms follows from case and P (2P, or P + 1 when L is an integer) and
+    its count from the polished measure is noisier (measured: 24 instead of 18 at
+    T = 12.5 from a cold start, 18 from a warm one).  'integer' (L within the analysis'
+    tolerance of an integer) is the moment P changes, not a case of its own.
+    """
+    if not row["success"]:
+        return ("failed", None)
+    return ("interval" if row["case"] == "integer" else row["case"], row["P"])
 
 
 _EVENT_NAMES = {("none", "point"): "onset of contact", ("point", "none"): "contact lost",
@@ -291,20 +290,22 @@ def locate_event(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
     prev = load(Path(out_dir) / "points" / f"{a['id']}.nc")
     v_lo, v_hi = (a[q], b[q]) if q else (None, None)
     failures = []
+
+    def trial(T):
+        return _solve_point(Config.from_dict({**base, "domain": {**base["domain"], "T": T}}), prev, warm)[:2]
+
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        problem, sol, _ = _solve_point(Config.from_dict({**base, "domain": {**base["domain"], "T": mid}}),
-                                       prev, warm)
+        problem, sol = trial(mid)
         if not sol.success and "failed" not in (klo[0], khi[0]):
             # an isolated failed trial (IPOPT stopping at its acceptable level at one T)
             # must not hide the change being bisected: note it, try a nearby T once
             failures.append({"T": mid, "status": sol.status})
             mid = lo + 0.6 * (hi - lo)
-            problem, sol, _ = _solve_point(Config.from_dict({**base, "domain": {**base["domain"], "T": mid}}),
-                                           prev, warm)
+            problem, sol = trial(mid)
         # the contact structure only: no unconstrained solve, no diagnostics
         c = analyze(problem, sol).summary()["contact"] if sol.success else {}
-        km = (_case(c["case"]), c["P"]) if sol.success else ("failed", None)
+        km = _key({**c, "success": sol.success})
         v = None
         if br["kind"] == "structure":
             left = km == klo
@@ -403,9 +404,9 @@ def _run_tasks(fn, tasks: list[tuple], workers: int, scheduler: str | None):
 
 
 def _convex(pt: SweepPoint) -> bool:
-    from .models import make_model
-    m = pt.config["model"]
-    return make_model(m["name"], m.get("params"), m.get("a"), m.get("b")).convex
+    """Whether the point's problem is convex (Problem.convex: model and constraints)."""
+    from .api import build_problem
+    return build_problem(Config.from_dict(pt.config))[0].convex
 
 
 def _costliest_first(chains: dict) -> list[list[SweepPoint]]:
