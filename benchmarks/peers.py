@@ -35,7 +35,7 @@ import scipy.sparse as sp
 
 from rodopt import Problem, SolverOptions, make_mesh, make_model
 from rodopt.exact import exact_simple
-from rodopt.mesh import primitive
+from rodopt.mesh import window_matrix
 from rodopt.solve import solve_problem
 
 SIMPLE = make_model("simple")
@@ -176,12 +176,8 @@ def _reduced(T, n):
     Pu = P[:N, :N].toarray()
     qu = q[:N]
     free = np.arange(1, N - 1)
-    # window i: ∫ u over [x_i, x_j] by trapezoids, ends fixed at 1
-    W = np.zeros((m.pairs.shape[0], N))
-    h = np.diff(m.x)
-    for r, (i, j) in enumerate(m.pairs):
-        W[r, i:j] += 0.5 * h[i:j]
-        W[r, i + 1:j + 1] += 0.5 * h[i:j]
+    # window i: ∫ u over [x_i, x_j] by trapezoids (dense, as SLSQP wants it), ends fixed at 1
+    W = window_matrix(m.x, m.pairs).toarray()
     fixed = np.zeros(N)
     fixed[[0, -1]] = 1.0
     H = Pu[np.ix_(free, free)]

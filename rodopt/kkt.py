@@ -31,7 +31,7 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from .contact import window_g
-from .mesh import window_integrals
+from .mesh import window_integrals, window_matrix
 from .transcribe import Problem, Transcription, cell_derivatives, transcribe
 
 __all__ = ["KKTPoint", "SecondOrder", "energy_derivatives", "kkt_residual", "polish", "second_order"]
@@ -298,25 +298,6 @@ class SecondOrder:
     n_free: int
 
 
-def _window_rows(problem: Problem, rows: np.ndarray) -> sp.csr_matrix:
-    """B_i(u) = ζ_j − ζ_i as rows in the nodal u (trapezoid weights over each window)."""
-    x, pairs = problem.mesh.x, problem.windows[rows]
-    h = problem.mesh.cells
-    N = x.size
-    r, c, v = [], [], []
-    for k, (i, j) in enumerate(pairs):
-        # ∫_{x_i}^{x_j} u = Σ_{cells m in [i, j)} h_m (u_m + u_{m+1}) / 2
-        w = np.zeros(j - i + 1)
-        w[:-1] += 0.5 * h[i:j]
-        w[1:] += 0.5 * h[i:j]
-        r.append(np.full(w.size, k))
-        c.append(np.arange(i, j + 1))
-        v.append(w)
-    if not pairs.size:
-        return sp.csr_matrix((0, N))
-    return sp.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))), shape=(len(pairs), N))
-
-
 def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: float = 1e-6,
                  threshold: float = 1e-8, extra_hessian: sp.spmatrix | None = None,
                  extra_rows: sp.spmatrix | None = None) -> SecondOrder:
@@ -358,7 +339,7 @@ def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: flo
     rows = np.flatnonzero(force > strong * fmax) if fmax > 0 else np.zeros(0, int)
     if problem.kind == "=":                     # equality windows are all in the null-space constraint
         rows = np.arange(problem.windows.shape[0])
-    C = _window_rows(problem, rows)
+    C = window_matrix(problem.mesh.x, problem.windows[rows])
     if extra_rows is not None:
         C = sp.vstack([C, extra_rows]).tocsr()
     C = C[:, free]

@@ -12,8 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
-__all__ = ["Mesh", "make_mesh", "primitive", "window_integrals", "MERGE_TOL"]
+__all__ = ["Mesh", "make_mesh", "primitive", "window_integrals", "window_matrix", "MERGE_TOL"]
 
 #: Nodes of the two families closer than MERGE_TOL * h are one node.  This only
 #: catches floating-point twins (T a multiple of h up to rounding); a true small
@@ -68,6 +69,18 @@ def window_integrals(x: np.ndarray, u: np.ndarray, pairs: np.ndarray) -> np.ndar
     """B(u)(x_i) = ζ_j − ζ_i for the window pairs (i, j)."""
     zeta = primitive(x, u)
     return zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
+
+
+def window_matrix(x: np.ndarray, pairs: np.ndarray) -> sp.csr_matrix:
+    """Sparse W with W u = B(u) for the window pairs (i, j): the trapezoid weights over [x_i, x_j]."""
+    h = np.diff(x)
+    lengths = pairs[:, 1] - pairs[:, 0]                 # cells per window
+    row = np.repeat(np.arange(len(pairs)), lengths)
+    cell = np.repeat(pairs[:, 0], lengths) + (np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths,
+                                                                                 lengths))
+    # each cell m of a window adds h_m/2 to nodes m and m + 1 (duplicates are summed)
+    return sp.csr_matrix((np.tile(0.5 * h[cell], 2), (np.tile(row, 2), np.concatenate([cell, cell + 1]))),
+                         shape=(len(pairs), x.size))
 
 
 def make_mesh(T: float, per_turn: int, window: float = 1.0) -> Mesh:

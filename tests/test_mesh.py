@@ -58,3 +58,12 @@ def test_bad_mesh_arguments_name_the_key(bad):
     args = dict(T=3.0, per_turn=10, window=1.0) | bad
     with pytest.raises(ValueError, match=r"^(domain\.T|mesh\.per_turn|constraint\.window):"):
         make_mesh(**args)
+
+
+def test_window_matrix_gives_the_window_integrals():
+    from rodopt.mesh import window_integrals, window_matrix
+    m = make_mesh(4.91635, 23)
+    u = np.random.default_rng(0).normal(size=m.n)
+    W = window_matrix(m.x, m.pairs)
+    assert W.shape == (m.pairs.shape[0], m.n)
+    assert np.abs(W @ u - window_integrals(m.x, u, m.pairs)).max() < 1e-13
