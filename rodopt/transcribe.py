@@ -31,6 +31,15 @@ __all__ = ["Problem", "Transcription", "transcribe", "cell_energy", "cell_deriva
 _GAUSS = 0.5 / np.sqrt(3.0)   # two-point Gauss nodes at the cell midpoint ± h/(2√3)
 
 
+def _gauss(f, ul, ur, h):
+    """∫ f(u) over a cell of length h with u linear from ul to ur: two-point Gauss.
+
+    Elementwise on NumPy arrays and CasADi symbols alike; exact for f quadratic.
+    """
+    du, um = ur - ul, 0.5 * (ul + ur)
+    return 0.5 * h * (f(um - _GAUSS * du) + f(um + _GAUSS * du))
+
+
 @dataclass(frozen=True)
 class Problem:
     """Problem (A) on a given mesh.
@@ -157,9 +166,7 @@ def integral_density(kind: str, radius: float):
 def integral_cells(problem: Problem, u: np.ndarray) -> np.ndarray:
     """Per-cell values of the length or shortening integral at nodal u (the NLP's quadrature)."""
     q = integral_density(problem.integral[0], problem.radius)
-    h = problem.mesh.cells
-    du, um = np.diff(u), 0.5 * (u[1:] + u[:-1])
-    return 0.5 * h * (q(um - _GAUSS * du) + q(um + _GAUSS * du))
+    return _gauss(q, u[:-1], u[1:], problem.mesh.cells)
 
 
 def integral_gradient(problem: Problem, u: np.ndarray):
@@ -179,16 +186,14 @@ def integral_gradient(problem: Problem, u: np.ndarray):
 def _cell_integral(q) -> ca.Function:
     """h ∫ q over one cell with two-point Gauss, like b."""
     ul, ur, h = ca.SX.sym("ul"), ca.SX.sym("ur"), ca.SX.sym("h")
-    du, um = ur - ul, 0.5 * (ul + ur)
-    return ca.Function("cell_integral", [ul, ur, h], [0.5 * h * (q(um - _GAUSS * du) + q(um + _GAUSS * du))])
+    return ca.Function("cell_integral", [ul, ur, h], [_gauss(q, ul, ur, h)])
 
 
 def cell_energy(model: Model) -> ca.Function:
     """Energy of one cell, e(u_k, u_{k+1}, h_k), as an SX function."""
     ul, ur, h = ca.SX.sym("ul"), ca.SX.sym("ur"), ca.SX.sym("h")
     du = ur - ul
-    um = 0.5 * (ul + ur)
-    e = h * model.a(um) * (du / h) ** 2 + 0.5 * h * (model.b(um - _GAUSS * du) + model.b(um + _GAUSS * du))
+    e = h * model.a(0.5 * (ul + ur)) * (du / h) ** 2 + _gauss(model.b, ul, ur, h)
     return ca.Function("cell_energy", [ul, ur, h], [e])
 
 
