@@ -13,7 +13,7 @@ import numpy as np
 from .analysis import Analysis, analyze, merge_summary, write_solution_nc
 from .bvp import solve_structured
 from .config import Config, ConfigError
-from .diagnostics import diagnose
+from .diagnostics import diagnose, effective_problem
 from .exact import exact_simple
 from .io import write_json
 from .mesh import make_mesh
@@ -223,7 +223,7 @@ def _multistart(prob: Problem, opts: SolverOptions, cfg: Config) -> Solution:
     minima, sols = [], []
     for label, guess in starts:
         sol = _single(prob, opts if guess is None else replace(opts, initial_guess=guess), cfg)
-        an = analyze(_effective(prob, sol), sol) if sol.success else None
+        an = analyze(effective_problem(prob, sol), sol) if sol.success else None
         d = diagnose(prob, sol, an, refine=s.refine_check, options=opts)
         rec = {"energy": sol.energy, "success": sol.success, "u_min": float(sol.u.min()),
                "u_max": float(sol.u.max()), "u_max_abs": d.u_max_abs,
@@ -269,17 +269,11 @@ def check(sol: Solution, problem: Problem | None = None, refine: bool | None = N
     solver = sol.config.get("solver", {})
     # with a length or shortening constraint the KKT point is one of Problem (A) with
     # the tension on b (Problem.effective): the contact analysis runs on that problem
-    an = analyze(_effective(problem, sol), sol, unconstrained_B=B_free,
+    an = analyze(effective_problem(problem, sol), sol, unconstrained_B=B_free,
                  polish_multipliers=solver.get("method") != "exact")
     refine = bool(solver.get("refine_check", False)) if refine is None else refine
     diag = diagnose(problem, sol, an, refine=refine, options=SolverOptions(tol=sol.tol))
     return replace(an, diagnostics=diag.summary())
-
-
-def _effective(problem: Problem, sol: Solution) -> Problem:
-    if problem.integral is None:
-        return problem
-    return problem.effective(sol.info["constraint"][problem.integral[0]]["tension"])
 
 
 def verify(sol: Solution, problem: Problem | None = None) -> dict:

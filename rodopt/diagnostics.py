@@ -19,7 +19,7 @@ from .mesh import make_mesh
 from .theory import coil_stability
 from .transcribe import integral_gradient
 
-__all__ = ["Diagnostics", "diagnose", "escape_threshold", "A_DROP", "REFINE_TOL"]
+__all__ = ["Diagnostics", "diagnose", "effective_problem", "escape_threshold", "A_DROP", "REFINE_TOL"]
 
 #: |u| is an escape once a(u) has fallen below this fraction of a(0).
 A_DROP = 1e-3
@@ -82,6 +82,14 @@ class Diagnostics:
         return {"diagnostics": d}
 
 
+def effective_problem(problem, sol):
+    """Problem (A) whose KKT points `sol` is one of: with a length or shortening constraint,
+    b − τq at the solve's tension τ (:meth:`Problem.effective`); else `problem` itself."""
+    if problem.integral is None:
+        return problem
+    return problem.effective(sol.info["constraint"][problem.integral[0]]["tension"])
+
+
 def _refined(problem, sol, options):
     """Re-solve on the mesh with twice the nodes per turn, from `sol` interpolated."""
     from .analysis import analyze
@@ -140,13 +148,9 @@ def diagnose(problem, sol, an=None, refine: bool = False, options=None) -> Diagn
                 reasons.append(f"the number of atoms changes {atoms1} → {atoms2} under 2× refinement")
     eig, local = None, None
     if an is not None:
-        if problem.integral is not None:
-            # the Lagrangian's Hessian is the effective problem's; ∇I joins the null-space rows
-            tension = sol.info["constraint"][problem.integral[0]]["tension"]
-            so = second_order(problem.effective(tension), an.kkt.u, an.force,
-                              extra_rows=integral_gradient(problem, an.kkt.u))
-        else:
-            so = second_order(problem, an.kkt.u, an.force)
+        # the Lagrangian's Hessian is the effective problem's; ∇I joins the null-space rows
+        extra = integral_gradient(problem, an.kkt.u) if problem.integral is not None else None
+        so = second_order(effective_problem(problem, sol), an.kkt.u, an.force, extra_rows=extra)
         eig, local = so.min_eig, so.local_min
     return Diagnostics(bool(reasons), reasons, umax, thr, max(box, 0), eig, local,
                        coil_stability(problem.model), ref)

@@ -79,8 +79,11 @@ def plot_3d(sol: Solution, an: Analysis, stem: Path, radius: float | None = None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     r = float(radius if radius is not None else sol.config.get("model", {}).get("params", {}).get("r", 1.0))
+    def height(x):
+        return r * 2 * np.pi * np.interp(x, sol.x, sol.zeta) + pitch * r * x
+
     x = np.linspace(0, sol.T, max(400, int(60 * sol.T)))
-    z = r * 2 * np.pi * np.interp(x, sol.x, sol.zeta) + pitch * r * x
+    z = height(x)
     X, Y = r * np.cos(2 * np.pi * x), r * np.sin(2 * np.pi * x)
     fig = plt.figure(figsize=(12, 5))
     th, zz = np.meshgrid(np.linspace(0, 2 * np.pi, 60), np.linspace(z.min(), z.max(), 2))
@@ -91,8 +94,7 @@ def plot_3d(sol: Solution, an: Analysis, stem: Path, radius: float | None = None
         if an.atoms.size:
             for off, colour in ((0.0, "C3"), (1.0, "C1")):
                 xa = an.atoms[:, 0] + off
-                za = r * 2 * np.pi * np.interp(xa, sol.x, sol.zeta) + pitch * r * xa
-                ax.scatter(r * np.cos(2 * np.pi * xa), r * np.sin(2 * np.pi * xa), za, color=colour, s=12,
+                ax.scatter(r * np.cos(2 * np.pi * xa), r * np.sin(2 * np.pi * xa), height(xa), color=colour, s=12,
                            depthshade=False)
         ax.view_init(elev=12, azim=azim)
         ax.set_title(("front" if k == 0 else "back") + f" (thickness {pitch:g} r per turn added)", fontsize=9)

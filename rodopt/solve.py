@@ -122,6 +122,11 @@ def validate_ipopt_options(opts: dict, key: str = "solver.ipopt") -> None:
             raise ValueError(f"{key}.{name}: {why} (got {value!r})") from None
 
 
+def linear_start(problem: Problem) -> np.ndarray:
+    """The ``'constant'`` start: u linear between the end values (u ≡ 1 for the paper's ends)."""
+    return problem.u_left + (problem.u_right - problem.u_left) * problem.mesh.x / problem.mesh.T
+
+
 def initial_values(tr: Transcription, guess) -> np.ndarray:
     """Nodal u for the initial guess `guess` (see :class:`SolverOptions`)."""
     p = tr.problem
@@ -131,7 +136,7 @@ def initial_values(tr: Transcription, guess) -> np.ndarray:
         if u0.shape != x.shape:
             raise ValueError(f"solver.initial_guess: array of shape {u0.shape}, mesh has {x.shape}")
     elif isinstance(guess, str) and guess == "constant":
-        u0 = p.u_left + (p.u_right - p.u_left) * x / p.mesh.T
+        u0 = linear_start(p)
     elif isinstance(guess, str) and guess == "simple":
         from .models import make_model
         u0 = solve_problem(replace(p, model=make_model("simple"))).u
@@ -251,14 +256,15 @@ def solve_homotopy(problem: Problem, options: SolverOptions | None = None, steps
     options = options or SolverOptions()
     simple = make_model("simple")
     target = problem.model
-    path, guess, sol, lost = [], options.initial_guess, None, None
+    path, guess, lost = [], options.initial_guess, None
     if isinstance(guess, str) and guess == "homotopy":
         guess = "constant"
     for k in range(steps + 1):
         s = k / steps
         model = target if k == steps else simple.blend(target, s)
         step = replace(problem, model=model)
-        opts = replace(options, initial_guess=guess) if sol is None else warm_options(step, options, sol.u)
+        # each step from the last solution that succeeded (the first from the configured start)
+        opts = replace(options, initial_guess=guess) if k == 0 else warm_options(step, options, guess)
         sol = solve_problem(step, opts, config=config, versions=versions)
         mass = float(sol.force.sum()) if sol.force.size else 0.0
         contact = bool(mass > 1e3 * sol.tol)
@@ -268,9 +274,10 @@ def solve_homotopy(problem: Problem, options: SolverOptions | None = None, steps
                      "contact": contact, "contact_mass": mass, "u_max_abs": float(np.abs(sol.u).max())})
         if sol.success:
             guess = sol.u
+    total = sum(p["iterations"] for p in path)
     info = {**sol.info, "start": {"kind": "homotopy", "steps": steps, "path": path, "contact_lost_at": lost,
-                                  "iterations": sum(p["iterations"] for p in path)}}
-    return replace(sol, info=info, iterations=sum(p["iterations"] for p in path))
+                                  "iterations": total}}
+    return replace(sol, info=info, iterations=total)
 
 
 def perturbed_starts(problem: Problem, count: int, seed: int = 0, amplitude: float = 2.0,
@@ -281,8 +288,7 @@ def perturbed_starts(problem: Problem, count: int, seed: int = 0, amplitude: flo
     the starts below u = −1 somewhere, where the rod model's escapes begin.
     """
     rng = np.random.default_rng(seed)
-    x, T = problem.mesh.x, problem.mesh.T
-    base = problem.u_left + (problem.u_right - problem.u_left) * x / T
     k = np.arange(1, modes + 1)
-    basis = np.sin(np.pi * np.outer(x / T, k)) / k
+    basis = np.sin(np.pi * np.outer(problem.mesh.x / problem.mesh.T, k)) / k
+    base = linear_start(problem)
     return [base + basis @ (amplitude * rng.standard_normal(modes)) for _ in range(count)]
