@@ -52,6 +52,43 @@ ATOM_MIN_FRACTION = 1e-3
 #: pairs with 1.5 h, the theorem's 4 with 2.5 h, positions within 2.9e-6).
 ATOM_GAP = 2.5
 
+#: A run lighter than SATELLITE_FRACTION of a neighbouring run at most SATELLITE_GAP · h
+#: away belongs to that run's atom.  At long T the atoms of small weight are spread by the
+#: discretization, with satellites beside them (100 per turn: T = 200, 1–3 % of the mass
+#: 4–5 h away, 398 "atoms" for the theorem's 394 without the merge; T = 80, 10 % 3 h away).
+SATELLITE_FRACTION = 0.25
+SATELLITE_GAP = 6.0
+
+#: An atom (after the merge) has a mass-weighted standard deviation of at most this many
+#: h; a wider run is an unresolved spread, e.g. interior-point multipliers when the polish
+#: did not converge.  (The extent is no measure: satellites of 0.1 % of the mass 7 h out.)
+ATOM_SPREAD = 3.0
+
+
+def _merge_satellites(runs: list, starts: np.ndarray, force: np.ndarray, h: float) -> list:
+    """Join each light run to the heavier of its neighbours when that one is close (one pass, lightest first)."""
+    runs = [r for r in runs]
+    mass = [float(force[r].sum()) for r in runs]
+    alive = np.ones(len(runs), bool)
+    for i in np.argsort(mass):
+        if not alive[i]:
+            continue
+        best = None
+        for j in (i - 1, i + 1):
+            while 0 <= j < len(runs) and not alive[j]:   # the nearest surviving neighbour
+                j += j - i
+            if not 0 <= j < len(runs):
+                continue
+            gap = starts[runs[max(i, j)][0]] - starts[runs[min(i, j)][-1]]
+            if gap <= SATELLITE_GAP * h and mass[i] < SATELLITE_FRACTION * mass[j] \
+                    and (best is None or mass[j] > mass[best]):
+                best = j
+        if best is not None:
+            runs[best] = np.sort(np.concatenate([runs[best], runs[i]]))
+            mass[best] += mass[i]
+            alive[i] = False
+    return [r for r, a in zip(runs, alive) if a]
+
 
 def find_atoms(starts: np.ndarray, force: np.ndarray, h: float, rel_zero: float = 1e-12):
     """Group a discrete measure into atoms by the gaps where it vanishes.
@@ -60,10 +97,12 @@ def find_atoms(starts: np.ndarray, force: np.ndarray, h: float, rel_zero: float 
     follow each other at most ATOM_GAP · h apart (h the nominal spacing).  A Dirac between
     two nodes spreads over the two or three windows around it, and on a two-family
     mesh (T not a multiple of h) over windows of one family, h apart with a node of
-    the other family between them: so the gap is measured in x, not in index.  Each
-    run of mass ≥ ATOM_MIN_FRACTION of the heaviest run and at most 3.5 h wide is an atom: position = the
-    mass-weighted mean of its window starts, weight = its mass, width = its extent.
-    What is left (runs below the fraction, and negative weights) is the diffuse mass.
+    the other family between them: so the gap is measured in x, not in index.  A run
+    lighter than SATELLITE_FRACTION of a neighbour within SATELLITE_GAP · h joins it.
+    Each run of mass ≥ ATOM_MIN_FRACTION of the heaviest run and a mass-weighted standard
+    deviation of at most ATOM_SPREAD · h is an atom: position = the mass-weighted mean of its window starts, weight = its
+    mass, width = its extent.  What is left (runs below the fraction, wider runs, and
+    negative weights) is the diffuse mass.
 
     Returns
     -------
@@ -76,11 +115,11 @@ def find_atoms(starts: np.ndarray, force: np.ndarray, h: float, rel_zero: float 
         return np.zeros((0, 3)), float(np.abs(force).sum())
     idx = np.flatnonzero(force > rel_zero * force.max())
     runs = np.split(idx, np.flatnonzero(np.diff(starts[idx]) > ATOM_GAP * h) + 1)
+    runs = _merge_satellites(runs, starts, force, h)
     mass = np.array([force[r].sum() for r in runs])
-    width = np.array([starts[r[-1]] - starts[r[0]] for r in runs])
-    # An atom spreads over at most three windows; a wider run is an unresolved spread
-    # (e.g. interior-point multipliers when the polish did not converge), not a Dirac.
-    keep = (mass >= ATOM_MIN_FRACTION * mass.max()) & (width <= 3.5 * h)
+    spread = np.array([np.sqrt(np.cov(starts[r], aweights=np.abs(force[r]))) if r.size > 1 else 0.0
+                       for r in runs])
+    keep = (mass >= ATOM_MIN_FRACTION * mass.max()) & (spread <= ATOM_SPREAD * h)
     rows = [(float(np.dot(starts[r], force[r]) / m), float(m), float(starts[r[-1]] - starts[r[0]]))
             for r, m, k in zip(runs, mass, keep) if k]
     diffuse = float(mass[~keep].sum() + np.abs(force[force < 0]).sum())

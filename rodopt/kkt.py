@@ -245,8 +245,11 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, active_tol: float
     # there closes runs of degenerate windows and the steps cycle.  So a window is added
     # only when it is violated by more than the solver's own tolerance, and the residual
     # reports what is left.
+    # Near an atom B grows like the cube of the distance (B ≈ c d³), so between the atoms of
+    # a fine mesh the exact B_i are ~h³-small: at 800 per turn (h³ = 2e-9) the solver's 1e-9
+    # let 58 "atoms" through for 34 (diffuse mass 0.6 %); a thousandth of h³ resolves them.
     eps_f = 1e-8 * scale
-    eps_b = 10 * tol * max(1.0, float(np.abs(u).max()))
+    eps_b = min(10 * tol, 1e-3 * problem.mesh.h ** 3) * max(1.0, float(np.abs(u).max()))
     total_it, changes = 0, []
     uu, f = u, force
     for _ in range(max_rounds):

@@ -42,8 +42,11 @@ class Prediction:
     def g(self, x: np.ndarray) -> np.ndarray:
         """g(x) = ∫_{x−1}^x f of the predicted atoms."""
         x = np.asarray(x, float)
-        z, w = self.atoms[:, 0], self.atoms[:, 1]
-        return ((z[None, :] <= x[:, None]) & (z[None, :] > x[:, None] - 1)) @ w
+        order = np.argsort(self.atoms[:, 0])
+        z = self.atoms[order, 0]
+        cum = np.concatenate([[0.0], np.cumsum(self.atoms[order, 1])])   # C(t) = Σ_{z ≤ t} w
+        # O((N + M) log M): an N × M mask needs 1.6 GB at 10⁵ nodes and 2000 atoms
+        return cum[np.searchsorted(z, x, side="right")] - cum[np.searchsorted(z, x - 1, side="right")]
 
     @property
     def jumps(self) -> np.ndarray:

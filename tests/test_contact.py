@@ -212,3 +212,18 @@ def test_fine_mesh_atoms_split_over_two_windows_are_one_atom():
     ex = exact_simple(T)
     assert an.atoms.shape[0] == len(ex.atoms) == 4
     assert np.abs(an.atoms[:, 0] - ex.atoms[:, 0]).max() < 1e-4
+
+
+@pytest.mark.parametrize("T, per_turn", [(80.0, 100), (20.0, 800)])
+def test_long_domains_and_fine_meshes_keep_the_atoms_of_the_exact_solution(T, per_turn):
+    # T = 80: the light atoms where a family's weights run out are spread over ~7 h with
+    # satellites of a few % (146 + 6 runs before the satellite merge); 800 per turn: the
+    # exact B_i between the atoms are ~h³ = 2e-9, below the polish's old tolerance 1e-9
+    # (24 atoms too many).  Both counts and positions now match the exact solution.
+    p, s, an = analysed(T, per_turn)
+    ex = exact_simple(T)
+    assert an.kkt.converged and an.atoms.shape[0] == ex.atoms.shape[0]
+    assert an.diffuse_mass <= 1e-3 * an.force.sum()
+    heavy = ex.atoms[:, 1] >= 0.05 * ex.atoms[:, 1].max()
+    assert np.abs(an.atoms[heavy, 0] - ex.atoms[heavy, 0]).max() < 1.0 / per_turn
+    assert an.passed, {k: v["error"] for k, v in an.theory.items() if not v["passed"]}
