@@ -170,7 +170,8 @@ def run_checks(problem: Problem, an: Analysis, unconstrained_B: float | None = N
     mid = 0.5 * (x[1:] + x[:-1])
     gp = pr.g(mid)
     far = _distance_to(mid, pr.jumps) > 2 * h
-    out["g_values"] = _check(None, None, np.abs(an.g[far] - gp[far]).max() / scale, h)
+    if far.any():       # (a mesh of a few cells per turn may have none away from the jumps)
+        out["g_values"] = _check(None, None, np.abs(an.g[far] - gp[far]).max() / scale, h)
     # H piecewise constant on the pieces of g (three values: g = 0, g1, g2)
     spreads = []
     for val in np.unique(np.round(gp[far], 12)):

@@ -124,8 +124,22 @@ _FUNCTIONS: dict[str, Callable] = {
     "abs": _op(ca.fabs, np.abs),
 }
 _CONSTANTS = {"pi": math.pi}
+
+
+def _ieee(op):
+    """`op` with IEEE results on two constants: Python floats raise on 1/0 and 10^400
+    and go complex on (−2)^0.5, where NumPy gives inf and nan (found by the fuzz test)."""
+    def combine(a, b):
+        if isinstance(a, float) and isinstance(b, float):
+            with np.errstate(all="ignore"):
+                return float(op(np.float64(a), np.float64(b)))
+        return op(a, b)
+    return combine
+
+
 _ADDITIVE = {"+": operator.add, "-": operator.sub}
-_MULTIPLICATIVE = {"*": operator.mul, "/": operator.truediv}
+_MULTIPLICATIVE = {"*": operator.mul, "/": _ieee(operator.truediv)}
+_POWER = _ieee(operator.pow)
 
 
 # ---------------------------------------------------------------------------
@@ -294,13 +308,13 @@ def parse_expression(text: str, params: dict[str, float], key: str = "expression
         if peek()[0] == "op" and peek()[1] == "^":
             take()
             ex = unary()
-            return (lambda l, r: lambda u: l(u) ** r(u))(base, ex)
+            return (lambda l, r: lambda u: _POWER(l(u), r(u)))(base, ex)
         return base
 
     def atom():
         kind, val, pos = take()
         if kind == "num":
-            c = float(val)
+            c = float(val)              # '1e999' is inf: caught where the model is sampled
             return lambda u: c
         if kind == "name":
             if val in _FUNCTIONS:

@@ -46,14 +46,16 @@ _MESSAGES = {
                        "or restart from this solution (solver.initial_guess: DIR/solution.nc).",
     Result.MAX_ITER: "Maximum number of iterations reached; raise solver.max_iter, restart from this "
                      "iterate (solver.initial_guess: DIR/solution.nc), or solve on a coarser mesh first.",
-    Result.INFEASIBLE: "IPOPT found the constraints locally infeasible; check solver.bounds and the end "
-                       "values: every window needs ∫u ≥ 0 over one turn.",
+    Result.INFEASIBLE: "IPOPT found the constraints locally infeasible; check solver.bounds, the end "
+                       "values and constraint.length / constraint.shortening: every window needs "
+                       "∫u ≥ 0 over one turn.",
     Result.RESTORATION_FAILED: "IPOPT's restoration phase failed; try another initial guess or "
                                "solver.ipopt: {mu_strategy: adaptive}.",
     Result.INVALID_NUMBER: "a(u) or b(u) returned NaN or inf at an iterate; add solver.bounds that keep u "
                            "inside the model's domain.",
-    Result.DIVERGING: "The iterates diverged (|u| grew without bound): the model may not be coercive "
-                      "(the rod model's a(u) → 0 as |u| → ∞); add solver.bounds.",
+    Result.DIVERGING: "The iterates ran away (|u| or −F grew without bound): the energy may be unbounded "
+                      "below (b(u) → −∞) or the model not coercive (the rod model's a(u) → 0 as "
+                      "|u| → ∞); add solver.bounds or constraint.length.",
     Result.FEASIBILITY_CHECK_FAILED: "IPOPT reported convergence, but the windows B(u) recomputed from u "
                                      "violate the constraint beyond tolerance; tighten solver.tol.",
     Result.ERROR: "IPOPT stopped with an error status (see status); try another initial guess or "

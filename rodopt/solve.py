@@ -199,7 +199,9 @@ def solve_problem(problem: Problem, options: SolverOptions | None = None, *,
     solver = ca.nlpsol("rodopt", "ipopt", tr.nlp,
                        {"ipopt": options.ipopt_options(problem.convex, problem.integral is None,
                                                        problem.model.quadratic),
-                        "print_time": False})
+                        # NaN/inf at a trial point is IPOPT's to handle (it cuts the step);
+                        # CasADi's warning per evaluation only floods the terminal
+                        "print_time": False, "show_eval_warnings": False})
     build = time.perf_counter() - t0
 
     u0 = initial_values(tr, options.initial_guess)
@@ -227,13 +229,28 @@ def solve_problem(problem: Problem, options: SolverOptions | None = None, *,
         feasible = feasible and abs(achieved - value) <= max(10 * options.tol, 1e-12) * max(1.0, abs(value))
     if result is Result.SUCCESS and not feasible:
         result = Result.FEASIBILITY_CHECK_FAILED
+    energy = float(out["f"])
+    if not result.ok and result is not Result.ACCEPTABLE and _runaway(u, energy):
+        # IPOPT stops at max_iter or a failed step long before its own divergence
+        # test (|x| > 1e20) fires; what the user needs to hear is "not bounded below"
+        result = Result.DIVERGING
     pairs = problem.windows
     x = problem.mesh.x
     return Solution(x=x, u=u, zeta=zeta, window_start=x[pairs[:, 0]], window_end=x[pairs[:, 1]],
-                    B=B, force=force, energy=float(out["f"]), result=result, status=status,
+                    B=B, force=force, energy=energy, result=result, status=status,
                     iterations=int(stats.get("iter_count", 0)), build_seconds=build,
                     solve_seconds=seconds, tol=options.tol, per_turn=problem.mesh.per_turn,
                     config=config or {}, versions=versions or {}, info=info)
+
+
+#: A failed solve whose iterate has |u| or −F beyond these has run away (IPOPT's own
+#: diverging_iterates_tol is 1e20).  b(u) = −u⁴: |u| = 1.9e9, F = −2.8e35 after 200
+#: iterations; b(u) = −eᵘ: F = −3.8e21 at a failed step computation.
+RUNAWAY_U, RUNAWAY_F = 1e6, 1e12
+
+
+def _runaway(u: np.ndarray, energy: float) -> bool:
+    return bool(np.abs(u).max() > RUNAWAY_U or not np.isfinite(energy) or energy < -RUNAWAY_F)
 
 
 def warm_options(problem: Problem, options: SolverOptions, guess) -> SolverOptions:

@@ -61,24 +61,45 @@ class SweepPoint:
     config: dict
 
 
+#: A sweep of more points than this is refused before anything runs (a step typed
+#: 1e-9 for 1e-1 would otherwise validate 10¹⁰ configs).
+MAX_POINTS = 20_000
+
+
 def _T_values(spec) -> list[float]:
     if isinstance(spec, dict):
         try:
             start, stop, step = float(spec["start"]), float(spec["stop"]), float(spec["step"])
         except (KeyError, TypeError, ValueError):
             raise ConfigError(f"sweep.T: expected a list or {{start, stop, step}}, got {spec!r}") from None
-        if not step > 0 or stop < start:
-            raise ConfigError(f"sweep.T: need step > 0 and stop ≥ start, got {spec!r}")
+        if not all(np.isfinite([start, stop, step])) or not step > 0 or stop < start:
+            raise ConfigError(f"sweep.T: need finite values with step > 0 and stop ≥ start, got {spec!r}")
         n = int(np.floor((stop - start) / step + 1e-9)) + 1
+        if n > MAX_POINTS:
+            raise ConfigError(f"sweep.T: {{start: {start:g}, stop: {stop:g}, step: {step:g}}} is {n:.3g} "
+                              f"values, more than {MAX_POINTS}; use a larger step")
         return [round(start + k * step, 12) for k in range(n)]
     if isinstance(spec, (list, tuple)) and spec:
-        return [float(t) for t in spec]
+        try:
+            return [float(t) for t in spec]
+        except (TypeError, ValueError):
+            raise ConfigError(f"sweep.T: expected numbers, got {list(spec)!r}") from None
     raise ConfigError(f"sweep.T: expected a non-empty list or {{start, stop, step}}, got {spec!r}")
 
 
 def _point_id(cfg: dict) -> str:
     canon = json.dumps({"config": cfg, "rodopt": __version__}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(canon.encode()).hexdigest()[:16]
+
+
+def _section(d: dict, key: str, prefix: str = "") -> dict:
+    """d[key] as a dict (created if missing); a non-mapping there is a config error."""
+    sec = d.setdefault(key, {})
+    if sec is None:
+        sec = d[key] = {}
+    if not isinstance(sec, dict):
+        raise ConfigError(f"{prefix}{key}: expected a mapping, got {sec!r}")
+    return sec
 
 
 def expand(data: dict) -> list[SweepPoint]:
@@ -88,6 +109,8 @@ def expand(data: dict) -> list[SweepPoint]:
     (grid over ``model.params``); ``sweep.per_turn``: a list.  Every point is validated
     as an ordinary config, so a bad value is reported before anything runs.
     """
+    if not isinstance(data, dict):
+        raise ConfigError(f"config: expected a mapping of sections, got {type(data).__name__}")
     data = copy.deepcopy(data)
     spec = data.pop("sweep", None)
     if not isinstance(spec, dict) or "T" not in spec:
@@ -99,22 +122,30 @@ def expand(data: dict) -> list[SweepPoint]:
     grid = spec.get("params") or {}
     if not isinstance(grid, dict) or not all(isinstance(v, list) and v for v in grid.values()):
         raise ConfigError(f"sweep.params: expected {{name: [values, ...]}}, got {grid!r}")
-    per_turns = spec.get("per_turn") or [data.get("mesh", {}).get("per_turn", 100)]
+    per_turns = spec.get("per_turn") or [_section(data, "mesh").get("per_turn", 100)]
+    if not isinstance(per_turns, list):
+        raise ConfigError(f"sweep.per_turn: expected a list of integers, got {per_turns!r}")
     names = sorted(grid)
+    total = len(Ts) * len(per_turns) * int(np.prod([len(v) for v in grid.values()]))
+    if total > MAX_POINTS:
+        raise ConfigError(f"sweep: {total} points (T × params × per_turn), more than {MAX_POINTS}")
     points = []
     for combo in product(*(grid[n] for n in names)):
         for pt in per_turns:
             base = copy.deepcopy(data)
-            base.setdefault("model", {}).setdefault("params", {}).update(dict(zip(names, combo)))
-            base.setdefault("mesh", {})["per_turn"] = pt
-            base.setdefault("domain", {})["T"] = Ts[0]
-            chain = _point_id(base)
+            _section(_section(base, "model"), "params", "model.").update(dict(zip(names, combo)))
+            _section(base, "mesh")["per_turn"] = pt
+            _section(base, "domain")["T"] = Ts[0]
+            chain = _point_id(Config.from_dict(base).to_dict())      # validated: a hashable, canonical dict
             for T in Ts:
                 d = copy.deepcopy(base)
                 d["domain"]["T"] = T
                 d.setdefault("output", {})["dir"] = None
                 cfg = Config.from_dict(d).to_dict()
                 points.append(SweepPoint(_point_id(cfg), chain, T, cfg))
+    from .api import _check_memory
+    big = max(points, key=lambda p: p.T * p.config["mesh"]["per_turn"])
+    _check_memory(big.T, big.config["mesh"]["per_turn"])      # the largest point, before any runs
     return points
 
 

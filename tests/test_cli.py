@@ -55,15 +55,30 @@ def test_set_overrides_keys(tmp_path):
     assert s["T"] == 3.3 and s["per_turn"] == 30 and s["nodes"] == rodopt.make_mesh(3.3, 30).n
 
 
+# The bad-input catalogue of the hardening issue: each case exits 2 with one message that
+# names the key (and the value where there is one), no traceback, no output directory.
 @pytest.mark.parametrize("text, sets, message", [
     ("domain: {T: -1}\n", [], "domain.T: Input should be greater than 0 (got -1)"),
+    ("domain: {T: 0}\n", [], "domain.T: Input should be greater than 0 (got 0)"),
+    ("domain: {T: .inf}\n", [], "domain.T: Input should be a finite number (got inf)"),
+    ("domain: {T: 2}\nmodel: {name: rod, params: {r: .nan, alpha: 1}}\n", [], "model.params.r: Input should be a finite number (got nan)"),
+    ("domain: {T: 2}\nmodel: {name: double-well, params: {alpha: .inf}}\n", [], "model.params.alpha: Input should be a finite number (got inf)"),
+    ("domain: {T: 2, u_left: .nan}\n", [], "domain.u_left: Input should be a finite number (got nan)"),
+    ("domain: {T: 2}\nmesh: {per_turn: 1}\n", [], "mesh.per_turn: Input should be greater than or equal to 2 (got 1)"),
+    ("domain: {T: 2}\nmodel: {name: rod, params: {r: 1}}\n", [], "model.params.alpha: required by model 'rod'"),
+    ("domain: {T: 2}\nmodel: {name: custom, a: '1 +* u', b: 'u'}\n", [], "model.a: unexpected '*' at position 3 in '1 +* u'"),
+    ("domain: {T: 2}\nmodel: {name: custom, a: '1', b: 'log(u)'}\n", [], "model.b: b(u) is not finite at u = -9"),
+    ("domain: {T: 2}\nmodel: {name: custom, a: '1', b: '__import__(\"os\")'}\n", [], "model.b: unexpected character"),
+    ("domain: {T: 2, u_right: -3}\nsolver: {bounds: [-1, 1]}\n", [], "domain.u_right: end value -3.0 is outside"),
+    ("domain: {T: 2}\n", ["domain.u_left=abc"], "domain.u_left: Input should be a valid number"),
+    ("mesh: {per_turn: 20}\n", [], "domain: required key is missing"),
     ("domain: {T: 2}\nmesh: {per_tun: 3}\n", [], "mesh.per_tun: unknown key; did you mean 'mesh.per_turn'?"),
-    ("domain: {T: 2}\nmodel: {name: rood}\n", [], "model.name: unknown model 'rood'"),
+    ("domain: {T: 2}\nmodel: {name: rood}\n", [], "model.name: unknown model 'rood'; valid: simple, rod, double-well, custom"),
     ("domain: {T: 2}\nmodel: {name: rod, params: {r: 0, alpha: 1}}\n", [], "model.params.r"),
     ("domain: {T: 2}\nmodel: {name: custom, a: '1', b: 'u*zz'}\n", [], "unknown name 'zz'"),
     ("domain: {T: 2}\nmodel: {name: custom, a: '1 - u^2', b: 'u^2'}\n", [], "model.a: a(u) must be positive"),
-    ("domain: {T: 2}\nsolver: {tol: 0}\n", [], "solver.tol"),
-    ("domain: {T: 2}\nsolver: {max_iter: 0}\n", [], "solver.max_iter"),
+    ("domain: {T: 2}\nsolver: {tol: 0}\n", [], "solver.tol: Input should be greater than 0 (got 0)"),
+    ("domain: {T: 2}\nsolver: {max_iter: 0}\n", [], "solver.max_iter: Input should be greater than or equal to 1 (got 0)"),
     ("domain: {T: 2}\nsolver: {ipopt: {no_such_option: 1}}\n", [], "solver.ipopt.no_such_option: unknown IPOPT option"),
     ("domain: {T: 2}\nsolver: {ipopt: {mu_strategy: fast}}\n", [], "solver.ipopt.mu_strategy: value refused"),
     ("domain: {T: 2}\nsolver: {bounds: [1, -1]}\n", [], "solver.bounds"),
@@ -74,11 +89,16 @@ def test_set_overrides_keys(tmp_path):
     ("domain: {T: 2}\n", ["domain.T=[1,"], "cannot parse value"),
     ("domain: {T: 2}\n", ["domain.T=.nan"], "domain.T"),
     ("domain: {T: 2}\nsolver: {initial_guess: nowhere.nc}\n", [], "solver.initial_guess: no such file"),
+    ("domain: {T: 2}\nsolver: {initial_guess: '{tmp}/junk.nc'}\n", [], "solver.initial_guess: cannot read"),
+    ("domain: {T: 2}\nsolver: {initial_guess: '{tmp}/foreign.nc'}\n", [], "is not a rodopt solution file"),
     ("domain: {T: 100000}\nmesh: {per_turn: 100000}\n", [], "mesh.per_turn: 100000 per turn over T = 100000 is up to 2e+10 nodes"),
 ])
 def test_bad_config_exit_2_names_key_and_writes_nothing(tmp_path, capsys, text, sets, message):
+    import xarray as xr
+    (tmp_path / "junk.nc").write_bytes(b"\x89HDF not really")                     # corrupt
+    xr.Dataset({"q": ("n", np.arange(3.0))}).to_netcdf(tmp_path / "foreign.nc", engine="h5netcdf")
     out = tmp_path / "out"
-    args = ["solve", str(write(tmp_path, text)), "--out", str(out)]
+    args = ["solve", str(write(tmp_path, text.replace("{tmp}", str(tmp_path)))), "--out", str(out)]
     for s in sets:
         args += ["--set", s]
     assert main(args) == 2

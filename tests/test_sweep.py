@@ -1,11 +1,6 @@
-"""Sweeps: same results as independent cold solves, resume after SIGKILL, bad sweep specs."""
+"""Sweeps: same results as independent cold solves, resume, events, bad sweep specs (kills: test_failures)."""
 
 import csv
-import os
-import signal
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
@@ -42,27 +37,6 @@ def test_rerun_skips_finished_points(tmp_path):
     rows = run_sweep(SPEC, out, log=lambda s: None, events=False)
     assert len(rows) == 10
     assert {p.name: p.stat().st_mtime_ns for p in (out / "points").glob("*.nc")} == mtimes
-
-
-def test_resume_after_sigkill(tmp_path):
-    spec = tmp_path / "sweep.yaml"
-    spec.write_text("domain: {T: 3}\nmesh: {per_turn: 60}\nsweep: {T: {start: 3.0, stop: 7.5, step: 0.5}}\n")
-    out = tmp_path / "s"
-    cmd = [sys.executable, "-m", "rodopt.cli", "sweep", str(spec), "--out", str(out), "--no-events"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 60
-    while time.time() < deadline and len(list((out / "points").glob("*.nc"))) < 3:
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    done_before = len(list((out / "points").glob("*.nc")))
-    assert 3 <= done_before < 10
-    # a half-written temporary may be left; it is never taken for a point
-    (out / "points" / "corrupt.nc").write_bytes(b"junk")
-    assert subprocess.run(cmd, capture_output=True).returncode == 0
-    table = read_csv(out / "sweep.csv")
-    assert len(table) == 10 and len({r["id"] for r in table}) == 10
-    assert sorted(float(r["T"]) for r in table) == list(np.arange(3.0, 7.51, 0.5))
 
 
 @pytest.mark.parametrize("sweep, message", [
