@@ -2,8 +2,8 @@
 
 Public API
 ----------
-solve, run, load, Config, ConfigError, Solution, Result, Problem, SolverOptions,
-make_model, make_mesh
+solve, check, verify, run, load, Config, ConfigError, Solution, Result, Problem,
+SolverOptions, make_model, make_mesh
 """
 
 import os
@@ -15,7 +15,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from ._version import __version__  # noqa: E402
 
-from .api import build_problem, run, solve
+from .api import build_problem, check, run, solve, verify
 from .config import Config, ConfigError
 from .mesh import Mesh, make_mesh
 from .models import Model, ModelError, make_model
@@ -23,6 +23,6 @@ from .solution import Result, Solution, load
 from .solve import SolverOptions
 from .transcribe import Problem
 
-__all__ = ["solve", "run", "load", "build_problem", "Config", "ConfigError", "Solution", "Result",
+__all__ = ["solve", "check", "verify", "run", "load", "build_problem", "Config", "ConfigError", "Solution", "Result",
            "Problem", "SolverOptions", "Model", "ModelError", "make_model", "Mesh", "make_mesh",
            "__version__"]

@@ -22,7 +22,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
+    from ._version import __version__
     p = _Parser(prog="rodopt", description="Self-contact of a rod on a cylinder (Problem (A)).")
+    p.add_argument("--version", action="version", version=f"rodopt {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("solve", help="solve one configuration, write solution.nc and summary.json")
     s.add_argument("config", help="YAML configuration file")
@@ -38,13 +40,15 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--no-events", action="store_true", help="skip locating contact events by bisection")
     w.add_argument("--scheduler", metavar="ADDRESS", help="run the chains on a dask.distributed scheduler, "
                    "e.g. tcp://host:8786")
-    w.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    w.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a key of the base config, e.g. --set sweep.T.stop=5 (repeatable)")
     c = sub.add_parser("check", help="re-run the theory checks on a saved solution (exit 4 if one fails)")
-    c.add_argument("dir", help="folder with solution.nc")
+    c.add_argument("dir", help="folder with solution.nc, or a solution file (e.g. a sweep's points/ID.nc)")
     v = sub.add_parser("verify", help="solve the structured BVP from a saved solution, write verify.json")
-    v.add_argument("dir", help="folder with solution.nc")
-    q = sub.add_parser("plot", help="draw g, f, u (Figure fig:fg) and the contact forces, PNG and PDF")
-    q.add_argument("dir", help="folder with solution.nc")
+    v.add_argument("dir", help="folder with solution.nc, or a solution file")
+    q = sub.add_parser("plot", help="draw g, f, u (Figure fig:fg) and the contact forces, PNG and PDF; "
+                       "on a sweep folder, x0(T), F(T) and the atom map")
+    q.add_argument("dir", help="folder with solution.nc, a solution file, or a sweep folder (sweep.csv)")
     q.add_argument("--3d", dest="three_d", action="store_true",
                    help="also the centre line on its cylinder (front, back) with the forces per turn: rod3d.png/pdf")
     return p
@@ -78,10 +82,15 @@ def _report(sol, out: Path) -> str:
 
 
 def _load_dir(d: str):
+    """The solution in folder `d` (its solution.nc), or in the file `d`."""
     from .config import ConfigError
     from .solution import load
+    path = Path(d)
+    if path.is_dir() and not (path / "solution.nc").exists() and (path / "sweep.csv").exists():
+        raise ConfigError(f"{d!r} is a sweep folder (sweep.csv): `rodopt plot {d}` draws the sweep; "
+                          f"check or verify one point with its file, e.g. {d}/points/<id>.nc")
     try:
-        return load(Path(d) / "solution.nc")
+        return load(path if path.is_file() else path / "solution.nc")
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
 
@@ -106,18 +115,23 @@ def _check_or_plot(args) -> int:
     if args.command == "verify":
         from .api import verify
         from .io import write_json
+        print("solving the structured BVP from this solution's contact structure "
+              "(a minute at 100 per turn) ...", flush=True)
         try:
             rep = verify(sol)
         except ConfigError as exc:
             print(f"rodopt: {exc}", file=sys.stderr)
             return EXIT_USAGE
-        write_json(Path(args.dir) / "verify.json", rep)
+        folder = Path(args.dir) if Path(args.dir).is_dir() else Path(args.dir).parent
+        target = folder / ("verify.json" if Path(args.dir).is_dir() else f"{Path(args.dir).stem}.verify.json")
+        write_json(target, rep)
         for k in ("max_abs_u_difference", "energy_difference", "x0_difference", "G_difference"):
             print(f"{k:<22} {rep[k]:>12.3e}  (tolerance {rep['tolerances'][k]:.1e})")
-        print(f"{'agree' if rep['success'] else 'DISAGREE'}; wrote {Path(args.dir) / 'verify.json'}")
+        print(f"{'agree' if rep['success'] else 'DISAGREE'}; wrote {target}")
         return EXIT_OK if rep["success"] else EXIT_CHECK_FAILED
     from .plot import plot_all
-    for path in plot_all(sol, an, args.dir, three_d=args.three_d):
+    target = Path(args.dir) if Path(args.dir).is_dir() else Path(args.dir).with_suffix("")   # points/ID.nc → points/ID/
+    for path in plot_all(sol, an, target, three_d=args.three_d):
         print(f"wrote {path}")
     return EXIT_OK
 

@@ -143,6 +143,9 @@ class Config(_Strict):
         """Validate a nested dict; raise :class:`ConfigError` with key and value."""
         if not isinstance(data, dict):
             raise ConfigError(f"config: expected a mapping at the top level, got {type(data).__name__}")
+        if "sweep" in data:
+            raise ConfigError("sweep: this config has a 'sweep' section; run it with "
+                              "`rodopt sweep CONFIG --out DIR` (or drop the section to solve one T)")
         try:
             cfg = cls.model_validate(data)
         except ValidationError as exc:
@@ -225,7 +228,11 @@ def parse_set(item: str) -> tuple[list[str], Any]:
     try:
         value = yaml.safe_load(raw) if raw.strip() else None
     except yaml.YAMLError:
-        raise ConfigError(f"--set {key}: cannot parse value {raw!r} as a YAML scalar or list") from None
+        # '=' and '>=' (constraint.kind) are not YAML; a bare word without brackets or
+        # quotes is taken as the string it is, anything else is a typo worth reporting
+        if any(c in raw for c in "[]{}'\"") or not raw.strip():
+            raise ConfigError(f"--set {key}: cannot parse value {raw!r} as a YAML scalar or list") from None
+        value = raw.strip()
     if isinstance(value, dict):
         raise ConfigError(f"--set {key}: value must be a scalar or a list, got {raw!r}")
     if isinstance(value, float) and not math.isfinite(value):

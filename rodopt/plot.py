@@ -55,8 +55,14 @@ def plot_forces(sol: Solution, an: Analysis, stem: Path):
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7, 3.5))
     if an.atoms.size:
-        turn = np.floor(an.atoms[:, 0] - (an.x0 if np.isfinite(an.x0) else 0)).astype(int)
-        ax.bar(an.atoms[:, 0], an.atoms[:, 1], width=0.06, color=np.where(np.arange(turn.size) % 2, "C1", "C0"))
+        # the atoms alternate between the two families of the theorem: X_i = x0 + i (from
+        # the left end) and Y_i = x1 − (P − i) (from the right end)
+        odd = np.arange(an.atoms.shape[0]) % 2 == 1
+        for sel, colour, label in ((~odd, "C0", "atoms 1, 3, 5, … (X family)"),
+                                   (odd, "C1", "atoms 2, 4, 6, … (Y family)")):
+            if sel.any():
+                ax.bar(an.atoms[sel, 0], an.atoms[sel, 1], width=0.06, color=colour, label=label)
+        ax.legend(fontsize=7)
     ax.set_xlabel("contact position x (turns)")
     ax.set_ylabel("contact force (atom weight)")
     ax.set_xlim(0, sol.T)
@@ -121,7 +127,20 @@ def plot_all(sol: Solution, an: Analysis, out_dir, three_d: bool = False) -> lis
 
 
 def _label(params: str, per_turn: str) -> str:
-    return f"{per_turn} per turn" if params in ("{}", "") else f"{params}, {per_turn} per turn"
+    import json
+    p = json.loads(params) if params not in ("", "{}") else {}
+    return ", ".join([f"{k} = {v:g}" for k, v in sorted(p.items())] + [f"{per_turn} per turn"])
+
+
+def _model_name(out: Path, rows: list[dict]) -> str:
+    """The model of a sweep, from the config stored in its first point."""
+    import json
+
+    import xarray as xr
+    if not rows:
+        return ""
+    with xr.open_dataset(out / "points" / f"{rows[0]['id']}.nc", engine="h5netcdf") as ds:
+        return json.loads(ds.attrs.get("config", "{}")).get("model", {}).get("name", "")
 
 
 def plot_sweep(out_dir) -> list[Path]:
@@ -150,14 +169,17 @@ def plot_sweep(out_dir) -> list[Path]:
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
     for (params, pt), rs in chains.items():
         ax.plot([num(r["T"]) for r in rs], [num(r["x0"]) for r in rs], ".-", label=_label(params, pt))
-    ax.axhline(np.log(2 + np.sqrt(3)), color="0.5", ls=":", label="ln(2+√3)")
+    simple = _model_name(out, rows) == "simple"       # the limits below are the simple model's
+    if simple:
+        ax.axhline(np.log(2 + np.sqrt(3)), color="0.5", ls=":", label="ln(2+√3)")
     ax.set_xlabel("T"), ax.set_ylabel("x0"), ax.legend(fontsize=7)
     figs["x0T"] = fig
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
     for (params, pt), rs in chains.items():
         ax.plot([num(r["T"]) for r in rs], [num(r["energy"]) - num(r["T"]) / 2 for r in rs], ".-",
                 label=_label(params, pt))
-    ax.axhline(2 * np.sqrt(3) - np.log(2 + np.sqrt(3)), color="0.5", ls=":", label="2√3 − ln(2+√3)")
+    if simple:
+        ax.axhline(2 * np.sqrt(3) - np.log(2 + np.sqrt(3)), color="0.5", ls=":", label="2√3 − ln(2+√3)")
     ax.set_xlabel("T"), ax.set_ylabel("F − T/2"), ax.legend(fontsize=7)
     figs["FvsT"] = fig
     fig, ax = plt.subplots(figsize=(6.5, 4.5))

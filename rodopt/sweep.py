@@ -195,8 +195,11 @@ def _stored(pt: SweepPoint, path: Path):
     return (row, sol) if row.get("id") == pt.id else None
 
 
-def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True) -> list[dict]:
-    """Solve one chain in order of T (in this process), store each point, return the rows."""
+def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True, on_point=None) -> list[dict]:
+    """Solve one chain in order of T (in this process), store each point, return the rows.
+
+    `on_point(row)`, if given, is called after each point (progress of a serial sweep).
+    """
     from .api import check
     out = Path(out_dir) / "points"
     out.mkdir(parents=True, exist_ok=True)
@@ -207,6 +210,8 @@ def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True) -> list
         if done is not None:
             rows.append(done[0])
             prev = done[1]
+            if on_point:
+                on_point(done[0])
             continue
         t0 = time.perf_counter()
         problem, sol, used_warm = _solve_point(Config.from_dict(pt.config), prev, warm)
@@ -215,6 +220,8 @@ def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True) -> list
         write_solution_nc(path, replace(sol, info={**sol.info, "sweep_row": row}), an)
         rows.append(row)
         prev = sol
+        if on_point:
+            on_point(row)
     return rows
 
 
@@ -374,7 +381,7 @@ class _Progress:
 
     def __init__(self, total: int, log):
         import sys
-        self.log, self.done, self.failed = log, 0, 0
+        self.log, self.done, self.failed, self.total = log, 0, 0, total
         self.bar = None
         if log is print and sys.stderr.isatty():
             from tqdm import tqdm
@@ -388,6 +395,9 @@ class _Progress:
             self.bar.set_postfix(failed=self.failed)
         else:
             self.log(f"{self.done}/{total} points done, {self.failed} failed")
+
+    def point(self, row: dict) -> None:
+        self.update([row], self.total)
 
     def close(self) -> None:
         if self.bar is not None:
@@ -489,11 +499,19 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
                                                          min(pieces, len(ch))))}
         chains = {k: list(v) for k, v in chains.items() if len(v)}
     rows: list[dict] = []
+    done = sum((out / "points" / f"{pt.id}.nc").exists() for pt in points)
+    serial = scheduler is None and (workers <= 1 or len(chains) == 1)
+    log(f"sweep: {len(points)} points in {len(chains)} chain(s) on "
+        f"{'a dask cluster' if scheduler else f'{1 if serial else min(workers, len(chains))} worker(s)'}"
+        + (f"; {done} already done, resumed" if done else "")
+        + ("; a nonconvex chain is continued in order, not split, so one worker runs it"
+           if workers > 1 and len(chains) == 1 and not scheduler else ""))
     progress = _Progress(len(points), log)
-    tasks = [(ch, str(out), warm) for ch in _costliest_first(chains)]
+    tasks = [(ch, str(out), warm, progress.point if serial else None) for ch in _costliest_first(chains)]
     for r in _run_tasks(run_chain, tasks, workers, scheduler):
         rows += r
-        progress.update(r, len(points))
+        if not serial:
+            progress.update(r, len(points))
     progress.close()
     rows.sort(key=lambda r: (r["params"], r["per_turn"], r["T"]))
     with atomic_path(out / "sweep.csv") as tmp:
@@ -506,12 +524,15 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
         brackets = _brackets(rows, points)
         if brackets:
             log(f"locating {len(brackets)} event(s) by bisection in T (to {EVENT_TOL:g})")
-        evs = [e for e in _run_tasks(locate_event, [(br, str(out), warm) for br in brackets], workers, scheduler)
-               if e is not None]
+        evs = []
+        for k, e in enumerate(_run_tasks(locate_event, [(br, str(out), warm) for br in brackets], workers,
+                                         scheduler), 1):
+            if e is not None:
+                evs.append(e)
+                log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.4f} "
+                    f"(between {e['T_low']:.4f} and {e['T_high']:.4f})")
         evs.sort(key=lambda e: (e["params"], e["per_turn"], e["T"]))
         write_json(out / "events.json", {"tolerance": EVENT_TOL, "events": evs})
-        for e in evs:
-            log(f"event: {e['event']} at T = {e['T']:.4f} (between {e['T_low']:.4f} and {e['T_high']:.4f})")
     failed = sum(not r["success"] for r in rows)
     log(f"sweep: {len(rows)} points, {failed} failed, "
         f"{sum(r['iterations'] for r in rows)} IPOPT iterations; wrote {out / 'sweep.csv'}")

@@ -1,6 +1,7 @@
 """Sweeps: same results as independent cold solves, resume, events, bad sweep specs (kills: test_failures)."""
 
 import csv
+import re
 
 import numpy as np
 import pytest
@@ -40,14 +41,17 @@ def test_rerun_skips_finished_points(tmp_path):
 
 
 @pytest.mark.parametrize("sweep, message", [
-    ({"T": {"start": 3, "stop": 2, "step": 0.5}}, "sweep.T: need step > 0"),
+    ({"T": {"start": 3, "stop": 2, "step": 0.5}}, "sweep.T: need finite values with step > 0"),
+    ({"T": {"start": 3, "stop": 40, "step": 1e-9}}, "sweep.T: {start: 3, stop: 40, step: 1e-09} is 3.7e+10 values"),
+    ({"T": [3, "abc"]}, "sweep.T: expected numbers"),
+    ({"T": [3], "per_turn": 50}, "sweep.per_turn: expected a list"),
     ({"T": []}, "sweep.T: expected a non-empty list"),
     ({"T": [3], "when": 1}, "sweep.when: unknown key"),
     ({"T": [-1.0]}, "domain.T"),
 ])
 def test_bad_sweep_specs(sweep, message):
     from rodopt.config import ConfigError
-    with pytest.raises(ConfigError, match=message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
         expand({"domain": {"T": 3}, "sweep": sweep})
 
 
