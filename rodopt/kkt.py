@@ -65,8 +65,10 @@ class KKTPoint:
     active_set_changes: list = field(default_factory=list)
 
 
-#: Mapped cell-derivative functions by (model, cells): building the map costs more than
-#: evaluating it (T = 100, 100 per turn: 0.72 s of 6.1 s of a polish went into map()).
+#: Mapped cell-derivative functions by (model, cells), each with a CasADi buffer bound to
+#: NumPy arrays: building the map costs more than evaluating it (T = 100, 100 per turn:
+#: 0.72 s of 6.1 s of a polish went into map()), and DM → NumPy conversion costs more than
+#: the evaluation (T = 200: 0.036 s per call through DM, 0.009 s through the buffer).
 _MAPPED: dict = {}
 
 
@@ -76,14 +78,26 @@ def _mapped_cells(model, n_cells: int):
     if hit is None or hit[0] is not model:
         if len(_MAPPED) > 16:
             _MAPPED.clear()
-        hit = _MAPPED[key] = (model, cell_derivatives(model).map(n_cells))
-    return hit[1]
+        fn = cell_derivatives(model).map(n_cells)
+        buf, run = fn.buffer()
+        ins = [np.empty(n_cells) for _ in range(fn.n_in())]
+        outs = [np.empty(fn.size1_out(i) * fn.size2_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(ins):
+            buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(outs):
+            buf.set_res(i, memoryview(a))
+        hit = _MAPPED[key] = (model, fn, buf, run, ins, outs)
+    return hit
 
 
 def _cells(problem: Problem, u: np.ndarray):
-    fn = _mapped_cells(problem.model, problem.mesh.n - 1)
-    e, g, H = fn(u[:-1].reshape(1, -1), u[1:].reshape(1, -1), problem.mesh.cells.reshape(1, -1))
-    return np.asarray(e).ravel(), np.asarray(g), np.asarray(H)
+    n = problem.mesh.n - 1
+    _, _, _, run, ins, outs = _mapped_cells(problem.model, n)
+    for a, v in zip(ins, (u[:-1], u[1:], problem.mesh.cells)):
+        np.copyto(a, v)
+    run()
+    # CasADi is column-major: a 2 × n output is n rows of 2 in the flat buffer
+    return outs[0].copy(), outs[1].reshape(n, -1).T.copy(), outs[2].reshape(n, -1).T.copy()
 
 
 def energy_derivatives(problem: Problem, u: np.ndarray) -> tuple[float, np.ndarray, sp.csr_matrix]:
@@ -156,6 +170,7 @@ def _newton(tr: Transcription, u0: np.ndarray, active: np.ndarray, fixed: np.nda
     w = tr.pack(u0)
     target = np.concatenate([np.zeros(A.shape[0]), w[fix_v], [0.0]])
     y = np.zeros(E.shape[0])
+    perm = _banded_order(tr, active, fix_v, E.shape[0])
     converged, prev = False, np.inf
     for it in range(1, max_iter + 1):
         u, _ = tr.split(w)
@@ -171,14 +186,50 @@ def _newton(tr: Transcription, u0: np.ndarray, active: np.ndarray, fixed: np.nda
         prev = size
         H = sp.block_diag([(P.T @ hess_u @ P), sp.csr_matrix((N, N))]).tocsr()
         K = sp.bmat([[H, E.T], [E, None]], format="csc")
-        with warnings.catch_warnings():       # a singular K (a dependent active set) is a failed step
-            warnings.simplefilter("ignore", spla.MatrixRankWarning)
-            sol = spla.spsolve(K, -np.concatenate([grad, E @ w - target]))
-        if not np.all(np.isfinite(sol)):
+        sol = _solve_saddle(K, -np.concatenate([grad, E @ w - target]), perm)
+        if sol is None or not np.all(np.isfinite(sol)):     # singular K: a dependent active set
             break
         w, y = w + sol[: w.size], sol[w.size:]
     u, _ = tr.split(w)
     return u, y[N - 1: A.shape[0]], it, converged
+
+
+def _banded_order(tr: Transcription, active: np.ndarray, fix_v: np.ndarray, n_rows: int):
+    """A permutation of the saddle system that orders unknowns and equations along x.
+
+    Each u_k, ζ_k, recursion row (k, k+1), window row (i, j) (placed at j) and fixed-node
+    row sits at its node, so K is banded with bandwidth ~ one turn and an LU in that order
+    fills O(N · per_turn).  SuperLU's COLAMD fills faster than N on this saddle system:
+    T = 200 / 500 at 100 per turn, 0.60 s / 20.4 s per factorization against 0.11 s / 0.40 s
+    in this order (same u to 1e-11, residual 3e-16).  None for a symmetric reduction (its
+    variables pair x with T − x, so no order along x is banded).
+    """
+    p = tr.problem
+    N, n_v = p.mesh.n, tr.n_v
+    if n_v != N:
+        return None
+    key = np.concatenate([np.arange(N, dtype=float), np.arange(N, dtype=float),     # u_k, ζ_k
+                          np.arange(N - 1) + 0.5,                                    # recursion rows
+                          p.windows[active, 1] + 0.25,                               # closed windows
+                          fix_v + 0.1, [0.1]])                                      # fixed nodes, ζ_0
+    if key.size != 2 * N + n_rows:
+        return None
+    return np.argsort(key, kind="stable")
+
+
+def _solve_saddle(K: sp.csc_matrix, rhs: np.ndarray, perm) -> np.ndarray | None:
+    """K⁻¹ rhs: LU in the banded order when there is one, SuperLU's own order otherwise."""
+    try:
+        if perm is None:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", spla.MatrixRankWarning)
+                return spla.spsolve(K, rhs)
+        lu = spla.splu(K[perm][:, perm].tocsc(), permc_spec="NATURAL")
+        out = np.empty_like(rhs)
+        out[perm] = lu.solve(rhs[perm])
+        return out
+    except RuntimeError:                       # "Factor is exactly singular"
+        return None
 
 
 def _most_violated(starts: np.ndarray, B: np.ndarray, violated: np.ndarray, h: float) -> np.ndarray:
