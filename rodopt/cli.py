@@ -81,6 +81,13 @@ def _report(sol, out: Path) -> str:
             + f"  wrote {out / 'solution.nc'} and {out / 'summary.json'}")
 
 
+def _results_dir(d: str) -> Path:
+    """Where outputs about the solution `d` go: the folder itself, or for a solution file
+    (e.g. a sweep's points/ID.nc) a folder beside it named after it (points/ID/)."""
+    path = Path(d)
+    return path if path.is_dir() else path.with_suffix("")
+
+
 def _load_dir(d: str):
     """The solution in folder `d` (its solution.nc), or in the file `d`."""
     from .config import ConfigError
@@ -122,16 +129,14 @@ def _check_or_plot(args) -> int:
         except ConfigError as exc:
             print(f"rodopt: {exc}", file=sys.stderr)
             return EXIT_USAGE
-        folder = Path(args.dir) if Path(args.dir).is_dir() else Path(args.dir).parent
-        target = folder / ("verify.json" if Path(args.dir).is_dir() else f"{Path(args.dir).stem}.verify.json")
+        target = _results_dir(args.dir) / "verify.json"
         write_json(target, rep)
         for k in ("max_abs_u_difference", "energy_difference", "x0_difference", "G_difference"):
             print(f"{k:<22} {rep[k]:>12.3e}  (tolerance {rep['tolerances'][k]:.1e})")
         print(f"{'agree' if rep['success'] else 'DISAGREE'}; wrote {target}")
         return EXIT_OK if rep["success"] else EXIT_CHECK_FAILED
     from .plot import plot_all
-    target = Path(args.dir) if Path(args.dir).is_dir() else Path(args.dir).with_suffix("")   # points/ID.nc → points/ID/
-    for path in plot_all(sol, an, target, three_d=args.three_d):
+    for path in plot_all(sol, an, _results_dir(args.dir), three_d=args.three_d):
         print(f"wrote {path}")
     return EXIT_OK
 

@@ -67,7 +67,7 @@ ATOM_SPREAD = 3.0
 
 def _merge_satellites(runs: list, starts: np.ndarray, force: np.ndarray, h: float) -> list:
     """Join each light run to the heavier of its neighbours when that one is close (one pass, lightest first)."""
-    runs = [r for r in runs]
+    runs = list(runs)
     mass = [float(force[r].sum()) for r in runs]
     alive = np.ones(len(runs), bool)
     for i in np.argsort(mass):

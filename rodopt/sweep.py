@@ -135,14 +135,14 @@ def expand(data: dict) -> list[SweepPoint]:
             base = copy.deepcopy(data)
             _section(_section(base, "model"), "params", "model.").update(dict(zip(names, combo)))
             _section(base, "mesh")["per_turn"] = pt
-            _section(base, "domain")["T"] = Ts[0]
-            chain = _point_id(Config.from_dict(base).to_dict())      # validated: a hashable, canonical dict
+            cfgs = []
             for T in Ts:
                 d = copy.deepcopy(base)
-                d["domain"]["T"] = T
-                d.setdefault("output", {})["dir"] = None
-                cfg = Config.from_dict(d).to_dict()
-                points.append(SweepPoint(_point_id(cfg), chain, T, cfg))
+                _section(d, "domain")["T"] = T
+                _section(d, "output")["dir"] = None
+                cfgs.append(Config.from_dict(d).to_dict())
+            chain = _point_id(cfgs[0])       # named after its first point: a validated, canonical dict
+            points += [SweepPoint(_point_id(c), chain, T, c) for T, c in zip(Ts, cfgs)]
     from .api import _check_memory
     big = max(points, key=lambda p: p.T * p.config["mesh"]["per_turn"])
     _check_memory(big.T, big.config["mesh"]["per_turn"])      # the largest point, before any runs
