@@ -18,7 +18,7 @@ from scipy.optimize import brentq
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rodopt import Config, Problem, SolverOptions, make_mesh, make_model, solve  # noqa: E402
+from rodopt import Config, Direct, Problem, SolverOptions, Windows, make_mesh, make_model, solve  # noqa: E402
 from rodopt.api import check  # noqa: E402
 from rodopt.exact import exact_simple, regime_thresholds  # noqa: E402
 from rodopt.theory import statement_weights  # noqa: E402
@@ -96,8 +96,9 @@ def double_well(alphas, kind, per_turn=200, starts=None):
             energies = []
             for name, u0 in starts.items():
                 u0 = 0.5 * (u0 + u0[::-1]) if sym else u0
-                p = Problem(m, make_mesh(1.0, per_turn), u_left=0.0, u_right=0.0, kind=kind, symmetric=sym)
-                s = solve(p, SolverOptions(initial_guess=u0))
+                p = Problem(m, make_mesh(1.0, per_turn), u_left=0.0, u_right=0.0,
+                            constraints=(Windows(kind),), symmetric=sym)
+                s = solve(p, Direct(u0))
                 if s.success:
                     energies.append((s.energy, name))
             best[sym] = min(energies)

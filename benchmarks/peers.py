@@ -105,12 +105,11 @@ def run_rodopt(T, n, cap):
 
 def run_rodopt_polished(T, n, cap):
     """rodopt as a user gets it from `rodopt solve`: the solve plus the KKT polish of the multipliers."""
-    from rodopt.contact import contact_tolerance
     from rodopt.kkt import energy_derivatives, polish
     t0 = time.perf_counter()
     p = Problem(SIMPLE, make_mesh(T, n))
     s = solve_problem(p, SolverOptions())
-    k = polish(p, s.u, s.force, contact_tolerance(s.tol, float(np.abs(s.u).max())))
+    k = polish(p, s.u, s.force, s.tolerances)
     energy = energy_derivatives(p, k.u)[0] if k.converged else s.energy    # the polished point's F_h
     return time.perf_counter() - t0, s.iterations, s.status + ("" if k.converged else " (polish failed)"), \
         energy, k.force

@@ -15,7 +15,7 @@ import argparse
 from pathlib import Path
 
 from rodopt import Config
-from rodopt.api import _solve_config, check, write_results
+from rodopt import analyze, build, solve, write_results
 
 HERE = Path(__file__).resolve().parent.parent / "configs"
 
@@ -36,15 +36,16 @@ def main(argv=None):
         for start in ("constant", "homotopy"):
             base["solver"].update(multistart=a.starts if start == "constant" else 0, seed=a.seed,
                                   initial_guess=start)
-            problem, sol = _solve_config(Config.from_dict(base))
+            cfg = Config.from_dict(base)
+            problem, sol = build(cfg).problem, solve(cfg)
             print(f"\n{name}, start {start}" + (f" + {a.starts} perturbed (seed {a.seed})" if start == "constant" else ""))
             print(f"{'energy':>12} {'ok':>3} {'u min':>10} {'u max':>10} {'|u|max':>10} {'atoms':>5} "
                   f"{'degen':>5} {'min eig':>10} {'local':>5} {'starts':>6}  reason")
             if start == "constant":
-                minima = sol.info["multistart"]["minima"]
+                minima = sol.info["multistart"]["minima"]      # the records as summary.json has them
             else:
-                an = check(sol, problem) if sol.success else None
-                d = (an.summary() if an else {}).get("diagnostics", {})
+                an = analyze(sol, problem) if sol.success else None
+                d = an.diagnostics.__dict__ if an else {}
                 minima = [{"energy": sol.energy, "success": sol.success, "u_max_abs": float(abs(sol.u).max()),
                            "atoms": len(an.atoms) if an else None, "degenerate": d.get("degenerate"),
                            "reasons": d.get("reasons", []), "min_reduced_hessian_eig": d.get("min_reduced_hessian_eig"),
@@ -59,8 +60,8 @@ def main(argv=None):
                       f"{'—' if m['local_min'] is None else str(m['local_min']):>5} {len(m['starts']):>6}  {(m['reasons'] or [''])[0][:70]}")
             if a.out and start == "constant":
                 out = Path(a.out) / name.removesuffix(".yaml")
-                an = check(sol, problem) if sol.success else None
-                write_results(sol, an, out)
+                an = analyze(sol, problem) if sol.success else None
+                write_results(out, sol, an)
                 if an is not None:
                     from rodopt.plot import plot_3d
                     for p in plot_3d(sol, an, out / "rod3d"):

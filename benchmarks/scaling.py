@@ -25,7 +25,7 @@ import numpy as np
 CHILD = r"""
 import json, resource, sys, time
 from rodopt import Problem, SolverOptions, make_mesh, make_model
-from rodopt.analysis import analyze
+from rodopt.analysis import measure
 from rodopt.solve import solve_problem
 T, n = float(sys.argv[1]), int(sys.argv[2])
 p = Problem(make_model("simple"), make_mesh(T, n))
@@ -35,7 +35,7 @@ if sys.argv[3] == "solve":
     ana = sec = float("nan")
 else:
     t0 = time.perf_counter()
-    an = analyze(p, s)
+    an = measure(p, s)
     ana = time.perf_counter() - t0
     from rodopt.kkt import second_order
     t0 = time.perf_counter()

@@ -2,8 +2,14 @@
 
 Public API
 ----------
-solve, check, verify, run, load, Config, ConfigError, Solution, Result, Problem,
-SolverOptions, make_model, make_mesh
+Solve: :func:`solve`, :func:`run`; the problem (:class:`Problem`, :func:`make_model`,
+:func:`make_mesh`, the constraints :class:`Windows`, :class:`Length`, :class:`Shortening`),
+the methods (:class:`Direct`, :class:`Warm`, :class:`FromSimple`, :class:`Homotopy`,
+:class:`Multistart`, :class:`Exact`) and the controls (:class:`SolverOptions`).
+Analyse: :func:`analyze` (alias :func:`check`), :func:`crosscheck` (alias :func:`verify`).
+Records: :class:`Solution`, :class:`Result`, :class:`Analysis`, :class:`Check`,
+:class:`Diagnostics`, :class:`KKTPoint`, :class:`Prediction`, :class:`Tolerances`.
+Files: :func:`load`, :func:`save`.  Configuration: :class:`Config`, :class:`ConfigError`.
 """
 
 import os
@@ -15,14 +21,32 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from ._version import __version__  # noqa: E402
 
-from .api import build_problem, check, run, solve, verify
-from .config import Config, ConfigError
-from .mesh import Mesh, make_mesh
-from .models import Model, ModelError, make_model
-from .solution import Result, Solution, load
-from .solve import SolverOptions
-from .transcribe import Problem
+from .analysis import Analysis, Check, Diagnostics  # noqa: E402
+from .api import analyze, check, crosscheck, run, solve, verify  # noqa: E402
+from .build import Setup, build, build_problem  # noqa: E402
+from .config import Config, ConfigError  # noqa: E402
+from .constraints import Constraint, Length, Shortening, Windows  # noqa: E402
+from .io import load, write_results, write_solution  # noqa: E402
+from .kkt import KKTPoint  # noqa: E402
+from .mesh import Mesh, make_mesh  # noqa: E402
+from .methods import Direct, Exact, FromSimple, Homotopy, Method, Multistart, Warm  # noqa: E402
+from .models import Model, ModelError, make_model  # noqa: E402
+from .solution import HomotopyPath, Minimum, MultistartRecord, Result, Solution  # noqa: E402
+from .solve import SolverOptions  # noqa: E402
+from .theory import Prediction  # noqa: E402
+from .tolerances import Tolerances  # noqa: E402
+from .transcribe import Problem  # noqa: E402
 
-__all__ = ["solve", "check", "verify", "run", "load", "build_problem", "Config", "ConfigError", "Solution", "Result",
-           "Problem", "SolverOptions", "Model", "ModelError", "make_model", "Mesh", "make_mesh",
-           "__version__"]
+
+def save(sol, path, analysis=None):
+    """Write `sol` (and its `analysis`) to `path` as solution.nc; :func:`load` reads it back."""
+    return write_solution(path, sol, analysis)
+
+
+__all__ = ["solve", "run", "analyze", "check", "crosscheck", "verify", "load", "save", "write_results",
+           "build", "build_problem", "Setup", "Config", "ConfigError",
+           "Problem", "Model", "ModelError", "make_model", "Mesh", "make_mesh",
+           "Constraint", "Windows", "Length", "Shortening",
+           "Method", "Direct", "Warm", "FromSimple", "Homotopy", "Multistart", "Exact", "SolverOptions",
+           "Solution", "Result", "HomotopyPath", "Minimum", "MultistartRecord",
+           "Analysis", "Check", "Diagnostics", "KKTPoint", "Prediction", "Tolerances", "__version__"]

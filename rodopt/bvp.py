@@ -23,7 +23,7 @@ from scipy.integrate import solve_bvp
 
 from .mesh import primitive
 from .models import Model
-from .theory import predict
+from .theory import plateaus, predict
 
 __all__ = ["BVPSolution", "solve_structured"]
 
@@ -49,10 +49,8 @@ def _layout(T: float, x0: float, G: float, P: int):
     pr = predict(x0, x1, G, integer_tol=0.0)
     if pr.P != P:
         # keep the piece layout fixed while x0 moves: P comes from the initial guess
-        L = x1 - x0
-        p = L - (P - 1)
-        g1 = G * P / (P + 1 - p)
-        g2 = (P + 1) * g1 / P
+        p = x1 - x0 - (P - 1)
+        g1, g2 = plateaus(P, p, G)
     else:
         p, g1, g2 = pr.p, pr.g1, pr.g2
     X = x0 + np.arange(P + 1)

@@ -1,9 +1,10 @@
 """Command line: ``rodopt solve CONFIG [--set KEY=VALUE ...] [--out DIR] [--quiet]``.
 
 Thin by design: parse arguments, build a :class:`~rodopt.config.Config`, call the API.
-Exit codes: 0 solved; 1 solver failure (files written, success false); 2 bad
-configuration or usage (nothing written); 3 constraints infeasible before solving;
-4 (``rodopt check``) a theory check failed.
+Exit codes: 0 solved; 1 solver failure (files written, success false) or an internal
+error (one line on stderr, the traceback in ``rodopt-error.log`` in the output folder);
+2 bad configuration or usage (nothing written); 3 constraints infeasible before
+solving; 4 (``rodopt check``) a theory check failed.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def _parser() -> argparse.ArgumentParser:
 def _check_table(an) -> str:
     rows = [f"{'check':<30} {'error':>11} {'tolerance':>11}  result"]
     for name, c in an.theory.items():
-        rows.append(f"{name:<30} {c['error']:>11.3e} {c['tolerance']:>11.3e}  {'pass' if c['passed'] else 'FAIL'}")
+        rows.append(f"{name:<30} {c.error:>11.3e} {c.tolerance:>11.3e}  {'pass' if c.passed else 'FAIL'}")
     k = an.kkt
     rows.append(f"KKT residual of the discrete problem {k.residual_before['max']:.2e} (solver) -> {k.residual_after['max']:.2e} "
                 f"(polished{'' if k.converged else ', NOT converged'})")
@@ -69,7 +70,8 @@ def _check_table(an) -> str:
 
 
 def _report(sol, out: Path) -> str:
-    s = sol.summary()
+    from .io import summary
+    s = summary(sol)
     c = s["contact"]
     where = ", ".join([f"[{a:.4f}, {b:.4f}]" for a, b in c["intervals"]] +
                       [f"point {x:.4f}" for x in c["points"]]) or "none"
@@ -91,7 +93,7 @@ def _results_dir(d: str) -> Path:
 def _load_dir(d: str):
     """The solution in folder `d` (its solution.nc), or in the file `d`."""
     from .config import ConfigError
-    from .solution import load
+    from .io import load
     path = Path(d)
     if path.is_dir() and not (path / "solution.nc").exists() and (path / "sweep.csv").exists():
         raise ConfigError(f"{d!r} is a sweep folder (sweep.csv): `rodopt plot {d}` draws the sweep; "
@@ -103,32 +105,24 @@ def _load_dir(d: str):
 
 
 def _check_or_plot(args) -> int:
-    from .api import check
-    from .config import ConfigError
+    from .api import analyze
     if args.command == "plot" and (Path(args.dir) / "sweep.csv").is_file():
         from .plot import plot_sweep
         for path in plot_sweep(args.dir):
             print(f"wrote {path}")
         return EXIT_OK
-    try:
-        sol = _load_dir(args.dir)
-        an = check(sol)
-    except ConfigError as exc:
-        print(f"rodopt: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+    args.log_dir = _results_dir(args.dir)
+    sol = _load_dir(args.dir)
+    an = analyze(sol)
     if args.command == "check":
         print(_check_table(an))
         return EXIT_OK if an.passed else EXIT_CHECK_FAILED
     if args.command == "verify":
-        from .api import verify
+        from .api import crosscheck
         from .io import write_json
         print("solving the structured BVP from this solution's contact structure "
               "(a minute at 100 per turn) ...", flush=True)
-        try:
-            rep = verify(sol)
-        except ConfigError as exc:
-            print(f"rodopt: {exc}", file=sys.stderr)
-            return EXIT_USAGE
+        rep = crosscheck(sol)
         target = _results_dir(args.dir) / "verify.json"
         write_json(target, rep)
         for k in ("max_abs_u_difference", "energy_difference", "x0_difference", "G_difference"):
@@ -142,70 +136,99 @@ def _check_or_plot(args) -> int:
 
 
 def _sweep(args) -> int:
-    from .config import ConfigError, apply_sets, load_yaml
+    from .config import apply_sets, load_yaml
     from .sweep import run_sweep
     if args.workers < 1:
         print(f"rodopt: --workers: must be ≥ 1, got {args.workers}", file=sys.stderr)
         return EXIT_USAGE
-    try:
-        data = apply_sets(load_yaml(args.config), args.sets)
-        rows = run_sweep(data, args.out, workers=args.workers, warm=not args.cold,
-                         log=print, events=not args.no_events, scheduler=args.scheduler)
-    except ConfigError as exc:
-        print(f"rodopt: config error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+    if args.scheduler:
+        import importlib.util
+        if importlib.util.find_spec("distributed") is None:
+            print("rodopt: --scheduler needs dask.distributed: pip install 'rodopt[cluster]'", file=sys.stderr)
+            return EXIT_USAGE
+    args.log_dir = Path(args.out)
+    data = apply_sets(load_yaml(args.config), args.sets)
+    rows = run_sweep(data, args.out, workers=args.workers, warm=not args.cold,
+                     log=print, events=not args.no_events, scheduler=args.scheduler)
     return EXIT_OK if all(r["success"] for r in rows) else EXIT_FAILED
+
+
+def _solve(args) -> int:
+    from .api import run
+    from .config import Config
+    cfg = Config.from_yaml(args.config, args.sets)
+    out = Path(args.out or cfg.output.dir or Path("results") / Path(args.config).stem)
+    args.log_dir = out
+    if not args.quiet:
+        print(f"rodopt: solving {args.config} (T = {cfg.domain.T:g}, model {cfg.model.name}, "
+              f"{cfg.mesh.per_turn} per turn)", flush=True)
+    sol, an = run(cfg, out)
+    if not args.quiet or not sol.success:
+        print(_report(sol, out), file=sys.stdout if sol.success else sys.stderr)
+    if an is not None and not args.quiet:
+        print(f"  theory checks: {'all passed' if an.passed else 'SOME FAILED (rodopt check ' + str(out) + ')'}; "
+              f"KKT residual {an.kkt.residual_before['max']:.1e} -> {an.kkt.residual_after['max']:.1e}")
+        print(_diagnostics_line(an.diagnostics, sol))
+    return EXIT_OK if sol.success else EXIT_FAILED
+
+
+def _internal_error(args) -> int:
+    """One line on stderr; the traceback in rodopt-error.log in the output folder (or the temp folder)."""
+    import tempfile
+    import traceback
+    exc = sys.exc_info()[1]
+    text = traceback.format_exc()
+    where = getattr(args, "log_dir", None)
+    for folder in ([Path(where)] if where else []) + [Path(tempfile.gettempdir())]:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            log = folder / "rodopt-error.log"
+            log.write_text(text, encoding="utf-8")
+            break
+        except OSError:
+            log = None
+    print(f"rodopt: internal error ({type(exc).__name__}: {str(exc)[:200]}): a bug in rodopt, not in the "
+          f"configuration; the full traceback is in {log if log else '(could not be written)'}", file=sys.stderr)
+    return EXIT_FAILED
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rodopt`` console script; returns the exit code."""
+    from .build import InfeasibleError
+    from .config import ConfigError
     args = _parser().parse_args(argv)
-    if args.command in ("check", "plot", "verify"):
-        return _check_or_plot(args)
-    if args.command == "sweep":
-        return _sweep(args)
-    from .api import InfeasibleError, run
-    from .config import Config, ConfigError
+    command = _check_or_plot if args.command in ("check", "plot", "verify") else \
+        _sweep if args.command == "sweep" else _solve
     try:
-        cfg = Config.from_yaml(args.config, args.sets)
-        out = Path(args.out or cfg.output.dir or Path("results") / Path(args.config).stem)
-        if not args.quiet:
-            print(f"rodopt: solving {args.config} (T = {cfg.domain.T:g}, model {cfg.model.name}, "
-                  f"{cfg.mesh.per_turn} per turn)", flush=True)
-        sol, an = run(cfg, out)
+        return command(args)
     except InfeasibleError as exc:
         print(f"rodopt: infeasible: {exc}", file=sys.stderr)
         return EXIT_INFEASIBLE
     except ConfigError as exc:
         print(f"rodopt: config error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    if not args.quiet or not sol.success:
-        print(_report(sol, out), file=sys.stdout if sol.success else sys.stderr)
-    if an is not None and not args.quiet:
-        print(f"  theory checks: {'all passed' if an.passed else 'SOME FAILED (rodopt check ' + str(out) + ')'}; "
-              f"KKT residual {an.kkt.residual_before['max']:.1e} -> {an.kkt.residual_after['max']:.1e}")
-        print(_diagnostics_line(an.diagnostics.get("diagnostics", {}), sol.info))
-    return EXIT_OK if sol.success else EXIT_FAILED
+    except Exception:
+        return _internal_error(args)
 
 
-def _diagnostics_line(d: dict, info: dict) -> str:
+def _diagnostics_line(d, sol) -> str:
     """What the diagnostics say, in one or a few lines (the details are in summary.json)."""
-    eig = d.get("min_reduced_hessian_eig")
-    lines = [f"  {'DEGENERATE: ' + '; '.join(d['reasons']) if d.get('degenerate') else 'not degenerate'}; "
-             f"second order: {'strict local minimizer' if d.get('local_min') else 'not certified'}"
+    eig = d.min_reduced_hessian_eig
+    lines = [f"  {'DEGENERATE: ' + '; '.join(d.reasons) if d.degenerate else 'not degenerate'}; "
+             f"second order: {'strict local minimizer' if d.local_min else 'not certified'}"
              + (f" (min eigenvalue {eig:.4g})" if eig is not None else "")]
-    ms = info.get("multistart")
+    ms = sol.multistart
     if ms:
-        lines.append(f"  multistart: {ms['starts']} starts, {len(ms['minima'])} distinct end states:")
-        for k, m in enumerate(ms["minima"]):
-            lines.append(f"    {'*' if k == ms['chosen'] else ' '} F = {m['energy']:.8g}  |u|max {m['u_max_abs']:.4g}  "
-                         f"atoms {m['atoms']}  {'degenerate' if m['degenerate'] else 'ok' if m['success'] else 'failed'}"
-                         f"  ({len(m['starts'])} start{'s' if len(m['starts']) > 1 else ''})")
-    st = info.get("start")
-    if st and st.get("kind") == "homotopy":
-        lost = st["contact_lost_at"]
+        lines.append(f"  multistart: {ms.starts} starts, {len(ms.minima)} distinct end states:")
+        for k, m in enumerate(ms.minima):
+            lines.append(f"    {'*' if k == ms.chosen else ' '} F = {m.energy:.8g}  |u|max {m.u_max_abs:.4g}  "
+                         f"atoms {m.atoms}  {'degenerate' if m.degenerate else 'ok' if m.success else 'failed'}"
+                         f"  ({len(m.starts)} start{'s' if len(m.starts) > 1 else ''})")
+    st = sol.start
+    if st is not None:
+        lost = st.contact_lost_at
         lines.append(f"  homotopy from the simple model: {'contact lost at s = ' + format(lost, 'g') if lost is not None else 'contact kept'}")
-    for kind, c in info.get("constraint", {}).items():
+    for kind, c in sol.constraints.items():
         lines.append(f"  {kind} {c['value']:.8g} (achieved {c['achieved']:.8g}): tension {c['tension']:.6g}")
     return "\n".join(lines)
 

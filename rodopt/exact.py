@@ -3,11 +3,26 @@
 The Euler–Lagrange equation is −u'' + u + 1 = g with g = ∫_{x−1}^x f piecewise
 constant, so on each piece u = (g − 1) + A cosh(x − m) + B sinh(x − m), m the
 piece's midpoint (so no coefficient grows like e^T), joined C¹.  f is the
-theorem's delta train for a contact interval [x0, T − 1 − x0] with ∫ g = G, g is
-computed *from f*, and (x0, G) solve u(x0) = u(x0 + 1), B(u)(x0) = 0.  The
-problem is convex, so the result is certified as the global minimizer by
-f ≥ 0, B(u) ≥ 0 and B(u) = 0 at every atom; the regime (no contact, one point,
-an interval) is the first candidate that passes, not a hard-coded threshold.
+theorem's delta train for a contact interval [x0, T − 1 − x0] with ∫_{x0}^{x0+1} g = G,
+and g is computed *from f*.
+
+The regime is decided by analytic conditions, not by a tolerance.  g has jumps but no
+deltas, so u is C¹ and B = B(u) is C², with
+
+    B'(x) = u(x + 1) − u(x),    B''(x) = u'(x + 1) − u'(x) = ∫_x^{x+1} u'' = B(x) + 1 − ∫_x^{x+1} g.
+
+* none:     B of the unconstrained minimizer is ≥ 0 at the centre window (for c > −1 that
+            B is convex and symmetric, so the centre window is its minimum).
+* point:    f = m δ(x0), x0 = (T − 1)/2; B(x0) = 0 fixes m, B'(x0) = 0 by symmetry.  It is the
+            minimizer iff m ≥ 0 and B''(x0) = 1 − m ≥ 0: then B'' − B = 1 − ∫g ≥ 1 − m ≥ 0 on
+            [0, T − 1] with B(x0) = B'(x0) = 0, so B ≥ 0 everywhere; if B''(x0) < 0, B < 0 beside x0.
+* interval: B = 0 on [x0, x1] with x1 > x0 forces B''(x0) = 0, i.e. G = 1 exactly; x0 solves
+            B(x0) = 0, and B'(x0) = u(x0 + 1) − u(x0) = 0 and B ≥ 0 are then checked.
+
+The problem is convex, so a candidate with f ≥ 0, B ≥ 0 and B = 0 at every atom is the
+global minimizer.  For c = 1 the thresholds have closed forms: contact starts at
+T = 2·arccosh(4 sinh ½) and the point becomes an interval at T_c = 1 + 2 ln(2 + √3); the
+contact length L = T − 1 − 2x0 is an integer k exactly at T = T_c + k (:func:`p_change_thresholds`).
 """
 
 from __future__ import annotations
@@ -15,11 +30,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq, root
+from scipy.optimize import brentq
 
 from .theory import predict
 
-__all__ = ["ExactSimple", "exact_simple", "regime_thresholds"]
+__all__ = ["ExactSimple", "exact_simple", "regime_thresholds", "p_change_thresholds"]
+
+_GRID = 4001          # sanity grid for B ≥ 0 on [0, T − 1]
+_SANITY = 1e-12       # roundoff allowance of that sanity check (never decides a boundary)
 
 
 @dataclass(frozen=True)
@@ -34,7 +52,8 @@ class ExactSimple:
     atoms : ndarray (n, 2)
         Positions and weights of f.
     x0, G : float
-        Start of the contact set and ∫_x^{x+1} g on it (NaN, 0 without contact).
+        Start of the contact set and ∫_x^{x+1} g on it (NaN, 0 without contact; m for a
+        point; exactly 1 on an interval).
     """
 
     T: float
@@ -59,7 +78,7 @@ class ExactSimple:
         return self._q[k] + self._A[k] * np.cosh(t) + self._B[k] * np.sinh(t)
 
     def du(self, x) -> np.ndarray:
-        """u'(x)."""
+        """u'(x) (continuous: g has no deltas)."""
         k, t = self._piece(x)
         return self._A[k] * np.sinh(t) + self._B[k] * np.cosh(t)
 
@@ -86,6 +105,21 @@ class ExactSimple:
         """B(u)(x) = ∫_x^{x+1} u."""
         x = np.asarray(x, float)
         return self.U(x + 1.0) - self.U(x)
+
+    def dB(self, x) -> np.ndarray:
+        """B'(x) = u(x + 1) − u(x)."""
+        x = np.asarray(x, float)
+        return self.u(x + 1.0) - self.u(x)
+
+    def d2B(self, x) -> np.ndarray:
+        """B''(x) = u'(x + 1) − u'(x); two-sided, since u is C¹."""
+        x = np.asarray(x, float)
+        return self.du(x + 1.0) - self.du(x)
+
+    @property
+    def L(self) -> float:
+        """Length of the contact set (NaN without contact, 0 for a point)."""
+        return np.nan if self.regime == "none" else float(self.T - 1.0 - 2.0 * self.x0)
 
     @property
     def energy(self) -> float:
@@ -126,71 +160,177 @@ def _make(T, end, regime, atoms, x0, G) -> ExactSimple:
     return ExactSimple(T, end, regime, atoms, x0, G, *_pieces(T, end, atoms))
 
 
+def _free(T: float, end: float) -> ExactSimple:
+    """The unconstrained minimizer, −1 + (c + 1) cosh(x − T/2)/cosh(T/2)."""
+    return _make(T, end, "none", np.zeros((0, 2)), np.nan, 0.0)
+
+
+def _point(T: float, end: float) -> ExactSimple:
+    """f = m δ(x0), x0 = (T − 1)/2, with m from B(x0) = 0 (u is affine in m)."""
+    xc = 0.5 * (T - 1.0)
+    b0 = _free(T, end).B(xc)
+    b1 = _make(T, end, "point", np.array([[xc, 1.0]]), xc, 1.0).B(xc) - b0
+    m = float(-b0 / b1)
+    return _make(T, end, "point", np.array([[xc, m]]), xc, m)
+
+
+def _point_curvature(T: float, end: float) -> float:
+    """B''(x0) = u'(x0 + 1) − u'(x0) of the single-point solution.
+
+    u' is continuous: g = m on [x0, x0 + 1) jumps at x0 and x0 + 1, which makes u'' jump,
+    not u'.  So B'' needs no one-sided choice; one-sided values first enter at
+    B'''(x0±) = u''(x0 + 1 ±) − u''(x0 ±) = ±m (u'' = u + 1 − g, u(x0 + 1) = u(x0)), so
+
+        B(x0 + h) = ½ B''(x0) h² + m |h|³/6 + O(h⁴):
+
+    with m > 0 the point is admissible near x0 iff B''(x0) ≥ 0 (also at B''(x0) = 0), and
+    B''(x0) < 0 gives B < 0 for 0 < |h| < 3|B''(x0)|/m.  Since B(x0) = 0, B''(x0) = 1 − m.
+    """
+    p = _point(T, end)
+    return float(p.d2B(p.x0))
+
+
+def _interval_at(T: float, end: float, L: float, integer_tol: float) -> ExactSimple:
+    x0 = 0.5 * (T - 1.0 - L)
+    pr = predict(x0, T - 1.0 - x0, 1.0, integer_tol=integer_tol)
+    return _make(T, end, "interval", pr.atoms, x0, 1.0)
+
+
+def _interval(T: float, end: float) -> ExactSimple | None:
+    """The contact-interval candidate: G = 1, L ∈ (0, T − 1] from B(x0) = 0 (brentq).
+
+    G = 1 is not fitted: B = 0 on [x0, x1] with x1 > x0 makes B''(x0) = 0 (B is C²), and
+    B''(x0) = B(x0) + 1 − ∫_{x0}^{x0+1} g.  At L = 0 this B(x0) is the single point's with
+    weight 1 instead of m, negative iff m > 1, i.e. iff the point fails; B'(x0) = 0 is the
+    condition left to check.  None if B(x0) has no sign change on (0, T − 1].
+    """
+    def gap(L):
+        # integer_tol = 0 keeps gap continuous in L across integer lengths
+        s = _interval_at(T, end, L, 0.0)
+        return float(s.B(s.x0))
+
+    lo, hi = 0.0, T - 1.0
+    if not (gap(lo) < 0 < gap(hi)):
+        return None
+    L = brentq(gap, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
+    # the returned atoms: an integer length (to 1e-12) gives the P + 1 atoms of weight 1
+    return _interval_at(T, end, L, 1e-12)
+
+
 def _certified(sol: ExactSimple, xs: np.ndarray, tol: float = 1e-10) -> bool:
-    return bool(np.all(sol.atoms[:, 1] >= -tol) and
-                (sol.atoms.size == 0 or np.abs(sol.B(sol.atoms[:, 0])).max() < tol) and
-                (xs.size == 0 or sol.B(xs).min() > -tol))
+    ok = bool(np.all(sol.atoms[:, 1] >= -tol) and
+              (sol.atoms.size == 0 or np.abs(sol.B(sol.atoms[:, 0])).max() < tol) and
+              (xs.size == 0 or sol.B(xs).min() > -tol))
+    if ok and sol.regime == "interval":
+        ok = abs(float(sol.dB(sol.x0))) < tol
+    return ok
 
 
 def exact_simple(T: float, end: float = 1.0) -> ExactSimple:
     """The constrained minimizer of the simple model with u(0) = u(T) = `end`.
 
+    The regime follows from the analytic conditions of the module docstring: no contact
+    iff B(free minimizer) ≥ 0 at the centre window; one point iff its weight m ≥ 0 and
+    B''(x0) ≥ 0 (and B ≥ 0 on a grid, a sanity check); an interval otherwise.
+
     Raises
     ------
     ValueError
-        If T ≤ 0, or no candidate of the three regimes passes the certificate (the
+        If T ≤ 0, or the candidate the conditions select fails its certificate (the
         structure assumed here does not apply to these end values).
     """
     if not (np.isfinite(T) and T > 0):
         raise ValueError(f"domain.T: must be a finite number > 0, got {T!r}")
-    xs = np.linspace(0.0, max(T - 1.0, 0.0), 4001) if T > 1 else np.zeros(0)
-    none = _make(T, end, "none", np.zeros((0, 2)), np.nan, 0.0)
-    if T <= 1 or none.B(xs).min() >= 0:
-        return none
-    xc = 0.5 * (T - 1)
-    b0 = none.B(xc)
-    b1 = _make(T, end, "point", np.array([[xc, 1.0]]), xc, 1.0).B(xc) - b0
-    m = -b0 / b1
-    point = _make(T, end, "point", np.array([[xc, m]]), xc, m)
-    if m >= 0 and point.B(xs).min() >= -1e-12:
+    T = float(T)
+    free = _free(T, end)
+    if T <= 1:
+        return free
+    xs = np.linspace(0.0, T - 1.0, _GRID)
+    xc = 0.5 * (T - 1.0)
+    if free.B(xc) >= 0 and free.B(xs).min() >= -_SANITY:
+        return free
+    point = _point(T, end)
+    if point.G >= 0 and point.d2B(xc) >= 0 and point.B(xs).min() >= -_SANITY:
         return point
-
-    def interval(v):
-        x0, G = v
-        return _make(T, end, "interval", predict(x0, T - 1 - x0, G, integer_tol=1e-12).atoms, x0, G)
-
-    def resid(v):
-        s = interval(v)
-        return [s.u(v[0]) - s.u(v[0] + 1), s.B(v[0])]
-
-    start = [min(np.log(2 + np.sqrt(3)), xc - 0.05), 1.0]
-    x0, G = root(resid, start, method="hybr", tol=1e-14).x
-    sol = interval((x0, G))
-    if not _certified(sol, xs):
+    sol = _interval(T, end)
+    if sol is None and point.G >= 0 and abs(float(point.d2B(xc))) <= 1e-14:
+        return point        # T within roundoff of T_c: the interval has length 0
+    if sol is None or not _certified(sol, xs):
         raise ValueError(f"exact_simple: no certified minimizer for T = {T}, end value {end} "
                          "(the one-interval structure does not apply)")
     return sol
 
 
+def _onset(end: float) -> float:
+    """T where B of the free minimizer at its centre window reaches 0 (1.0 if it is ≤ 0 at T = 1)."""
+    def contact_gap(T):
+        return float(_free(T, end).B(0.5 * (T - 1.0)))
+
+    if contact_gap(1.0) <= 0:
+        return 1.0
+    hi = 2.0
+    while contact_gap(hi) > 0:
+        hi *= 2.0
+        if hi > 1e3:
+            raise ValueError(f"regime_thresholds: no contact onset below T = 1000 for end value {end}")
+    return float(brentq(contact_gap, 1.0, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200))
+
+
 def regime_thresholds(end: float = 1.0) -> tuple[float, float]:
     """T where contact starts and where the single contact point becomes an interval.
 
-    Found by bisection on the regime that :func:`exact_simple` certifies (for end = 1:
-    2·arccosh(4 sinh ½) ≈ 2.72872 and T_c ≈ 3.634).
+    Both are roots (brentq, to ~1e-15) of analytic conditions, for end value c:
+
+    * t1: B(u_free)((T − 1)/2) = 0, u_free = −1 + (c + 1) cosh(x − T/2)/cosh(T/2) the
+      unconstrained minimizer, i.e. cosh(t1/2) = 2(c + 1) sinh ½ (for c > −1 its B is convex
+      and symmetric, so the centre window touches first).  For c = 1:
+      t1 = 2·arccosh(4 sinh ½) = 2.7287202630.  If c + 1 ≤ coth(½)/2 the centre window
+      is already negative at T = 1 and t1 = 1.
+    * t_c: B''(x0) = u'(x0 + 1) − u'(x0) = 0 for the single-point solution, i.e. m = 1.
+      There u ≡ 0 on the window and u = −1 + cosh(x − x0) left of it, so
+      t_c = 1 + 2 arccosh(c + 1); for c = 1, t_c = 1 + 2 ln(2 + √3) = 3.6339157938.
+
+    Raises
+    ------
+    ValueError
+        If end ≤ 0 (m > 1 as soon as a window fits: no single-point regime).
     """
-    def contact_gap(T):
-        # B at the centre window of the unconstrained minimizer: first contact where it vanishes
-        return _make(T, end, "none", np.zeros((0, 2)), np.nan, 0.0).B(0.5 * (T - 1))
+    if not end > 0:
+        raise ValueError(f"regime_thresholds: end value {end} ≤ 0 has no single-point regime")
+    t1 = _onset(end)
+    lo, hi = t1, t1 + 1.0                # B''(x0) = 1 > 0 at t1, where m = 0
+    while _point_curvature(hi, end) > 0:
+        lo, hi = hi, hi + 1.0
+        if hi > 1e3:
+            raise ValueError(f"regime_thresholds: no point → interval change below T = 1000 for end value {end}")
+    tc = brentq(lambda T: _point_curvature(T, end), lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps,
+                maxiter=200)
+    return float(t1), float(tc)
 
-    t1 = brentq(contact_gap, 1.0 + 1e-9, 50.0, xtol=1e-13)
 
-    def point_ok(T):
-        return exact_simple(T, end).regime == "point"
+def p_change_thresholds(k_max: int, end: float = 1.0) -> np.ndarray:
+    """T_k, k = 1 … k_max, where the contact length L = T − 1 − 2x0 equals k (P: k → k + 1).
 
-    lo, hi = t1 + 1e-9, t1 + 0.01
-    while point_ok(hi):
-        lo, hi = hi, hi + 0.1
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if point_ok(mid) else (lo, mid)
-    return float(t1), float(0.5 * (lo + hi))
+    Each is the root (brentq) of L(T) − k with L from :func:`exact_simple`, bracketed by
+    steps of ½ from the previous one (k = 0 is t_c of :func:`regime_thresholds`).  They
+    agree with the closed form T_k = t_c + k = 1 + 2 arccosh(end + 1) + k: at an integer
+    L = k ≥ 1 the atoms are k + 1 unit weights one apart, g = 1 on (x0, T − x0), u(x0) =
+    u(x0 + 1) forces u ≡ 0 there, and u = −1 + cosh(x − x0) on [0, x0] gives
+    cosh x0 = end + 1 (for end = 1, x0 = ln(2 + √3) and F − T/2 = 2√3 − ln(2 + √3) exactly).
+    """
+    k_max = int(k_max)
+    if k_max < 0:
+        raise ValueError(f"p_change_thresholds: k_max must be ≥ 0, got {k_max}")
+
+    def length(T):
+        return exact_simple(T, end).L
+
+    out = []
+    lo = regime_thresholds(end)[1]
+    for k in range(1, k_max + 1):
+        hi = lo + 0.5
+        while length(hi) < k:
+            lo, hi = hi, hi + 0.5
+        lo = brentq(lambda T: length(T) - k, lo, hi, xtol=1e-14, rtol=4 * np.finfo(float).eps, maxiter=200)
+        out.append(lo)
+    return np.array(out, float)

@@ -1,8 +1,12 @@
-"""Atomic file output and JSON helpers.
+"""Every file rodopt writes, and its reader: solution.nc, summary.json, sweep.csv, events.json.
 
-Every result file is written to a temporary name in the target folder and then
-renamed over the final name (``os.replace`` is atomic on POSIX), so a reader or
-an interrupted run never sees a half-written file.
+One module owns the formats, so a key, a column or a variable has one writer and one
+reader.  They keep their names from version to version (fields are added, never
+renamed; a rename needs a version bump and a reader for the old one).
+
+Every file is written to a temporary name in the target folder and then renamed over
+the final name (``os.replace`` is atomic on POSIX), so a reader or an interrupted run
+never sees a half-written file.
 """
 
 from __future__ import annotations
@@ -16,7 +20,17 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_path", "write_json", "read_json", "jsonable"]
+from .analysis import Analysis, Diagnostics
+from .solution import HomotopyPath, HomotopyStep, Minimum, MultistartRecord, Result, Solution
+
+#: Version of the solution.nc layout (attribute ``rodopt_format_version``).
+FORMAT_VERSION = 1
+#: Version of the summary.json layout (key ``schema_version``).
+SUMMARY_VERSION = 1
+
+__all__ = ["atomic_path", "write_json", "jsonable", "FORMAT_VERSION", "SUMMARY_VERSION", "summary",
+           "write_summary", "analysis_summary", "solution_dataset", "write_solution", "load", "load_point", "write_results",
+           "SWEEP_COLUMNS", "write_sweep_table", "read_sweep_table", "write_events", "read_events"]
 
 
 @contextmanager
@@ -65,6 +79,312 @@ def write_json(path: str | os.PathLike, data: dict) -> None:
         tmp.write_text(encoding="utf-8", data=json.dumps(jsonable(data), indent=2, allow_nan=False, ensure_ascii=False) + "\n")
 
 
-def read_json(path: str | os.PathLike) -> dict:
-    """Read a JSON file."""
-    return json.loads(Path(path).read_text(encoding="utf-8"))
+# ---------------------------------------------------------------------------
+# summary.json
+# ---------------------------------------------------------------------------
+
+def _solution_block(sol: Solution) -> dict:
+    tols = sol.tolerances
+    intervals = sol.raw_contact_intervals()
+    return {
+        "schema_version": SUMMARY_VERSION,
+        "success": sol.success,
+        "status": sol.status,
+        "result": sol.result.value,
+        "message": sol.message,
+        "method": sol.method,
+        "energy": sol.energy,
+        "T": sol.T,
+        "per_turn": sol.per_turn,
+        "nodes": int(sol.x.size),
+        "windows": int(sol.window_start.size),
+        "iterations": sol.iterations,
+        "build_seconds": sol.build_seconds,
+        "solve_seconds": sol.solve_seconds,
+        "u_max_abs": float(np.abs(sol.u).max()),
+        "B_min": float(sol.B.min()) if sol.B.size else None,
+        "contact": {
+            "total_mass": float(sol.force.sum()),
+            # a run of at most three windows is an isolated contact point, not an interval
+            "intervals": [iv for iv in intervals if iv[1] - iv[0] > tols.point_extent],
+            "points": [0.5 * (iv[0] + iv[1]) for iv in intervals if iv[1] - iv[0] <= tols.point_extent],
+            "tolerance": tols.contact,
+        },
+        **sol.info,
+        "versions": sol.versions,
+    }
+
+
+def _diagnostics_block(d: Diagnostics) -> dict:
+    out = {k: getattr(d, k) for k in d.__dataclass_fields__}
+    out["escape_threshold"] = out["escape_threshold"] if np.isfinite(out["escape_threshold"]) else None
+    return out
+
+
+def analysis_summary(an: Analysis) -> dict:
+    """The ``contact``, ``kkt``, ``theory`` (and ``diagnostics``) blocks of summary.json for an analysis."""
+    pr = an.prediction
+    out = {
+        "contact": {
+            "atoms": [[float(a), float(w)] for a, w, _ in an.atoms],
+            "atom_widths": [float(d) for d in an.atoms[:, 2]],
+            "omega_c": an.omega_c,
+            "omega_c_hull": [an.omega_c[0][0], an.omega_c[-1][1]] if an.omega_c else [],
+            "diffuse_mass": an.diffuse_mass,
+            "polished_mass": float(an.force.sum()),
+            "x0": an.x0, "x1": an.x1, "G": an.G,
+            "case": pr.case if pr else "none",
+            "g1": pr.g1 if pr else None, "g2": pr.g2 if pr else None,
+            "P": pr.P if pr else None, "p": pr.p if pr else None,
+        },
+        "kkt": {"residual_before": an.kkt.residual_before["max"],
+                "residual_after": an.kkt.residual_after["max"],
+                "before": an.kkt.residual_before, "after": an.kkt.residual_after,
+                "polished": an.kkt.converged, "newton_steps": an.kkt.iterations},
+        "theory": {**{k: {f: getattr(c, f) for f in c.__dataclass_fields__} for k, c in an.theory.items()},
+                   "passed": an.passed},
+    }
+    if an.diagnostics is not None:
+        out["diagnostics"] = _diagnostics_block(an.diagnostics)
+    return out
+
+
+def summary(sol: Solution, an: Analysis | None = None, diagnostics: Diagnostics | None = None) -> dict:
+    """The dict written as ``summary.json``: the solve, and the analysis blocks when there are any.
+
+    The analysis extends the ``contact`` block (it does not replace it); `diagnostics`
+    is for a failed solve, which has no analysis but whose last iterate is still diagnosed.
+    """
+    out = _solution_block(sol)
+    extra = analysis_summary(an) if an is not None else {}
+    if diagnostics is not None:
+        extra["diagnostics"] = _diagnostics_block(diagnostics)
+    for k, v in extra.items():
+        out[k] = {**out.get(k, {}), **v} if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def write_summary(path: str | os.PathLike, sol: Solution, an: Analysis | None = None,
+                  diagnostics: Diagnostics | None = None) -> None:
+    """Write ``summary.json`` (:func:`summary`), atomically."""
+    write_json(path, summary(sol, an, diagnostics))
+
+
+# ---------------------------------------------------------------------------
+# solution.nc
+# ---------------------------------------------------------------------------
+
+_ARRAYS = {  # name: (dimension, long_name, units)
+    "x": ("node", "position along the rod, ψ/2π (one turn = 1)", "1"),
+    "u": ("node", "u = dζ/dψ, axial slope of the centre line", "1"),
+    "zeta": ("node", "lifted primitive ζ(x) = ∫_0^x u", "1"),
+    "window_start": ("window", "x_i, start of window [x_i, x_i + w]", "1"),
+    "window_end": ("window", "x_j = x_i + w, end of window", "1"),
+    "B": ("window", "window integral B(u)(x_i) = ∫ u over the window", "1"),
+    "force": ("window", "window multiplier: weight of the discrete contact measure f", "1"),
+}
+
+
+def solution_dataset(sol: Solution, an: Analysis | None = None, extra_info: dict | None = None):
+    """The :class:`xarray.Dataset` of ``solution.nc``: the solution, and the analysis (f, g, H, atoms) if given."""
+    import xarray as xr
+    data = {}
+    for name, (dim, long_name, units) in _ARRAYS.items():
+        data[name] = xr.Variable((dim,), np.asarray(getattr(sol, name), float),
+                                 {"long_name": long_name, "units": units})
+    ds = xr.Dataset(data)
+    ds.attrs.update({
+        "title": "rodopt solution of Problem (A)",
+        "rodopt_format_version": FORMAT_VERSION,
+        "energy": float(sol.energy),
+        "success": int(sol.success),
+        "result": sol.result.value,
+        "status": sol.status,
+        "message": sol.message,
+        "method": sol.method,
+        "iterations": int(sol.iterations),
+        "build_seconds": float(sol.build_seconds),
+        "solve_seconds": float(sol.solve_seconds),
+        "tol": float(sol.tol),
+        "per_turn": int(sol.per_turn),
+        "config": json.dumps(sol.config),
+        "versions": json.dumps(sol.versions),
+        "info": json.dumps(jsonable({**sol.info, **(extra_info or {})})),
+    })
+    if an is None:
+        return ds
+    x = sol.x
+    ds["f"] = xr.Variable(("window",), an.force, {"long_name": "polished window multipliers: "
+                                                   "the discrete contact measure f", "units": "1"})
+    ds["cell_mid"] = xr.Variable(("cell",), 0.5 * (x[1:] + x[:-1]), {"long_name": "cell midpoint", "units": "1"})
+    ds["g"] = xr.Variable(("cell",), an.g, {"long_name": "g(x) = integral of f over [x - 1, x]", "units": "1"})
+    ds["H"] = xr.Variable(("cell",), an.H, {"long_name": "H = -a(u) u'^2 + b(u) - g u", "units": "1"})
+    for name, col, long in (("atom_position", 0, "position of an atom of f"),
+                            ("atom_weight", 1, "weight (mass) of an atom of f"),
+                            ("atom_width", 2, "extent of the windows an atom spreads over")):
+        ds[name] = xr.Variable(("atom",), an.atoms[:, col], {"long_name": long, "units": "1"})
+    ds.attrs["theory_passed"] = int(an.passed)
+    ds.attrs["diffuse_mass"] = float(an.diffuse_mass)
+    return ds
+
+
+def write_solution(path: str | os.PathLike, sol: Solution, an: Analysis | None = None,
+                   extra_info: dict | None = None) -> Path:
+    """Write ``solution.nc`` (netCDF4 via h5netcdf, CF-style attributes), atomically.
+
+    `extra_info` is stored beside the solution's own records in the ``info`` attribute
+    (a sweep stores its row there).
+    """
+    ds = solution_dataset(sol, an, extra_info)
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="h5netcdf")
+    return Path(path)
+
+
+def _records(info: dict) -> dict:
+    """Typed records from the ``info`` attribute."""
+    out = {"constraints": dict(info.get("constraint", {}))}
+    st = info.get("start")
+    if st:
+        out["start"] = HomotopyPath(st["steps"], [HomotopyStep(**p) for p in st["path"]], st["contact_lost_at"],
+                                    st["iterations"], st.get("kind", "homotopy"))
+    ms = info.get("multistart")
+    if ms:
+        out["multistart"] = MultistartRecord(ms["starts"], ms["seed"], ms["chosen"],
+                                             [Minimum(**m) for m in ms["minima"]])
+    return out
+
+
+def load_point(path: str | os.PathLike) -> tuple[Solution, dict]:
+    """A :class:`Solution` from a ``solution.nc`` and the extra records of its ``info`` (e.g. a sweep row).
+
+    Raises
+    ------
+    ValueError
+        If the file is missing, unreadable, not a rodopt solution, or of a newer format.
+    """
+    import xarray as xr
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"no solution file at {str(path)!r}")
+    try:
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            ds.load()
+    except Exception as exc:  # corrupt or foreign file
+        raise ValueError(f"cannot read {str(path)!r} as netCDF: {exc}") from None
+    version = ds.attrs.get("rodopt_format_version")
+    if version is None or any(k not in ds for k in _ARRAYS):
+        raise ValueError(f"{str(path)!r} is not a rodopt solution file")
+    if int(version) > FORMAT_VERSION:
+        versions = json.loads(ds.attrs.get("versions", "{}"))
+        raise ValueError(f"{str(path)!r} was written by rodopt {versions.get('rodopt', '?')} "
+                         f"(format {version}); this rodopt reads format ≤ {FORMAT_VERSION}")
+    info = json.loads(ds.attrs.get("info", "{}"))
+    kw = {k: np.asarray(ds[k].values) for k in _ARRAYS}
+    sol = Solution(**kw, energy=float(ds.attrs["energy"]), result=Result(ds.attrs["result"]),
+                   status=str(ds.attrs["status"]), iterations=int(ds.attrs["iterations"]),
+                   build_seconds=float(ds.attrs["build_seconds"]),
+                   solve_seconds=float(ds.attrs["solve_seconds"]),
+                   tol=float(ds.attrs["tol"]), per_turn=int(ds.attrs["per_turn"]),
+                   config=json.loads(ds.attrs["config"]), versions=json.loads(ds.attrs["versions"]),
+                   method=str(ds.attrs.get("method", "direct")), **_records(info))
+    extra = {k: v for k, v in info.items() if k not in ("constraint", "start", "multistart")}
+    return sol, extra
+
+
+def load(path: str | os.PathLike) -> Solution:
+    """Read a ``solution.nc`` written by rodopt (:func:`write_solution`).
+
+    Raises
+    ------
+    ValueError
+        If the file is missing, unreadable, not a rodopt solution, or of a newer format.
+    """
+    return load_point(path)[0]
+
+
+def write_results(out_dir: str | os.PathLike, sol: Solution, an: Analysis | None = None,
+                  diagnostics: Diagnostics | None = None) -> None:
+    """Write ``solution.nc`` and ``summary.json`` (each atomically) into `out_dir`."""
+    out = Path(out_dir)
+    write_solution(out / "solution.nc", sol, an)
+    write_summary(out / "summary.json", sol, an, diagnostics)
+
+
+# ---------------------------------------------------------------------------
+# sweep.csv and events.json
+# ---------------------------------------------------------------------------
+
+#: sweep.csv columns and their types (a column is never renamed; new ones are appended).
+#: ``params`` is the JSON of the point's model.params; empty cells are None.
+SWEEP_COLUMNS: dict[str, type] = {
+    "id": str, "T": float, "params": str, "per_turn": int, "success": bool, "status": str, "energy": float,
+    "case": str, "x0": float, "x1": float, "G": float, "P": int, "p": float, "atoms": int,
+    "iterations": int, "seconds": float, "warm": bool,
+}
+
+
+def write_sweep_table(path: str | os.PathLike, rows: list[dict]) -> None:
+    """Write the rows of a sweep as ``sweep.csv`` (columns :data:`SWEEP_COLUMNS`), atomically."""
+    import csv
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(SWEEP_COLUMNS), extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+
+
+def _typed(kind: type, text: str):
+    if text in ("", "None"):
+        return None
+    if kind is bool:
+        return text == "True"
+    if kind is int:
+        return int(float(text))
+    return kind(text)
+
+
+def read_sweep_table(path: str | os.PathLike) -> list[dict]:
+    """Read ``sweep.csv`` (a file or the sweep folder) into rows of typed values.
+
+    Numbers are floats or ints, ``success`` and ``warm`` booleans, empty cells None;
+    columns this rodopt does not know are kept as strings.
+
+    Raises
+    ------
+    ValueError
+        If the file is missing or its header lacks a column of :data:`SWEEP_COLUMNS`.
+    """
+    import csv
+    path = Path(path)
+    if path.is_dir():
+        path = path / "sweep.csv"
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            missing = [c for c in SWEEP_COLUMNS if c not in (reader.fieldnames or [])]
+            if missing:
+                raise ValueError(f"{str(path)!r} is not a rodopt sweep table (no column {missing[0]!r})")
+            return [{k: _typed(SWEEP_COLUMNS[k], v) if k in SWEEP_COLUMNS else v for k, v in r.items()}
+                    for r in reader]
+    except OSError as exc:
+        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+
+
+def write_events(path: str | os.PathLike, tolerance: float, events: list[dict]) -> None:
+    """Write ``events.json``: ``{"tolerance": …, "events": [{event, T, T_low, T_high, before, after,
+    params, per_turn, failed_trials}, …]}``, atomically."""
+    write_json(path, {"tolerance": tolerance, "events": events})
+
+
+def read_events(path: str | os.PathLike) -> list[dict]:
+    """The events of ``events.json`` (a file or the sweep folder); [] when the sweep located none."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "events.json"
+    if not path.is_file():
+        return []
+    try:
+        return list(json.loads(path.read_text(encoding="utf-8")).get("events", []))
+    except (OSError, ValueError, AttributeError) as exc:
+        raise ValueError(f"cannot read {str(path)!r} as rodopt events: {exc}") from None

@@ -32,6 +32,7 @@ import scipy.sparse.linalg as spla
 
 from .contact import window_g
 from .mesh import window_integrals, window_matrix
+from .tolerances import Tolerances
 from .transcribe import Problem, Transcription, cell_derivatives, transcribe
 
 __all__ = ["KKTPoint", "SecondOrder", "energy_derivatives", "kkt_residual", "polish", "second_order"]
@@ -160,8 +161,8 @@ def _newton(tr: Transcription, u0: np.ndarray, active: np.ndarray, fixed: np.nda
     p = tr.problem
     N, n_v = p.mesh.n, tr.n_v
     P = sp.csr_matrix((np.ones(N), (np.arange(N), tr.u_index)), shape=(N, n_v))   # u = P v
-    rows_rec = np.arange(N - 1)
-    rows_win = N - 1 + np.flatnonzero(active)
+    rows_rec = np.arange(N)[tr.rows["zeta"]]
+    rows_win = tr.window_rows.start + np.flatnonzero(active)
     A = tr.A[np.concatenate([rows_rec, rows_win])]
     fix_v = np.unique(tr.u_index[fixed])
     Efix = sp.csr_matrix((np.ones(fix_v.size + 1), (np.arange(fix_v.size + 1),
@@ -255,9 +256,8 @@ DENSE_MAX = 1500
 START_FRACTION = 1e-2
 
 
-def polish(problem: Problem, u: np.ndarray, force: np.ndarray, active_tol: float,
-           transcription: Transcription | None = None, max_rounds: int = 100,
-           tol: float = 1e-10) -> KKTPoint:
+def polish(problem: Problem, u: np.ndarray, force: np.ndarray, tolerances: Tolerances,
+           transcription: Transcription | None = None, max_rounds: int = 100) -> KKTPoint:
     """Exact multipliers of the discrete problem near the interior-point solution (u, force).
 
     Parameters
@@ -265,13 +265,12 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, active_tol: float
     problem : Problem
     u, force : ndarray
         IPOPT's solution and window multipliers.
-    active_tol : float
-        Only windows with B_i ≤ active_tol (the contact tolerance) and a multiplier of at
-        least START_FRACTION of the largest start in the active set.
+    tolerances : Tolerances
+        Only windows with B_i ≤ ``tolerances.contact`` and a multiplier of at least
+        START_FRACTION of the largest start in the active set; windows violated by less
+        than ``tolerances.polish_violation`` stay inactive.
     transcription : Transcription, optional
         Reused if given.
-    tol : float
-        The solver tolerance: windows violated by less than 10·tol stay inactive.
 
     Returns
     -------
@@ -287,20 +286,14 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, active_tol: float
         return KKTPoint(u, force, np.ones(M, bool), before, before, True, 0)
     tr = transcription or transcribe(problem)
     pairs = problem.windows
-    active = (window_integrals(problem.mesh.x, u, pairs) <= active_tol) & \
+    active = (window_integrals(problem.mesh.x, u, pairs) <= tolerances.contact) & \
         (force >= START_FRACTION * max(float(force.max()), 0.0)) & (force > 0)
     fixed = ~_free_nodes(problem, u)
-    scale = max(1.0, float(np.abs(force).max()))
-    # Tolerances of the active-set steps.  Between the atoms the exact discrete B_i is
-    # ±1e-10-small (the discrete trace of B ≡ 0 on ω_c); demanding B_i ≥ 0 to rounding
-    # there closes runs of degenerate windows and the steps cycle.  So a window is added
-    # only when it is violated by more than the solver's own tolerance, and the residual
-    # reports what is left.
-    # Near an atom B grows like the cube of the distance (B ≈ c d³), so between the atoms of
-    # a fine mesh the exact B_i are ~h³-small: at 800 per turn (h³ = 2e-9) the solver's 1e-9
-    # let 58 "atoms" through for 34 (diffuse mass 0.6 %); a thousandth of h³ resolves them.
-    eps_f = 1e-8 * scale
-    eps_b = min(10 * tol, 1e-3 * problem.mesh.h ** 3) * max(1.0, float(np.abs(u).max()))
+    # Tolerances of the active-set steps (why these: Tolerances.polish_violation): a window
+    # enters only when violated beyond the solver's own tolerance, and the residual reports
+    # what the sub-tolerance violations leave.
+    eps_f = Tolerances.polish_multiplier(float(np.abs(force).max()))
+    eps_b = tolerances.polish_violation
     total_it, changes = 0, []
     uu, f = u, force
     for _ in range(max_rounds):

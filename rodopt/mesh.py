@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["Mesh", "make_mesh", "primitive", "window_integrals", "window_matrix", "MERGE_TOL"]
+__all__ = ["Mesh", "make_mesh", "primitive", "window_integrals", "window_matrix", "gauss2", "MERGE_TOL"]
 
 #: Nodes of the two families closer than MERGE_TOL * h are one node.  This only
 #: catches floating-point twins (T a multiple of h up to rounding); a true small
@@ -65,10 +65,23 @@ def primitive(x: np.ndarray, u: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.diff(x) * 0.5 * (u[1:] + u[:-1]))])
 
 
-def window_integrals(x: np.ndarray, u: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """B(u)(x_i) = ζ_j − ζ_i for the window pairs (i, j)."""
-    zeta = primitive(x, u)
+def window_integrals(x: np.ndarray, u: np.ndarray, pairs: np.ndarray, zeta: np.ndarray | None = None) -> np.ndarray:
+    """B(u)(x_i) = ζ_j − ζ_i for the window pairs (i, j); `zeta` if already known (else from u)."""
+    zeta = primitive(x, u) if zeta is None else zeta
     return zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
+
+
+#: Two-point Gauss nodes sit at the cell midpoint ± h/(2√3).
+_GAUSS = 0.5 / np.sqrt(3.0)
+
+
+def gauss2(f, ul, ur, h):
+    """∫ f(u) over a cell of length h with u linear from ul to ur, by two-point Gauss.
+
+    Elementwise on NumPy arrays and CasADi symbols alike; exact for f quadratic.
+    """
+    du, um = ur - ul, 0.5 * (ul + ur)
+    return 0.5 * h * (f(um - _GAUSS * du) + f(um + _GAUSS * du))
 
 
 def window_matrix(x: np.ndarray, pairs: np.ndarray) -> sp.csr_matrix:

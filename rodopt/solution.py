@@ -1,21 +1,20 @@
-"""The result of a solve: a frozen :class:`Solution`, its status enum, netCDF round trip."""
+"""The records of a solve: the :class:`Result` enum with its advice, and the frozen :class:`Solution`.
+
+Records are typed data; JSON appears only at the edge (:mod:`rodopt.io` writes and
+reads every file).
+"""
 
 from __future__ import annotations
 
 import enum
-import json
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .contact import contact_intervals, contact_tolerance
-from .io import atomic_path
+from .contact import contact_intervals
+from .tolerances import Tolerances
 
-__all__ = ["Result", "Solution", "load", "FORMAT_VERSION"]
-
-#: Version of the solution.nc layout; bumped when a variable changes meaning.
-FORMAT_VERSION = 1
+__all__ = ["Result", "Solution", "HomotopyStep", "HomotopyPath", "Minimum", "MultistartRecord", "IPOPT_STATUS"]
 
 
 class Result(enum.Enum):
@@ -75,15 +74,64 @@ IPOPT_STATUS = {
     "Diverging_Iterates": Result.DIVERGING,
 }
 
-_ARRAYS = {  # name: (dimension, long_name, units)
-    "x": ("node", "position along the rod, ψ/2π (one turn = 1)", "1"),
-    "u": ("node", "u = dζ/dψ, axial slope of the centre line", "1"),
-    "zeta": ("node", "lifted primitive ζ(x) = ∫_0^x u", "1"),
-    "window_start": ("window", "x_i, start of window [x_i, x_i + w]", "1"),
-    "window_end": ("window", "x_j = x_i + w, end of window", "1"),
-    "B": ("window", "window integral B(u)(x_i) = ∫ u over the window", "1"),
-    "force": ("window", "window multiplier: weight of the discrete contact measure f", "1"),
-}
+@dataclass(frozen=True)
+class HomotopyStep:
+    """One step s of a homotopy from the simple model: what the solve at a_s, b_s gave."""
+
+    s: float
+    energy: float
+    iterations: int
+    success: bool
+    contact: bool
+    contact_mass: float
+    u_max_abs: float
+
+
+@dataclass(frozen=True)
+class HomotopyPath:
+    """How a :class:`~rodopt.methods.Homotopy` start went: its steps and where contact was lost."""
+
+    steps: int
+    path: list
+    contact_lost_at: float | None
+    iterations: int
+    kind: str = "homotopy"
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "steps": self.steps, "path": [asdict(p) for p in self.path],
+                "contact_lost_at": self.contact_lost_at, "iterations": self.iterations}
+
+
+@dataclass(frozen=True)
+class Minimum:
+    """A distinct end state of a multistart (same energy to 1e-6 relative and same atoms = same minimum)."""
+
+    energy: float
+    success: bool
+    u_min: float
+    u_max: float
+    u_max_abs: float
+    atoms: int | None
+    degenerate: bool
+    reasons: list
+    min_reduced_hessian_eig: float | None
+    local_min: bool | None
+    iterations: int
+    starts: list
+
+
+@dataclass(frozen=True)
+class MultistartRecord:
+    """The end states a :class:`~rodopt.methods.Multistart` found, best first; ``chosen`` indexes the returned one."""
+
+    starts: int
+    seed: int
+    chosen: int
+    minima: list
+
+    def to_dict(self) -> dict:
+        return {"starts": self.starts, "seed": self.seed, "chosen": self.chosen,
+                "minima": [asdict(m) for m in self.minima]}
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,26 +147,30 @@ class Solution:
     B : ndarray, shape (M,)
         Window integrals recomputed from u.
     force : ndarray, shape (M,)
-        Window multipliers as weights of a discrete measure (≥ 0 for ``>=``
-        windows; signed for ``=``).  ``force.sum()`` approximates the total mass of f.
+        The window constraint's multipliers as weights of a discrete measure (≥ 0 for
+        ``>=`` windows; signed for ``=``).  ``force.sum()`` approximates the total mass of f.
     energy : float
-        Discrete energy F_h(u).
+        Discrete energy F_h(u) (the exact F for :class:`~rodopt.methods.Exact`).
     result : Result
     status : str
-        IPOPT's return_status.
+        IPOPT's return_status (or the method's own).
     iterations : int
     build_seconds, solve_seconds : float
     tol : float
-        Solver tolerance used (sets the contact tolerance).
+        Solver tolerance used (sets the tolerances of the analysis).
     per_turn : int
         Mesh resolution, nodes per unit of x.
     config : dict
-        The resolved configuration (JSON-able).
+        The resolved configuration (JSON-able), empty when solved from a Problem.
     versions : dict
-    info : dict
-        Further records merged into the summary (JSON-able): ``start`` (how the
-        initial guess was made, e.g. the homotopy path), ``multistart`` (the minima
-        found), ``constraint`` (multipliers of a length or shortening constraint).
+    constraints : dict
+        Reports of the other constraints by name, e.g. ``{'length': {'value', 'achieved', 'tension'}}``.
+    start : HomotopyPath or None
+        The path of a homotopy start.
+    multistart : MultistartRecord or None
+        The minima of a multistart.
+    method : str
+        The method that produced it (``direct``, ``warm``, ``homotopy``, ``multistart``, ``exact``).
     """
 
     x: np.ndarray
@@ -138,7 +190,10 @@ class Solution:
     per_turn: int = 0
     config: dict = field(default_factory=dict)
     versions: dict = field(default_factory=dict)
-    info: dict = field(default_factory=dict)
+    constraints: dict = field(default_factory=dict)
+    start: HomotopyPath | None = None
+    multistart: MultistartRecord | None = None
+    method: str = "direct"
 
     @property
     def success(self) -> bool:
@@ -152,116 +207,37 @@ class Solution:
     def T(self) -> float:
         return float(self.x[-1])
 
-    def contact_intervals(self, tol: float | None = None) -> list[list[float]]:
-        """Maximal runs of consecutive windows with B(u) ≤ tol, as [start, end] of their starts.
-
-        The default tolerance is ``contact_tolerance(self)``; see there for why.
-        """
-        tol = self.contact_tolerance if tol is None else tol
-        return contact_intervals(self.window_start, self.B, np.diff(self.x).max(), tol)
+    @property
+    def tolerances(self) -> Tolerances:
+        """The :class:`~rodopt.tolerances.Tolerances` of this solution."""
+        return Tolerances.for_solution(self.tol, self.x, self.u, self.zeta,
+                                       h=1.0 / self.per_turn if self.per_turn else None)
 
     @property
     def contact_tolerance(self) -> float:
-        """Threshold on B(u) below which a window counts as in contact (see :func:`contact_tolerance`)."""
-        return contact_tolerance(self.tol, float(np.abs(self.u).max()))
+        """Threshold on B(u) below which a window counts as in contact at IPOPT's iterate."""
+        return self.tolerances.contact
 
-    def summary(self) -> dict:
-        """The JSON summary written as ``summary.json``."""
-        intervals = self.contact_intervals()
-        h = float(np.diff(self.x).max()) if self.x.size > 1 else 0.0
-        return {
-            "success": self.success,
-            "status": self.status,
-            "result": self.result.value,
-            "message": self.message,
-            "energy": self.energy,
-            "T": self.T,
-            "per_turn": self.per_turn,
-            "nodes": int(self.x.size),
-            "windows": int(self.window_start.size),
-            "iterations": self.iterations,
-            "build_seconds": self.build_seconds,
-            "solve_seconds": self.solve_seconds,
-            "u_max_abs": float(np.abs(self.u).max()),
-            "B_min": float(self.B.min()) if self.B.size else None,
-            "contact": {
-                "total_mass": float(self.force.sum()),
-                # a run of at most three windows is an isolated contact point, not an interval
-                "intervals": [iv for iv in intervals if iv[1] - iv[0] > 2.5 * h],
-                "points": [0.5 * (iv[0] + iv[1]) for iv in intervals if iv[1] - iv[0] <= 2.5 * h],
-                "tolerance": self.contact_tolerance,
-            },
-            **self.info,
-            "versions": self.versions,
-        }
+    def raw_contact_intervals(self, tol: float | None = None) -> list[list[float]]:
+        """IPOPT's raw contact set: maximal runs of windows with B(u) ≤ tol, as [first, last start].
 
-    # ---- netCDF ------------------------------------------------------------
-    def to_dataset(self):
-        """An :class:`xarray.Dataset` with CF-style attributes."""
-        import xarray as xr
-        data = {}
-        for name, (dim, long_name, units) in _ARRAYS.items():
-            arr = np.asarray(getattr(self, name), float)
-            data[name] = xr.Variable((dim,), arr, {"long_name": long_name, "units": units})
-        ds = xr.Dataset(data)
-        ds.attrs.update({
-            "title": "rodopt solution of Problem (A)",
-            "rodopt_format_version": FORMAT_VERSION,
-            "energy": float(self.energy),
-            "success": int(self.success),
-            "result": self.result.value,
-            "status": self.status,
-            "message": self.message,
-            "iterations": int(self.iterations),
-            "build_seconds": float(self.build_seconds),
-            "solve_seconds": float(self.solve_seconds),
-            "tol": float(self.tol),
-            "per_turn": int(self.per_turn),
-            "config": json.dumps(self.config),
-            "versions": json.dumps(self.versions),
-            "info": json.dumps(self.info),
-        })
-        return ds
-
-    def to_netcdf(self, path) -> Path:
-        """Write the solution to `path` (netCDF4 via h5netcdf), atomically.
-
-        ``rodopt.api.write_results`` writes the same file with the contact analysis added.
+        The default tolerance is :attr:`contact_tolerance` (√tol · max(1, max|u|)); the
+        ends are off by about (√tol / c)^{1/3}.  The analysis places them from the atoms.
         """
-        with atomic_path(path) as tmp:
-            self.to_dataset().to_netcdf(tmp, engine="h5netcdf")
-        return Path(path)
+        tol = self.contact_tolerance if tol is None else tol
+        return contact_intervals(self.window_start, self.B, 1.5 * float(np.diff(self.x).max()), tol)
 
+    # the name the first round used
+    contact_intervals = raw_contact_intervals
 
-def load(path) -> Solution:
-    """Read a ``solution.nc`` written by :meth:`Solution.to_netcdf`.
-
-    Raises
-    ------
-    ValueError
-        If the file is missing, unreadable, or not a rodopt solution.
-    """
-    import xarray as xr
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"no solution file at {str(path)!r}")
-    try:
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            ds.load()
-    except Exception as exc:  # corrupt or foreign file
-        raise ValueError(f"cannot read {str(path)!r} as netCDF: {exc}") from None
-    version = ds.attrs.get("rodopt_format_version")
-    if version is None or any(k not in ds for k in _ARRAYS):
-        raise ValueError(f"{str(path)!r} is not a rodopt solution file")
-    if int(version) > FORMAT_VERSION:
-        versions = json.loads(ds.attrs.get("versions", "{}"))
-        raise ValueError(f"{str(path)!r} was written by rodopt {versions.get('rodopt', '?')} "
-                         f"(format {version}); this rodopt reads format ≤ {FORMAT_VERSION}")
-    kw = {k: np.asarray(ds[k].values) for k in _ARRAYS}
-    return Solution(**kw, energy=float(ds.attrs["energy"]), result=Result(ds.attrs["result"]),
-                    status=str(ds.attrs["status"]), iterations=int(ds.attrs["iterations"]),
-                    build_seconds=float(ds.attrs["build_seconds"]),
-                    solve_seconds=float(ds.attrs["solve_seconds"]),
-                    tol=float(ds.attrs["tol"]), per_turn=int(ds.attrs["per_turn"]),
-                    config=json.loads(ds.attrs["config"]), versions=json.loads(ds.attrs["versions"]),
-                    info=json.loads(ds.attrs.get("info", "{}")))
+    @property
+    def info(self) -> dict:
+        """The records beside the arrays as JSON (``constraint``, ``start``, ``multistart``), as files store them."""
+        out = {}
+        if self.constraints:
+            out["constraint"] = self.constraints
+        if self.start is not None:
+            out["start"] = self.start.to_dict()
+        if self.multistart is not None:
+            out["multistart"] = self.multistart.to_dict()
+        return out

@@ -22,7 +22,6 @@ address, on an existing dask.distributed cluster.
 from __future__ import annotations
 
 import copy
-import csv
 import hashlib
 import json
 import os
@@ -36,16 +35,17 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
-from .analysis import write_solution_nc
+from .analysis import measure
+from .api import analyze
+from .build import build, check_memory, convex
 from .config import Config, ConfigError
-from .io import atomic_path
-from .solution import load
+from .io import SWEEP_COLUMNS, analysis_summary, load, load_point, write_events, write_solution, write_sweep_table
+from .methods import Warm
 
 __all__ = ["SweepPoint", "expand", "run_sweep", "COLUMNS"]
 
-#: sweep.csv columns
-COLUMNS = ["id", "T", "params", "per_turn", "success", "status", "energy", "case", "x0", "x1", "G", "P",
-           "p", "atoms", "iterations", "seconds", "warm"]
+#: sweep.csv columns (rodopt.io owns the file)
+COLUMNS = list(SWEEP_COLUMNS)
 
 #: Events are located by bisection in T to this width.
 EVENT_TOL = 1e-3
@@ -53,12 +53,20 @@ EVENT_TOL = 1e-3
 
 @dataclass(frozen=True)
 class SweepPoint:
-    """One point of a sweep: its id, chain key and resolved configuration (a plain dict)."""
+    """One point of a sweep: its id, chain key and validated configuration.
+
+    ``config`` is the canonical dict the id is the hash of; ``cfg`` the same, validated
+    once when the sweep was expanded.
+    """
 
     id: str
     chain: str
     T: float
-    config: dict
+    cfg: Config
+
+    @property
+    def config(self) -> dict:
+        return self.cfg.to_dict()
 
 
 #: A sweep of more points than this is refused before anything runs (a step typed
@@ -140,12 +148,11 @@ def expand(data: dict) -> list[SweepPoint]:
                 d = copy.deepcopy(base)
                 _section(d, "domain")["T"] = T
                 _section(d, "output")["dir"] = None
-                cfgs.append(Config.from_dict(d).to_dict())
-            chain = _point_id(cfgs[0])       # named after its first point: a validated, canonical dict
-            points += [SweepPoint(_point_id(c), chain, T, c) for T, c in zip(Ts, cfgs)]
-    from .api import _check_memory
-    big = max(points, key=lambda p: p.T * p.config["mesh"]["per_turn"])
-    _check_memory(big.T, big.config["mesh"]["per_turn"])      # the largest point, before any runs
+                cfgs.append(Config.from_dict(d))
+            chain = _point_id(cfgs[0].to_dict())   # named after its first point: a validated, canonical dict
+            points += [SweepPoint(_point_id(c.to_dict()), chain, T, c) for T, c in zip(Ts, cfgs)]
+    big = max(points, key=lambda p: p.T * p.cfg.mesh.per_turn)
+    check_memory(big.T, big.cfg.mesh.per_turn)      # the largest point, before any runs
     return points
 
 
@@ -160,25 +167,24 @@ def _map_guess(prev, x: np.ndarray, T: float) -> np.ndarray:
 def _solve_point(cfg: Config, prev, warm: bool):
     """Solve one point: warm from `prev` (a Solution on another T) when possible, else cold.
 
-    Returns (problem, solution, warm_used); a failed warm start is retried cold.
+    Returns (problem, solution, warm_used); a failed warm start is retried with the
+    configured method.
     """
-    from .api import _solve_config, build_problem, versions
-    from .solve import solve_problem, warm_options
+    from ._version import versions
+    setup = build(cfg)
+    problem, options = setup.problem, setup.options
     if warm and prev is not None and prev.success and cfg.solver.method == "direct":
-        problem, opts = build_problem(cfg)
-        guess = _map_guess(prev, problem.mesh.x, cfg.domain.T)
-        sol = solve_problem(problem, warm_options(problem, opts, guess),
-                            config=cfg.to_dict(), versions=versions())
+        sol = Warm(_map_guess(prev, problem.mesh.x, cfg.domain.T)).solve(problem, options)
         if sol.success:
-            return problem, sol, True
-    problem, sol = _solve_config(cfg)
-    return problem, sol, False
+            return problem, replace(sol, config=cfg.to_dict(), versions=versions()), True
+    sol = setup.method.solve(problem, options)
+    return problem, replace(sol, config=cfg.to_dict(), versions=versions()), False
 
 
 def _row(pt: SweepPoint, sol, an, seconds: float, warm: bool) -> dict:
-    c = an.summary()["contact"] if an is not None else {}
-    return {"id": pt.id, "T": pt.T, "params": json.dumps(pt.config["model"]["params"], sort_keys=True),
-            "per_turn": pt.config["mesh"]["per_turn"], "success": sol.success, "status": sol.status,
+    c = analysis_summary(an)["contact"] if an is not None else {}
+    return {"id": pt.id, "T": pt.T, "params": json.dumps(pt.cfg.model.params, sort_keys=True),
+            "per_turn": pt.cfg.mesh.per_turn, "success": sol.success, "status": sol.status,
             "energy": sol.energy, "case": c.get("case", "none") if sol.success else "failed",
             "x0": c.get("x0"), "x1": c.get("x1"), "G": c.get("G"), "P": c.get("P"),
             "p": c.get("p"), "atoms": len(c.get("atoms", [])), "iterations": sol.iterations,
@@ -188,10 +194,10 @@ def _row(pt: SweepPoint, sol, an, seconds: float, warm: bool) -> dict:
 def _stored(pt: SweepPoint, path: Path):
     """(row, solution) of a finished point, or None if its file is unreadable or foreign (recompute)."""
     try:
-        sol = load(path)                              # a complete rodopt solution file, read once
+        sol, extra = load_point(path)                 # a complete rodopt solution file, read once
     except (ValueError, OSError):
         return None
-    row = sol.info.get("sweep_row", {})
+    row = extra.get("sweep_row", {})
     return (row, sol) if row.get("id") == pt.id else None
 
 
@@ -200,7 +206,6 @@ def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True, on_poin
 
     `on_point(row)`, if given, is called after each point (progress of a serial sweep).
     """
-    from .api import check
     out = Path(out_dir) / "points"
     out.mkdir(parents=True, exist_ok=True)
     rows, prev = [], None
@@ -214,10 +219,10 @@ def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True, on_poin
                 on_point(done[0])
             continue
         t0 = time.perf_counter()
-        problem, sol, used_warm = _solve_point(Config.from_dict(pt.config), prev, warm)
-        an = check(sol, problem) if sol.success else None
+        problem, sol, used_warm = _solve_point(pt.cfg, prev, warm)
+        an = analyze(sol, problem) if sol.success else None
         row = _row(pt, sol, an, time.perf_counter() - t0, used_warm)
-        write_solution_nc(path, replace(sol, info={**sol.info, "sweep_row": row}), an)
+        write_solution(path, sol, an, extra_info={"sweep_row": row})
         rows.append(row)
         prev = sol
         if on_point:
@@ -320,7 +325,6 @@ def locate_event(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
     (cold trial solves of the rod land on other branches: measured); else trial solves
     are cold, like the points of a cold sweep.
     """
-    from .analysis import analyze
     a, b, base = br["a"], br["b"], br["config"]
     lo, hi = a["T"], b["T"]
     klo, khi = _key(a), _key(b)
@@ -342,7 +346,7 @@ def locate_event(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
             mid = lo + 0.6 * (hi - lo)
             problem, sol = trial(mid)
         # the contact structure only: no unconstrained solve, no diagnostics
-        c = analyze(problem, sol).summary()["contact"] if sol.success else {}
+        c = analysis_summary(measure(problem.effective(sol.constraints), sol))["contact"] if sol.success else {}
         km = _key({**c, "success": sol.success})
         v = None
         if br["kind"] == "structure":
@@ -369,11 +373,6 @@ def locate_event(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
         kind, before, after = f"jump in {q} (branch switch)", a[q], b[q]
     return {"event": kind, "T_low": lo, "T_high": hi, "T": 0.5 * (lo + hi), "before": before,
             "after": after, "params": a["params"], "per_turn": a["per_turn"], "failed_trials": failures}
-
-
-def find_events(rows: list[dict], points: list[SweepPoint], out_dir: str, warm: bool = True) -> list[dict]:
-    """All events of a finished sweep, located one after another in this process."""
-    return [e for e in (locate_event(br, out_dir, warm) for br in _brackets(rows, points)) if e is not None]
 
 
 class _Progress:
@@ -445,15 +444,14 @@ def _run_tasks(fn, tasks: list[tuple], workers: int, scheduler: str | None):
 
 
 def _convex(pt: SweepPoint) -> bool:
-    """Whether the point's problem is convex (Problem.convex: model and constraints)."""
-    from .api import build_problem
-    return build_problem(Config.from_dict(pt.config))[0].convex
+    """Whether the point's problem is a convex program (from its model and constraints; no mesh built)."""
+    return convex(pt.cfg)
 
 
 def _costliest_first(chains: dict) -> list[list[SweepPoint]]:
     """Chains by estimated cost (Σ T · per_turn, the node count), largest first."""
     def cost(ch):
-        return sum(p.T * p.config["mesh"]["per_turn"] for p in ch)
+        return sum(p.T * p.cfg.mesh.per_turn for p in ch)
     return sorted(chains.values(), key=cost, reverse=True)
 
 
@@ -514,13 +512,8 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
             progress.update(r, len(points))
     progress.close()
     rows.sort(key=lambda r: (r["params"], r["per_turn"], r["T"]))
-    with atomic_path(out / "sweep.csv") as tmp:
-        with open(tmp, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=COLUMNS)
-            w.writeheader()
-            w.writerows(rows)
+    write_sweep_table(out / "sweep.csv", rows)
     if events:
-        from .io import write_json
         brackets = _brackets(rows, points)
         if brackets:
             log(f"locating {len(brackets)} event(s) by bisection in T (to {EVENT_TOL:g})")
@@ -532,7 +525,7 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
                 log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.4f} "
                     f"(between {e['T_low']:.4f} and {e['T_high']:.4f})")
         evs.sort(key=lambda e: (e["params"], e["per_turn"], e["T"]))
-        write_json(out / "events.json", {"tolerance": EVENT_TOL, "events": evs})
+        write_events(out / "events.json", EVENT_TOL, evs)
     failed = sum(not r["success"] for r in rows)
     log(f"sweep: {len(rows)} points, {failed} failed, "
         f"{sum(r['iterations'] for r in rows)} IPOPT iterations; wrote {out / 'sweep.csv'}")

@@ -1,6 +1,6 @@
 """The paper's predictions for the contact force, and checks of a solution against them.
 
-Theorem `thm:structure_g_3` as its proof derives it (MATH.md): for a contact interval
+Theorem `thm:structure_g_3` as its proof derives it (the statement misprints the weights): for a contact interval
 [x0, x1], L = x1 − x0, P = ⌈L⌉, p = L − (P − 1), X_i = x0 + i, Y_i = x0 + p + i,
 g1 = G P/(P + 1 − p), g2 = (P + 1) g1 / P, and f = Σ_{i<P} [a_i δ(X_i) + b_i δ(Y_i)] with
 a_i = g1 (1 − i/P), b_i = g1 (i + 1)/P.  If L is an integer, f = G Σ_{i≤P} δ(X_i).
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Prediction", "predict", "statement_weights", "coil_stability"]
+__all__ = ["Prediction", "predict", "plateaus", "statement_weights", "coil_stability"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,15 @@ class Prediction:
         return np.unique(np.concatenate([z, z + 1]))
 
 
+def plateaus(P: int, p: float, G: float) -> tuple[float, float]:
+    """The two values of g on a contact interval: g1 = G P/(P + 1 − p) on [X_i, Y_i], g2 = (P + 1) g1 / P.
+
+    They solve G = p g1 + (1 − p) g2 (the integral of g over one turn) with g2 / g1 = (P + 1)/P.
+    """
+    g1 = G * P / (P + 1 - p)
+    return g1, (P + 1) * g1 / P
+
+
 def predict(x0: float, x1: float, G: float, integer_tol: float = 1e-9) -> Prediction:
     """Delta train for a contact interval [x0, x1] with ∫_x^{x+1} g = G on it.
 
@@ -70,18 +79,18 @@ def predict(x0: float, x1: float, G: float, integer_tol: float = 1e-9) -> Predic
     if abs(p - 1) <= integer_tol:
         atoms = np.array([[x0 + i, G] for i in range(P + 1)])
         return Prediction("integer", atoms, x0, x1, G, P, 1.0, G, G)
-    g1 = G * P / (P + 1 - p)
+    g1, g2 = plateaus(P, p, G)
     i = np.arange(P)
     atoms = np.concatenate([np.stack([x0 + i, g1 * (1 - i / P)], 1),
                             np.stack([x0 + p + i, g1 * (i + 1) / P], 1)])
     atoms = atoms[np.argsort(atoms[:, 0])]
-    return Prediction("interval", atoms, x0, x1, G, P, p, g1, (P + 1) * g1 / P)
+    return Prediction("interval", atoms, x0, x1, G, P, p, g1, g2)
 
 
 def statement_weights(pred: Prediction) -> np.ndarray:
     """The weights as the theorem's *statement* prints them: a_i = (G − i/P) g1, b_i = (G + i)/P g1.
 
-    They agree with the proof's formulas only when G = 1 (MATH.md); kept to show the misprint.
+    They agree with the proof's formulas only when G = 1; kept to show the misprint.
     """
     if pred.case != "interval":
         return pred.atoms[:, 1].copy()
@@ -102,7 +111,7 @@ def coil_stability(model, u: float = 0.0) -> dict:
         κ = 8π² a(u) + b''(u)       (∫ 2a v'² + b'' v² with ∫v'² = 4π² ∫v²).
 
     κ > 0: stable.  For the rod, a(0) = 1/(4π²) and b''(0) = −3/r², so κ = 2 − 3/r²
-    and the coil is stable iff r² > 3/2 (FINDINGS.md).  κ is also the smallest
+    and the coil is stable iff r² > 3/2.  κ is also the smallest
     eigenvalue of the reduced Hessian of the coil with two contact windows per turn
     (``kkt.second_order``: 1.24974 at r = 2, 80 per turn, against 1.25).
     """

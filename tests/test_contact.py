@@ -9,8 +9,9 @@ from scipy.optimize import brentq
 
 from rodopt.exact import exact_simple
 from rodopt import Problem, make_mesh, make_model, solve
-from rodopt.analysis import analyze, run_checks
-from rodopt.api import check
+from rodopt.analysis import compare_with_theorem
+from rodopt.api import analyze
+from rodopt.io import summary
 from rodopt.cli import main
 from rodopt.theory import predict, statement_weights
 
@@ -21,7 +22,7 @@ def analysed(T, per_turn):
     p = Problem(SIMPLE, make_mesh(T, per_turn))
     s = solve(p)
     assert s.success
-    return p, s, analyze(p, s)
+    return p, s, analyze(s, p, unconstrained=False)
 
 
 @pytest.fixture(scope="module", params=[(20.0, 200), (4.91635, 200), (20.0, 100), (4.91635, 100)],
@@ -44,7 +45,7 @@ def test_atoms_match_the_exact_solution(case):
     assert np.abs(an.atoms[:, 1] - ex.atoms[:, 1]).max() < w_tol
     assert abs(an.x0 - ex.x0) < x0_tol
     assert an.diffuse_mass <= 1e-3 * an.force.sum()
-    assert an.passed, {k: v for k, v in an.theory.items() if not v["passed"]}
+    assert an.passed, {k: v for k, v in an.theory.items() if not v.passed}
 
 
 def test_polish_concentrates_the_measure(case):
@@ -70,13 +71,13 @@ def test_contact_set_from_the_polished_solution(case):
     # With the polished u, B is ±10·tol on ω_c and the threshold 100·tol finds the ends
     # to 7e-4 (T = 20) / 9e-4–2.3e-3 (T = 4.91635) at 100–200 per turn.
     T, n, ex, p, s, an = case
-    a, b = an.summary()["contact"]["omega_c_hull"]
+    a, b = summary(s, an)["contact"]["omega_c_hull"]
     assert abs(a - ex.x0) < 3e-3 and abs(b - (T - 1 - ex.x0)) < 3e-3
 
 
 def test_single_contact_point_is_reported_as_a_point():
     s = solve(Problem(SIMPLE, make_mesh(3.3, 100)))
-    c = s.summary()["contact"]
+    c = summary(s)["contact"]
     assert c["intervals"] == [] and c["points"] == [pytest.approx(1.15, abs=0.011)]
 
 
@@ -106,7 +107,7 @@ def test_integer_case():
     assert an.prediction.case == "integer" and an.prediction.P == 3
     assert an.atoms.shape[0] == 4      # P + 1 atoms of weight G each
     assert np.allclose(an.atoms[:, 1], an.G, rtol=2e-3)
-    assert an.passed, {k: v for k, v in an.theory.items() if not v["passed"]}
+    assert an.passed, {k: v for k, v in an.theory.items() if not v.passed}
 
 
 def test_single_point_case():
@@ -128,14 +129,14 @@ def test_planted_failures_are_caught():
     p, s, an = analysed(4.91635, 100)
     moved = an.atoms.copy()
     moved[1, 0] += 0.05                                      # shift one atom
-    assert not run_checks(p, replace(an, atoms=moved))["atom_positions"]["passed"]
+    assert not compare_with_theorem(p, replace(an, atoms=moved))["atom_positions"].passed
     heavier = an.atoms.copy()
     heavier[0, 1] *= 1.1                                      # wrong weight
-    assert not run_checks(p, replace(an, atoms=heavier))["atom_weights"]["passed"]
+    assert not compare_with_theorem(p, replace(an, atoms=heavier))["atom_weights"].passed
     bent = replace(an.kkt, u=an.kkt.u + 0.01 * np.sin(np.pi * p.mesh.x / p.mesh.T) * (p.mesh.x < 2))
-    assert not run_checks(p, replace(an, kkt=bent))["mirror_symmetry"]["passed"]
+    assert not compare_with_theorem(p, replace(an, kkt=bent))["mirror_symmetry"].passed
     noisy = replace(an, g=an.g * (1 + 0.05 * np.cos(40 * np.arange(an.g.size))))
-    assert not run_checks(p, noisy)["g_values"]["passed"]
+    assert not compare_with_theorem(p, noisy)["g_values"].passed
 
 
 def test_prediction_formulas():
@@ -158,7 +159,7 @@ def test_rod_coil_has_the_proof_weights_not_the_statement_ones(root):
     from rodopt import Config
     cfg = Config.from_yaml(root / "configs" / "rod.yaml", ["mesh.per_turn=50"])
     s = solve(cfg)
-    an = check(s)
+    an = analyze(s)
     assert an.passed and abs(an.G - 1) > 0.4                 # G ≈ 0.5 ≠ 1
     pr = an.prediction
     assert np.abs(an.atoms[:, 1] - pr.atoms[:, 1]).max() < 1e-3
@@ -203,12 +204,11 @@ def test_fine_mesh_atoms_split_over_two_windows_are_one_atom():
     # at 800 per turn the polished measure puts some atoms on two windows 2h apart; they
     # are one atom each (with a 1.5 h gap this gave 8 atoms instead of the theorem's 4)
     from rodopt import Problem, SolverOptions, make_mesh, make_model
-    from rodopt.analysis import analyze
     from rodopt.exact import exact_simple
     from rodopt.solve import solve_problem
     T = 4.91635
     p = Problem(make_model("simple"), make_mesh(T, 800))
-    an = analyze(p, solve_problem(p, SolverOptions()))
+    an = analyze(solve_problem(p, SolverOptions()), p, unconstrained=False)
     ex = exact_simple(T)
     assert an.atoms.shape[0] == len(ex.atoms) == 4
     assert np.abs(an.atoms[:, 0] - ex.atoms[:, 0]).max() < 1e-4
@@ -226,4 +226,4 @@ def test_long_domains_and_fine_meshes_keep_the_atoms_of_the_exact_solution(T, pe
     assert an.diffuse_mass <= 1e-3 * an.force.sum()
     heavy = ex.atoms[:, 1] >= 0.05 * ex.atoms[:, 1].max()
     assert np.abs(an.atoms[heavy, 0] - ex.atoms[heavy, 0]).max() < 1.0 / per_turn
-    assert an.passed, {k: v["error"] for k, v in an.theory.items() if not v["passed"]}
+    assert an.passed, {k: v.error for k, v in an.theory.items() if not v.passed}

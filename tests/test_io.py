@@ -5,10 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from rodopt import Problem, Result, SolverOptions, load, make_mesh, make_model, solve
-from rodopt.io import atomic_path, write_json
-from rodopt.solve import _feasibility
-from rodopt.transcribe import transcribe
+from dataclasses import replace
+
+from rodopt import Problem, Result, SolverOptions, load, make_mesh, make_model, save, solve
+from rodopt.io import atomic_path, solution_dataset, summary, write_json
+from rodopt.solve import checked
 
 
 def test_atomic_path_leaves_nothing_when_the_writer_fails(tmp_path):
@@ -30,11 +31,11 @@ def test_atomic_write_replaces_the_old_file_whole(tmp_path):
 
 def test_netcdf_round_trip(tmp_path):
     sol = solve(Problem(make_model("simple"), make_mesh(3.3, 20)))
-    back = load(sol.to_netcdf(tmp_path / "s.nc"))
+    back = load(save(sol, tmp_path / "s.nc"))
     for k in ("x", "u", "zeta", "window_start", "window_end", "B", "force"):
         assert np.array_equal(getattr(back, k), getattr(sol, k))
     assert back.energy == sol.energy and back.result is sol.result and back.per_turn == 20
-    assert back.summary()["contact"] == sol.summary()["contact"]
+    assert summary(back)["contact"] == summary(sol)["contact"]
 
 
 def test_load_refuses_foreign_and_newer_files(tmp_path):
@@ -45,10 +46,10 @@ def test_load_refuses_foreign_and_newer_files(tmp_path):
     with pytest.raises(ValueError, match="no solution file"):
         load(tmp_path / "missing.nc")
     sol = solve(Problem(make_model("simple"), make_mesh(2.0, 10)))
-    ds = sol.to_dataset()
+    ds = solution_dataset(sol)
     ds.attrs["rodopt_format_version"] = 99
     ds.to_netcdf(tmp_path / "new.nc", engine="h5netcdf")
-    with pytest.raises(ValueError, match=r"written by rodopt 0\.1\.0 \(format 99\)"):
+    with pytest.raises(ValueError, match=r"written by rodopt 0\.2\.0\.dev0 \(format 99\)"):
         load(tmp_path / "new.nc")
 
 
@@ -60,13 +61,12 @@ def test_every_result_has_advice():
 
 def test_feasibility_recheck_catches_a_planted_violation():
     p = Problem(make_model("simple"), make_mesh(4.0, 20))
-    tr = transcribe(p)
-    u = np.ones(p.mesh.n)
-    lower = np.zeros(p.mesh.pairs.shape[0])
-    assert _feasibility(tr, u, 1e-10, lower)[2]
+    sol = solve(p)
+    assert sol.success and checked(p, sol).success
+    u = sol.u.copy()
     u[30:35] = -5.0                                  # a dent: some windows go negative
-    zeta, B, ok = _feasibility(tr, u, 1e-10, lower)
-    assert not ok and B.min() < 0
+    dented = checked(p, replace(sol, u=u, zeta=np.concatenate([[0], np.cumsum(np.diff(sol.x) * (u[1:] + u[:-1]) / 2)])))
+    assert dented.result is Result.FEASIBILITY_CHECK_FAILED and dented.B.min() < 0
 
 
 def test_max_iter_failure_keeps_the_last_iterate():

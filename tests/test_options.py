@@ -3,12 +3,14 @@
 import numpy as np
 import pytest
 
-from rodopt import Config, Problem, SolverOptions, make_mesh, make_model, solve
+from rodopt import Config, Direct, Exact, Problem, SolverOptions, Windows, make_mesh, make_model, solve
 
 SIMPLE = make_model("simple")
 
 
 def run(T=4.91635, per_turn=30, **kw):
+    if "kind" in kw:
+        kw["constraints"] = (Windows(kw.pop("kind")),)
     sol = solve(Problem(SIMPLE, make_mesh(T, per_turn, kw.pop("window", 1.0)), **kw))
     assert sol.success, sol.status
     return sol
@@ -73,10 +75,15 @@ def test_unconstrained_minimizer_self_intersects_for_large_T():
     assert B.min() < -0.1
 
 
-def test_options_do_not_combine_with_a_config():
-    cfg = Config.from_dict({"domain": {"T": 2}})
-    with pytest.raises(TypeError, match="options go with a Problem"):
-        solve(cfg, SolverOptions())
+def test_method_and_options_override_the_config_s_own():
+    cfg = Config.from_dict({"domain": {"T": 4.91635}, "mesh": {"per_turn": 30}})
+    capped = solve(cfg, options=SolverOptions(max_iter=2))
+    assert not capped.success and capped.iterations == 2 and capped.config["solver"]["max_iter"] == 3000
+    exact, direct = solve(cfg, Exact()), solve(cfg, Direct())
+    assert exact.method == "exact" and direct.method == "direct"
+    assert exact.energy == pytest.approx(direct.energy, abs=1e-4) and exact.energy != direct.energy
+    with pytest.raises(ValueError, match="simple model"):
+        solve(Problem(make_model("rod", {"r": 2.0, "alpha": 0.5}), make_mesh(3.0, 10)), Exact())
 
 
 def test_quadratic_models_get_a_constant_hessian():

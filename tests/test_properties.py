@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rodopt import Config, Problem, make_mesh, make_model, solve
-from rodopt.api import build_problem, run
+from rodopt import build_problem, run
 from rodopt.config import ConfigError, apply_sets, load_yaml
 from rodopt.models import ModelError, parse_expression
 from rodopt.solution import IPOPT_STATUS, Result
@@ -40,11 +40,14 @@ def test_random_valid_configs_solve_or_fail_with_a_documented_status(model, T, p
         files = sorted(p.name for p in Path(out).iterdir())
     assert files == ["solution.nc", "summary.json"]
     assert isinstance(sol.result, Result) and sol.result.message
-    assert sol.success == (sol.status == "Solve_Succeeded" and sol.result is Result.SUCCESS)
     if not sol.success:
         assert sol.status in IPOPT_STATUS or sol.result is Result.ERROR
     else:
+        # what a success claims, recomputed: the windows hold, and the polished point is a
+        # KKT point of the discrete problem
         assert np.all(np.isfinite(sol.u)) and an is not None
+        assert sol.B.size == 0 or sol.B.min() >= -1e-8 * max(1.0, float(np.abs(sol.zeta).max()))
+        assert an.kkt.residual_after["max"] <= 1e-5, an.kkt.residual_after
         assert sol.u[0] == pytest.approx(ends[0]) and sol.u[-1] == pytest.approx(ends[1])
 
 

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from rodopt import Config, make_mesh, make_model
-from rodopt.api import _solve_config, build_problem, check
+from rodopt import Length, build, build_problem, solve
+from rodopt.api import analyze
 from rodopt.cli import main
 from rodopt.diagnostics import diagnose, escape_threshold
 from rodopt.kkt import second_order
-from rodopt.solve import SolverOptions, solve_problem
+from rodopt.solve import solve_problem
 from rodopt.theory import coil_stability
 from rodopt.transcribe import Problem
 
@@ -22,45 +23,50 @@ def rod_config(per_turn, **solver):
 
 
 def escape_start(problem):
-    """u ≡ −1 inside, the ends at 1: the planted start that escapes (FINDINGS.md)."""
+    """u ≡ −1 inside, the ends at 1: the planted start that escapes to |u| in the thousands."""
     x = problem.mesh.x
     return np.where((x > 0.5) & (x < problem.mesh.T - 0.5), -1.0, 1.0)
+
+
+def solved(cfg):
+    """(problem, solution) of a configuration, through its configured method."""
+    return build(cfg).problem, solve(cfg)
 
 
 def test_coil_from_the_default_start_is_a_certified_local_minimizer():
     energies = {}
     for n in (25, 50, 100):
-        p, sol = _solve_config(rod_config(n))
+        p, sol = solved(rod_config(n))
         assert sol.success
         energies[n] = sol.energy
         if n == 50:
-            an = check(sol, p)
-            d = an.summary()["diagnostics"]
+            an = analyze(sol, p)
+            d = an.diagnostics
             assert np.abs(sol.u).max() <= 1.5
-            assert an.passed, {k: v for k, v in an.theory.items() if not v["passed"]}
-            assert d["degenerate"] is False and d["reasons"] == []
-            assert d["local_min"] is True and d["min_reduced_hessian_eig"] > 0.5   # 0.899 at 50 per turn
+            assert an.passed, {k: v for k, v in an.theory.items() if not v.passed}
+            assert d.degenerate is False and d.reasons == []
+            assert d.local_min is True and d.min_reduced_hessian_eig > 0.5   # 0.899 at 50 per turn
     # O(h²): successive differences shrink by 4
     order = math.log2((energies[25] - energies[50]) / (energies[50] - energies[100]))
     assert 1.7 <= order <= 2.3, order
 
 
 def test_multistart_finds_the_coil_and_flags_the_escapes():
-    p, sol = _solve_config(rod_config(30, multistart=5, seed=0))
-    minima = sol.info["multistart"]["minima"]
-    coils = [m for m in minima if m["success"] and not m["degenerate"]]
-    escapes = [m for m in minima if m["degenerate"]]
+    p, sol = solved(rod_config(30, multistart=5, seed=0))
+    minima = sol.multistart.minima
+    coils = [m for m in minima if m.success and not m.degenerate]
+    escapes = [m for m in minima if m.degenerate]
     assert coils and escapes
-    assert all(m["u_max_abs"] <= 1.5 for m in coils)
-    assert all(m["u_max_abs"] > escape_threshold(p.model) and "escape" in m["reasons"][0] for m in escapes)
+    assert all(m.u_max_abs <= 1.5 for m in coils)
+    assert all(m.u_max_abs > escape_threshold(p.model) and "escape" in m.reasons[0] for m in escapes)
     # the returned solution is the best non-degenerate one, though escapes go lower
-    assert sol.energy == pytest.approx(min(m["energy"] for m in coils))
+    assert sol.energy == pytest.approx(min(m.energy for m in coils))
     assert np.abs(sol.u).max() <= 1.5
 
 
 def test_planted_escape_is_degenerate_and_the_refinement_disagrees():
-    p, _ = build_problem(rod_config(30))          # (at 40 per turn this start happens to find the coil)
-    sol = solve_problem(p, SolverOptions(initial_guess=escape_start(p)))
+    p = build_problem(rod_config(30))          # (at 40 per turn this start happens to find the coil)
+    sol = solve_problem(p, guess=escape_start(p))
     d = diagnose(p, sol, None, refine=True)
     assert d.degenerate and d.u_max_abs > 100
     assert any("escape" in r for r in d.reasons)
@@ -68,34 +74,32 @@ def test_planted_escape_is_degenerate_and_the_refinement_disagrees():
 
 
 def test_length_constraint_removes_the_escape_and_its_multiplier_is_the_tension():
-    from dataclasses import replace
-    from rodopt.transcribe import integral_cells
-    p, coil = _solve_config(rod_config(30))
-    L = float(integral_cells(replace(p, integral=("length", 1.0), radius=2.0), coil.u).sum())
+    p, coil = solved(rod_config(30))
+    L = float(Length(1.0, radius=2.0).cells(p.mesh, coil.u).sum())
     cfg = Config.from_dict({**ROD, "mesh": {"per_turn": 30}, "constraint": {"length": L}})
-    q, _ = build_problem(cfg)
-    sol = solve_problem(q, SolverOptions(initial_guess=escape_start(q)), config=cfg.to_dict())
+    q = build_problem(cfg)
+    sol = solve_problem(q, guess=escape_start(q), config=cfg.to_dict())
     assert sol.success and np.abs(sol.u).max() <= 1.5                     # the coil, not an escape
     assert sol.energy == pytest.approx(coil.energy, abs=1e-7)
-    assert abs(sol.info["constraint"]["length"]["tension"]) < 1e-5         # the coil has this length freely
+    assert abs(sol.constraints["length"]["tension"]) < 1e-5         # the coil has this length freely
     # a 1 % longer rod, continued from the coil: the multiplier is dF/dL
     sols = {}
     for dl in (-1e-3, 0.0, 1e-3):
         c = Config.from_dict({**ROD, "mesh": {"per_turn": 30}, "constraint": {"length": 1.01 * L + dl}})
-        r, _ = build_problem(c)
-        sols[dl] = solve_problem(r, SolverOptions(initial_guess=coil.u), config=c.to_dict())
+        r = build_problem(c)
+        sols[dl] = solve_problem(r, guess=coil.u, config=c.to_dict())
         assert sols[dl].success and np.abs(sols[dl].u).max() <= 1.5
-    tension = sols[0.0].info["constraint"]["length"]["tension"]
+    tension = sols[0.0].constraints["length"]["tension"]
     fd = (sols[1e-3].energy - sols[-1e-3].energy) / 2e-3
     assert tension > 0.01 and fd == pytest.approx(tension, rel=1e-3)
-    an = check(sols[0.0])
-    assert an.summary()["diagnostics"]["local_min"] is True
+    an = analyze(sols[0.0])
+    assert an.diagnostics.local_min is True
 
 
 def test_second_order_check_convex_and_saddle():
-    p, sol = _solve_config(Config.from_dict({"domain": {"T": 6}, "mesh": {"per_turn": 50}}))
-    an = check(sol, p)
-    assert an.summary()["diagnostics"]["local_min"] is True                 # convex: always
+    p, sol = solved(Config.from_dict({"domain": {"T": 6}, "mesh": {"per_turn": 50}}))
+    an = analyze(sol, p)
+    assert an.diagnostics.local_min is True                 # convex: always
     # u ≡ 0 for the double well b = α(1 − u²)²: f = 0, the windows only weakly active;
     # for α = 35 the hump of b at 0 beats the stiffness: a saddle
     for alpha, local in ((1.0, True), (35.0, False)):
@@ -128,12 +132,12 @@ def test_homotopy_start_reports_where_contact_is_lost():
     cfg = Config.from_dict({"model": {"name": "rod", "params": {"r": 1.0, "alpha": 1 / (2 * math.pi)}},
                             "domain": {"T": 6}, "mesh": {"per_turn": 30},
                             "solver": {"initial_guess": "homotopy", "homotopy_steps": 10}})
-    p, sol = _solve_config(cfg)
-    path = sol.info["start"]["path"]
-    assert [q["s"] for q in path] == pytest.approx(np.linspace(0, 1, 11))
-    assert path[0]["contact"] and not path[-1]["contact"]
-    assert 0.5 <= sol.info["start"]["contact_lost_at"] <= 0.9              # FINDINGS.md: near 0.7
-    assert sol.iterations == sum(q["iterations"] for q in path)
+    p, sol = solved(cfg)
+    path = sol.start.path
+    assert [q.s for q in path] == pytest.approx(np.linspace(0, 1, 11))
+    assert path[0].contact and not path[-1].contact
+    assert 0.5 <= sol.start.contact_lost_at <= 0.9              # measured before: near 0.7
+    assert sol.iterations == sum(q.iterations for q in path)
 
 
 def test_simple_start_and_the_summary_blocks(tmp_path):

@@ -1,0 +1,139 @@
+"""Every "in contact", "feasible" and "the same" threshold rodopt uses, in one place, each with its error model.
+
+A :class:`Tolerances` is built from the solver tolerance ``tol``, the nominal mesh
+spacing ``h`` and the size of the solution (``u_scale = max(1, max|u|)``,
+``zeta_scale = max(1, max|ζ|)``), and is passed through the analysis.  Each
+property documents the error it guards against and the measurement behind it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Tolerances"]
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Thresholds for one solution.
+
+    Parameters
+    ----------
+    tol : float
+        The solver tolerance (IPOPT's ``tol`` and ``constr_viol_tol``).
+    h : float
+        The nominal mesh spacing 1/per_turn (window length / nodes per window).
+    u_scale : float
+        max(1, max |u|): windows and multipliers are compared relative to it.
+    zeta_scale : float
+        max(1, max |ζ|): ζ accumulates O(T) rounding, so recomputed windows are compared
+        relative to it.
+    """
+
+    tol: float
+    h: float
+    u_scale: float = 1.0
+    zeta_scale: float = 1.0
+
+    @classmethod
+    def for_solution(cls, tol: float, x: np.ndarray, u: np.ndarray, zeta: np.ndarray | None = None,
+                     h: float | None = None) -> "Tolerances":
+        """The tolerances of a solution (x, u, ζ); `h` defaults to the largest cell."""
+        h = float(np.diff(x).max()) if h is None and x.size > 1 else float(h or 0.0)
+        return cls(float(tol), h, max(1.0, float(np.abs(u).max())),
+                   max(1.0, float(np.abs(zeta).max())) if zeta is not None and zeta.size else 1.0)
+
+    # ---- feasibility -----------------------------------------------------------
+    @property
+    def feasibility(self) -> float:
+        """A window or an integral constraint recomputed from u may miss its bound by this.
+
+        IPOPT holds the scaled violation to ``tol``; the recomputed B = ζ_j − ζ_i carries the
+        rounding of a sum over O(T/h) cells, so 10·tol relative to max |ζ| (floor 1e-12).
+        """
+        return max(10 * self.tol, 1e-12) * self.zeta_scale
+
+    @property
+    def box(self) -> float:
+        """A node within this of a box bound of ``solver.bounds`` counts as at the bound."""
+        return 1e-8 * self.u_scale
+
+    # ---- contact set from IPOPT's iterate ----------------------------------------
+    @property
+    def contact(self) -> float:
+        """B(u) ≤ this counts as "in contact" at an interior-point solution: √tol · u_scale.
+
+        On the contact set IPOPT keeps B_i λ_i ≈ μ ≤ tol, and most windows of a contact
+        interval are degenerate (active with multiplier ≈ 0), so B_i and λ_i both stay near
+        √μ there (measured on the simple model, T = 20, tol = 1e-10: max B on the contact
+        set 2.6e-6 at 50, 4.2e-7 at 100, 5.2e-7 at 200, 7.4e-7 at 400 per turn).  Off the
+        contact set B grows like c d³, so the ends of this raw set are off by
+        (√tol / c)^{1/3} (about 0.03 for the simple model); the analysis' atoms place them
+        within h.
+        """
+        return math.sqrt(self.tol) * self.u_scale
+
+    @property
+    def contact_mass(self) -> float:
+        """A total window multiplier above this means contact: 1e3·tol.
+
+        IPOPT's multipliers of windows that are not in contact are of the order of its final
+        barrier parameter (≤ tol) each; the polished ones are exactly zero there.
+        """
+        return 1e3 * self.tol
+
+    # ---- the polish (exact multipliers on an active set) ---------------------------
+    @property
+    def polish_violation(self) -> float:
+        """A window violated by more than this enters the polish's active set.
+
+        min(10·tol, 1e-3·h³) · u_scale.  Between the atoms of a contact interval the exact
+        discrete B_i are tiny but positive; demanding B_i ≥ 0 to rounding closes runs of
+        degenerate windows and the active-set steps cycle, so only violations beyond the
+        solver's own tolerance count.  Near an atom B grows like the cube of the distance,
+        so on fine meshes the B_i between atoms are ~h³: at 800 per turn (h³ = 2e-9) 10·tol
+        alone let 58 "atoms" through for the theorem's 34; a thousandth of h³ resolves them.
+        """
+        return min(10 * self.tol, 1e-3 * self.h ** 3) * self.u_scale
+
+    @staticmethod
+    def polish_multiplier(force_scale: float) -> float:
+        """A polished multiplier below −this is dropped from the active set: 1e-8 · max(1, max f)."""
+        return 1e-8 * max(1.0, force_scale)
+
+    @property
+    def polished_contact(self) -> float:
+        """B(u) ≤ this counts as closed at the polished point: 100·tol · u_scale.
+
+        There B is ±10·tol on the contact set instead of ≈ √μ, so the ends are placed within
+        (100 tol / c)^{1/3} (B ≈ c d³ outside).
+        """
+        return 100 * self.tol * self.u_scale
+
+    # ---- grouping in x ----------------------------------------------------------
+    @property
+    def point_extent(self) -> float:
+        """A run of closed windows at most this long (2.5 h: two or three windows) is a point, not an interval."""
+        return 2.5 * self.h
+
+    @property
+    def length_resolution(self) -> float:
+        """Lengths are known to h/2: a contact interval shorter than this is a point, and one
+        within this of an integer length is the theorem's integer case.
+
+        The ends are known to about h (atoms sit between nodes), so a finer test would
+        decide the case by discretization noise.
+        """
+        return 0.5 * self.h
+
+    @property
+    def run_gap(self) -> float:
+        """Windows at most this far apart (1.5 h) are one run of a contact set.
+
+        Consecutive windows of one node family are h apart; on a two-family mesh a node of
+        the other family can sit between them, never two.
+        """
+        return 1.5 * self.h

@@ -1,0 +1,148 @@
+"""The house: a new constraint or method is one class; multipliers are read by name; errors are told apart."""
+
+import ast
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import rodopt
+from rodopt import Direct, Length, Method, Problem, SolverOptions, Warm, Windows, make_mesh, make_model, solve
+from rodopt.cli import main
+from rodopt.constraints import Constraint, Rows
+from rodopt.transcribe import transcribe
+
+ROOT = Path(__file__).resolve().parents[1]
+SIMPLE = make_model("simple")
+
+
+@dataclass(frozen=True)
+class Mean(Constraint):
+    """∫₀ᵀ u = value: one linear row ζ_N = value, written here as a user would write a new constraint."""
+
+    value: float
+    name = "mean"
+
+    def apply(self, layout, offset, w, u):
+        A = sp.csr_matrix(([1.0], ([0], [layout.zeta(layout.mesh.n - 1)])), shape=(1, layout.n_w))
+        return [Rows("mean", np.array([self.value]), np.array([self.value]), A=A)]
+
+    def invert(self, mesh, u, lam):
+        return {"value": self.value, "multiplier": -float(lam["mean"][0])}
+
+
+def test_a_new_constraint_is_one_class_and_its_multiplier_is_read_by_name():
+    mesh = make_mesh(5.0, 30)
+    sols = {v: solve(Problem(SIMPLE, mesh, constraints=(Windows(), Mean(v)))) for v in (1.499, 1.5, 1.501)}
+    assert all(s.success for s in sols.values())
+    s = sols[1.5]
+    assert s.zeta[-1] == pytest.approx(1.5, abs=1e-9)
+    # the multiplier is dF*/d(value), whatever position the row has
+    fd = (sols[1.501].energy - sols[1.499].energy) / 0.002
+    assert s.constraints["mean"]["multiplier"] == pytest.approx(fd, rel=1e-4)
+    assert abs(fd) > 0.01
+
+
+def test_row_names_of_the_transcription():
+    mesh = make_mesh(4.0, 20)
+    tr = transcribe(Problem(make_model("rod", {"r": 2.0, "alpha": 0.5}), mesh,
+                            constraints=(Windows(), Length(60.0, radius=2.0))))
+    sizes = {k: v.stop - v.start for k, v in tr.rows.items()}
+    assert sizes == {"zeta": mesh.n - 1, "windows": len(mesh.pairs), "length.value": 1,
+                     "length.recursion": mesh.n - 1}
+    assert tr.lbg[tr.rows["length.value"]] == pytest.approx([60.0])
+    assert np.all(np.isinf(tr.ubg[tr.window_rows]))
+
+
+@dataclass(frozen=True)
+class CoarseFirst(Method):
+    """Solve on a mesh of half the resolution, then warm-start the given mesh from it: one new class."""
+
+    name = "coarse-first"
+
+    def solve(self, problem, options=None):
+        coarse = replace(problem, mesh=make_mesh(problem.mesh.T, problem.mesh.per_turn // 2, problem.mesh.window))
+        return replace(Warm(Direct().solve(coarse, options)).solve(problem, options), method=self.name)
+
+
+def test_a_new_method_is_one_class():
+    p = Problem(SIMPLE, make_mesh(6.0, 40))
+    a, b = solve(p, CoarseFirst()), solve(p)
+    assert a.success and a.method == "coarse-first" and b.method == "direct"
+    assert a.energy == pytest.approx(b.energy, rel=1e-9)          # convex: one minimizer
+
+
+def test_internal_error_exits_1_with_one_line_and_the_traceback_in_a_log(tmp_path, capsys, monkeypatch):
+    import rodopt.analysis as analysis
+
+    def broken(*a, **k):
+        raise FloatingPointError("operands could not be broadcast (planted)")
+
+    monkeypatch.setattr(analysis, "polish", broken)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("domain: {T: 4}\nmesh: {per_turn: 20}\n")
+    out = tmp_path / "o"
+    assert main(["solve", str(cfg), "--out", str(out), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "internal error" in err[0] and "config error" not in err[0]
+    log = out / "rodopt-error.log"
+    assert str(log) in err[0] and "FloatingPointError" in log.read_text() and "Traceback" in log.read_text()
+    assert not (out / "summary.json").exists() and not (out / "solution.nc").exists()
+
+
+def _imports(path: Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.level == 1:
+            out.add((node.module or "").split(".")[0])
+    return out
+
+
+def test_the_package_imports_flow_one_way():
+    mods = {p.stem: _imports(p) for p in (ROOT / "rodopt").glob("*.py") if p.stem != "__init__"}
+    state = {}
+
+    def visit(m, stack):
+        if state.get(m) == "done":
+            return
+        assert state.get(m) != "open", "import cycle: " + " -> ".join(stack + [m])
+        state[m] = "open"
+        for n in mods.get(m, ()):
+            visit(n, stack + [m])
+        state[m] = "done"
+
+    for m in mods:
+        visit(m, [])
+
+
+def test_every_public_record_is_exported():
+    for name in ("Solution", "Analysis", "Check", "Diagnostics", "KKTPoint", "Prediction", "Tolerances",
+                 "HomotopyPath", "MultistartRecord", "Minimum", "Problem", "Windows", "Length", "Shortening",
+                 "Direct", "Warm", "FromSimple", "Homotopy", "Multistart", "Exact", "analyze", "crosscheck"):
+        assert name in rodopt.__all__ and hasattr(rodopt, name), name
+
+
+def test_no_file_names_a_document_outside_the_repository():
+    texts = [p for d in ("rodopt", "tests", "docs", "benchmarks", "configs") for p in (ROOT / d).rglob("*")
+             if p.is_file() and p.suffix in (".py", ".rst", ".md", ".yaml", ".txt") and "_build" not in p.parts
+             and "auto_examples" not in p.parts and p.name != "test_architecture.py"]
+    texts.append(ROOT / "README.md")
+    bad = [str(p.relative_to(ROOT)) for p in texts
+           if any(s in p.read_text(errors="ignore") for s in ("MATH.md", "FINDINGS.md", "../shared"))]
+    assert bad == []
+
+
+def test_summary_json_has_one_writer_and_keeps_the_first_round_s_keys(tmp_path):
+    cfg = rodopt.Config.from_dict({"domain": {"T": 4.91635}, "mesh": {"per_turn": 30}})
+    rodopt.run(cfg, tmp_path)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    first_round = {"success", "status", "result", "message", "energy", "T", "per_turn", "nodes", "windows",
+                   "iterations", "build_seconds", "solve_seconds", "u_max_abs", "B_min", "contact", "versions",
+                   "kkt", "theory", "diagnostics"}
+    assert first_round <= set(s) and s["schema_version"] == 1
+    assert {"total_mass", "intervals", "points", "tolerance", "atoms", "x0", "P", "case"} <= set(s["contact"])
+    back = rodopt.load(tmp_path / "solution.nc")
+    assert back.energy == s["energy"] and back.method == "direct"

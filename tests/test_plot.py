@@ -1,0 +1,140 @@
+"""Figures: atoms drawn per atom and by family, status texts, sweep figures with their events."""
+
+from dataclasses import replace
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import rodopt
+from rodopt.io import read_events
+from rodopt.sweep import run_sweep
+from rodopt.plot import (_degenerate, atom_families, figure_3d, figure_fg, figure_forces, figures_sweep,
+                         plot_all, plot_sweep)
+
+
+def _texts(fig) -> list[str]:
+    from matplotlib.text import Text
+    return [t.get_text() for t in fig.findobj(Text)]
+
+
+def _event_lines(ax) -> list:
+    return [ln for ln in ax.get_lines() if ln.get_gid() == "event"]
+
+
+@pytest.fixture(scope="module")
+def interval():
+    sol = rodopt.solve({"domain": {"T": 8}, "mesh": {"per_turn": 50}})
+    return sol, rodopt.check(sol)
+
+
+@pytest.fixture(scope="module")
+def no_contact():
+    sol = rodopt.solve({"domain": {"T": 2}, "mesh": {"per_turn": 30}})
+    return sol, rodopt.check(sol)
+
+
+def test_families_follow_the_theorem(interval):
+    _, an = interval
+    pr = an.prediction
+    assert pr.case == "interval" and pr.P == 5
+    fam = atom_families(an)
+    assert fam.shape == (an.atoms.shape[0],)
+    x, w = an.atoms[:, 0], an.atoms[:, 1]
+    X, Y = fam == "X", fam == "Y"
+    assert X.sum() == pr.P and Y.sum() == pr.P               # P atoms in each family
+    assert np.all(np.diff(w[X]) < 0)                          # a_i = g1(1 − i/P): decreasing
+    assert np.all(np.diff(w[Y]) > 0)                          # b_i = g1(i + 1)/P: increasing
+    assert np.allclose(x[X], pr.x0 + np.arange(pr.P), atol=0.05)
+    assert np.allclose(x[Y], pr.x0 + pr.p + np.arange(pr.P), atol=0.05)
+
+
+def test_families_do_not_depend_on_the_order_of_the_atoms(interval):
+    """Dropping an atom (a light one lost, say) must not swap the families of the others."""
+    _, an = interval
+    fam = atom_families(an)
+    keep = np.arange(an.atoms.shape[0]) != 1
+    assert list(atom_families(replace(an, atoms=an.atoms[keep]))) == list(fam[keep])
+
+
+def test_families_of_a_single_point_and_of_no_contact(no_contact):
+    sol = rodopt.solve({"domain": {"T": 3}, "mesh": {"per_turn": 30}})
+    an = rodopt.check(sol)
+    assert an.prediction.case == "point" and list(atom_families(an)) == ["point"]
+    assert atom_families(no_contact[1]).size == 0
+
+
+def test_plot_all_writes_the_files(tmp_path, interval):
+    sol, an = interval
+    paths = plot_all(sol, an, tmp_path, three_d=True)
+    for name in ("fg", "forces", "rod3d"):
+        for ext in ("png", "pdf"):
+            assert (tmp_path / f"{name}.{ext}") in paths and (tmp_path / f"{name}.{ext}").stat().st_size > 1000
+    fig = figure_forces(sol, an)
+    labels = [t for t in _texts(fig) if "family" in t]
+    assert any(t.startswith("X family") and "(5)" in t for t in labels)
+    assert any(t.startswith("Y family") and "(5)" in t for t in labels)
+    assert any("support of g: [x0, x1 + 1]" in t for t in _texts(figure_fg(sol, an)))
+    assert not any("no contact" in t or "degenerate" in t for t in _texts(fig))
+
+
+def test_no_contact_is_said(tmp_path, no_contact):
+    sol, an = no_contact
+    assert an.atoms.shape[0] == 0
+    for fig in (figure_fg(sol, an), figure_forces(sol, an), figure_3d(sol, an)):
+        assert "no contact" in _texts(fig)
+    plot_all(sol, an, tmp_path, three_d=True)
+    assert (tmp_path / "fg.png").is_file() and (tmp_path / "forces.pdf").is_file()
+
+
+@pytest.mark.parametrize("form", ["dict", "object"])
+def test_degenerate_is_said(interval, form):
+    sol, an = interval
+    reasons = ["|u| = 4.2e+03 exceeds the escape threshold 3.87", "box bound active at 3 nodes"]
+    diag = {"diagnostics": {"degenerate": True, "reasons": reasons}} if form == "dict" \
+        else SimpleNamespace(degenerate=True, reasons=reasons)
+    bad = replace(an, diagnostics=diag)
+    assert _degenerate(bad) == (True, reasons)
+    for fig in (figure_fg(sol, bad), figure_forces(sol, bad)):
+        assert any(t.replace("\n", " ") == f"degenerate: {reasons[0]}" for t in _texts(fig))
+    assert _degenerate(an) == (False, [])
+    assert _degenerate(replace(an, diagnostics=None)) == (False, [])
+    assert _degenerate(replace(an, diagnostics=SimpleNamespace(degenerate=False, reasons=None))) == (False, [])
+
+
+@pytest.fixture(scope="module")
+def sweep_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep")
+    run_sweep({"model": {"name": "simple"}, "mesh": {"per_turn": 20},
+                            "sweep": {"T": [3, 3.5, 4, 4.5]}}, out, log=lambda *a: None)
+    return out
+
+
+def test_plot_sweep_draws_the_events(sweep_dir):
+    events = read_events(sweep_dir)
+    assert len(events) >= 1                      # single point → interval between 3.5 and 4
+    paths = plot_sweep(sweep_dir)
+    for name in ("x0T", "FvsT", "atom_map"):
+        for ext in ("png", "pdf"):
+            assert (sweep_dir / f"{name}.{ext}") in paths and (sweep_dir / f"{name}.{ext}").stat().st_size > 1000
+    figs = figures_sweep(sweep_dir)
+    for name in ("x0T", "FvsT", "atom_map"):
+        ax = figs[name].axes[0]
+        lines = _event_lines(ax)
+        assert len(lines) == len(events), name
+        assert sorted(ln.get_xdata()[0] for ln in lines) == pytest.approx(sorted(e["T"] for e in events))
+        assert all(any(e["event"] in t for t in _texts(figs[name])) for e in events)
+    # the simple model: F − T/2 with a zoom onto F − T/2 − (2√3 − ln(2+√3))
+    top, zoom = figs["FvsT"].axes
+    assert top.get_ylabel() == "F − T/2" and "2√3 − ln(2+√3)" in zoom.get_ylabel()
+
+
+def test_plot_sweep_without_events_and_of_another_model(tmp_path):
+    """No events.json: no event lines; a model other than the simple one: F(T), not F − T/2."""
+    out = tmp_path / "rod"
+    run_sweep({"model": {"name": "rod", "params": {"r": 2.0, "alpha": 0.5}}, "mesh": {"per_turn": 20},
+                            "sweep": {"T": [3, 3.5]}}, out, events=False, log=lambda *a: None)
+    figs = figures_sweep(out)
+    assert len(figs["FvsT"].axes) == 1 and figs["FvsT"].axes[0].get_ylabel() == "F (energy)"
+    assert all(not _event_lines(f.axes[0]) for f in figs.values())
+    assert {p.name for p in plot_sweep(out)} >= {"x0T.png", "FvsT.png", "atom_map.png"}
