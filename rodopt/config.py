@@ -22,12 +22,24 @@ class _Strict(BaseModel):
 
 
 class ModelConfig(_Strict):
-    """``model``: preset name and parameters, or custom expressions."""
+    """``model``: preset name and parameters, or custom expressions.
+
+    ``a`` and ``b`` are expression strings; a finite number (``a: 1``, ``--set model.a=2``)
+    is taken as the constant expression it writes, and stored as that string.
+    """
 
     name: str = "simple"
     params: dict[str, float] = Field(default_factory=dict)
     a: str | None = None
     b: str | None = None
+
+    @field_validator("a", "b", mode="before")
+    @classmethod
+    def _expression(cls, v):
+        if v is None:
+            return v
+        from .models import expression_text
+        return expression_text(v)          # ValueError (bool, list, inf, ...) names the value
 
 
 class DomainConfig(_Strict):

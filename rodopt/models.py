@@ -16,6 +16,7 @@ import math
 import operator
 import re
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Callable
 
 import casadi as ca
@@ -43,53 +44,82 @@ class Model:
         Numeric parameters, already baked into `a` and `b`.
     a, b : callable
         Elementwise densities; accept CasADi SX/MX or NumPy arrays.
-    convex : bool
-        Known convex energy (a constant > 0, b convex), so the discrete problem
-        is a convex program; the solver then uses Mehrotra's predictor-corrector.
+
+    Whether the energy is a quadratic form (:attr:`quadratic`) or known to be
+    convex (:attr:`convex`) is decided from the symbolic expressions, not from
+    the name.  The derivative functions are built once per model and cached
+    (a model is immutable, so they never go stale).
     """
 
     name: str
     params: dict = field(default_factory=dict)
     a: Density = field(default=None, repr=False, compare=False)
     b: Density = field(default=None, repr=False, compare=False)
-    convex: bool = False
 
-    def derivatives(self) -> dict[str, ca.Function]:
-        """CasADi functions ``a, da, dda, b, db, ddb`` of one scalar u (AD, not by hand)."""
+    @cached_property
+    def _symbolic(self) -> tuple[ca.SX, dict[str, ca.SX]]:
+        """u and the SX expressions ``a, da, dda, b, db, ddb`` of it (built once)."""
         u = ca.SX.sym("u")
         a, b = self.a(u), self.b(u)
         da, db = ca.jacobian(a, u), ca.jacobian(b, u)
         dda, ddb = ca.jacobian(da, u), ca.jacobian(db, u)
-        return {k: ca.Function(k, [u], [e]) for k, e in
-                dict(a=a, da=da, dda=dda, b=b, db=db, ddb=ddb).items()}
+        return u, dict(a=a, da=da, dda=dda, b=b, db=db, ddb=ddb)
 
-    @property
+    @cached_property
+    def _functions(self) -> dict[str, ca.Function]:
+        u, ex = self._symbolic
+        return {k: ca.Function(k, [u], [e]) for k, e in ex.items()}
+
+    def derivatives(self) -> dict[str, ca.Function]:
+        """CasADi functions ``a, da, dda, b, db, ddb`` of one scalar u (AD, not by hand; cached)."""
+        return dict(self._functions)
+
+    @cached_property
     def quadratic(self) -> bool:
         """a constant and b quadratic (found symbolically): the discrete energy is a quadratic form."""
-        u = ca.SX.sym("u")
-        a, b = self.a(u), self.b(u)
-        ddb = ca.jacobian(ca.jacobian(b, u), u)
-        return not (ca.depends_on(a, u) or ca.depends_on(ddb, u))
+        u, ex = self._symbolic
+        return not (ca.depends_on(ex["a"], u) or ca.depends_on(ex["ddb"], u))
+
+    @cached_property
+    def convex(self) -> bool:
+        """Known convex energy, found symbolically: a(u) a positive constant and b quadratic
+        with a constant b'' ≥ 0.  The discrete problem is then a convex program (the solver
+        uses Mehrotra's predictor-corrector).  False means "not known", not "nonconvex".
+
+        A kink (``abs``) is refused: b = u² − 3|u| has b'' = 2 wherever it exists but is
+        not convex.
+        """
+        if not self.quadratic or any(_has_kink(self._functions[k]) for k in ("a", "b")):
+            return False
+        with np.errstate(all="ignore"):
+            a0 = float(self._functions["a"](0.0))
+            c = float(self._functions["ddb"](0.0))
+        return bool(a0 > 0 and math.isfinite(a0) and c >= 0 and math.isfinite(c))
 
     def blend(self, other: "Model", s: float) -> "Model":
-        """The homotopy model a_s = (1 − s) a + s a_other, b_s likewise (convex only at s = 0 if self is)."""
+        """The homotopy model a_s = (1 − s) a + s a_other, b_s likewise (its convexity is
+        decided symbolically like any model's: at s = 0 it is that of `self`)."""
         s = float(s)
         return Model(f"{self.name}->{other.name}@{s:g}", {**self.params, **other.params, "s": s},
                      lambda u: (1 - s) * self.a(u) + s * other.a(u),
-                     lambda u: (1 - s) * self.b(u) + s * other.b(u),
-                     convex=(self.convex and other.convex) or (self.convex and s == 0))
+                     lambda u: (1 - s) * self.b(u) + s * other.b(u))
 
     def evaluate(self, which: str, u: np.ndarray) -> np.ndarray:
-        """Evaluate ``a``, ``da``, ``b``, ``db`` or ``ddb`` on a NumPy array."""
+        """Evaluate ``a``, ``da``, ``dda``, ``b``, ``db`` or ``ddb`` on a NumPy array."""
         u = np.asarray(u, dtype=float)
-        f = self.derivatives()[which]
+        if u.size == 0:
+            return np.zeros(u.shape)
+        # map(n) (cached by CasADi) is several times faster than letting the scalar
+        # function broadcast over a 1 x n row itself
+        f = self._functions[which].map(u.size)
         return np.asarray(f(u.reshape(1, -1))).reshape(u.shape)
 
     def check(self, lo: float, hi: float, samples: int = 2001) -> None:
         """Sample a(u), b(u) on [lo, hi]; raise :class:`ModelError` if a ≤ 0 or a value is not finite.
 
-        Existence of a minimizer needs a(u) ≥ a0 > 0 (MATH.md); a sign change of
-        `a` makes the discrete problem unbounded, so it is refused before IPOPT runs.
+        A minimizer can only be expected when a(u) stays above some a0 > 0 (the
+        energy then controls ∫u'²); where `a` changes sign the discrete energy is
+        unbounded below, so such a model is refused before IPOPT runs.
         """
         u = np.linspace(lo, hi, samples)
         for which in ("a", "b"):
@@ -104,6 +134,17 @@ class Model:
             k = int(np.argmax(av <= 0))
             raise ModelError(f"model.a: a(u) must be positive, but a({u[k]:.6g}) = {av[k]:.6g} "
                              f"(sampled range [{lo:g}, {hi:g}])")
+
+
+#: CasADi operations with a kink or a jump: second derivatives by AD miss them
+_KINKS = frozenset(getattr(ca, op) for op in (
+    "OP_FABS", "OP_SIGN", "OP_FMIN", "OP_FMAX", "OP_FLOOR", "OP_CEIL", "OP_FMOD", "OP_REMAINDER",
+    "OP_IF_ELSE_ZERO", "OP_COPYSIGN", "OP_LT", "OP_LE", "OP_EQ", "OP_NE", "OP_NOT", "OP_AND", "OP_OR"))
+
+
+def _has_kink(f: ca.Function) -> bool:
+    """Whether the SX function `f` uses an operation that is not smooth (abs, sign, min, ...)."""
+    return any(f.instruction_id(k) in _KINKS for k in range(f.n_instructions()))
 
 
 # ---------------------------------------------------------------------------
@@ -178,8 +219,24 @@ PRESETS: dict[str, tuple[dict[str, tuple[Callable[[float], bool], str]], Callabl
 }
 
 
-def make_model(name: str, params: dict | None = None, a: str | None = None,
-               b: str | None = None) -> Model:
+def expression_text(value) -> str:
+    """A custom density as expression text: strings as they are, finite numbers as their
+    literal (``1`` → ``'1'``, ``0.5`` → ``'0.5'``); raise ValueError for anything else."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"expected an expression string or a number, got {value!r}")
+    try:
+        finite, shown = math.isfinite(value), repr(value)
+    except OverflowError:           # an int beyond float range
+        finite, shown = False, f"an integer of {len(str(abs(value)))} digits"
+    if not finite:
+        raise ValueError(f"must be a finite number or an expression string, got {shown}")
+    return str(value) if isinstance(value, int) else repr(float(value))
+
+
+def make_model(name: str, params: dict | None = None, a: str | float | None = None,
+               b: str | float | None = None) -> Model:
     """Build a :class:`Model` from a preset name or from custom expressions.
 
     Parameters
@@ -188,8 +245,9 @@ def make_model(name: str, params: dict | None = None, a: str | None = None,
     params : dict, optional
         Parameters; presets check names and ranges, ``custom`` makes them
         available by name inside the expressions.
-    a, b : str, optional
-        Expressions in ``u`` and the parameters (``custom`` only).
+    a, b : str or number, optional
+        Expressions in ``u`` and the parameters (``custom`` only); a number is a
+        constant density.
 
     Examples
     --------
@@ -205,8 +263,15 @@ def make_model(name: str, params: dict | None = None, a: str | None = None,
         if a is None or b is None:
             missing = "model.a" if a is None else "model.b"
             raise ModelError(f"{missing}: a custom model needs both 'a' and 'b' expressions")
-        return Model(name, params, parse_expression(a, params, key="model.a"),
-                     parse_expression(b, params, key="model.b"))
+        dens = {}
+        for key, value in (("model.a", a), ("model.b", b)):
+            try:
+                dens[key] = parse_expression(expression_text(value), params, key=key)
+            except ModelError:
+                raise
+            except ValueError as exc:
+                raise ModelError(f"{key}: {exc}") from None
+        return Model(name, params, dens["model.a"], dens["model.b"])
     if name not in PRESETS:
         raise ModelError(f"model.name: unknown model {name!r}; valid: "
                          + ", ".join([*PRESETS, "custom"]))
@@ -223,7 +288,7 @@ def make_model(name: str, params: dict | None = None, a: str | None = None,
         if not math.isfinite(params[k]) or not ok(params[k]):
             raise ModelError(f"model.params.{k}: {why or 'must be finite'} (got {params[k]!r})")
     fa, fb = build(params)
-    return Model(name, params, fa, fb, convex=name == "simple")
+    return Model(name, params, fa, fb)
 
 
 # ---------------------------------------------------------------------------

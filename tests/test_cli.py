@@ -152,3 +152,43 @@ def test_console_script_runs(tmp_path):
     assert r.returncode == 0 and r.stdout == ""
     r = subprocess.run(exe + ["frobnicate"], capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+CUSTOM = "model: {name: custom, a: 1, b: '(u+1)^2/2'}\ndomain: {T: 4.91635}\nmesh: {per_turn: 20}\n"
+
+
+def test_custom_densities_may_be_numbers_also_through_set(tmp_path):
+    cfg = write(tmp_path, CUSTOM)
+    assert main(["solve", str(cfg), "--out", str(tmp_path / "a"), "--quiet"]) == 0
+    assert main(["solve", str(cfg), "--out", str(tmp_path / "b"), "--quiet", "--set", "model.a=2"]) == 0
+    one, two = (json.loads((tmp_path / d / "summary.json").read_text()) for d in "ab")
+    assert rodopt.load(tmp_path / "b" / "solution.nc").config["model"]["a"] == "2"
+    assert two["energy"] > one["energy"] + 1e-3                # a stiffer rod costs more
+
+
+@pytest.mark.parametrize("text, sets", [
+    ("model: {name: custom, a: true, b: 'u^2'}\ndomain: {T: 2}\n", []),
+    (CUSTOM, ["model.a=yes"]),
+])
+def test_boolean_density_is_refused_naming_the_key(tmp_path, capsys, text, sets):
+    out = tmp_path / "out"
+    args = ["solve", str(write(tmp_path, text)), "--out", str(out)]
+    for s in sets:
+        args += ["--set", s]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "model.a: expected an expression string or a number, got True" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_scheduler_without_distributed_exit_2_with_install_hint(tmp_path, capsys, monkeypatch):
+    import importlib.util
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a, **k: None if name.split(".")[0] == "distributed" else real(name, *a, **k))
+    cfg = write(tmp_path, "model: {name: simple}\nmesh: {per_turn: 20}\nsweep: {T: [3.0, 3.5]}\n")
+    out = tmp_path / "s"
+    assert main(["sweep", str(cfg), "--out", str(out), "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    err = capsys.readouterr().err
+    assert "rodopt: --scheduler needs dask.distributed: pip install 'rodopt[cluster]'" in err
+    assert "Traceback" not in err and not out.exists()

@@ -11,6 +11,7 @@ PINNED = {
     "rod.yaml": -1.3418178820046225,         # coil in contact, |u| ≤ 1
     "paper-rod.yaml": 0.08186775803713332,   # nearly axial rod at a critical point of b, no contact
     "double-well.yaml": 15.775297913735068,  # positive bump, window inactive
+    "custom.yaml": 13.036304065098372,       # convex custom model, contact interval [0.9, 8.1]
 }
 
 
@@ -70,3 +71,21 @@ def test_paper_rod_config_escapes_to_an_axial_rod(solved):
 def test_double_well_config(solved):
     s = solved["double-well.yaml"]
     assert s.u.max() == pytest.approx(0.989, abs=2e-3) and s.B.min() > 0.5
+
+
+def test_custom_config_is_convex_and_in_contact(root, solved):
+    m = Config.from_yaml(root / "configs" / "custom.yaml").model
+    assert make_model(m.name, m.params, m.a, m.b).convex          # decided symbolically, not by name
+    s = solved["custom.yaml"]
+    (a, b), = s.contact_intervals()
+    assert a == pytest.approx(0.9, abs=0.02) and b == pytest.approx(8.1, abs=0.02)
+    assert s.force.sum() > 1.0 and np.abs(s.u).max() <= 1.0 + 1e-9
+
+
+def test_numeric_custom_densities_match_the_simple_preset():
+    base = {"domain": {"T": 6}, "mesh": {"per_turn": 50}}
+    custom = Config.from_dict({**base, "model": {"name": "custom", "a": 0.5, "b": "(u+1)^2/2"}})
+    assert custom.model.a == "0.5" and custom.to_dict()["model"]["a"] == "0.5"
+    s, c = solve(Config.from_dict(base)), solve(custom)
+    assert s.success and c.success
+    assert c.energy == pytest.approx(s.energy, rel=0, abs=1e-12)

@@ -79,3 +79,44 @@ def test_preset_parameter_errors(name, params, fragment):
     with pytest.raises(ModelError) as e:
         make_model(name, params)
     assert fragment in str(e.value)
+
+
+def test_numbers_are_constant_expressions():
+    m = make_model("custom", {}, a=1, b=0.25)
+    assert np.array_equal(m.evaluate("a", U), np.ones_like(U)) and np.all(m.evaluate("b", U) == 0.25)
+    for bad, fragment in ((True, "got True"), (float("inf"), "finite"), (10 ** 400, "integer of 401 digits"),
+                          ([1], "got [1]")):
+        with pytest.raises(ModelError, match=r"^model\.a: ") as e:
+            make_model("custom", {}, a=bad, b="u^2")
+        assert fragment in str(e.value)
+
+
+def test_derivative_functions_are_built_once_per_model():
+    m = make_model("rod", {"r": 2.0, "alpha": 0.5})
+    assert m.derivatives()["ddb"] is m.derivatives()["ddb"]
+    assert m.evaluate("a", np.zeros((2, 3))).shape == (2, 3) and m.evaluate("b", np.zeros(0)).shape == (0,)
+    assert m.evaluate("a", np.float64(0.0)).shape == ()
+
+
+@pytest.mark.parametrize("name, params, a, b, convex", [
+    ("simple", {}, None, None, True),
+    ("rod", {"r": 2.0, "alpha": 0.5}, None, None, False),
+    ("double-well", {"alpha": 35.0}, None, None, False),
+    ("custom", {}, "1/2", "(u+1)^2/2", True),
+    ("custom", {"k": 2.0}, "1/2", "k*(u+1)^2/2", True),
+    ("custom", {}, 1, "u", True),                          # b'' = 0: convex (linear)
+    ("custom", {}, "1/2", "-u^2", False),                  # b'' < 0
+    ("custom", {}, "1 + u^2", "u^2", False),               # a not constant: not known
+    ("custom", {}, "1/2", "u^4", False),                   # convex, but not recognised (b not quadratic)
+    ("custom", {}, "0/0", "u^2", False),                   # a = nan
+    ("custom", {}, "1/2", "u^2 - 3*abs(u)", False),        # b'' = 2 off the kinks, yet not convex
+])
+def test_convexity_is_decided_symbolically(name, params, a, b, convex):
+    assert make_model(name, params, a, b).convex is convex
+
+
+def test_blend_convexity_follows_the_blended_expressions():
+    s, r = make_model("simple"), make_model("rod", {"r": 2.0, "alpha": 0.5})
+    stiff = make_model("custom", {}, a=1, b="2*u^2")
+    assert s.blend(r, 0.0).convex and not s.blend(r, 0.25).convex and not r.blend(s, 0.0).convex
+    assert s.blend(stiff, 0.5).convex and r.blend(s, 1.0).convex
