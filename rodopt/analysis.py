@@ -34,26 +34,88 @@ __all__ = ["Analysis", "Check", "Diagnostics", "measure", "compare_with_theorem"
 
 @dataclass(frozen=True)
 class Check:
-    """One statement of the paper held against a solution.
+    """One statement held against a solution, with the assumptions it needs.
 
     Attributes
     ----------
     measured, predicted
         What was measured and what the statement predicts (numbers, lists or None).
     error, tolerance : float
-        The check passes when error ≤ tolerance.
-    passed : bool
+        The check passes when error ≤ tolerance (NaN when not applicable).
+    passed : bool or None
+        None when the check does not apply.
+    applicable : bool
+        Whether the statement's hypotheses hold for this solution.
+    reason : str or None
+        Why it does not apply (None when it does).
+    assumes : str
+        The hypotheses, in words.
     """
 
     measured: object
     predicted: object
     error: float
     tolerance: float
-    passed: bool
+    passed: bool | None
+    applicable: bool = True
+    reason: str | None = None
+    assumes: str = ""
 
     @classmethod
-    def of(cls, measured, predicted, error, tolerance) -> "Check":
-        return cls(measured, predicted, float(error), float(tolerance), bool(error <= tolerance))
+    def of(cls, measured, predicted, error, tolerance, assumes: str = "") -> "Check":
+        """A check that applies: passes when ``|error|`` ≤ tolerance (a negative error is an error too)."""
+        error = float(abs(error))
+        return cls(measured, predicted, error, float(tolerance), bool(error <= tolerance), True, None, assumes)
+
+    @classmethod
+    def not_applicable(cls, reason: str, assumes: str = "") -> "Check":
+        """A check whose hypotheses fail: it neither passes nor fails."""
+        return cls(None, None, math.nan, math.nan, None, False, reason, assumes)
+
+
+@dataclass(frozen=True)
+class Piece:
+    """One connected piece of the contact set and what the theorem says about it.
+
+    Attributes
+    ----------
+    x0, x1 : float
+        First and last atom of the piece (equal for a single contact point).
+    atoms : ndarray (n, 3)
+        Its atoms (position, weight, width).
+    G : float
+        ∫_x^{x+w} g over the piece (for a point: w times its weight).
+    prediction : Prediction
+        The theorem's delta train for (x0, x1, G).
+    isolated : bool
+        The theorem's hypothesis: no atom of f in (x0 − w, x0) ∪ (x1 + w, x1 + 2w).
+    reason : str or None
+        Why the theorem does not apply to it.
+    """
+
+    x0: float
+    x1: float
+    atoms: np.ndarray
+    G: float
+    prediction: Prediction
+    isolated: bool
+    reason: str | None = None
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The general KKT certificate of the solution as given (its u and multipliers): always applies.
+
+    ``checks`` maps feasibility, multiplier_signs, complementarity, stationarity,
+    polish_distance and second_order to :class:`Check` records.
+    """
+
+    checks: dict = field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        """Every applicable check passed."""
+        return all(c.passed for c in self.checks.values() if c.applicable)
 
 
 @dataclass(frozen=True)
@@ -119,6 +181,15 @@ class Analysis:
         :func:`rodopt.diagnostics.diagnose`; None until diagnosed.
     tolerances : Tolerances
         The thresholds this analysis used.
+    pieces : list of Piece
+        The connected pieces of the contact set, each with its prediction.
+    runs : list
+        [first, last] window starts of the runs of nearly closed windows at the solver's
+        iterate (what joins atoms into pieces).
+    theory_reasons : list of str
+        Why the theorem does not apply (to the whole solution or to a piece).
+    certificate : Certificate or None
+        :func:`certify`; None until certified.
     """
 
     kkt: KKTPoint
@@ -135,11 +206,38 @@ class Analysis:
     theory: dict = field(default_factory=dict)
     diagnostics: Diagnostics | None = None
     tolerances: Tolerances | None = None
+    pieces: list = field(default_factory=list)
+    runs: list = field(default_factory=list)
+    theory_reasons: list = field(default_factory=list)
+    certificate: Certificate | None = None
+
+    @property
+    def theory_applicable(self) -> bool:
+        """Some theorem check applies."""
+        return any(c.applicable for c in self.theory.values())
+
+    @property
+    def theory_passed(self) -> bool | None:
+        """Every applicable theorem check passed; None when none applies."""
+        if not self.theory_applicable:
+            return None
+        return all(c.passed for c in self.theory.values() if c.applicable)
 
     @property
     def passed(self) -> bool:
-        """Every theorem check passed."""
-        return all(c.passed for c in self.theory.values())
+        """The certificate (when computed) and every applicable theorem check passed."""
+        cert = self.certificate is None or self.certificate.passed
+        return bool(cert and self.theory_passed is not False)
+
+    @property
+    def contact_intervals(self) -> list[list[float]]:
+        """The contact set from the atoms: [x0, x1] of each piece of positive length."""
+        return [[p.x0, p.x1] for p in self.pieces if p.prediction.case != "point"]
+
+    @property
+    def contact_points(self) -> list[float]:
+        """The single contact points (pieces of one atom)."""
+        return [p.x0 for p in self.pieces if p.prediction.case == "point"]
 
 
 def _distance_to(x: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -156,12 +254,77 @@ def _cum_integral(x, g):
     return np.concatenate([[0.0], np.cumsum(np.diff(x) * g)])
 
 
+def _pieces(problem: Problem, x: np.ndarray, g: np.ndarray, atoms: np.ndarray, runs: list,
+            tols: Tolerances) -> list[Piece]:
+    """Split the atoms into the connected pieces of the contact set and predict each.
+
+    Two atoms are in one piece when one run of closed windows (B ≤
+    :attr:`Tolerances.piece_join` at the solver's iterate) joins them; an atom outside
+    every run is its own piece.
+    """
+    w = problem.mesh.window
+    if atoms.shape[0] == 0:
+        return []
+    pos = atoms[:, 0]
+    slack = tols.point_extent
+    run = np.full(pos.size, -1)
+    for k, (a, b) in enumerate(runs):
+        run[(pos >= a - slack) & (pos <= b + slack)] = k
+    groups = [[0]]
+    for i in range(1, pos.size):
+        if run[i] == run[i - 1] and run[i] >= 0:
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+    cg = _cum_integral(x, g)
+    h = problem.mesh.h
+    out = []
+    for idx in groups:
+        at = atoms[idx]
+        x0, x1 = float(at[0, 0]), float(at[-1, 0])
+        if x1 - x0 <= tols.length_resolution:
+            # a point: its weight is its run's whole mass (a Dirac between nodes spreads over
+            # a few windows), and G = w · weight
+            G = float(at[:, 1].sum()) * w
+            x1 = x0 = float(np.dot(at[:, 0], at[:, 1]) / at[:, 1].sum())
+        else:
+            # G = ∫_x^{x+w} g is constant for x in [x0, x1]; average it over the interior
+            # (at x0 itself the split atoms at x0 and x0 + w bias a single evaluation)
+            inner = x[(x >= x0 + 2 * h) & (x <= x1 - 2 * h)]
+            xs = inner if inner.size else np.array([0.5 * (x0 + x1)])
+            G = float(np.mean(np.interp(xs + w, x, cg) - np.interp(xs, x, cg)))
+        out.append(Piece(x0, x1, at, G, predict(x0, x1, G, integer_tol=tols.length_resolution, window=w), True))
+    # the theorem's hypothesis: supp f ∩ ((x0 − w, x0) ∪ (x1 + w, x1 + 2w)) = ∅, up to the
+    # resolution of an atom's position
+    result = []
+    for k, pc in enumerate(out):
+        if pc.x0 <= slack or pc.x1 >= problem.mesh.T - w - slack:
+            # B(x) = 0 at an end of the window range [0, T − w] is a boundary minimum: B' need
+            # not vanish there, and the lemmas (u(x) = u(x + w) on the contact set) do not follow
+            end = 0.0 if pc.x0 <= slack else problem.mesh.T - w
+            result.append(replace(pc, isolated=False, reason=(
+                f"the contact piece [{pc.x0:.6g}, {pc.x1:.6g}] touches the end x = {end:.6g} of the window "
+                "range, where B(u) need not be stationary: the theorem and its lemmas are about interior contact")))
+            continue
+        others = np.concatenate([q.atoms[:, 0] for j, q in enumerate(out) if j != k] or [np.zeros(0)])
+        near = others[((others > pc.x0 - w + slack) & (others < pc.x0 - slack)) |
+                      ((others > pc.x1 + w + slack) & (others < pc.x1 + 2 * w - slack))]
+        if near.size:
+            why = (f"the contact piece [{pc.x0:.6g}, {pc.x1:.6g}] has atoms of f within one window of its ends "
+                   f"(at {', '.join(f'{z:.6g}' for z in near[:4])}): the theorem needs "
+                   f"f = 0 on (x0 − w, x0) ∪ (x1 + w, x1 + 2w)")
+            result.append(replace(pc, isolated=False, reason=why))
+        else:
+            result.append(pc)
+    return result
+
+
 def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True) -> Analysis:
     """Measure the contact force of `sol` without assuming the theorem.
 
     Polish the multipliers (:func:`rodopt.kkt.polish`), group them into atoms
-    (:func:`rodopt.contact.find_atoms`), and compute g, H, x0, x1, G, the theorem's
-    prediction for them and the contact set of the polished point.
+    (:func:`rodopt.contact.find_atoms`) and the atoms into the connected pieces of the
+    contact set, and compute g, H, x0, x1, G and the theorem's prediction for each piece.
 
     Parameters
     ----------
@@ -173,40 +336,75 @@ def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True) ->
         False takes ``sol.force`` as it is (for the exact solution).
     """
     tols = Tolerances.for_solution(sol.tol, sol.x, sol.u, sol.zeta, h=problem.mesh.h)
-    if polish_multipliers:
+    if polish_multipliers and problem.kind == ">=":
         kkt = polish(problem, sol.u, sol.force, tols)
     else:
         r = kkt_residual(problem, sol.u, sol.force)
         kkt = KKTPoint(sol.u, sol.force, sol.force > 0, r, r, True, 0)
     f = kkt.force
     u, x = kkt.u, problem.mesh.x
-    atoms, diffuse = find_atoms(sol.window_start, f, problem.mesh.h)
+    atoms, diffuse = find_atoms(sol.window_start, f, problem.mesh.h) if problem.kind == ">=" else \
+        (np.zeros((0, 3)), 0.0)
     g = window_g(x.size, problem.windows, f)
     H = first_integral(problem.model, x, u, g)
-    if atoms.shape[0] == 0:
-        x0 = x1 = G = math.nan
-        pred = None
-    else:
-        x0, x1 = float(atoms[0, 0]), float(atoms[-1, 0])
-        # G = ∫_x^{x+1} g is constant for x in [x0, x1]; average it over the interval
-        # (at x0 itself the split atoms at x0 and x0 + 1 bias a single evaluation).
-        cg = _cum_integral(x, g)
-        inner = x[(x >= x0 + 2 * problem.mesh.h) & (x <= x1 - 2 * problem.mesh.h)]
-        at = inner if inner.size else np.array([x0])
-        G = float(np.mean(np.interp(at + 1, x, cg) - np.interp(at, x, cg)))
-        pred = predict(x0, x1, G, integer_tol=tols.length_resolution)
     pairs = problem.windows
     B = window_integrals(x, u, pairs)
     omega = contact_intervals(x[pairs[:, 0]], B, tols.run_gap, tols.polished_contact)
-    return Analysis(kkt, f, atoms, diffuse, g, H, x0, x1, G, pred, omega, tolerances=tols)
+    runs = contact_intervals(sol.window_start, sol.B, tols.run_gap, tols.piece_join)
+    pieces = _pieces(problem, x, g, atoms, runs, tols)
+    if not pieces:
+        x0 = x1 = G = math.nan
+        pred = None
+    elif len(pieces) == 1:
+        x0, x1, G, pred = pieces[0].x0, pieces[0].x1, pieces[0].G, pieces[0].prediction
+    else:
+        x0, x1, G, pred = pieces[0].x0, pieces[-1].x1, math.nan, None
+    return Analysis(kkt, f, atoms, diffuse, g, H, x0, x1, G, pred, omega, tolerances=tols, pieces=pieces,
+                    runs=runs)
+
 
 
 #: Atoms of at least this fraction of the heaviest weight must sit within h of the prediction.
 ATOM_RESOLVED = 0.05
 
+_STRUCTURE = ("Theorem thm:structure_g_3: a stationary point, windows '>=', and for each contact piece "
+              "[x0, x1] no atom of f in (x0 − w, x0) ∪ (x1 + w, x1 + 2w)")
+
+
+def _gap(pr: Prediction) -> float:
+    """The distance between neighbouring atoms of a prediction (inf for a single point)."""
+    z = np.sort(pr.atoms[:, 0])
+    return float(np.diff(z).min()) if z.size > 1 else math.inf
+
+
+def theory_reasons(problem: Problem, an: Analysis) -> list[str]:
+    """Why the theorem does not apply, to the whole solution or to a piece of its contact set."""
+    if not problem.constrained:
+        return ["no window constraint (constraint.kind: none): there is no contact to describe"]
+    if problem.kind != ">=":
+        return ["the windows are equalities (constraint.kind: '='): the theorem is about B(u) ≥ 0, and "
+                "equality multipliers are signed, not a contact force"]
+    return [pc.reason for pc in an.pieces if pc.reason]
+
+
+def _mirror_symmetric(problem: Problem) -> str | None:
+    """Why the problem is not known to have a mirror-symmetric minimizer (None when it is)."""
+    if problem.u_left != problem.u_right:
+        return f"unequal end values ({problem.u_left:g}, {problem.u_right:g})"
+    if not problem.mesh.is_symmetric():
+        return "the mesh is not mirror symmetric"
+    lo, hi = problem.bounds
+    if not problem.model.convex:
+        return ("the model is not known to be convex (rodopt recognises a positive constant a with a "
+                "quadratic convex b), so neither uniqueness nor the comparison principle is established")
+    return None
+
 
 def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float | None = None) -> dict:
     """Hold the paper's statements against the measured contact force and solution.
+
+    Each statement is checked only where its hypotheses hold, on the pieces of the contact
+    set that satisfy them; elsewhere its :class:`Check` is not applicable, with the reason.
 
     Returns
     -------
@@ -215,56 +413,177 @@ def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float 
         minimizer) adds Corollary `cor:contact`'s check.
     """
     mesh = problem.mesh
-    h, x, u = mesh.h, mesh.x, an.kkt.u
-    total = float(an.force.sum())
-    out = {"diffuse_mass": Check.of(an.diffuse_mass, 0.0, an.diffuse_mass / max(total, 1e-300)
-                                  if total > 0 else 0.0, 1e-3)}
-    pr = an.prediction
-    if pr is None:
-        out["no_contact"] = Check.of(total, 0.0, total, an.tolerances.contact_mass)
+    h, x, u, w = mesh.h, mesh.x, an.kkt.u, mesh.window
+    glob = theory_reasons(problem, an) if not problem.constrained or problem.kind != ">=" else []
+    names = ("diffuse_mass", "no_contact", "atom_count", "atom_positions", "atom_weights", "g_values",
+             "H_piecewise_constant", "periodicity", "equal_u", "slope_at_jumps", "mirror_symmetry")
+    if glob:
+        out = {k: Check.not_applicable(glob[0], _STRUCTURE) for k in names}
+        if unconstrained_B is not None:
+            out["unconstrained_self_intersects"] = Check.not_applicable(glob[0])
         return out
-    meas = an.atoms[:, :2]
-    n_pred = pr.atoms.shape[0]
-    out["atom_count"] = Check.of(int(meas.shape[0]), n_pred, abs(meas.shape[0] - n_pred), 0)
-    scale = max(pr.g1 if math.isfinite(pr.g1) else pr.G, 1e-300)
-    if meas.shape[0] == n_pred:
-        # An atom's position is resolved in proportion to its weight (f_h → f weakly: what
-        # converges is ∫ φ df): light atoms, ≲ 5 % of the heaviest, where a linearly varying
-        # family runs out, get slack in that ratio (T = 200, 100 per turn: 1.8 h at 0.4 %).
-        w = np.minimum(1.0, np.abs(pr.atoms[:, 1]) / (ATOM_RESOLVED * np.abs(pr.atoms[:, 1]).max()))
-        out["atom_positions"] = Check.of(meas[:, 0].tolist(), pr.atoms[:, 0].tolist(),
-                                       (w * np.abs(meas[:, 0] - pr.atoms[:, 0])).max(), h)
-        out["atom_weights"] = Check.of(meas[:, 1].tolist(), pr.atoms[:, 1].tolist(),
-                                     np.abs(meas[:, 1] - pr.atoms[:, 1]).max() / scale, h)
-    # g piecewise constant, g1 on [X_i, Y_i], g2 on [Y_i, X_{i+1}], away from the jumps
-    mid = 0.5 * (x[1:] + x[:-1])
-    gp = pr.g(mid)
-    far = _distance_to(mid, pr.jumps) > 2 * h
-    if far.any():       # (a mesh of a few cells per turn may have none away from the jumps)
-        out["g_values"] = Check.of(None, None, np.abs(an.g[far] - gp[far]).max() / scale, h)
-    # H piecewise constant on the pieces of g (three values: g = 0, g1, g2)
-    spreads = []
-    for val in np.unique(np.round(gp[far], 12)):
-        sel = far & (np.abs(gp - val) < 1e-12)
-        if sel.sum() > 1:
-            spreads.append(float(np.ptp(an.H[sel])))
-    out["H_piecewise_constant"] = Check.of(spreads, [0.0] * len(spreads), max(spreads, default=0.0), h)
-    # Lemma lem:ctct-periodicity: u(x) = u(x + 1) on the contact interval
+    out = {}
+    total = float(an.force.sum())
+    # the pieces from the record's atoms and g (so that a planted atom or g is what is judged)
+    an = replace(an, pieces=_pieces(problem, x, an.g, an.atoms, an.runs, an.tolerances))
+    ok = [pc for pc in an.pieces if pc.isolated]
+    bad = [pc for pc in an.pieces if not pc.isolated]
+    if bad:
+        out["diffuse_mass"] = Check.not_applicable(
+            f"{len(bad)} of {len(an.pieces)} contact pieces do not meet the theorem's hypothesis", _STRUCTURE)
+    else:
+        out["diffuse_mass"] = Check.of(an.diffuse_mass, 0.0, an.diffuse_mass / total if total > 0 else 0.0, 1e-3,
+                                       _STRUCTURE + ": f is a finite sum of atoms")
+    if not an.pieces:
+        out["no_contact"] = Check.of(total, 0.0, total, an.tolerances.contact_mass,
+                                     "no atom found: the polished multipliers must vanish")
+    else:
+        out["no_contact"] = Check.not_applicable("the solution is in contact")
+    # ---- atoms, piece by piece ---------------------------------------------------------
+    if ok:
+        counts = [(pc.atoms.shape[0], pc.prediction.atoms.shape[0]) for pc in ok]
+        out["atom_count"] = Check.of([c[0] for c in counts], [c[1] for c in counts],
+                                     sum(abs(a - b) for a, b in counts), 0, _STRUCTURE)
+        pos_err, w_err = [], []
+        tols = an.tolerances
+        for pc in ok:
+            meas, pr = pc.atoms[:, :2], pc.prediction
+            if meas.shape[0] != pr.atoms.shape[0]:
+                continue
+            # An atom's position is resolved in proportion to its weight (f_h → f weakly: what
+            # converges is ∫ φ df): light atoms, ≲ 5 % of the heaviest, where a linearly varying
+            # family runs out, get slack in that ratio (T = 200, 100 per turn: 1.8 h at 0.4 %).
+            wt = np.minimum(1.0, np.abs(pr.atoms[:, 1]) / (ATOM_RESOLVED * np.abs(pr.atoms[:, 1]).max()))
+            pos_err.append(float((wt * np.abs(meas[:, 0] - pr.atoms[:, 0])).max()))
+            scale = max(pr.g1 if math.isfinite(pr.g1) else pr.G / w, 1e-300)
+            w_err.append((float(np.abs(meas[:, 1] - pr.atoms[:, 1]).max() / scale),
+                          tols.atom_weight(_gap(pr))))
+        if pos_err:
+            out["atom_positions"] = Check.of(None, None, max(pos_err), h, _STRUCTURE)
+            e, t = max(w_err, key=lambda et: et[0] / et[1])
+            out["atom_weights"] = Check.of(None, None, e, t, _STRUCTURE + "; weights relative to g1 (a point: G/w)")
+        else:
+            out["atom_positions"] = out["atom_weights"] = Check.not_applicable(
+                "the atom count differs from the theorem's: positions and weights are not compared", _STRUCTURE)
+        # g and H on each piece's support [x0, x1 + w], away from the jumps
+        mid = 0.5 * (x[1:] + x[:-1])
+        g_err, spreads = [], []
+        for pc in ok:
+            pr = pc.prediction
+            inside = (mid > pc.x0) & (mid < pc.x1 + w)
+            far = inside & (_distance_to(mid, pr.jumps) > 2 * h)
+            if not far.any():       # (a mesh of a few cells per turn may have none away from the jumps)
+                continue
+            gp = pr.g(mid)
+            scale = max(pr.g1 if math.isfinite(pr.g1) else pr.G / w, 1e-300)
+            g_err.append((float(np.abs(an.g[far] - gp[far]).max() / scale), tols.atom_weight(_gap(pr))))
+            for val in np.unique(np.round(gp[far], 12)):
+                sel = far & (np.abs(gp - val) < 1e-12)
+                if sel.sum() > 1:
+                    spreads.append(float(np.ptp(an.H[sel])))
+        out["g_values"] = Check.of(None, None, *max(g_err, key=lambda et: et[0] / et[1]), _STRUCTURE) if g_err else \
+            Check.not_applicable("no cell of a piece's support lies away from the jumps of g (too coarse a mesh)")
+        out["H_piecewise_constant"] = Check.of(spreads, [0.0] * len(spreads), max(spreads, default=0.0), h,
+                                               _STRUCTURE + "; H' = −g' u, so H is constant where g is")
+        # Lemma lem:equal-u: u(x0) = u(x0 + p w) = u(x0 + w) = ... = u(x1 + w), per piece
+        spread_u = []
+        for pc in ok:
+            pts = pc.prediction.jumps
+            pts = pts[pts <= mesh.T]
+            spread_u.append(float(np.ptp(np.interp(pts, x, u))))
+        out["equal_u"] = Check.of(spread_u, None, max(spread_u), h, "Lemma lem:equal-u, under " + _STRUCTURE)
+    else:
+        why = bad[0].reason if bad else "the solution has no contact"
+        for k in ("atom_count", "atom_positions", "atom_weights", "g_values", "H_piecewise_constant", "equal_u"):
+            out[k] = Check.not_applicable(why, _STRUCTURE)
+    # Lemma lem:ctct-periodicity: u(x) = u(x + w) on the contact set (any stationary point, at
+    # interior contact, where B(x) = 0 is an interior minimum so that B'(x) = u(x + w) − u(x) = 0)
     i, j = problem.windows[:, 0], problem.windows[:, 1]
-    on = (x[i] >= an.x0) & (x[i] <= an.x1)
+    on = np.zeros(i.size, bool)
+    slack = an.tolerances.point_extent
+    for pc in an.pieces:
+        if pc.x0 > slack and pc.x1 < mesh.T - w - slack:
+            on |= (x[i] >= pc.x0 - 0.5 * h) & (x[i] <= pc.x1 + 0.5 * h)
     if on.any():
-        out["periodicity"] = Check.of(None, 0.0, np.abs(u[i[on]] - u[j[on]]).max(), h)
-    # Lemma lem:equal-u: u(x0) = u(x0 + p) = u(x0 + 1) = ... = u(x1 + 1)
-    pts = np.unique(np.concatenate([pr.atoms[:, 0], pr.atoms[:, 0] + 1]))
-    pts = pts[pts <= mesh.T]
-    ue = np.interp(pts, x, u)
-    out["equal_u"] = Check.of(ue.tolist(), float(ue.mean()), float(np.ptp(ue)), h)
-    # Theorem thm:symmetry: |u'| is the same at all jump points of g
-    cells = np.clip(np.searchsorted(x, pts) - 1, 0, x.size - 2)
-    slopes = np.abs(np.diff(u) / np.diff(x))[cells]
-    out["slope_at_jumps"] = Check.of(slopes.tolist(), float(slopes.mean()), float(np.ptp(slopes)), 2 * h)
-    if problem.model.convex and problem.u_left == problem.u_right and mesh.is_symmetric():
-        out["mirror_symmetry"] = Check.of(None, 0.0, float(np.abs(u - u[::-1]).max()), h * h)
+        out["periodicity"] = Check.of(None, 0.0, np.abs(u[i[on]] - u[j[on]]).max(), h,
+                                      "Lemma lem:ctct-periodicity: a stationary point, windows '>=', interior contact")
+    else:
+        out["periodicity"] = Check.not_applicable(
+            "no window of an interior contact piece starts on a node" if an.pieces else "the solution has no contact",
+            "Lemma lem:ctct-periodicity: interior contact")
+    # Theorem thm:symmetry (1): |u'| is the same at all jump points of g — one contact interval
+    single = len(an.pieces) == 1 and an.pieces[0].isolated and an.pieces[0].prediction.case != "point"
+    if single:
+        pts = an.pieces[0].prediction.jumps
+        pts = pts[pts <= mesh.T]
+        cells = np.clip(np.searchsorted(x, pts) - 1, 0, x.size - 2)
+        slopes = np.abs(np.diff(u) / np.diff(x))[cells]
+        out["slope_at_jumps"] = Check.of(slopes.tolist(), float(slopes.mean()), float(np.ptp(slopes)), 2 * h,
+                                         "Theorem thm:symmetry (1): a stationary point with a single contact interval")
+    else:
+        out["slope_at_jumps"] = Check.not_applicable(
+            f"the contact set has {len(an.pieces)} pieces" if len(an.pieces) != 1 else
+            "the contact set is a single point" if an.pieces[0].prediction.case == "point" else an.pieces[0].reason,
+            "Theorem thm:symmetry (1): a single contact interval")
+    why = _mirror_symmetric(problem)
+    if why is None:
+        out["mirror_symmetry"] = Check.of(None, 0.0, float(np.abs(u - u[::-1]).max()), h * h,
+                                          "a convex, mirror-symmetric problem: its minimizer is unique, hence "
+                                          "symmetric (thm:symmetry (2) for a single interval)")
+    else:
+        out["mirror_symmetry"] = Check.not_applicable(why, "a convex, mirror-symmetric problem")
     if unconstrained_B is not None:
-        out["unconstrained_self_intersects"] = Check.of(unconstrained_B, "< 0", max(unconstrained_B, 0.0), 0.0)
+        if problem.convex:
+            out["unconstrained_self_intersects"] = Check.of(
+                unconstrained_B, "< 0", max(unconstrained_B, 0.0), 0.0,
+                "a convex problem whose constrained minimizer carries contact force: the unconstrained "
+                "minimizer violates a window (Corollary cor:contact)")
+        else:
+            out["unconstrained_self_intersects"] = Check.not_applicable(
+                "the problem is not known to be convex: the unconstrained solve may find another local minimizer")
     return out
+
+
+def certify(problem: Problem, sol: Solution, an: Analysis) -> Certificate:
+    """The KKT certificate of the solution as given: its u and its own multipliers, not the polished ones.
+
+    Feasibility (min B against its bound), multiplier signs (≥ 0 for inequality windows;
+    equality multipliers are signed), complementarity, stationarity (the discrete KKT
+    residual), how far the polished point lies from the given one, and the second-order
+    result where it was computed.  Each with its tolerance (:class:`~rodopt.tolerances.Tolerances`).
+    """
+    t = an.tolerances
+    r = kkt_residual(problem, sol.u, sol.force)
+    fmax = float(np.abs(sol.force).max()) if sol.force.size else 0.0
+    out = {"feasibility": Check.of(float(sol.B.min()) if sol.B.size else None, ">= 0", r["primal"], t.feasibility,
+                                   "windows recomputed from the given u")}
+    if problem.kind == ">=":
+        out["multiplier_signs"] = Check.of(None, ">= 0", r["dual"], t.multiplier_sign(fmax),
+                                           "inequality windows: the contact force is non-negative")
+        out["complementarity"] = Check.of(None, 0.0, r["complementarity"], t.complementarity(fmax),
+                                          "force only on closed windows: max |f_i B_i|")
+    else:
+        why = "no window constraint" if problem.kind is None else "equality windows: multipliers are signed"
+        out["multiplier_signs"] = Check.not_applicable(why)
+        out["complementarity"] = Check.not_applicable(why)
+    out["stationarity"] = Check.of(None, 0.0, r["stationarity"], t.stationarity(fmax),
+                                   "the discrete Euler–Lagrange equation N_h(u) = g at the free nodes, per unit x")
+    if an.kkt.converged and an.kkt.iterations:
+        d = float(np.abs(an.kkt.u - sol.u).max())
+        out["polish_distance"] = Check.of(d, 0.0, d, t.polish_distance,
+                                          "the polished KKT point explains the given one: max |u_polished − u|")
+    else:
+        out["polish_distance"] = Check.not_applicable(
+            "the polish did not converge" if not an.kkt.converged else "no polish (the multipliers were taken as given)")
+    d = an.diagnostics
+    if d is not None and d.local_min:
+        out["second_order"] = Check.of(d.min_reduced_hessian_eig, "> 0", 0.0, 0.0,
+                                       "the Hessian of the Lagrangian is positive definite on the null space of "
+                                       "the strongly active windows: a strict local minimizer")
+    else:
+        eig = None if d is None else d.min_reduced_hessian_eig
+        out["second_order"] = Check.not_applicable(
+            "not computed" if d is None else
+            f"inconclusive: min eigenvalue {eig:.3g} on the null space of the strongly active windows (weakly "
+            "active windows may forbid that direction)" if eig is not None else "not computed")
+    return Certificate(out)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import versions
-from .analysis import Analysis, compare_with_theorem, measure
+from .analysis import Analysis, certify, compare_with_theorem, measure, theory_reasons
 from .build import build, build_problem
 from .bvp import solve_structured
 from .config import Config, ConfigError
@@ -94,10 +94,11 @@ def _problem_of(sol: Solution, problem: Problem | None) -> Problem:
 def unconstrained_min_window(problem: Problem, sol: Solution) -> float | None:
     """Most negative window B(u) of the unconstrained minimizer (for Corollary `cor:contact`).
 
-    Solved only when `sol` is in contact and has no integral constraint; None otherwise
-    or when that solve fails.
+    Solved only when `sol` is in contact and the problem is convex (only then is the
+    unconstrained minimizer unique, so that it must violate a window); None otherwise or
+    when that solve fails.
     """
-    if not (problem.constrained and sol.force.size and sol.force.max() > 0 and not problem.integrals):
+    if not (problem.constrained and problem.convex and sol.force.size and sol.force.max() > 0):
         return None
     free = solve_problem(problem.unconstrained(), SolverOptions(tol=sol.tol, max_iter=500))
     return float(window_integrals(free.x, free.u, problem.mesh.pairs, free.zeta).min()) if free.success else None
@@ -133,14 +134,16 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
     B_free = unconstrained_min_window(problem, sol) if unconstrained else None
     refine = bool(solver.get("refine_check", False)) if refine is None else refine
     diag = diagnose(problem, sol, an, refine=refine, options=SolverOptions(tol=sol.tol))
-    return replace(an, theory=compare_with_theorem(eff, an, B_free), diagnostics=diag)
+    an = replace(an, theory=compare_with_theorem(eff, an, B_free), theory_reasons=theory_reasons(eff, an),
+                 diagnostics=diag)
+    return replace(an, certificate=certify(eff, sol, an))
 
 
 def crosscheck(sol: Solution, problem: Problem | None = None) -> dict:
     """Solve the structured BVP (:mod:`rodopt.bvp`) from a direct solution and compare the two.
 
-    Tolerances scale with the mesh spacing h: max |u_direct − u_bvp| ≤ h, |ΔF| ≤ h²,
-    |Δx0| ≤ h/10, |ΔG| ≤ h (measured at 100 per turn: 7e-6–9e-5, 6e-6–2e-5, 4e-6–4e-5 and
+    Tolerances scale with the mesh spacing h: max ``|u_direct − u_bvp|`` ≤ h, ``|ΔF|`` ≤ h²,
+    ``|Δx0|`` ≤ h/10, ``|ΔG|`` ≤ h (measured at 100 per turn: 7e-6–9e-5, 6e-6–2e-5, 4e-6–4e-5 and
     ≤ 1e-6 on the simple model at T = 4.91635 and 20 and the rod coil).
 
     Raises

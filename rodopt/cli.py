@@ -57,28 +57,59 @@ def _parser() -> argparse.ArgumentParser:
 
 def _check_table(an) -> str:
     rows = [f"{'check':<30} {'error':>11} {'tolerance':>11}  result"]
-    for name, c in an.theory.items():
-        rows.append(f"{name:<30} {c.error:>11.3e} {c.tolerance:>11.3e}  {'pass' if c.passed else 'FAIL'}")
+
+    def table(checks):
+        skipped = []
+        for name, c in checks.items():
+            if not c.applicable:
+                skipped.append(f"  {name}: {c.reason}")
+                continue
+            rows.append(f"{name:<30} {c.error:>11.3e} {c.tolerance:>11.3e}  {'pass' if c.passed else 'FAIL'}")
+        return skipped
+
+    skipped = []
+    if an.certificate is not None:
+        rows.append("certificate of the given solution (always applies)")
+        skipped += table(an.certificate.checks)
+        rows.append("the paper's theorem")
+    skipped += table(an.theory)
     k = an.kkt
     rows.append(f"KKT residual of the discrete problem {k.residual_before['max']:.2e} (solver) -> {k.residual_after['max']:.2e} "
                 f"(polished{'' if k.converged else ', NOT converged'})")
-    if an.atoms.size:
-        rows.append(f"contact [{an.x0:.6f}, {an.x1:.6f}], G = {an.G:.6f}, {an.atoms.shape[0]} atoms, "
-                    f"diffuse mass {an.diffuse_mass:.2e}")
-    rows.append("all checks passed" if an.passed else "SOME CHECKS FAILED")
+    for pc in an.pieces:
+        kind = "point" if pc.prediction.case == "point" else f"[{pc.x0:.6f}, {pc.x1:.6f}]"
+        rows.append(f"contact {kind}, G = {pc.G:.6f}, {pc.atoms.shape[0]} atoms"
+                    + ("" if pc.isolated else " (theorem does not apply)"))
+    if an.pieces:
+        rows.append(f"diffuse mass {an.diffuse_mass:.2e}")
+    if skipped:
+        rows.append("not applicable:")
+        rows += skipped
+    cert = an.certificate is None or an.certificate.passed
+    theory = an.theory_passed
+    if cert and theory:
+        rows.append("all checks passed: the certificate and every applicable theorem check")
+    elif cert and theory is None:
+        rows.append("certificate passed; the theorem does not apply (see above)")
+    else:
+        rows.append("SOME CHECKS FAILED: " + ", ".join(
+            (["the certificate"] if not cert else []) + (["the theorem checks"] if theory is False else [])))
     return "\n".join(rows)
 
 
-def _report(sol, out: Path) -> str:
+def _report(sol, out: Path, an=None) -> str:
     from .io import summary
-    s = summary(sol)
+    s = summary(sol, an)
     c = s["contact"]
-    where = ", ".join([f"[{a:.4f}, {b:.4f}]" for a, b in c["intervals"]] +
-                      [f"point {x:.4f}" for x in c["points"]]) or "none"
+    where = ", ".join([f"[{a:.6f}, {b:.6f}]" for a, b in c["intervals"]] +
+                      [f"point {x:.6f}" for x in c["points"]]) or "none"
+    if an is None:
+        where += " (IPOPT's raw set: B ≤ √tol)"
     return (f"{'solved' if sol.success else 'FAILED'}: {s['status']} after {s['iterations']} iterations "
             f"({s['build_seconds']:.2f} s build, {s['solve_seconds']:.2f} s solve)\n"
             f"  energy {s['energy']:.12g}   T {s['T']:g}   nodes {s['nodes']}   |u|max {s['u_max_abs']:.4g}\n"
-            f"  contact mass {s['contact']['total_mass']:.6g}   contact windows {where}\n"
+            + (f"  contact mass {c['total_mass']:.6g}   contact {where}\n" if c["total_mass"] is not None else
+               f"  equality windows: multiplier sum {c['multiplier_sum']:.6g} (signed)\n")
             + ("" if sol.success else f"  {s['message']}\n")
             + f"  wrote {out / 'solution.nc'} and {out / 'summary.json'}")
 
@@ -164,10 +195,13 @@ def _solve(args) -> int:
               f"{cfg.mesh.per_turn} per turn)", flush=True)
     sol, an = run(cfg, out)
     if not args.quiet or not sol.success:
-        print(_report(sol, out), file=sys.stdout if sol.success else sys.stderr)
+        print(_report(sol, out, an), file=sys.stdout if sol.success else sys.stderr)
     if an is not None and not args.quiet:
-        print(f"  theory checks: {'all passed' if an.passed else 'SOME FAILED (rodopt check ' + str(out) + ')'}; "
-              f"KKT residual {an.kkt.residual_before['max']:.1e} -> {an.kkt.residual_after['max']:.1e}")
+        theory = an.theory_passed
+        print(f"  certificate {'passed' if an.certificate.passed else 'FAILED'}; theory checks: "
+              + ("all applicable passed" if theory else "the theorem does not apply" if theory is None else
+                 "SOME FAILED") + (f" (rodopt check {out})" if not an.passed or theory is None else "")
+              + f"; KKT residual {an.kkt.residual_before['max']:.1e} -> {an.kkt.residual_after['max']:.1e}")
         print(_diagnostics_line(an.diagnostics, sol))
     return EXIT_OK if sol.success else EXIT_FAILED
 

@@ -1,8 +1,8 @@
 """Is a solution what it claims to be?  Escapes, refinement, box bounds, second order.
 
-The rod model is not coercive: a(u) = 1/(4π²(1+u²)^{5/2}) decays like |u|⁻⁵ and
+The rod model is not coercive: a(u) = 1/(4π²(1+u²)^{5/2}) decays like ``|u|``⁻⁵ and
 b → −2α as u → −∞, so steep excursions of u cost almost nothing and a direct solve
-can end in an "escape": a state with |u| in the tens or millions whose discrete
+can end in an "escape": a state with ``|u|`` in the tens or millions whose discrete
 energy depends on the mesh.  Such a state is a KKT point of the discrete problem,
 not a rod; :func:`diagnose` labels it ``degenerate`` with the reasons, and says
 whether a KKT point is a certified strict local minimizer.
@@ -24,7 +24,7 @@ from .tolerances import Tolerances
 
 __all__ = ["diagnose", "escape_threshold", "A_DROP", "REFINE_TOL"]
 
-#: |u| is an escape once a(u) has fallen below this fraction of a(0).
+#: ``|u|`` is an escape once a(u) has fallen below this fraction of a(0).
 A_DROP = 1e-3
 #: Relative energy change under a 2× refinement that flags a mesh-dependent state.
 #: A resolved solution changes by O(h²) (simple model, T = 20, 100 → 200 per turn: 1.5e-5).
@@ -32,9 +32,9 @@ REFINE_TOL = 1e-3
 
 
 def escape_threshold(model) -> float:
-    """Smallest |u| with a(u) ≤ A_DROP · a(0), scanning |u| ≤ 1e6 (inf if there is none).
+    """Smallest ``|u|`` with a(u) ≤ A_DROP · a(0), scanning ``|u|`` ≤ 1e6 (inf if there is none).
 
-    For the rod this is (1 + u²)^{5/2} = 1000, |u| = 3.85.
+    For the rod this is (1 + u²)^{5/2} = 1000, ``|u|`` = 3.85.
     """
     mag = np.geomspace(1e-3, 1e6, 4000)
     u = np.concatenate([-mag, mag])

@@ -184,7 +184,7 @@ def _point_curvature(T: float, end: float) -> float:
         B(x0 + h) = ½ B''(x0) h² + m |h|³/6 + O(h⁴):
 
     with m > 0 the point is admissible near x0 iff B''(x0) ≥ 0 (also at B''(x0) = 0), and
-    B''(x0) < 0 gives B < 0 for 0 < |h| < 3|B''(x0)|/m.  Since B(x0) = 0, B''(x0) = 1 − m.
+    B''(x0) < 0 gives B < 0 for 0 < ``|h|`` < 3|B''(x0)|/m.  Since B(x0) = 0, B''(x0) = 1 − m.
     """
     p = _point(T, end)
     return float(p.d2B(p.x0))

@@ -85,7 +85,10 @@ def write_json(path: str | os.PathLike, data: dict) -> None:
 
 def _solution_block(sol: Solution) -> dict:
     tols = sol.tolerances
-    intervals = sol.raw_contact_intervals()
+    raw = sol.raw_contact_intervals()
+    signed = bool(sol.config.get("constraint", {}).get("kind") == "=")
+    intervals = [iv for iv in raw if iv[1] - iv[0] > tols.point_extent]
+    points = [0.5 * (iv[0] + iv[1]) for iv in raw if iv[1] - iv[0] <= tols.point_extent]
     return {
         "schema_version": SUMMARY_VERSION,
         "success": sol.success,
@@ -104,15 +107,24 @@ def _solution_block(sol: Solution) -> dict:
         "u_max_abs": float(np.abs(sol.u).max()),
         "B_min": float(sol.B.min()) if sol.B.size else None,
         "contact": {
-            "total_mass": float(sol.force.sum()),
-            # a run of at most three windows is an isolated contact point, not an interval
-            "intervals": [iv for iv in intervals if iv[1] - iv[0] > tols.point_extent],
-            "points": [0.5 * (iv[0] + iv[1]) for iv in intervals if iv[1] - iv[0] <= tols.point_extent],
+            # equality windows have signed multipliers: not a contact force
+            "total_mass": None if signed else float(sol.force.sum()),
+            "multiplier_sum": float(sol.force.sum()),
+            # without an analysis the contact set is IPOPT's raw one (the analysis replaces
+            # intervals and points by its atoms' pieces; the raw set stays as raw_*)
+            "intervals": intervals,
+            "points": points,
+            "raw_intervals": intervals,
+            "raw_points": points,
             "tolerance": tols.contact,
         },
         **sol.info,
         "versions": sol.versions,
     }
+
+
+def _check_block(c) -> dict:
+    return {f: getattr(c, f) for f in c.__dataclass_fields__}
 
 
 def _diagnostics_block(d: Diagnostics) -> dict:
@@ -122,18 +134,24 @@ def _diagnostics_block(d: Diagnostics) -> dict:
 
 
 def analysis_summary(an: Analysis) -> dict:
-    """The ``contact``, ``kkt``, ``theory`` (and ``diagnostics``) blocks of summary.json for an analysis."""
+    """The ``contact``, ``kkt``, ``theory``, ``certificate`` (and ``diagnostics``) blocks of summary.json."""
     pr = an.prediction
+    many = len(an.pieces) > 1
     out = {
         "contact": {
             "atoms": [[float(a), float(w)] for a, w, _ in an.atoms],
             "atom_widths": [float(d) for d in an.atoms[:, 2]],
+            "intervals": an.contact_intervals,
+            "points": an.contact_points,
+            "pieces": [{"x0": p.x0, "x1": p.x1, "G": p.G, "case": p.prediction.case, "P": p.prediction.P,
+                        "p": p.prediction.p, "atoms": int(p.atoms.shape[0]), "theorem_applies": p.isolated,
+                        "reason": p.reason} for p in an.pieces],
             "omega_c": an.omega_c,
             "omega_c_hull": [an.omega_c[0][0], an.omega_c[-1][1]] if an.omega_c else [],
             "diffuse_mass": an.diffuse_mass,
             "polished_mass": float(an.force.sum()),
             "x0": an.x0, "x1": an.x1, "G": an.G,
-            "case": pr.case if pr else "none",
+            "case": "pieces" if many else pr.case if pr else "none",
             "g1": pr.g1 if pr else None, "g2": pr.g2 if pr else None,
             "P": pr.P if pr else None, "p": pr.p if pr else None,
         },
@@ -141,9 +159,13 @@ def analysis_summary(an: Analysis) -> dict:
                 "residual_after": an.kkt.residual_after["max"],
                 "before": an.kkt.residual_before, "after": an.kkt.residual_after,
                 "polished": an.kkt.converged, "newton_steps": an.kkt.iterations},
-        "theory": {**{k: {f: getattr(c, f) for f in c.__dataclass_fields__} for k, c in an.theory.items()},
-                   "passed": an.passed},
+        "theory": {**{k: _check_block(c) for k, c in an.theory.items()},
+                   "applicable": an.theory_applicable, "reasons": an.theory_reasons,
+                   "passed": an.theory_passed},
     }
+    if an.certificate is not None:
+        out["certificate"] = {"passed": an.certificate.passed,
+                              "checks": {k: _check_block(c) for k, c in an.certificate.checks.items()}}
     if an.diagnostics is not None:
         out["diagnostics"] = _diagnostics_block(an.diagnostics)
     return out
@@ -223,7 +245,10 @@ def solution_dataset(sol: Solution, an: Analysis | None = None, extra_info: dict
                             ("atom_weight", 1, "weight (mass) of an atom of f"),
                             ("atom_width", 2, "extent of the windows an atom spreads over")):
         ds[name] = xr.Variable(("atom",), an.atoms[:, col], {"long_name": long, "units": "1"})
-    ds.attrs["theory_passed"] = int(an.passed)
+    # 1 passed, 0 failed, -1 the theorem does not apply (summary.json says why)
+    ds.attrs["theory_passed"] = -1 if an.theory_passed is None else int(an.theory_passed)
+    if an.certificate is not None:
+        ds.attrs["certificate_passed"] = int(an.certificate.passed)
     ds.attrs["diffuse_mass"] = float(an.diffuse_mass)
     return ds
 

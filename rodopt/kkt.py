@@ -127,9 +127,9 @@ def kkt_residual(problem: Problem, u: np.ndarray, force: np.ndarray) -> dict:
     """Infinity norms of the KKT conditions of the discrete problem at (u, f).
 
     ``stationarity``: ∂F_h/∂u_k − (h_{k−1} g_{k−1} + h_k g_k)/2 at the free nodes (the
-    discrete Euler–Lagrange equation N_h(u) = g); ``primal``: max(−B_i, 0) (or |B_i| for
+    discrete Euler–Lagrange equation N_h(u) = g); ``primal``: max(−B_i, 0) (or ``|B_i|`` for
     equality windows); ``dual``: max(−f_i, 0) (inequality windows only);
-    ``complementarity``: max |f_i B_i|; ``max``: the largest of the four.
+    ``complementarity``: max ``|f_i B_i|``; ``max``: the largest of the four.
     """
     u = np.asarray(u, float)
     h = problem.mesh.cells

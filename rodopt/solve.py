@@ -206,8 +206,8 @@ def solve_problem(problem: Problem, options: SolverOptions | None = None, *, gue
     return checked(problem, sol, lbg[tr.window_rows])
 
 
-#: A failed solve whose iterate has |u| or −F beyond these has run away (IPOPT's own
-#: diverging_iterates_tol is 1e20).  b(u) = −u⁴: |u| = 1.9e9, F = −2.8e35 after 200
+#: A failed solve whose iterate has ``|u|`` or −F beyond these has run away (IPOPT's own
+#: diverging_iterates_tol is 1e20).  b(u) = −u⁴: ``|u|`` = 1.9e9, F = −2.8e35 after 200
 #: iterations; b(u) = −eᵘ: F = −3.8e21 at a failed step computation.
 RUNAWAY_U, RUNAWAY_F = 1e6, 1e12
 

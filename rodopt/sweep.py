@@ -254,7 +254,7 @@ _EVENT_NAMES = {("none", "point"): "onset of contact", ("point", "none"): "conta
 
 #: A jump must exceed this many times the chain's median second difference …
 JUMP_FACTOR = 10.0
-#: … and this fraction of its median step |v_{k+1} − v_k| (the rod's branch switch at
+#: … and this fraction of its median step ``|v_{k+1} − v_k|`` (the rod's branch switch at
 #: T = 7.5 is 7 % of a step; the simple model's kinks at integer L are below 2 %).
 JUMP_FRACTION = 0.05
 
@@ -264,8 +264,8 @@ def find_jumps(T: np.ndarray, v: np.ndarray) -> list[int]:
 
     A jump J between k and k+1 puts second differences ≈ +J at k and ≈ −J at k+1
     (opposite signs, similar size); a kink puts one.  Flagged when both exceed
-    JUMP_FACTOR × the median |second difference|, JUMP_FRACTION × the median step
-    and 1e-8·max(1, |v|).  A candidate is confirmed only if the difference survives
+    JUMP_FACTOR × the median ``|second difference|``, JUMP_FRACTION × the median step
+    and 1e-8·max(1, ``|v|``).  A candidate is confirmed only if the difference survives
     bisection (:func:`locate_event`): a kink's shrinks with the bracket, a jump's does not.
     """
     T, v = np.asarray(T, float), np.asarray(v, float)

@@ -1,9 +1,12 @@
-"""The paper's predictions for the contact force, and checks of a solution against them.
+"""The paper's predictions for the contact force, with x measured in windows.
 
-Theorem `thm:structure_g_3` as its proof derives it (the statement misprints the weights): for a contact interval
-[x0, x1], L = x1 − x0, P = ⌈L⌉, p = L − (P − 1), X_i = x0 + i, Y_i = x0 + p + i,
-g1 = G P/(P + 1 − p), g2 = (P + 1) g1 / P, and f = Σ_{i<P} [a_i δ(X_i) + b_i δ(Y_i)] with
-a_i = g1 (1 − i/P), b_i = g1 (i + 1)/P.  If L is an integer, f = G Σ_{i≤P} δ(X_i).
+Theorem `thm:structure_g_3` as its proof derives it (the statement misprints the
+weights), for windows of length w (the paper's w = 1): for a contact interval
+[x0, x1], L = (x1 − x0)/w, P = ⌈L⌉, p = L − (P − 1), X_i = x0 + i w, Y_i = x0 + (p + i) w,
+g1 = G' P/(P + 1 − p), g2 = (P + 1) g1 / P with G' = G/w (G = ∫_x^{x+w} g), and
+f = Σ_{i<P} [a_i δ(X_i) + b_i δ(Y_i)] with a_i = g1 (1 − i/P), b_i = g1 (i + 1)/P.  If L is
+an integer, f = G' Σ_{i≤P} δ(X_i); a single contact point carries G'.  (Scaling x by w
+leaves the masses of f and the values of g(x) = ∫_{x−w}^x f unchanged and divides G by w.)
 """
 
 from __future__ import annotations
@@ -18,15 +21,19 @@ __all__ = ["Prediction", "predict", "plateaus", "statement_weights", "coil_stabi
 
 @dataclass(frozen=True)
 class Prediction:
-    """Predicted contact force.
+    """Predicted contact force of one contact piece.
 
     Attributes
     ----------
-    case : {'none', 'point', 'integer', 'interval'}
+    case : {'point', 'integer', 'interval'}
     atoms : ndarray (n, 2)
         Positions and weights, sorted by position.
-    P, p, g1, g2, G, x0, x1 : float
+    x0, x1, G : float
+        The piece and G = ∫_x^{x+w} g on it.
+    P, p, g1, g2 : float
         As in the theorem (NaN where they do not apply).
+    window : float
+        The window length w.
     """
 
     case: str
@@ -38,53 +45,60 @@ class Prediction:
     p: float = math.nan
     g1: float = math.nan
     g2: float = math.nan
+    window: float = 1.0
 
     def g(self, x: np.ndarray) -> np.ndarray:
-        """g(x) = ∫_{x−1}^x f of the predicted atoms."""
+        """g(x) = ∫_{x−w}^x f of the predicted atoms."""
         x = np.asarray(x, float)
         order = np.argsort(self.atoms[:, 0])
         z = self.atoms[order, 0]
         cum = np.concatenate([[0.0], np.cumsum(self.atoms[order, 1])])   # C(t) = Σ_{z ≤ t} w
         # O((N + M) log M): an N × M mask needs 1.6 GB at 10⁵ nodes and 2000 atoms
-        return cum[np.searchsorted(z, x, side="right")] - cum[np.searchsorted(z, x - 1, side="right")]
+        return cum[np.searchsorted(z, x, side="right")] - cum[np.searchsorted(z, x - self.window, side="right")]
 
     @property
     def jumps(self) -> np.ndarray:
-        """Points where g jumps: the atoms and the atoms + 1."""
+        """Points where g jumps: the atoms and the atoms + w."""
         z = self.atoms[:, 0]
-        return np.unique(np.concatenate([z, z + 1]))
+        return np.unique(np.concatenate([z, z + self.window]))
 
 
 def plateaus(P: int, p: float, G: float) -> tuple[float, float]:
     """The two values of g on a contact interval: g1 = G P/(P + 1 − p) on [X_i, Y_i], g2 = (P + 1) g1 / P.
 
-    They solve G = p g1 + (1 − p) g2 (the integral of g over one turn) with g2 / g1 = (P + 1)/P.
+    They solve G = p g1 + (1 − p) g2 (the integral of g over one window, in windows) with
+    g2 / g1 = (P + 1)/P.
     """
     g1 = G * P / (P + 1 - p)
     return g1, (P + 1) * g1 / P
 
 
-def predict(x0: float, x1: float, G: float, integer_tol: float = 1e-9) -> Prediction:
-    """Delta train for a contact interval [x0, x1] with ∫_x^{x+1} g = G on it.
+def predict(x0: float, x1: float, G: float, integer_tol: float = 1e-9, window: float = 1.0) -> Prediction:
+    """Delta train for a contact piece [x0, x1] with ∫_x^{x+w} g = G on it, windows of length `window`.
 
-    ``x1 == x0`` is the single-point case (f = G δ(x0), g = G on [x0, x0 + 1]).
+    ``x1 == x0`` (within `integer_tol`) is the single-point case (f = (G/w) δ(x0), g = G/w
+    on [x0, x0 + w]); a length within `integer_tol` of an integer number of windows is
+    the integer case.
     """
-    L = x1 - x0
-    if L < -integer_tol:
+    w = float(window)
+    L = (x1 - x0) / w
+    tol = integer_tol / w
+    Gw = G / w
+    if L < -tol:
         raise ValueError(f"contact interval with x1 < x0: [{x0}, {x1}]")
-    if L <= integer_tol:
-        return Prediction("point", np.array([[x0, G]]), x0, x0, G, 0, math.nan, G, math.nan)
-    P = int(math.ceil(L - integer_tol))
+    if L <= tol:
+        return Prediction("point", np.array([[x0, Gw]]), x0, x0, G, 0, math.nan, Gw, math.nan, w)
+    P = int(math.ceil(L - tol))
     p = L - (P - 1)
-    if abs(p - 1) <= integer_tol:
-        atoms = np.array([[x0 + i, G] for i in range(P + 1)])
-        return Prediction("integer", atoms, x0, x1, G, P, 1.0, G, G)
-    g1, g2 = plateaus(P, p, G)
+    if abs(p - 1) <= tol:
+        atoms = np.array([[x0 + i * w, Gw] for i in range(P + 1)])
+        return Prediction("integer", atoms, x0, x1, G, P, 1.0, Gw, Gw, w)
+    g1, g2 = plateaus(P, p, Gw)
     i = np.arange(P)
-    atoms = np.concatenate([np.stack([x0 + i, g1 * (1 - i / P)], 1),
-                            np.stack([x0 + p + i, g1 * (i + 1) / P], 1)])
+    atoms = np.concatenate([np.stack([x0 + i * w, g1 * (1 - i / P)], 1),
+                            np.stack([x0 + (p + i) * w, g1 * (i + 1) / P], 1)])
     atoms = atoms[np.argsort(atoms[:, 0])]
-    return Prediction("interval", atoms, x0, x1, G, P, p, g1, g2)
+    return Prediction("interval", atoms, x0, x1, G, P, p, g1, g2, w)
 
 
 def statement_weights(pred: Prediction) -> np.ndarray:
@@ -94,11 +108,11 @@ def statement_weights(pred: Prediction) -> np.ndarray:
     """
     if pred.case != "interval":
         return pred.atoms[:, 1].copy()
-    P, G, g1 = pred.P, pred.G, pred.g1
+    P, G, g1, w = pred.P, pred.G / pred.window, pred.g1, pred.window
     i = np.arange(P)
     a = (G - i / P) * g1
     b = (G + i) / P * g1
-    pos = np.concatenate([pred.x0 + i, pred.x0 + pred.p + i])
+    pos = np.concatenate([pred.x0 + i * w, pred.x0 + (pred.p + i) * w])
     return np.concatenate([a, b])[np.argsort(pos)]
 
 

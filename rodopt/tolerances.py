@@ -27,9 +27,9 @@ class Tolerances:
     h : float
         The nominal mesh spacing 1/per_turn (window length / nodes per window).
     u_scale : float
-        max(1, max |u|): windows and multipliers are compared relative to it.
+        max(1, max ``|u|``): windows and multipliers are compared relative to it.
     zeta_scale : float
-        max(1, max |ζ|): ζ accumulates O(T) rounding, so recomputed windows are compared
+        max(1, max ``|ζ|``): ζ accumulates O(T) rounding, so recomputed windows are compared
         relative to it.
     """
 
@@ -52,7 +52,7 @@ class Tolerances:
         """A window or an integral constraint recomputed from u may miss its bound by this.
 
         IPOPT holds the scaled violation to ``tol``; the recomputed B = ζ_j − ζ_i carries the
-        rounding of a sum over O(T/h) cells, so 10·tol relative to max |ζ| (floor 1e-12).
+        rounding of a sum over O(T/h) cells, so 10·tol relative to max ``|ζ|`` (floor 1e-12).
         """
         return max(10 * self.tol, 1e-12) * self.zeta_scale
 
@@ -99,6 +99,18 @@ class Tolerances:
         """
         return min(10 * self.tol, 1e-3 * self.h ** 3) * self.u_scale
 
+    @property
+    def piece_join(self) -> float:
+        """Windows with B(u) ≤ this join atoms into one piece of the contact set: max(√tol, h²) · u_scale.
+
+        Between the atoms of one contact interval the continuous B is 0, but the discrete
+        one is only O(h³)-small (measured up to 1.8e-5 at 50 per turn with windows of two
+        turns, where h³ = 8e-6; 2.6e-6 with windows of one turn), above the interior-point
+        noise √tol.  Outside a piece B grows like c d³, so a run overshoots a piece's ends
+        by (h²/c)^{1/3}; pieces of the contact set are much farther apart than that.
+        """
+        return max(math.sqrt(self.tol), self.h ** 2) * self.u_scale
+
     @staticmethod
     def polish_multiplier(force_scale: float) -> float:
         """A polished multiplier below −this is dropped from the active set: 1e-8 · max(1, max f)."""
@@ -112,6 +124,57 @@ class Tolerances:
         (100 tol / c)^{1/3} (B ≈ c d³ outside).
         """
         return 100 * self.tol * self.u_scale
+
+    # ---- the certificate of a given solution (u and its own multipliers) ----------
+    def multiplier_sign(self, force_scale: float) -> float:
+        """An inequality multiplier may be negative by this: 10·tol · max(1, max ``|f|``).
+
+        IPOPT keeps its multipliers strictly positive; the exact solution's are ≥ 0 by
+        construction; so this only absorbs rounding.
+        """
+        return 10 * self.tol * max(1.0, force_scale)
+
+    def complementarity(self, force_scale: float) -> float:
+        """max ``|f_i B_i|`` may reach this: 100·tol · max(1, max ``|f|``).
+
+        An interior-point solution keeps f_i B_i ≈ μ ≤ tol on every nearly active window
+        (IPOPT scales its complementarity test by up to 100).
+        """
+        return 100 * self.tol * max(1.0, force_scale)
+
+    def stationarity(self, force_scale: float) -> float:
+        """The discrete Euler–Lagrange residual per unit x may reach this: 100·tol/h · max(1, max ``|f|``).
+
+        IPOPT holds the gradient of the Lagrangian (per node) to tol, scaled by up to 100;
+        rodopt's residual is per unit x, i.e. divided by the cell length h.
+        """
+        return 100 * self.tol / self.h * max(1.0, force_scale) if self.h > 0 else math.inf
+
+    @property
+    def polish_distance(self) -> float:
+        """The polished KKT point may differ from the given u by this: ½·√tol/h · u_scale.
+
+        The polish replaces the interior-point iterate (B_i λ_i ≈ μ) by the exact discrete
+        KKT point on its active set.  The iterate's nearly degenerate windows carry
+        B_i ≈ √μ, a perturbation that can alternate from cell to cell, so u moves by
+        O(√μ/h).  Measured (tol = 1e-10, the largest on the table of benchmarks/
+        certificate_cases.py, the rod coil): 3.3e-5, 4.9e-5, 6.3e-5 at 50, 100, 200 per turn,
+        against 1e-4, 5e-4, 1e-3 here.  A u bent by 0.1 (a planted error) is off by 0.1.
+        """
+        return 0.5 * math.sqrt(self.tol) / self.h * self.u_scale if self.h > 0 else math.inf
+
+    # ---- the theorem's checks: discretization error at this h ---------------------
+    def atom_weight(self, gap: float) -> float:
+        """An atom's weight (relative to g1) and the values of g may be off by h + (h/gap)².
+
+        `gap` is the distance between neighbouring atoms of the piece (min(p, 1 − p)·w on a
+        contact interval).  First order in h with constant ≤ 0.77 on every case of
+        benchmarks/certificate_cases.py at 50–200 per turn where neighbours are ≥ 0.3 w
+        apart; two atoms `gap` apart are told apart only to (h/gap)²: unequal ends 1 and 0.2
+        at T = 6 (p = 0.07) had 2.09e-2 at 100 per turn and 3.4e-3 at 200, against
+        h + (h/gap)² = 3.0e-2 and 1.0e-2.
+        """
+        return self.h + (self.h / gap) ** 2 if gap > 0 else math.inf
 
     # ---- grouping in x ----------------------------------------------------------
     @property
