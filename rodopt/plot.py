@@ -98,10 +98,10 @@ def _status(an) -> list[str]:
     return out
 
 
-def _classify(x, x0, p, case) -> np.ndarray:
+def _classify(x, x0, p, case, window: float = 1.0) -> np.ndarray:
     """Family of atoms at positions `x` for a contact starting at x0 with fraction p.
 
-    Interval case: (x − x0) mod 1 nearest to 0 → 'X', nearest to p → 'Y' (distances
+    Interval case: (x − x0) mod w nearest to 0 → 'X', nearest to p w → 'Y' (distances
     on the circle); 'point' and 'integer' as the case; 'other' without a usable case.
     """
     x = np.asarray(x, float).ravel()
@@ -113,7 +113,7 @@ def _classify(x, x0, p, case) -> np.ndarray:
         return out
     if case != "interval" or x0 is None or p is None or not (np.isfinite(x0) and np.isfinite(p)):
         return out
-    d = np.mod(x - x0, 1.0)
+    d = np.mod(x - x0, window) / window
     to_x = np.minimum(d, 1.0 - d)
     e = np.abs(d - p)
     to_y = np.minimum(e, 1.0 - e)
@@ -128,15 +128,24 @@ def atom_families(an: Analysis) -> np.ndarray:
     (x − x0) mod 1 is nearest to 0 is in the X family (X_i = x0 + i, weights decreasing
     from the left end), nearest to p in the Y family (Y_i = x0 + p + i, weights
     increasing towards the right end).  Both families span the whole contact interval,
-    so the order of the atoms does not tell them apart.  Empty without atoms; 'other'
-    for atoms without a prediction.
+    so the order of the atoms does not tell them apart.  With several pieces of the
+    contact set each is classified against its own prediction.  Empty without atoms;
+    'other' for atoms without a prediction.
     """
     pr = an.prediction
     if an.atoms.shape[0] == 0:
         return np.array([], dtype="<U7")
+    pieces = getattr(an, "pieces", None) or []
+    if len(pieces) > 1:
+        out = np.full(an.atoms.shape[0], "other", dtype="<U7")
+        for pc in pieces:
+            sel = np.isin(an.atoms[:, 0], pc.atoms[:, 0])
+            q = pc.prediction
+            out[sel] = _classify(an.atoms[sel, 0], q.x0, q.p, q.case, q.window)
+        return out
     if pr is None:
         return _classify(an.atoms[:, 0], None, None, None)
-    return _classify(an.atoms[:, 0], pr.x0, pr.p, pr.case)
+    return _classify(an.atoms[:, 0], pr.x0, pr.p, pr.case, pr.window)
 
 
 def _draw_status(ax, an, fontsize: float = 11, width: int = 70) -> None:
