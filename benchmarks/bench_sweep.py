@@ -1,11 +1,25 @@
-"""Sweep benchmark: cold starts against continuation, 1 against 2 workers.
+"""Sweep benchmark: cold starts against continuation, 1 against 2 workers; and the corrector against IPOPT.
 
 Run:  python benchmarks/bench_sweep.py [--points 150] [--per-turn 100] [--cold-only] [--rod]
+      python benchmarks/bench_sweep.py --corrector [--points 80] [--per-turn 100] [--reference]
 
 The simple model for T = 3, 3.25, ... (``--points`` values), events off.  Prints wall
 time and total IPOPT iterations for each of the four runs, and the ratios.  ``--rod``
 adds the rod coil (r = 2, α = 0.5, T = 3 … 8 in steps of 0.5, 50 per turn), cold
 against continuation on one worker (a nonconvex chain is never cut between workers).
+
+``--corrector``: one chain T = 4, 4.5, … (80 points to 43.5 by default), simple model,
+solved three ways side by side, point by point (so the load of a shared machine falls on
+all three alike): cold IPOPT at every point, IPOPT warm from the previous point
+(rodopt.methods.Warm, the mapped start the sweeps use), and the active-set corrector
+(rodopt.corrector.Corrector, IPOPT as its fallback); the first point is one cold solve
+shared by the two chains.  Method level: a Problem per point, no analysis, no files.
+Prints the wall time of each, the ratios, the largest relative energy difference to the
+cold solves, and the cost per point: IPOPT iterations (one KKT factorization each, at
+least) for cold and warm, linear solves (one KKT factorization each) for the corrector,
+as distributions, with the corrector's steps split into those where the number of atoms
+changes (an event: P changes) and the others.  ``--reference`` also solves every point
+cold at tol 1e-12 and compares all three against it.  ``--rod`` adds the rod chain.
 """
 
 from __future__ import annotations
@@ -14,6 +28,8 @@ import argparse
 import shutil
 import tempfile
 import time
+
+import numpy as np
 
 from rodopt.sweep import run_sweep
 
@@ -41,14 +57,122 @@ def _table(title: str, spec: dict, runs) -> dict:
     return res
 
 
+# ---- the corrector against IPOPT, one chain --------------------------------------------
+
+def _atoms(sol) -> int:
+    """Number of atoms of a solution's force (runs of windows above 1e-3 of the largest)."""
+    from rodopt.corrector import atoms_of, previous_active
+    return len(atoms_of(sol, previous_active(sol)).windows)
+
+
+def _dist(values) -> str:
+    v = np.asarray(values)
+    if v.size == 0:
+        return "—"
+    counts = np.bincount(v)
+    hist = ", ".join(f"{k}: {c}" for k, c in enumerate(counts) if c)
+    return f"mean {v.mean():.2f}, median {np.median(v):g}, max {v.max()}  [{hist}]"
+
+
+def corrector_chain(Ts, per_turn: int, model_name: str = "simple", params: dict | None = None,
+                    reference: bool = False, verbose: bool = True) -> dict:
+    """Cold, warm and corrector along one chain, point by point; returns the per-point records."""
+    from rodopt import Problem, SolverOptions, make_mesh, make_model
+    from rodopt.corrector import Corrector, map_guess
+    from rodopt.methods import Warm
+    from rodopt.solve import solve_problem
+
+    model = make_model(model_name, params or {})
+    opts = SolverOptions()
+    rec = {k: [] for k in ("T", "cold_s", "warm_s", "corr_s", "cold_E", "warm_E", "corr_E", "ref_E",
+                           "cold_it", "warm_it", "corr_solves", "corr_lu", "corr_path", "corr_rounds", "atoms")}
+    prev_w = prev_c = None
+    if verbose:
+        print(f"{'T':>6} {'cold s':>7} {'it':>3} {'warm s':>7} {'it':>3} {'corr s':>7} {'solves':>6} "
+              f"{'rounds':>6}  {'path':<16} {'atoms':>5} {'dE/E warm':>10} {'dE/E corr':>10}")
+    for k, T in enumerate(Ts):
+        t0 = time.perf_counter()
+        p = Problem(model, make_mesh(T, per_turn))
+        cold = solve_problem(p, opts)
+        t_cold = time.perf_counter() - t0
+        if k == 0:
+            warm = corr = cold
+            t_warm = t_corr = t_cold
+            solves, lus, path, rounds = 0, 0, "cold", 0
+        else:
+            t0 = time.perf_counter()
+            p = Problem(model, make_mesh(T, per_turn))
+            warm = Warm(map_guess(prev_w, p.mesh.x, T)).solve(p, opts)
+            t_warm = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            p = Problem(model, make_mesh(T, per_turn))
+            corr, st = Corrector(prev_c).solve_with_stats(p, opts)
+            t_corr = time.perf_counter() - t0
+            solves, lus, path, rounds = st.linear_solves, st.factorizations, st.path, st.rounds
+        ref = solve_problem(p, SolverOptions(tol=1e-12)).energy if reference else np.nan
+        prev_w, prev_c = warm, corr
+        for key, val in (("T", T), ("cold_s", t_cold), ("warm_s", t_warm), ("corr_s", t_corr),
+                         ("cold_E", cold.energy), ("warm_E", warm.energy), ("corr_E", corr.energy), ("ref_E", ref),
+                         ("cold_it", cold.iterations), ("warm_it", warm.iterations), ("corr_solves", solves),
+                         ("corr_lu", lus), ("corr_path", path), ("corr_rounds", rounds), ("atoms", _atoms(corr))):
+            rec[key].append(val)
+        if verbose:
+            dw = (warm.energy - cold.energy) / abs(cold.energy)
+            dc = (corr.energy - cold.energy) / abs(cold.energy)
+            print(f"{T:>6g} {t_cold:>7.3f} {cold.iterations:>3} {t_warm:>7.3f} {warm.iterations:>3} {t_corr:>7.3f} "
+                  f"{solves:>6} {rounds:>6}  {path:<16} {rec['atoms'][-1]:>5} {dw:>10.1e} {dc:>10.1e}", flush=True)
+    return {k: np.asarray(v) for k, v in rec.items()}
+
+
+def _summary(r: dict, title: str, reference: bool) -> None:
+    print(f"\n{title}")
+    cold, warm, corr = r["cold_s"].sum(), r["warm_s"][1:].sum() + r["cold_s"][0], r["corr_s"][1:].sum() + r["cold_s"][0]
+    print(f"{'run':<34} {'wall s':>8} {'/ cold':>7}  cost per point")
+    print(f"{'cold IPOPT, every point':<34} {cold:>8.2f} {1:>7.3f}  IPOPT iterations {_dist(r['cold_it'])}")
+    print(f"{'IPOPT warm (Warm), chain':<34} {warm:>8.2f} {warm / cold:>7.3f}  IPOPT iterations {_dist(r['warm_it'][1:])}")
+    print(f"{'corrector (Corrector), chain':<34} {corr:>8.2f} {corr / cold:>7.3f}  linear solves {_dist(r['corr_solves'][1:])}")
+    ev = np.r_[False, np.diff(r["atoms"]) != 0]
+    s = r["corr_solves"]
+    print(f"  of which factorizations (the rest border one): {_dist(r['corr_lu'][1:])}")
+    print(f"  corrector steps where the atom count changes ({int(ev[1:].sum())}): linear solves {_dist(s[ev])}")
+    print(f"  corrector steps without ({int((~ev[1:]).sum())}): linear solves {_dist(s[1:][~ev[1:]])}")
+    paths = {str(p): int((r["corr_path"][1:] == p).sum()) for p in np.unique(r["corr_path"][1:])}
+    print(f"  paths: {paths}")
+    slow = [(float(T), int(n)) for T, n in zip(r["T"][1:], s[1:]) if n > 3]
+    print(f"  points with more than 3 linear solves: {slow}")
+    for name in ("warm", "corr"):
+        d = np.abs(r[f"{name}_E"] - r["cold_E"]) / np.abs(r["cold_E"])
+        print(f"  max |F_{name} − F_cold| / |F_cold| = {d.max():.2e} (at T = {r['T'][np.argmax(d)]:g}); "
+              f"F_{name} − F_cold: min {((r[f'{name}_E'] - r['cold_E']) / np.abs(r['cold_E'])).min():.2e}, "
+              f"max {((r[f'{name}_E'] - r['cold_E']) / np.abs(r['cold_E'])).max():.2e}")
+    if reference:
+        for name in ("cold", "warm", "corr"):
+            d = np.abs(r[f"{name}_E"] - r["ref_E"]) / np.abs(r["ref_E"])
+            print(f"  against cold IPOPT at tol 1e-12: max relative difference of {name} {d.max():.2e}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--points", type=int, default=150)
+    ap.add_argument("--points", type=int, default=None, help="150 (sweeps) or 80 (--corrector)")
     ap.add_argument("--per-turn", type=int, default=100)
     ap.add_argument("--cold-only", action="store_true", help="only the two cold runs (1 and 2 workers)")
     ap.add_argument("--rod", action="store_true", help="also the rod chain, cold against continuation")
+    ap.add_argument("--corrector", action="store_true", help="cold, warm and corrector along one chain")
+    ap.add_argument("--reference", action="store_true", help="with --corrector: also cold solves at tol 1e-12")
     a = ap.parse_args(argv)
-    Ts = [3.0 + 0.25 * k for k in range(a.points)]
+    if a.corrector:
+        n = a.points or 80
+        Ts = [4.0 + 0.5 * k for k in range(n)]
+        r = corrector_chain(Ts, a.per_turn, reference=a.reference)
+        _summary(r, f"simple model, {n} points T = {Ts[0]:g} … {Ts[-1]:g}, {a.per_turn} per turn", a.reference)
+        if a.rod:
+            Tr = [3.0 + 0.5 * k for k in range(11)]
+            r = corrector_chain(Tr, 50, "rod", {"r": 2.0, "alpha": 0.5})
+            _summary(r, "rod r = 2, alpha = 0.5, 11 points T = 3 … 8, 50 per turn (energies against the cold "
+                        "solves, which end in other minima at T = 7.5 and 8)", False)
+        return
+    n = a.points or 150
+    Ts = [3.0 + 0.25 * k for k in range(n)]
     spec = {"mesh": {"per_turn": a.per_turn}, "sweep": {"T": Ts}}
     runs = [(False, 1), (False, 2)] + ([] if a.cold_only else [(True, 1), (True, 2)])
     res = _table(f"simple model, {len(Ts)} points T = {Ts[0]:g} … {Ts[-1]:g}, {a.per_turn} per turn", spec, runs)

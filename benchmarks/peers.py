@@ -1,7 +1,7 @@
 """rodopt against peer solvers on the *same* discretization of the simple model (a convex QP).
 
-Run:  python benchmarks/peers.py [--quick] [--repeat 3] --out DIR
-      (the peers need `pip install '.[bench]'`: cvxpy, clarabel, osqp)
+Run:  python benchmarks/peers.py [--quick | --goal] [--repeat 3] --out DIR
+      (the peers need `pip install '.[bench]'`: cvxpy, clarabel, osqp, piqp)
 
 The QP: variables w = [u, ζ]; objective the discrete energy F_h (a = 1/2 times the P1
 stiffness plus the P1 mass form of (u+1)²/2, exact for the two-point Gauss rule rodopt
@@ -10,8 +10,12 @@ on the window pairs of the shift-closed mesh.  Every solver gets these matrices 
 and trust-constr, being dense, the reduced form in u with dense window rows).
 
 Solvers: rodopt (rodopt.solve; "+polish" with the KKT polish of the multipliers),
-Clarabel (its own Python API, tol 1e-10, and through cvxpy), OSQP
-(eps 1e-8, polished), scipy SLSQP and trust-constr (small sizes only, capped by
+rodopt-coarse (rodopt.corrector.FromCoarse: IPOPT on a mesh of a quarter of the nodes,
+then the active-set corrector onto the fine mesh, which returns the exact discrete KKT
+point with a certificate), Clarabel (its own Python API, tol 1e-10, and through cvxpy),
+PIQP (its sparse LDLᵀ KKT solver at its default eps_abs 1e-8, eps_rel 1e-9, and "piqp-1e-10"
+at 1e-10; its multistage KKT solver took 43–56 s at T = 20, 100 per turn, against 0.2 s),
+OSQP (eps 1e-8, polished), scipy SLSQP and trust-constr (small sizes only, capped by
 --cap seconds of iterations), the structured BVP (rodopt.bvp, started from the
 analysis of the rodopt solution, as `rodopt verify` does) and a naive CasADi/IPOPT
 formulation with one dense SX row per window.
@@ -20,6 +24,8 @@ Rows: solver, T, per_turn, nodes, seconds (median of --repeat, build + solve), i
 status, energy_error (|F − F_exact|, rodopt.exact), atom_position_error (largest distance
 of an exact atom to the nearest atom of the solver's multipliers, where it returns them).
 Writes DIR/peers.csv, DIR/peers.md and DIR/peers.png (time against nodes, log-log).
+``--goal`` runs the sizes of the issue's goal (T = 20 at 100 and 400 per turn, T = 100 at 100
+per turn) for rodopt, rodopt-coarse, PIQP, Clarabel and OSQP.
 """
 
 from __future__ import annotations
@@ -113,6 +119,34 @@ def run_rodopt_polished(T, n, cap):
     energy = energy_derivatives(p, k.u)[0] if k.converged else s.energy    # the polished point's F_h
     return time.perf_counter() - t0, s.iterations, s.status + ("" if k.converged else " (polish failed)"), \
         energy, k.force
+
+
+def run_rodopt_coarse(T, n, cap):
+    """rodopt's two-level cold solve: IPOPT on a quarter of the nodes, then the corrector (exact KKT point)."""
+    from rodopt.corrector import FromCoarse
+    t0 = time.perf_counter()
+    s, st = FromCoarse().solve_with_stats(Problem(SIMPLE, make_mesh(T, n)), SolverOptions())
+    return time.perf_counter() - t0, st.linear_solves, f"{s.status} ({s.method})", s.energy, s.force
+
+
+def _piqp(eps_abs, eps_rel):
+    def run(T, n, cap):
+        import piqp
+        t0 = time.perf_counter()
+        m, P, q, c, A_eq, b_eq, A_in = qp(T, n)
+        s = piqp.SparseSolver()
+        s.settings.verbose = False
+        s.settings.eps_abs, s.settings.eps_rel = eps_abs, eps_rel
+        s.settings.max_iter = 400
+        s.settings.kkt_solver = piqp.KKTSolver.sparse_ldlt
+        # min ½wᵀPw + qᵀw  s.t.  A_eq w = b_eq,  0 ≤ A_in w ≤ ∞ (PIQP reads the upper triangle of P)
+        s.setup(sp.triu(P).tocsc(), q, A_eq.tocsc(), b_eq, A_in.tocsc(), np.zeros(A_in.shape[0]),
+                np.full(A_in.shape[0], np.inf))
+        status = s.solve()
+        w = np.asarray(s.result.x)
+        return time.perf_counter() - t0, s.result.info.iter, str(status).split(".")[-1], \
+            0.5 * w @ (P @ w) + q @ w + c, np.asarray(s.result.z_l)
+    return run
 
 
 def run_clarabel(T, n, cap):
@@ -243,20 +277,28 @@ def run_naive_casadi(T, n, cap):
         -np.asarray(r["lam_g"]).ravel()
 
 
-SOLVERS = {"rodopt": run_rodopt, "rodopt+polish": run_rodopt_polished, "clarabel": run_clarabel, "cvxpy-clarabel": run_cvxpy_clarabel, "osqp": run_osqp, "slsqp": _scipy("SLSQP"),
+SOLVERS = {"rodopt": run_rodopt, "rodopt+polish": run_rodopt_polished, "rodopt-coarse": run_rodopt_coarse,
+           "clarabel": run_clarabel, "cvxpy-clarabel": run_cvxpy_clarabel, "piqp": _piqp(1e-8, 1e-9),
+           "piqp-1e-10": _piqp(1e-10, 1e-10), "osqp": run_osqp, "slsqp": _scipy("SLSQP"),
            "trust-constr": _scipy("trust-constr"), "bvp": run_bvp, "casadi-dense": run_naive_casadi}
 
 #: (solver, T, per_turn) of each run
-QUICK = [(s, 6.0, 20) for s in SOLVERS] + [(s, 20.0, 50) for s in ("rodopt", "rodopt+polish", "clarabel", "osqp",
-                                                                   "bvp", "casadi-dense")] + \
-        [(s, 20.0, 100) for s in ("rodopt", "rodopt+polish", "clarabel", "cvxpy-clarabel", "osqp", "bvp")]
-FULL = QUICK + [(s, 20.0, n) for n in (200, 400) for s in ("rodopt", "rodopt+polish", "clarabel", "osqp", "bvp")] + \
+QUICK = [(s, 6.0, 20) for s in SOLVERS] + [(s, 20.0, 50) for s in ("rodopt", "rodopt+polish", "rodopt-coarse",
+                                                                   "clarabel", "piqp", "osqp", "bvp", "casadi-dense")] + \
+        [(s, 20.0, 100) for s in ("rodopt", "rodopt+polish", "rodopt-coarse", "clarabel", "cvxpy-clarabel", "piqp",
+                                  "osqp", "bvp")]
+FULL = QUICK + [(s, 20.0, n) for n in (200, 400) for s in ("rodopt", "rodopt+polish", "rodopt-coarse", "clarabel",
+                                                             "piqp", "osqp", "bvp")] + \
     [("casadi-dense", 20.0, 100)]
+#: the sizes of the single-solve goal, every fast peer
+GOAL = [(s, T, n) for T, n in ((20.0, 100), (20.0, 400), (100.0, 100))
+        for s in ("rodopt", "rodopt-coarse", "piqp", "piqp-1e-10", "clarabel", "osqp")]
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--goal", action="store_true", help="T = 20 at 100 and 400 per turn, T = 100 at 100 per turn")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--cap", type=float, default=60.0, help="seconds allowed per scipy/CasADi-dense run")
     ap.add_argument("--out", required=True)
@@ -267,9 +309,9 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     exact = {}
-    print(f"{'solver':<13} {'T':>5} {'n/turn':>6} {'nodes':>6} {'seconds':>9} {'iters':>6} "
-          f"{'energy err':>10} {'atom err':>9}  status", flush=True)
-    runs_list = QUICK if a.quick else FULL
+    print(f"{'solver':<14} {'T':>5} {'n/turn':>6} {'nodes':>6} {'seconds':>9} {'iters':>6} "
+          f"{'energy err':>11} {'atom err':>9}  status", flush=True)
+    runs_list = GOAL if a.goal else QUICK if a.quick else FULL
     if a.per_turn:
         runs_list = [(s, 20.0, a.per_turn) for s in SOLVERS]
     if a.only:
@@ -290,7 +332,7 @@ def main(argv=None):
                "atom_position_error": atom_error(mesh, force, ex)}
         rows.append(row)
         ae = "—" if row["atom_position_error"] is None else f"{row['atom_position_error']:.2e}"
-        print(f"{name:<13} {T:>5g} {n:>6} {mesh.n:>6} {sec:>9.3f} {it:>6} {row['energy_error']:>10.2e} "
+        print(f"{name:<14} {T:>5g} {n:>6} {mesh.n:>6} {sec:>9.3f} {it:>6} {row['energy_error']:>11.4e} "
               f"{ae:>9}  {status}", flush=True)
     with open(out / "peers.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
@@ -301,7 +343,7 @@ def main(argv=None):
     for r in rows:
         ae = "—" if r["atom_position_error"] is None else f"{r['atom_position_error']:.1e}"
         md.append(f"| {r['solver']} | {r['T']:g} | {r['per_turn']} | {r['nodes']} | {r['seconds']:.3f} | "
-                  f"{r['iterations']} | {r['energy_error']:.1e} | {ae} | {r['status']} |")
+                  f"{r['iterations']} | {r['energy_error']:.4e} | {ae} | {r['status']} |")
     # ratios at T = 20 against rodopt
     base = {(r["T"], r["per_turn"]): r["seconds"] for r in rows if r["solver"] == "rodopt"}
     md.append("")

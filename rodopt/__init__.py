@@ -5,7 +5,8 @@ Public API
 Solve: :func:`solve`, :func:`run`; the problem (:class:`Problem`, :func:`make_model`,
 :func:`make_mesh`, the constraints :class:`Windows`, :class:`Length`, :class:`Shortening`),
 the methods (:class:`Direct`, :class:`Warm`, :class:`FromSimple`, :class:`Homotopy`,
-:class:`Multistart`, :class:`Exact`) and the controls (:class:`SolverOptions`).
+:class:`Multistart`, :class:`Exact`, the active-set :class:`Corrector` and :class:`FromCoarse`,
+:class:`ThicknessContinuation`) and the controls (:class:`SolverOptions`).
 Analyse: :func:`analyze` (alias :func:`check`), :func:`crosscheck` (alias :func:`verify`).
 Records: :class:`Solution`, :class:`Result`, :class:`Analysis`, :class:`Check`,
 :class:`Diagnostics`, :class:`KKTPoint`, :class:`Prediction`, :class:`Tolerances`.
@@ -26,6 +27,7 @@ from .api import analyze, check, crosscheck, run, solve, verify  # noqa: E402
 from .build import Setup, build, build_problem  # noqa: E402
 from .config import Config, ConfigError  # noqa: E402
 from .constraints import Constraint, Length, Shortening, Windows  # noqa: E402
+from .corrector import Corrector, FromCoarse  # noqa: E402
 from .io import load, write_results, write_solution  # noqa: E402
 from .kkt import KKTPoint  # noqa: E402
 from .mesh import Mesh, make_mesh  # noqa: E402
@@ -34,6 +36,7 @@ from .models import Model, ModelError, make_model  # noqa: E402
 from .solution import HomotopyPath, Minimum, MultistartRecord, Result, Solution  # noqa: E402
 from .solve import SolverOptions  # noqa: E402
 from .theory import Prediction  # noqa: E402
+from .thickness import Thickness, ThicknessContinuation  # noqa: E402
 from .tolerances import Tolerances  # noqa: E402
 from .transcribe import Problem  # noqa: E402
 
@@ -46,7 +49,8 @@ def save(sol, path, analysis=None):
 __all__ = ["solve", "run", "analyze", "check", "crosscheck", "verify", "load", "save", "write_results",
            "build", "build_problem", "Setup", "Config", "ConfigError",
            "Problem", "Model", "ModelError", "make_model", "Mesh", "make_mesh",
-           "Constraint", "Windows", "Length", "Shortening",
-           "Method", "Direct", "Warm", "FromSimple", "Homotopy", "Multistart", "Exact", "SolverOptions",
+           "Constraint", "Windows", "Length", "Shortening", "Thickness", "ThicknessContinuation",
+           "Method", "Direct", "Warm", "FromSimple", "Homotopy", "Multistart", "Exact", "Corrector", "FromCoarse",
+           "SolverOptions",
            "Solution", "Result", "HomotopyPath", "Minimum", "MultistartRecord",
            "Analysis", "Check", "Diagnostics", "KKTPoint", "Prediction", "Tolerances", "__version__"]

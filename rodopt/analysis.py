@@ -190,6 +190,9 @@ class Analysis:
         Why the theorem does not apply (to the whole solution or to a piece).
     certificate : Certificate or None
         :func:`certify`; None until certified.
+    thickness : dict or None
+        For a thick rod (``constraint.thickness``): its contacts, atoms, force per turn and
+        the minimal distance between turns recomputed from u (:mod:`rodopt.thickness`).
     """
 
     kkt: KKTPoint
@@ -210,6 +213,7 @@ class Analysis:
     runs: list = field(default_factory=list)
     theory_reasons: list = field(default_factory=list)
     certificate: Certificate | None = None
+    thickness: dict | None = None
 
     @property
     def theory_applicable(self) -> bool:

@@ -25,6 +25,7 @@ from .methods import Direct, Method
 from .mesh import window_integrals
 from .solution import Solution
 from .solve import SolverOptions, solve_problem
+from .thickness import THIN_THEOREM_NOT_APPLICABLE, ThicknessContinuation, analyze_thickness
 from .transcribe import Problem
 
 __all__ = ["solve", "analyze", "crosscheck", "run", "check", "verify", "as_config"]
@@ -69,7 +70,8 @@ def solve(problem, method: Method | None = None, options: SolverOptions | None =
     if isinstance(method, SolverOptions) and options is None:
         method, options = None, method
     if isinstance(problem, Problem):
-        return replace((method or Direct()).solve(problem, options), versions=versions())
+        default = ThicknessContinuation() if problem.constraint("thickness") is not None else Direct()
+        return replace((method or default).solve(problem, options), versions=versions())
     cfg = as_config(problem)
     setup = build(cfg)
     return _solve(cfg, setup.problem, method or setup.method, options or setup.options)
@@ -127,6 +129,12 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
     """
     problem = _problem_of(sol, problem)
     solver = sol.config.get("solver", {})
+    if problem.constraint("thickness") is not None:
+        # the thin-rod theorem and its certificate are about B(u) ≥ 0 alone; a thick rod is
+        # measured by its own pairwise report
+        an = measure(problem, sol, polish_multipliers=False)
+        return replace(an, theory={}, theory_reasons=[THIN_THEOREM_NOT_APPLICABLE],
+                       diagnostics=diagnose(problem, sol), thickness=analyze_thickness(problem, sol))
     # with a length or shortening constraint the KKT point is one of Problem (A) with
     # the tension on b (Problem.effective): the contact analysis runs on that problem
     eff = problem.effective(sol.constraints)

@@ -22,6 +22,7 @@ from .mesh import make_mesh
 from .methods import Direct, Exact, FromSimple, Homotopy, Method, Multistart, Warm
 from .models import ModelError, make_model
 from .solve import SolverOptions, validate_ipopt_options
+from .thickness import Thickness, ThicknessContinuation
 from .transcribe import Problem
 
 __all__ = ["Setup", "build", "build_problem", "InfeasibleError", "check_memory", "STARTS", "CHECK_MARGIN"]
@@ -112,6 +113,14 @@ def build_problem(cfg: Config) -> Problem:
             if why:
                 raise ConfigError(why)
             constraints.append(con)
+    if c.thickness is not None:
+        if c.kind != ">=":
+            raise ConfigError(f"constraint.thickness: a thick rod needs windows '>=' (the order of the turns), "
+                              f"not kind {c.kind!r}")
+        try:
+            constraints.append(Thickness(c.thickness, radius, model=c.thickness_model))
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
     return Problem(model=model, mesh=mesh, u_left=d.u_left, u_right=d.u_right, constraints=tuple(constraints),
                    bounds=(lo, hi), symmetric=s.symmetric)
 
@@ -150,15 +159,21 @@ def build(cfg: Config) -> Setup:
     s = cfg.solver
     options = SolverOptions(tol=s.tol, max_iter=s.max_iter, ipopt=dict(s.ipopt))
     if s.method == "exact":
+        if cfg.constraint.thickness is not None:
+            raise ConfigError("solver.method: 'exact' is the thin simple model; it does not take constraint.thickness")
         return Setup(problem, Exact(), options)
     method = _start(cfg, problem)
     if s.multistart:
         label = "initial guess: " + s.initial_guess
         method = Multistart(s.multistart, s.seed, method, refine=s.refine_check, label=label)
+    if cfg.constraint.thickness is not None:
+        # a thick rod from the thin solution, pairing each node with its closest partners
+        method = ThicknessContinuation(start=method)
     return Setup(problem, method, options)
 
 
 def convex(cfg: Config) -> bool:
     """Whether the configured problem is a convex program, without building its mesh."""
     m, c = cfg.model, cfg.constraint
-    return bool(make_model(m.name, m.params, m.a, m.b).convex and c.length is None and c.shortening is None)
+    return bool(make_model(m.name, m.params, m.a, m.b).convex and c.length is None and c.shortening is None
+                and (c.thickness is None or c.thickness_model == "pairwise"))

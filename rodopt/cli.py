@@ -4,16 +4,89 @@ Thin by design: parse arguments, build a :class:`~rodopt.config.Config`, call th
 Exit codes: 0 solved; 1 solver failure (files written, success false) or an internal
 error (one line on stderr, the traceback in ``rodopt-error.log`` in the output folder);
 2 bad configuration or usage (nothing written); 3 constraints infeasible before
-solving; 4 (``rodopt check``) a theory check failed.
+solving; 4 (``rodopt check``) a theory check failed; 130 interrupted (Ctrl-C) and 143
+terminated (SIGTERM), with nothing half-written.
+
+A closed stdout or stderr (``rodopt sweep … | head``) never stops a run: output to it
+is dropped from then on.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import time
 from pathlib import Path
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INFEASIBLE, EXIT_CHECK_FAILED = 0, 1, 2, 3, 4
+#: 128 + the signal's number, as a shell reports a process stopped by it
+EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
+#: Seconds between two heartbeat lines of a solve on a terminal.
+HEARTBEAT_SECONDS = 3.0
+#: An error message is cut to this many lines and characters.
+MAX_MESSAGE_LINES, MAX_MESSAGE_CHARS = 20, 2000
+
+
+class Terminated(BaseException):
+    """SIGTERM (a batch scheduler stopping the job): unwinds like Ctrl-C, exit 143."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+class _SafeStream:
+    """A text stream whose reader may go away (``| head``): on the first BrokenPipeError its
+    descriptor is pointed at /dev/null and the run goes on, silently on that stream."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        self.broken = False
+
+    def write(self, text):
+        if not self.broken:
+            try:
+                n = self._stream.write(text)
+                self._stream.flush()            # a closed pipe shows now, not at exit
+                return n
+            except BrokenPipeError:
+                self._drop()
+        return len(text)
+
+    def flush(self):
+        if not self.broken:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._drop()
+
+    def _drop(self):
+        self.broken = True
+        try:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, self._stream.fileno())    # what is still buffered goes there too
+            os.close(null)
+        except (OSError, ValueError, AttributeError):
+            pass
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+class _Heartbeat:
+    """IPOPT's progress every HEARTBEAT_SECONDS: iteration, objective F, infeasibility."""
+
+    def __init__(self, stream):
+        self.stream, self.every = stream, HEARTBEAT_SECONDS
+        self.t0 = self.last = time.monotonic()
+
+    def __call__(self, it) -> None:
+        now = time.monotonic()
+        if now - self.last >= self.every:
+            self.last = now
+            print(f"  ... IPOPT iteration {it.iteration}: objective {it.objective:.10g}, infeasibility "
+                  f"{it.infeasibility:.1e} ({now - self.t0:.0f} s)", file=self.stream, flush=True)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -56,6 +129,14 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _check_table(an) -> str:
+    if an.thickness is not None:
+        t = an.thickness
+        return "\n".join([
+            f"thick rod, d = {t['d']:g} r ({t['model']} model): the thin-rod theorem and certificate do not apply",
+            f"min distance between turns {t['min_distance']:.6g} (recomputed from u on a finer sampling), "
+            f"deficit {t['distance_deficit']:.3g}: {'feasible' if t['feasible'] else 'NOT FEASIBLE'}",
+            f"{t['atom_count']} contacts, spread fraction of the force {t['spread_fraction']:.3g}",
+            "all checks passed" if t["feasible"] else "SOME CHECKS FAILED: the distance between turns"])
     rows = [f"{'check':<30} {'error':>11} {'tolerance':>11}  result"]
 
     def table(checks):
@@ -123,7 +204,7 @@ def _results_dir(d: str) -> Path:
 
 def _load_dir(d: str):
     """The solution in folder `d` (its solution.nc), or in the file `d`."""
-    from .config import ConfigError
+    from .config import ConfigError, UsageError
     from .io import load
     path = Path(d)
     if path.is_dir() and not (path / "solution.nc").exists() and (path / "sweep.csv").exists():
@@ -132,7 +213,7 @@ def _load_dir(d: str):
     try:
         return load(path if path.is_file() else path / "solution.nc")
     except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+        raise UsageError(str(exc)) from None
 
 
 def _check_or_plot(args) -> int:
@@ -147,7 +228,8 @@ def _check_or_plot(args) -> int:
     an = analyze(sol)
     if args.command == "check":
         print(_check_table(an))
-        return EXIT_OK if an.passed else EXIT_CHECK_FAILED
+        ok = an.thickness["feasible"] if an.thickness is not None else an.passed
+        return EXIT_OK if ok else EXIT_CHECK_FAILED
     if args.command == "verify":
         from .api import crosscheck
         from .io import write_json
@@ -185,18 +267,28 @@ def _sweep(args) -> int:
 
 
 def _solve(args) -> int:
+    from contextlib import nullcontext
     from .api import run
-    from .config import Config
+    from .config import Config, check_output_dir
+    from .solve import reporting
     cfg = Config.from_yaml(args.config, args.sets)
     out = Path(args.out or cfg.output.dir or Path("results") / Path(args.config).stem)
+    check_output_dir(out, "--out" if args.out else "output.dir" if cfg.output.dir else "output folder")
     args.log_dir = out
     if not args.quiet:
         print(f"rodopt: solving {args.config} (T = {cfg.domain.T:g}, model {cfg.model.name}, "
               f"{cfg.mesh.per_turn} per turn)", flush=True)
-    sol, an = run(cfg, out)
+    heartbeat = not args.quiet and sys.stderr.isatty()
+    with reporting(_Heartbeat(sys.stderr)) if heartbeat else nullcontext():
+        sol, an = run(cfg, out)
     if not args.quiet or not sol.success:
         print(_report(sol, out, an), file=sys.stdout if sol.success else sys.stderr)
-    if an is not None and not args.quiet:
+    if an is not None and not args.quiet and an.thickness is not None:
+        t = an.thickness
+        print(f"  thick rod d = {t['d']:g} r ({t['model']}): {t['atom_count']} contacts, min distance between "
+              f"turns {t['min_distance']:.6g} (recomputed from u), {'feasible' if t['feasible'] else 'NOT feasible'}; "
+              "the thin-rod theorem does not apply")
+    elif an is not None and not args.quiet:
         theory = an.theory_passed
         print(f"  certificate {'passed' if an.certificate.passed else 'FAILED'}; theory checks: "
               + ("all applicable passed" if theory else "the theorem does not apply" if theory is None else
@@ -226,23 +318,82 @@ def _internal_error(args) -> int:
     return EXIT_FAILED
 
 
+def _bounded(exc) -> str:
+    """An error message cut to MAX_MESSAGE_LINES lines and MAX_MESSAGE_CHARS characters."""
+    text = str(exc)
+    lines = text.splitlines() or [""]
+    if len(lines) > MAX_MESSAGE_LINES:
+        lines = lines[:MAX_MESSAGE_LINES] + [f"... ({len(lines) - MAX_MESSAGE_LINES} more lines)"]
+    text = "\n".join(lines)
+    return text if len(text) <= MAX_MESSAGE_CHARS else text[:MAX_MESSAGE_CHARS] + " ... (message cut)"
+
+
+def _signals(install: bool, saved=None):
+    """SIGTERM raises Terminated while a command runs (install); restored afterwards.
+    Outside the main thread (main() called from a thread) nothing is changed."""
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    if install:
+        return {signal.SIGTERM: signal.signal(signal.SIGTERM, _on_sigterm), signal.SIGINT: signal.getsignal(signal.SIGINT)}
+    if saved:
+        for s, h in saved.items():
+            if h is not None:
+                signal.signal(s, h)
+    return None
+
+
+def _stop_listening() -> None:
+    """Once interrupted: a second Ctrl-C or SIGTERM during the last words is ignored."""
+    import signal
+    import threading
+    if threading.current_thread() is threading.main_thread():
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_IGN)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rodopt`` console script; returns the exit code."""
     from .build import InfeasibleError
-    from .config import ConfigError
+    from .config import ConfigError, UsageError
     args = _parser().parse_args(argv)
     command = _check_or_plot if args.command in ("check", "plot", "verify") else \
         _sweep if args.command == "sweep" else _solve
+    streams = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = (s if s is None else _SafeStream(s) for s in streams)
+    saved = _signals(True)
     try:
         return command(args)
+    except KeyboardInterrupt:
+        _stop_listening()
+        print("rodopt: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Terminated:
+        _stop_listening()
+        print("rodopt: terminated (SIGTERM)", file=sys.stderr)
+        return EXIT_TERMINATED
     except InfeasibleError as exc:
-        print(f"rodopt: infeasible: {exc}", file=sys.stderr)
+        print(f"rodopt: infeasible: {_bounded(exc)}", file=sys.stderr)
         return EXIT_INFEASIBLE
-    except ConfigError as exc:
-        print(f"rodopt: config error: {exc}", file=sys.stderr)
+    except UsageError as exc:
+        print(f"rodopt: {_bounded(exc)}", file=sys.stderr)
         return EXIT_USAGE
-    except Exception:
+    except ConfigError as exc:
+        print(f"rodopt: config error: {_bounded(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as exc:
+        from .sweep import WorkersLost
+        if isinstance(exc, WorkersLost):
+            print(f"rodopt: {_bounded(exc)}", file=sys.stderr)
+            return EXIT_FAILED
         return _internal_error(args)
+    finally:
+        _signals(False, saved)
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+        sys.stdout, sys.stderr = streams
 
 
 def _diagnostics_line(d, sol) -> str:

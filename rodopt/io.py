@@ -163,6 +163,8 @@ def analysis_summary(an: Analysis) -> dict:
                    "applicable": an.theory_applicable, "reasons": an.theory_reasons,
                    "passed": an.theory_passed},
     }
+    if an.thickness is not None:
+        out["thickness"] = an.thickness
     if an.certificate is not None:
         out["certificate"] = {"passed": an.certificate.passed,
                               "checks": {k: _check_block(c) for k, c in an.certificate.checks.items()}}
@@ -300,21 +302,107 @@ def load_point(path: str | os.PathLike) -> tuple[Solution, dict]:
     version = ds.attrs.get("rodopt_format_version")
     if version is None or any(k not in ds for k in _ARRAYS):
         raise ValueError(f"{str(path)!r} is not a rodopt solution file")
-    if int(version) > FORMAT_VERSION:
-        versions = json.loads(ds.attrs.get("versions", "{}"))
+
+    def invalid(why: str) -> ValueError:
+        return ValueError(f"not a valid rodopt file: {str(path)!r}: {why}")
+
+    try:
+        version = int(version)
+    except (TypeError, ValueError):
+        raise invalid(f"format version {str(version)[:40]!r} is not an integer") from None
+    if version > FORMAT_VERSION:
+        versions = _json_attr(ds, "versions", "{}", invalid)
         raise ValueError(f"{str(path)!r} was written by rodopt {versions.get('rodopt', '?')} "
                          f"(format {version}); this rodopt reads format ≤ {FORMAT_VERSION}")
-    info = json.loads(ds.attrs.get("info", "{}"))
+    if version < 1:
+        raise invalid(f"format version {version}; rodopt's formats start at 1 (this rodopt reads 1 to {FORMAT_VERSION})")
+    missing = [a for a in _REQUIRED_ATTRS if a not in ds.attrs]
+    if missing:
+        raise invalid(f"attribute {missing[0]!r} is missing")
+    info, config = _json_attr(ds, "info", "{}", invalid), _json_attr(ds, "config", None, invalid)
+    versions = _json_attr(ds, "versions", None, invalid)
     kw = {k: np.asarray(ds[k].values) for k in _ARRAYS}
-    sol = Solution(**kw, energy=float(ds.attrs["energy"]), result=Result(ds.attrs["result"]),
-                   status=str(ds.attrs["status"]), iterations=int(ds.attrs["iterations"]),
-                   build_seconds=float(ds.attrs["build_seconds"]),
-                   solve_seconds=float(ds.attrs["solve_seconds"]),
-                   tol=float(ds.attrs["tol"]), per_turn=int(ds.attrs["per_turn"]),
-                   config=json.loads(ds.attrs["config"]), versions=json.loads(ds.attrs["versions"]),
-                   method=str(ds.attrs.get("method", "direct")), **_records(info))
+    why = _layout_problem(ds, kw, config)
+    if why:
+        raise invalid(why)
+    try:
+        sol = Solution(**kw, energy=float(ds.attrs["energy"]), result=Result(ds.attrs["result"]),
+                       status=str(ds.attrs["status"]), iterations=int(ds.attrs["iterations"]),
+                       build_seconds=float(ds.attrs["build_seconds"]),
+                       solve_seconds=float(ds.attrs["solve_seconds"]),
+                       tol=float(ds.attrs["tol"]), per_turn=int(ds.attrs["per_turn"]),
+                       config=config, versions=versions,
+                       method=str(ds.attrs.get("method", "direct")), **_records(info))
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise invalid(f"{type(exc).__name__}: {str(exc)[:200]}") from None
     extra = {k: v for k, v in info.items() if k not in ("constraint", "start", "multistart")}
     return sol, extra
+
+
+#: Attributes every solution.nc has (format 1).
+_REQUIRED_ATTRS = ("energy", "result", "status", "iterations", "build_seconds", "solve_seconds", "tol",
+                   "per_turn", "config", "versions")
+
+
+def _json_attr(ds, name: str, default, invalid):
+    """The JSON attribute `name` of `ds` as a dict (`default` text if absent)."""
+    try:
+        value = json.loads(ds.attrs.get(name, default))
+    except (TypeError, ValueError) as exc:
+        raise invalid(f"attribute {name!r} is not JSON ({str(exc)[:80]})") from None
+    if not isinstance(value, dict):
+        raise invalid(f"attribute {name!r} is not a JSON object")
+    return value
+
+
+def _layout_problem(ds, kw: dict, config: dict) -> str | None:
+    """What is inconsistent in the arrays of a solution file, or None.
+
+    x strictly increasing from 0 to T; the node and window arrays on their dimensions;
+    every window starting and ending on a node, all of one length (constraint.window).
+    """
+    for name, (dim, _, _) in _ARRAYS.items():
+        if ds[name].dims != (dim,):
+            return f"variable {name!r} has dimensions {ds[name].dims}, not ({dim!r},)"
+    x, a, b = kw["x"].astype(float), kw["window_start"].astype(float), kw["window_end"].astype(float)
+    if x.size < 2 or not np.all(np.isfinite(x)) or not np.all(np.diff(x) > 0):
+        return "the nodes x are not a finite, strictly increasing sequence of at least two values"
+    T = config.get("domain", {}).get("T") if isinstance(config.get("domain"), dict) else None
+    scale = 1e-9 * max(1.0, float(abs(x[-1])))
+    if x[0] != 0 or (isinstance(T, (int, float)) and abs(x[-1] - T) > scale):
+        return f"the nodes run from {x[0]:g} to {x[-1]:g}, not from 0 to domain.T = {T}"
+    if a.size:
+        if not (np.all(np.isin(a, x)) and np.all(np.isin(b, x))):
+            k = int(np.flatnonzero(~(np.isin(a, x) & np.isin(b, x)))[0])
+            return f"window {k} [{a[k]:.17g}, {b[k]:.17g}] does not start and end on nodes"
+        c = config.get("constraint", {})
+        w = c.get("window", 1.0) if isinstance(c, dict) and config else float(np.median(b - a))
+        bad = np.flatnonzero(np.abs(b - a - w) > scale)
+        if bad.size:
+            k = int(bad[0])
+            return f"window {k} [{a[k]:.17g}, {b[k]:.17g}] has length {b[k] - a[k]:.17g}, not the window {w}"
+    return _mesh_problem(x, a, config, scale)
+
+
+def _mesh_problem(x: np.ndarray, a: np.ndarray, config: dict, scale: float) -> str | None:
+    """Whether nodes and windows are those of the mesh of the stored config (when it has one)."""
+    from .mesh import make_mesh
+    dom, msh, con = config.get("domain"), config.get("mesh"), config.get("constraint") or {}
+    if not (isinstance(dom, dict) and isinstance(msh, dict) and isinstance(con, dict)):
+        return None                     # saved from a Problem: no config to compare with
+    try:
+        T, per_turn, window = float(dom["T"]), int(msh["per_turn"]), float(con.get("window", 1.0))
+    except (KeyError, TypeError, ValueError):
+        return "its config has no usable domain.T and mesh.per_turn"
+    if not (T > 0 and per_turn >= 2 and window > 0 and 0.5 * T * per_turn <= x.size <= 2 * T * per_turn + 2):
+        return f"its {x.size} nodes cannot be the mesh of its config (T = {T:g}, {per_turn} per turn)"
+    mesh = make_mesh(T, per_turn, window)
+    if mesh.n != x.size or np.abs(mesh.x - x).max() > scale:
+        return f"its {x.size} nodes are not the mesh of its config ({mesh.n} nodes at T = {T:g}, {per_turn} per turn)"
+    expect = 0 if con.get("kind") == "none" else len(mesh.pairs)
+    if a.size != expect:
+        return f"it has {a.size} windows where the mesh of its config has {expect}"
+    return None
 
 
 def load(path: str | os.PathLike) -> Solution:
@@ -330,10 +418,32 @@ def load(path: str | os.PathLike) -> Solution:
 
 def write_results(out_dir: str | os.PathLike, sol: Solution, an: Analysis | None = None,
                   diagnostics: Diagnostics | None = None) -> None:
-    """Write ``solution.nc`` and ``summary.json`` (each atomically) into `out_dir`."""
+    """Write ``solution.nc`` and ``summary.json`` into `out_dir`, as a pair.
+
+    Both are written to temporary names first and renamed only when both are complete,
+    back to back with SIGINT and SIGTERM held, so an interrupted run leaves the folder's
+    earlier files as they were (never a new solution beside an old summary).
+    """
+    from .solve import deferred
     out = Path(out_dir)
-    write_solution(out / "solution.nc", sol, an)
-    write_summary(out / "summary.json", sol, an, diagnostics)
+    out.mkdir(parents=True, exist_ok=True)
+    names, tmps = ("solution.nc", "summary.json"), []
+    try:
+        for name in names:
+            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=out)
+            os.close(fd)
+            tmps.append(Path(tmp))
+        solution_dataset(sol, an).to_netcdf(tmps[0], engine="h5netcdf")
+        tmps[1].write_text(json.dumps(jsonable(summary(sol, an, diagnostics)), indent=2, allow_nan=False,
+                                      ensure_ascii=False) + "\n", encoding="utf-8")
+        with deferred():                    # an interrupt now waits for the second rename
+            for tmp, name in zip(tmps, names):
+                os.chmod(tmp, 0o666 & ~_umask())
+                os.replace(tmp, out / name)
+    finally:
+        for tmp in tmps:
+            if tmp.exists():
+                tmp.unlink()
 
 
 # ---------------------------------------------------------------------------
@@ -346,6 +456,9 @@ SWEEP_COLUMNS: dict[str, type] = {
     "id": str, "T": float, "params": str, "per_turn": int, "success": bool, "status": str, "energy": float,
     "case": str, "x0": float, "x1": float, "G": float, "P": int, "p": float, "atoms": int,
     "iterations": int, "seconds": float, "warm": bool,
+    # added in 0.2: which method produced the point (direct, corrector, corrector→ipopt, …)
+    # and the corrector's linear solves
+    "path": str, "linear_solves": int,
 }
 
 

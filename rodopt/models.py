@@ -6,8 +6,10 @@ vector of nodal values at once (no per-node Python loop) and post-processing can
 evaluate them on plain arrays.  Derivatives are never written by hand: they come
 from CasADi's algorithmic differentiation (:meth:`Model.derivatives`).
 
-Custom models are parsed by a small recursive-descent parser into a tree of
-CasADi operations; nothing is ever passed to ``eval``.
+Custom models are parsed by a small recursive-descent parser into a flat list of
+operations, evaluated with a stack on CasADi symbols or arrays; nothing is ever passed
+to ``eval``.  Expressions are bounded in length and nesting (:data:`MAX_EXPRESSION_TOKENS`,
+:data:`MAX_NESTING`), and parameter names may not shadow ``u``, ``pi`` or a function.
 """
 
 from __future__ import annotations
@@ -235,6 +237,19 @@ def expression_text(value) -> str:
     return str(value) if isinstance(value, int) else repr(float(value))
 
 
+def _check_param_name(k) -> None:
+    """A custom model's parameter must be a name an expression can use, and shadow nothing:
+    ``pi`` as a parameter would silently replace π, ``u`` the variable, ``exp`` a function."""
+    if not isinstance(k, str) or not _NAME.fullmatch(k):
+        raise ModelError(f"model.params: parameter name {str(k)[:40]!r} is not a name (letters, digits "
+                         f"and _, not starting with a digit), so no expression can use it")
+    shadows = ("the variable u" if k == "u" else f"the constant {k} = {_CONSTANTS[k]:.6g}" if k in _CONSTANTS
+               else f"the function {k}()" if k in _FUNCTIONS else None)
+    if shadows:
+        raise ModelError(f"model.params.{k}: the name {k!r} is {shadows} in expressions; "
+                         f"a parameter may not shadow it, choose another name")
+
+
 def make_model(name: str, params: dict | None = None, a: str | float | None = None,
                b: str | float | None = None) -> Model:
     """Build a :class:`Model` from a preset name or from custom expressions.
@@ -255,11 +270,16 @@ def make_model(name: str, params: dict | None = None, a: str | float | None = No
     >>> float(m.b(1.0))
     4.0
     """
+    for k, v in (params or {}).items():
+        if isinstance(v, bool):
+            raise ModelError(f"model.params.{k}: a boolean is not a number (got {v!r})")
     params = {k: float(v) for k, v in (params or {}).items()}
     for k, v in params.items():
         if not math.isfinite(v):
             raise ModelError(f"model.params.{k}: must be finite (got {v!r})")
     if name == "custom":
+        for k in params:
+            _check_param_name(k)
         if a is None or b is None:
             missing = "model.a" if a is None else "model.b"
             raise ModelError(f"{missing}: a custom model needs both 'a' and 'b' expressions")
@@ -296,6 +316,25 @@ def make_model(name: str, params: dict | None = None, a: str | float | None = No
 # ---------------------------------------------------------------------------
 
 _TOKEN = re.compile(r"\s*(?:(\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?)|([A-Za-z_]\w*)|(\*\*|[-+*/^(),]))")
+_NAME = re.compile(r"[A-Za-z_]\w*")
+
+#: Limits of one expression; a longer or deeper one is refused with the limit named.  The
+#: parser recurses once per level of nesting (parentheses, calls, powers, signs), so the
+#: nesting limit keeps it far from Python's recursion limit; evaluation is a loop over the
+#: compiled operations and does not recurse at all.
+MAX_EXPRESSION_CHARS = 10_000
+MAX_EXPRESSION_TOKENS = 2_000
+MAX_NESTING = 50
+
+
+def _excerpt(text: str, pos: int | None = None, width: int = 60) -> str:
+    """`text` quoted, or for a long text the part around `pos` (error messages stay short)."""
+    if len(text) <= width:
+        return repr(text)
+    pos = 0 if pos is None else pos
+    lo = max(0, min(pos - width // 2, len(text) - width))
+    return (f"{'…' if lo else ''}{text[lo:lo + width]!r}{'…' if lo + width < len(text) else ''}"
+            f" ({len(text)} characters)")
 
 
 def _tokenize(text: str, key: str) -> list[tuple[str, str, int]]:
@@ -305,13 +344,35 @@ def _tokenize(text: str, key: str) -> list[tuple[str, str, int]]:
         m = _TOKEN.match(text, pos)
         if not m or m.end() == pos:
             raise ModelError(f"{key}: unexpected character {text[pos:].lstrip()[:1]!r} "
-                             f"at position {pos} in {text!r}")
+                             f"at position {pos} in {_excerpt(text, pos)}")
         num, name, op = m.groups()
         kind = "num" if num is not None else "name" if name is not None else "op"
         tokens.append((kind, num or name or ("^" if op == "**" else op), m.start(m.lastindex)))
+        if len(tokens) > MAX_EXPRESSION_TOKENS:
+            raise ModelError(f"{key}: expression longer than the limit of {MAX_EXPRESSION_TOKENS} tokens "
+                             f"(numbers, names, operators) in {_excerpt(text)}")
         pos = m.end()
     tokens.append(("end", "", len(text)))
     return tokens
+
+
+def _run(code: tuple, u):
+    """Evaluate compiled postfix `code` on `u` with a value stack (no recursion, whatever the depth)."""
+    stack = []
+    push, pop = stack.append, stack.pop
+    for op, arg in code:
+        if op == "u":
+            push(u)
+        elif op == "const":
+            push(arg)
+        elif op == "neg":
+            push(-pop())
+        elif op == "call":
+            push(arg(pop()))
+        else:                                   # a binary operation
+            right = pop()
+            push(arg(pop(), right))
+    return pop()
 
 
 def parse_expression(text: str, params: dict[str, float], key: str = "expression") -> Density:
@@ -323,15 +384,25 @@ def parse_expression(text: str, params: dict[str, float], key: str = "expression
     name '(' expr ')' | '(' expr ')'``.  Names are ``u``, the parameters, ``pi``
     and the functions sqrt, exp, log, sin, cos, tanh, abs.
 
+    The text is compiled into a flat list of operations, evaluated with a stack.  At
+    most :data:`MAX_EXPRESSION_CHARS` characters, :data:`MAX_EXPRESSION_TOKENS` tokens
+    and :data:`MAX_NESTING` levels of nesting.
+
     Raises
     ------
     ModelError
-        With the key, the offending token and its position.
+        With the key, the offending token and its position, or the limit exceeded.
     """
     if not isinstance(text, str) or not text.strip():
         raise ModelError(f"{key}: expected a non-empty expression string, got {text!r}")
+    if len(text) > MAX_EXPRESSION_CHARS:
+        raise ModelError(f"{key}: expression of {len(text)} characters, more than the limit of "
+                         f"{MAX_EXPRESSION_CHARS}")
     toks = _tokenize(text, key)
     i = 0
+    depth = 0
+    code: list[tuple[str, object]] = []
+    emit = code.append
 
     def peek():
         return toks[i]
@@ -341,77 +412,89 @@ def parse_expression(text: str, params: dict[str, float], key: str = "expression
         t = toks[i]
         if expect is not None and t[1] != expect:
             found = "end of input" if t[0] == "end" else repr(t[1])
-            raise ModelError(f"{key}: expected {expect!r} at position {t[2]} in {text!r}, found {found}")
+            raise ModelError(f"{key}: expected {expect!r} at position {t[2]} in {_excerpt(text, t[2])}, "
+                             f"found {found}")
         i += 1
         return t
 
     def binary(operand, ops):
         """Left-associative chain ``operand (op operand)*`` for the operators in `ops`."""
-        def level():
-            node = operand()
-            while peek()[0] == "op" and peek()[1] in ops:
-                combine = ops[take()[1]]
-                node = (lambda c, l, r: lambda u: c(l(u), r(u)))(combine, node, operand())
-            return node
-        return level
+        operand()
+        while peek()[0] == "op" and peek()[1] in ops:
+            combine = ops[take()[1]]
+            operand()
+            emit(("binary", combine))
 
     def expr():
-        return binary(term, _ADDITIVE)()
+        binary(term, _ADDITIVE)
 
     def term():
-        return binary(unary, _MULTIPLICATIVE)()
+        binary(unary, _MULTIPLICATIVE)
 
     def unary():
-        if peek()[0] == "op" and peek()[1] in ("-", "+"):
-            op = take()[1]
-            inner = unary()
-            return inner if op == "+" else (lambda f: lambda u: -f(u))(inner)
-        return power()
+        # every nested construct (parentheses, a call, an exponent, a sign) passes here
+        nonlocal depth
+        depth += 1
+        if depth > MAX_NESTING:
+            pos = peek()[2]
+            raise ModelError(f"{key}: nested deeper than the limit of {MAX_NESTING} levels (parentheses, "
+                             f"calls, powers and signs count) at position {pos} in {_excerpt(text, pos)}")
+        try:
+            if peek()[0] == "op" and peek()[1] in ("-", "+"):
+                op = take()[1]
+                unary()
+                if op == "-":
+                    emit(("neg", None))
+            else:
+                power()
+        finally:
+            depth -= 1
 
     def power():
-        base = atom()
+        atom()
         if peek()[0] == "op" and peek()[1] == "^":
             take()
-            ex = unary()
-            return (lambda l, r: lambda u: _POWER(l(u), r(u)))(base, ex)
-        return base
+            unary()
+            emit(("binary", _POWER))
 
     def atom():
         kind, val, pos = take()
         if kind == "num":
-            c = float(val)              # '1e999' is inf: caught where the model is sampled
-            return lambda u: c
+            emit(("const", float(val)))         # '1e999' is inf: caught where the model is sampled
+            return
         if kind == "name":
             if val in _FUNCTIONS:
                 take("(")
-                arg = expr()
+                expr()
                 take(")")
-                fn = _FUNCTIONS[val]
-                return (lambda f, g: lambda u: f(g(u)))(fn, arg)
+                emit(("call", _FUNCTIONS[val]))
+                return
             if peek()[1] == "(" and peek()[0] == "op":
-                raise ModelError(f"{key}: unknown function {val!r} at position {pos} in {text!r}; "
+                raise ModelError(f"{key}: unknown function {val!r} at position {pos} in {_excerpt(text, pos)}; "
                                  f"valid: {', '.join(_FUNCTIONS)}")
             if val == "u":
-                return lambda u: u
+                emit(("u", None))
+                return
             if val in params:
-                c = params[val]
-                return lambda u: c
+                emit(("const", params[val]))
+                return
             if val in _CONSTANTS:
-                c = _CONSTANTS[val]
-                return lambda u: c
+                emit(("const", _CONSTANTS[val]))
+                return
             known = ["u", *params, *_CONSTANTS]
-            raise ModelError(f"{key}: unknown name {val!r} at position {pos} in {text!r}; "
+            raise ModelError(f"{key}: unknown name {val!r} at position {pos} in {_excerpt(text, pos)}; "
                              f"known names: {', '.join(known)}")
         if kind == "op" and val == "(":
-            node = expr()
+            expr()
             take(")")
-            return node
+            return
         found = "end of input" if kind == "end" else repr(val)
-        raise ModelError(f"{key}: unexpected {found} at position {pos} in {text!r}")
+        raise ModelError(f"{key}: unexpected {found} at position {pos} in {_excerpt(text, pos)}")
 
-    tree = expr()
+    expr()
     if peek()[0] != "end":
         t = peek()
-        raise ModelError(f"{key}: unexpected {t[1]!r} at position {t[2]} in {text!r}")
+        raise ModelError(f"{key}: unexpected {t[1]!r} at position {t[2]} in {_excerpt(text, t[2])}")
+    program = tuple(code)
     # Constants must still broadcast like u, so the result always has u's shape.
-    return lambda u: tree(u) + 0.0 * u
+    return lambda u: _run(program, u) + 0.0 * u

@@ -7,9 +7,12 @@ Strategies (a warm start, a homotopy, a multistart, the exact solution) are
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 import time
 from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field, replace
 
 import casadi as ca
@@ -20,7 +23,8 @@ from .solution import IPOPT_STATUS, Result, Solution
 from .tolerances import Tolerances
 from .transcribe import Problem, Transcription, transcribe
 
-__all__ = ["SolverOptions", "solve_problem", "validate_ipopt_options", "linear_start", "start_values",
+__all__ = ["SolverOptions", "solve_problem", "reporting", "Iterate", "deferred", "validate_ipopt_options",
+           "linear_start", "start_values",
            "IPOPT_DEFAULTS", "WARM_IPOPT", "RUNAWAY_U", "RUNAWAY_F"]
 
 #: Defaults rodopt sets on IPOPT.  bound_relax_factor = 0: IPOPT's default 1e-8
@@ -176,17 +180,31 @@ def solve_problem(problem: Problem, options: SolverOptions | None = None, *, gue
     options = options or SolverOptions()
     t0 = time.perf_counter()
     tr = transcription or transcribe(problem)
+    lbg = tr.lbg if lbg is None else np.asarray(lbg, float)
+    # A per-iteration callback only when it has work: the progress hook of `reporting`, or
+    # stopping the solve when SIGINT/SIGTERM arrives (only the main thread receives them)
+    hook = _PROGRESS.get()
+    callback = None
+    if hook is not None or _holdable():
+        callback = _IterationCallback(tr.nlp["x"].shape[0], tr.nlp["g"].shape[0], hook,
+                                      (tr.lbx, tr.ubx, lbg, tr.ubg))
     solver = ca.nlpsol("rodopt", "ipopt", tr.nlp,
                        {"ipopt": options.ipopt_options(problem.convex, problem.linear, problem.model.quadratic),
                         # NaN/inf at a trial point is IPOPT's to handle (it cuts the step);
                         # CasADi's warning per evaluation only floods the terminal
-                        "print_time": False, "show_eval_warnings": False})
+                        "print_time": False, "show_eval_warnings": False,
+                        **({"iteration_callback": callback} if callback is not None else {})})
     build = time.perf_counter() - t0
 
     u0 = start_values(problem, guess)
     t1 = time.perf_counter()
-    lbg = tr.lbg if lbg is None else np.asarray(lbg, float)
-    out = solver(x0=tr.pack(u0), lbx=tr.lbx, ubx=tr.ubx, lbg=lbg, ubg=tr.ubg)
+    # Ctrl-C or SIGTERM during the solve: held, the solve stopped at its next iteration
+    # (User_Requested_Stop), then handed to the caller's handler as this call returns
+    # (KeyboardInterrupt for Ctrl-C): an interrupted solve is never reported as a result.
+    with deferred() as pending:
+        if callback is not None:
+            callback.pending = pending
+        out = solver(x0=tr.pack(u0), lbx=tr.lbx, ubx=tr.ubx, lbg=lbg, ubg=tr.ubg)
     seconds = time.perf_counter() - t1
     stats = solver.stats()
 
@@ -204,6 +222,141 @@ def solve_problem(problem: Problem, options: SolverOptions | None = None, *, gue
                    tol=options.tol, per_turn=mesh.per_turn, config=config or {}, versions=versions or {},
                    constraints={k: v for k, v in reports.items() if v}, method=method)
     return checked(problem, sol, lbg[tr.window_rows])
+
+
+# ---- the iteration hook of solve_problem -------------------------------------
+
+#: The hook :func:`reporting` installs (None: no per-iteration callback, the default).
+_PROGRESS: ContextVar = ContextVar("rodopt_progress", default=None)
+
+
+@dataclass(frozen=True)
+class Iterate:
+    """One IPOPT iteration as a :func:`reporting` hook sees it: the iteration number (0 is
+    the start), the objective F and, computed when read, the largest violation of a
+    constraint or a bound."""
+
+    iteration: int
+    objective: float
+    _x: object = field(repr=False)
+    _g: object = field(repr=False)
+    _bounds: tuple = field(repr=False)
+
+    @property
+    def infeasibility(self) -> float:
+        lbx, ubx, lbg, ubg = self._bounds
+        x, g = np.asarray(self._x, float).ravel(), np.asarray(self._g, float).ravel()
+        parts = [0.0]
+        for v, lo, hi in ((x, lbx, ubx), (g, lbg, ubg)):
+            if v.size:
+                with np.errstate(invalid="ignore"):
+                    parts += [float(np.max(lo - v)), float(np.max(v - hi))]
+        return max(p for p in parts if not np.isnan(p))
+
+
+@contextmanager
+def reporting(hook):
+    """Call ``hook(Iterate)`` at every IPOPT iteration of the solves in this block (this
+    thread or task only).  Off by default; ``rodopt solve`` uses it for its heartbeat.
+
+    A hook that raises is dropped for the rest of that solve; it never stops a solve.
+    """
+    token = _PROGRESS.set(hook)
+    try:
+        yield
+    finally:
+        _PROGRESS.reset(token)
+
+
+#: The signals :func:`deferred` holds: Ctrl-C and a batch scheduler's stop.
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def deferred(signals=SIGNALS):
+    """Hold `signals` for the block; yield the list that records them as ``(signum, frame)``.
+
+    Around an IPOPT solve (CasADi would otherwise catch the KeyboardInterrupt itself and
+    return a status as if the solve had failed) and around the renames that publish a pair
+    of result files.  At the end of the block the first signal received is handed to the
+    handler that was in place (for SIGINT Python's own, which raises KeyboardInterrupt).
+
+    Yields None when nothing can be held: outside the main thread (only it receives
+    signals in Python), or when none of `signals` has a Python handler (ignored, or the
+    default action of the operating system, which is left alone).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield None
+        return
+    previous = {s: signal.getsignal(s) for s in signals}
+    previous = {s: h for s, h in previous.items() if callable(h)}
+    if not previous:
+        yield None
+        return
+    pending: list = []
+
+    def record(signum, frame):
+        pending.append((signum, frame))
+
+    for s in previous:
+        signal.signal(s, record)
+    try:
+        yield pending
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+        if pending:
+            signum, frame = pending[0]
+            previous[signum](signum, frame)
+
+
+def _holdable() -> bool:
+    """Whether a solve here can hold SIGINT/SIGTERM: the main thread with a Python handler."""
+    return threading.current_thread() is threading.main_thread() and any(
+        callable(signal.getsignal(s)) for s in SIGNALS)
+
+
+class _IterationCallback(ca.Callback):
+    """CasADi's ``iteration_callback``: calls the hook, and returns 1 (IPOPT stops with
+    User_Requested_Stop) once a held signal is pending."""
+
+    def __init__(self, nx: int, ng: int, hook, bounds):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.hook, self.bounds = nx, ng, hook, bounds
+        self.pending, self.k = None, 0
+        self.construct("rodopt_iteration", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        # only what is read is copied at every iteration: f, and x and g for a hook
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name == "x" and self.hook is not None:
+            return ca.Sparsity.dense(self.nx)
+        if name == "g" and self.hook is not None:
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        if self.hook is not None:
+            try:
+                self.hook(Iterate(self.k, float(arg[1]), arg[0], arg[2], self.bounds))
+            except Exception:
+                self.hook = None
+        self.k += 1
+        return [1 if self.pending else 0]
 
 
 #: A failed solve whose iterate has ``|u|`` or −F beyond these has run away (IPOPT's own

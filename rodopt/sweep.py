@@ -17,6 +17,16 @@ left end of its bracket.  Written to ``events.json``.
 
 Chains and event bisections run in local worker processes or, given a scheduler
 address, on an existing dask.distributed cluster.
+
+Robustness.  The output folder is locked while a sweep runs (``.rodopt.lock``: pid and
+host of the holder; a second sweep on it stops at once, a lock left by a process that
+died is taken over).  Every trial solve of a bisection is stored like a point
+(``trials/<id>.nc``), and ``events.json`` is reused while the rows it was located from
+are unchanged, so a rerun of a finished sweep solves nothing.  A worker process that
+dies (killed, out of memory, preempted) loses only the point it was solving: the
+unfinished chains go to new workers, the stored points are skipped.  Interrupted
+(Ctrl-C, SIGTERM), a sweep stops its workers and writes ``sweep.csv`` for the points
+finished so far; rerun the same command to complete it.
 """
 
 from __future__ import annotations
@@ -25,9 +35,11 @@ import copy
 import hashlib
 import json
 import os
+import signal
+import socket
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from dataclasses import dataclass, replace
 from itertools import product
 from pathlib import Path
@@ -38,11 +50,13 @@ from ._version import __version__
 from .analysis import measure
 from .api import analyze
 from .build import build, check_memory, convex
-from .config import Config, ConfigError
-from .io import SWEEP_COLUMNS, analysis_summary, load, load_point, write_events, write_solution, write_sweep_table
-from .methods import Warm
+from .config import Config, ConfigError, UsageError, check_output_dir
+from .io import (SWEEP_COLUMNS, analysis_summary, jsonable, load, load_point, write_events, write_json,
+                 write_solution, write_sweep_table)
+from .corrector import Corrector
+from .solve import deferred
 
-__all__ = ["SweepPoint", "expand", "run_sweep", "COLUMNS"]
+__all__ = ["SweepPoint", "expand", "run_sweep", "COLUMNS", "FolderBusy", "WorkersLost", "LOCK_FILE"]
 
 #: sweep.csv columns (rodopt.io owns the file)
 COLUMNS = list(SWEEP_COLUMNS)
@@ -74,10 +88,16 @@ class SweepPoint:
 MAX_POINTS = 20_000
 
 
+def _number(v) -> float:
+    if isinstance(v, bool):         # YAML's true is not T = 1
+        raise TypeError("a boolean is not a number")
+    return float(v)
+
+
 def _T_values(spec) -> list[float]:
     if isinstance(spec, dict):
         try:
-            start, stop, step = float(spec["start"]), float(spec["stop"]), float(spec["step"])
+            start, stop, step = _number(spec["start"]), _number(spec["stop"]), _number(spec["step"])
         except (KeyError, TypeError, ValueError):
             raise ConfigError(f"sweep.T: expected a list or {{start, stop, step}}, got {spec!r}") from None
         if not all(np.isfinite([start, stop, step])) or not step > 0 or stop < start:
@@ -89,7 +109,7 @@ def _T_values(spec) -> list[float]:
         return [round(start + k * step, 12) for k in range(n)]
     if isinstance(spec, (list, tuple)) and spec:
         try:
-            return [float(t) for t in spec]
+            return [_number(t) for t in spec]
         except (TypeError, ValueError):
             raise ConfigError(f"sweep.T: expected numbers, got {list(spec)!r}") from None
     raise ConfigError(f"sweep.T: expected a non-empty list or {{start, stop, step}}, got {spec!r}")
@@ -156,39 +176,35 @@ def expand(data: dict) -> list[SweepPoint]:
     return points
 
 
-def _map_guess(prev, x: np.ndarray, T: float) -> np.ndarray:
-    """Previous solution onto a new mesh, each half measured from its own end (keeps the layers)."""
-    Tp = prev.T
-    left = np.interp(np.minimum(x, 0.5 * Tp), prev.x, prev.u)
-    right = np.interp(Tp - (T - np.maximum(x, T - 0.5 * Tp)), prev.x, prev.u)
-    return np.where(x <= 0.5 * T, left, right)
-
-
 def _solve_point(cfg: Config, prev, warm: bool):
     """Solve one point: warm from `prev` (a Solution on another T) when possible, else cold.
 
-    Returns (problem, solution, warm_used); a failed warm start is retried with the
-    configured method.
+    Warm means the active-set corrector from `prev` (:class:`~rodopt.corrector.Corrector`:
+    Newton on the discrete KKT system with the mapped active set, accepted only with a
+    certificate), with IPOPT from the mapped previous point as its fallback and the
+    configured method as the fallback's.  Returns (problem, solution, warm_used, linear
+    solves of the corrector or None).
     """
     from ._version import versions
     setup = build(cfg)
     problem, options = setup.problem, setup.options
-    if warm and prev is not None and prev.success and cfg.solver.method == "direct":
-        sol = Warm(_map_guess(prev, problem.mesh.x, cfg.domain.T)).solve(problem, options)
-        if sol.success:
-            return problem, replace(sol, config=cfg.to_dict(), versions=versions()), True
+    if warm and prev is not None and prev.success and cfg.solver.method == "direct" and \
+            cfg.constraint.thickness is None:
+        sol, st = Corrector(prev, cold=setup.method).solve_with_stats(problem, options)
+        return problem, replace(sol, config=cfg.to_dict(), versions=versions()), \
+            sol.method != "corrector→cold", st.linear_solves
     sol = setup.method.solve(problem, options)
-    return problem, replace(sol, config=cfg.to_dict(), versions=versions()), False
+    return problem, replace(sol, config=cfg.to_dict(), versions=versions()), False, None
 
 
-def _row(pt: SweepPoint, sol, an, seconds: float, warm: bool) -> dict:
+def _row(pt: SweepPoint, sol, an, seconds: float, warm: bool, linear_solves: int | None = None) -> dict:
     c = analysis_summary(an)["contact"] if an is not None else {}
     return {"id": pt.id, "T": pt.T, "params": json.dumps(pt.cfg.model.params, sort_keys=True),
             "per_turn": pt.cfg.mesh.per_turn, "success": sol.success, "status": sol.status,
             "energy": sol.energy, "case": c.get("case", "none") if sol.success else "failed",
             "x0": c.get("x0"), "x1": c.get("x1"), "G": c.get("G"), "P": c.get("P"),
             "p": c.get("p"), "atoms": len(c.get("atoms", [])), "iterations": sol.iterations,
-            "seconds": round(seconds, 4), "warm": warm}
+            "seconds": round(seconds, 4), "warm": warm, "path": sol.method, "linear_solves": linear_solves}
 
 
 def _stored(pt: SweepPoint, path: Path):
@@ -206,9 +222,14 @@ def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True, on_poin
 
     `on_point(row)`, if given, is called after each point (progress of a serial sweep).
     """
+    return _run_chain(points, out_dir, warm, on_point)[0]
+
+
+def _run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True, on_point=None) -> tuple[list[dict], int]:
+    """:func:`run_chain` and the number of points it solved (the others were stored)."""
     out = Path(out_dir) / "points"
     out.mkdir(parents=True, exist_ok=True)
-    rows, prev = [], None
+    rows, prev, solved = [], None, 0
     for pt in sorted(points, key=lambda p: p.T):
         path = out / f"{pt.id}.nc"
         done = _stored(pt, path) if path.exists() else None
@@ -219,15 +240,16 @@ def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True, on_poin
                 on_point(done[0])
             continue
         t0 = time.perf_counter()
-        problem, sol, used_warm = _solve_point(pt.cfg, prev, warm)
+        problem, sol, used_warm, solves = _solve_point(pt.cfg, prev, warm)
+        solved += 1
         an = analyze(sol, problem) if sol.success else None
-        row = _row(pt, sol, an, time.perf_counter() - t0, used_warm)
+        row = _row(pt, sol, an, time.perf_counter() - t0, used_warm, solves)
         write_solution(path, sol, an, extra_info={"sweep_row": row})
         rows.append(row)
         prev = sol
         if on_point:
             on_point(row)
-    return rows
+    return rows, solved
 
 
 # ---- events ----------------------------------------------------------------
@@ -324,29 +346,63 @@ def locate_event(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
     the chain itself was, so the bisection follows the same branch of local minimizers
     (cold trial solves of the rod land on other branches: measured); else trial solves
     are cold, like the points of a cold sweep.
+
+    Every trial is stored as ``trials/<id>.nc``, its id the hash of its config and of the
+    solution it was continued from, so the same bisection run again solves nothing.
     """
+    return _locate(br, out_dir, warm, tol)[0]
+
+
+#: What a stored trial keeps of its contact analysis (all a bisection step reads).
+_TRIAL_FIELDS = ("case", "P", "p", "x0", "x1", "G")
+
+
+def _trial(cfg: Config, prev, prev_id: str, warm: bool, out_dir: str):
+    """One trial solve of a bisection, or its stored result: (solution, contact, id, solved)."""
+    tid = _point_id({"trial": cfg.to_dict(), "from": prev_id if warm else None})
+    path = Path(out_dir) / "trials" / f"{tid}.nc"
+    if path.exists():
+        try:
+            sol, extra = load_point(path)
+            rec = extra.get("trial", {})
+            if rec.get("id") == tid:
+                return sol, rec["contact"], tid, False
+        except (ValueError, OSError, KeyError):
+            pass                                    # unreadable or foreign: solve again
+    problem, sol = _solve_point(cfg, prev, warm)[:2]
+    # the contact structure only: no unconstrained solve, no diagnostics
+    c = analysis_summary(measure(problem.effective(sol.constraints), sol))["contact"] if sol.success else {}
+    c = {k: c.get(k) for k in _TRIAL_FIELDS}
+    write_solution(path, sol, None, extra_info={"trial": {"id": tid, "T": cfg.domain.T, "contact": c}})
+    return sol, c, tid, True
+
+
+def _locate(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_TOL) -> tuple[dict | None, int]:
+    """:func:`locate_event` and the number of trials it solved (the others were stored)."""
     a, b, base = br["a"], br["b"], br["config"]
     lo, hi = a["T"], b["T"]
     klo, khi = _key(a), _key(b)
     q = br.get("quantity")
-    prev = load(Path(out_dir) / "points" / f"{a['id']}.nc")
+    prev, prev_id = load(Path(out_dir) / "points" / f"{a['id']}.nc"), a["id"]
     v_lo, v_hi = (a[q], b[q]) if q else (None, None)
-    failures = []
+    failures, solved = [], 0
 
     def trial(T):
-        return _solve_point(Config.from_dict({**base, "domain": {**base["domain"], "T": T}}), prev, warm)[:2]
+        nonlocal solved
+        sol, c, tid, new = _trial(Config.from_dict({**base, "domain": {**base["domain"], "T": T}}), prev, prev_id,
+                                  warm, out_dir)
+        solved += new
+        return sol, c, tid
 
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        problem, sol = trial(mid)
+        sol, c, tid = trial(mid)
         if not sol.success and "failed" not in (klo[0], khi[0]):
             # an isolated failed trial (IPOPT stopping at its acceptable level at one T)
             # must not hide the change being bisected: note it, try a nearby T once
             failures.append({"T": mid, "status": sol.status})
             mid = lo + 0.6 * (hi - lo)
-            problem, sol = trial(mid)
-        # the contact structure only: no unconstrained solve, no diagnostics
-        c = analysis_summary(measure(problem.effective(sol.constraints), sol))["contact"] if sol.success else {}
+            sol, c, tid = trial(mid)
         km = _key({**c, "success": sol.success})
         v = None
         if br["kind"] == "structure":
@@ -356,13 +412,13 @@ def locate_event(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
             left = km == klo and v is not None and \
                 abs(v - _extrapolate(br["left"], mid)) <= abs(v - _extrapolate(br["right"], mid))
         if left:
-            lo, prev, v_lo = mid, sol, v
+            lo, prev, prev_id, v_lo = mid, sol, tid, v
         else:
             hi, khi, v_hi = mid, km, v
     if q:
         jump = b[q] - _extrapolate(br["left"], b["T"])     # what the candidate looked like
         if v_lo is None or v_hi is None or abs(v_hi - v_lo) < 0.5 * abs(jump):
-            return None      # the difference shrank with the bracket: a kink, not a jump
+            return None, solved      # the difference shrank with the bracket: a kink, not a jump
     if br["kind"] == "structure":
         kind = _EVENT_NAMES.get((klo[0], khi[0]))
         if kind is None:
@@ -372,17 +428,17 @@ def locate_event(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
     else:
         kind, before, after = f"jump in {q} (branch switch)", a[q], b[q]
     return {"event": kind, "T_low": lo, "T_high": hi, "T": 0.5 * (lo + hi), "before": before,
-            "after": after, "params": a["params"], "per_turn": a["per_turn"], "failed_trials": failures}
+            "after": after, "params": a["params"], "per_turn": a["per_turn"], "failed_trials": failures}, solved
 
 
 class _Progress:
     """A tqdm bar on a terminal (points, failures, ETA); plain lines otherwise."""
 
-    def __init__(self, total: int, log):
+    def __init__(self, total: int, log, bar: bool | None = None):
         import sys
         self.log, self.done, self.failed, self.total = log, 0, 0, total
         self.bar = None
-        if log is print and sys.stderr.isatty():
+        if (log is print and sys.stderr.isatty()) if bar is None else bar:
             from tqdm import tqdm
             self.bar = tqdm(total=total, unit="point", desc="sweep")
 
@@ -421,26 +477,303 @@ def _one_thread_env():
                 os.environ[k] = v
 
 
-def _run_tasks(fn, tasks: list[tuple], workers: int, scheduler: str | None):
+class WorkersLost(RuntimeError):
+    """The workers of a sweep died again and again (or the cluster has none left): the sweep
+    stops; what is stored stays, and the same command resumes it."""
+
+
+#: A local pool whose workers died this many times in a row, with no point or trial
+#: stored in between, is given up (a point that kills its worker each time, e.g. out of memory).
+MAX_POOL_LOSSES = 3
+#: A dask cluster without a worker for this long is given up.
+DASK_NO_WORKERS_SECONDS = 60.0
+
+
+def _worker_init() -> None:
+    """In a pool worker: Ctrl-C on a terminal reaches every process of the group; the
+    parent stops the workers itself, so they ignore it (no traceback per worker)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_tasks(fn, tasks: list[tuple], workers: int, scheduler: str | None, log=None, stored=None):
     """Yield fn(*task) for every task as each finishes: in this process, a local pool or Dask.
 
-    Only configs, rows and paths travel; each worker builds its own CasADi solvers.
+    Only configs, rows and paths travel; each worker builds its own CasADi solvers.  A
+    lost worker is survived (see :data:`MAX_POOL_LOSSES`): `log` hears of it, and
+    `stored()` (the number of results on disk) tells progress from a loop.
     """
     if not tasks:
         return
+    log = log or (lambda s: None)
     if scheduler:
-        from distributed import Client, as_completed as dask_completed
-        with Client(scheduler) as client:
-            for f in dask_completed([client.submit(fn, *t, pure=False) for t in tasks]):
-                yield f.result()
+        yield from _run_dask(fn, tasks, scheduler, log)
     elif workers <= 1 or len(tasks) == 1:
         for t in tasks:
             yield fn(*t)
     else:
-        import multiprocessing as mp
-        with _one_thread_env(), ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-            for f in as_completed([pool.submit(fn, *t) for t in tasks]):
-                yield f.result()
+        yield from _run_pool(fn, tasks, workers, log, stored or (lambda: 0))
+
+
+def _run_pool(fn, tasks: list[tuple], workers: int, log, stored):
+    """Local worker processes; after a worker died, the unfinished tasks go to a new pool."""
+    import multiprocessing as mp
+    from concurrent.futures.process import BrokenProcessPool
+    pending = dict(enumerate(tasks))
+    losses, mark = 0, stored()
+    while pending:
+        with _one_thread_env():        # workers start at submit and read the environment then
+            pool = ProcessPoolExecutor(min(workers, len(pending)), mp_context=mp.get_context("spawn"),
+                                       initializer=_worker_init)
+            futures = {pool.submit(fn, *pending[k]): k for k in sorted(pending)}
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        finished = False
+        try:
+            for f in as_completed(futures):
+                result = f.result()
+                del pending[futures[f]]
+                yield result
+            finished = True
+        except BrokenProcessPool:
+            _stop_pool(pool, procs, graceful=False)
+            now = stored()
+            losses = 1 if now > mark else losses + 1
+            mark = now
+            how = _how_it_died(procs)
+            if losses >= MAX_POOL_LOSSES:
+                raise WorkersLost(f"sweep stopped: the worker processes died {losses} times in a row ({how}) "
+                                  f"with nothing stored in between; the finished points are kept, and the same "
+                                  f"command resumes the sweep (with fewer --workers if memory ran out)") from None
+            log(f"sweep: a worker process was lost ({how}); its {len(pending)} unfinished task(s) (chains of points "
+                f"or event bisections) go to new workers, what is stored is kept (loss {losses} of at most "
+                f"{MAX_POOL_LOSSES} in a row)")
+        finally:
+            _stop_pool(pool, procs, graceful=finished)
+
+
+def _how_it_died(procs) -> str:
+    codes = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
+    codes.sort(key=lambda c: c == -signal.SIGTERM)     # the pool terminates the others itself
+    if not codes:
+        return "it ended abruptly"
+    if codes[0] < 0:
+        try:
+            return f"killed by {signal.Signals(-codes[0]).name}"
+        except ValueError:
+            return f"killed by signal {-codes[0]}"
+    return f"exit code {codes[0]}"
+
+
+def _stop_pool(pool, procs, graceful: bool) -> None:
+    """Shut `pool` down and stop its workers.  After the last result (`graceful`) they are
+    idle and get a moment to exit on their own (an interpreter with CasADi loaded takes
+    1-2 s to tear down on a loaded machine: not waited for); otherwise they are stopped now."""
+    procs = procs or list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    if graceful:
+        for p in procs:
+            p.join(0.2)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(5)
+        if p.is_alive():
+            p.kill()
+            p.join(1)
+
+
+def _run_dask(fn, tasks: list[tuple], scheduler: str, log):
+    """Tasks on a dask.distributed cluster.  Dask reruns the task of a lost worker elsewhere
+    itself; this notes the loss and gives up when no worker is left."""
+    from distributed import Client
+    with Client(scheduler) as client:
+        pending = [client.submit(fn, *t, pure=False) for t in tasks]
+        seen, alone_since, checked = set(client.nthreads()), None, time.monotonic()
+
+        def check_workers(force: bool = False):
+            nonlocal seen, alone_since, checked
+            if not force and time.monotonic() - checked < 1.0:
+                return
+            checked = time.monotonic()
+            now = set(client.nthreads())
+            lost = seen - now
+            if lost:
+                log(f"sweep: dask worker(s) {', '.join(sorted(lost))} left the cluster; their tasks are rerun on "
+                    f"the other workers, the points already stored are kept")
+            seen = now
+            if now:
+                alone_since = None
+            elif alone_since is None:
+                alone_since = time.monotonic()
+            elif time.monotonic() - alone_since > DASK_NO_WORKERS_SECONDS:
+                raise WorkersLost(f"sweep stopped: the dask cluster at {scheduler} has had no worker for "
+                                  f"{DASK_NO_WORKERS_SECONDS:g} s; the finished points are kept, and the same "
+                                  f"command resumes the sweep")
+
+        try:
+            while pending:
+                done = [f for f in pending if f.done()]
+                for f in done:
+                    pending.remove(f)
+                    try:
+                        result = f.result()
+                    except Exception as exc:
+                        if type(exc).__name__ == "KilledWorker":
+                            raise WorkersLost(f"sweep stopped: a task was lost with every dask worker that ran "
+                                              f"it ({exc}); the finished points are kept, and the same command "
+                                              f"resumes the sweep") from None
+                        raise
+                    yield result
+                if not done:
+                    time.sleep(0.1)
+                check_workers()
+            check_workers(force=True)
+        finally:
+            if pending:
+                client.cancel(pending)
+
+
+# ---- the output folder: one sweep at a time ----------------------------------
+
+#: The lock file of a sweep's output folder.
+LOCK_FILE = ".rodopt.lock"
+
+
+class FolderBusy(UsageError):
+    """Another sweep is running on the output folder."""
+
+
+def _holder(fd: int) -> dict:
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        data = json.loads(os.read(fd, 4096).decode("utf-8", "replace") or "{}")
+        return data if isinstance(data, dict) else {}
+    except (OSError, ValueError):
+        return {}
+
+
+def _alive(holder: dict) -> bool:
+    """Whether the lock's holder may still run (another host: cannot tell, so yes)."""
+    if holder.get("host") != socket.gethostname():
+        return True
+    try:
+        os.kill(int(holder.get("pid")), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError, TypeError, ValueError):
+        return True
+    return True
+
+
+@contextmanager
+def _folder_lock(out: Path, log):
+    """Hold ``out/.rodopt.lock`` for the block: an flock (released by the kernel when the
+    holder dies, however it dies) on a file that names the holder.
+
+    Raises
+    ------
+    FolderBusy
+        Naming the folder and the process (pid, host, start) holding it.
+    """
+    path = out / LOCK_FILE
+    me = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.strftime("%Y-%m-%d %H:%M:%S")}
+    try:
+        import fcntl
+    except ImportError:              # not POSIX: only the pid in the file decides
+        fcntl = None
+    for _ in range(20):
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        locked = False
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                locked = True
+            except BlockingIOError:
+                holder = _holder(fd)
+                for _ in range(10):          # the holder writes its name just after locking
+                    if holder:
+                        break
+                    time.sleep(0.05)
+                    holder = _holder(fd)
+                os.close(fd)
+                raise FolderBusy(_busy(out, holder, path)) from None
+            except OSError:
+                pass                         # no flock on this file system
+        if not locked:
+            holder = _holder(fd)
+            if holder and holder.get("pid") != os.getpid() and _alive(holder):
+                os.close(fd)
+                raise FolderBusy(_busy(out, holder, path))
+        try:                                 # the file may have been removed by its last holder meanwhile
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    else:
+        raise FolderBusy(f"--out {str(out)!r}: could not take the lock {str(path)!r}")
+    old = _holder(fd)
+    if old and (old.get("pid"), old.get("host")) != (me["pid"], me["host"]):
+        log(f"sweep: took over the lock of {out}: process {old.get('pid')} on {old.get('host')} "
+            f"(since {old.get('since', '?')}) that held it is no longer running")
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, json.dumps(me).encode(), 0)
+    try:
+        yield
+    finally:
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+        os.close(fd)
+
+
+def _busy(out: Path, holder: dict, path: Path) -> str:
+    who = (f"process {holder.get('pid')} on {holder.get('host')} (since {holder.get('since', '?')})"
+           if holder else "another process")
+    return (f"--out {str(out)!r} is in use by another rodopt sweep: {who}; wait for it to finish or stop it "
+            f"(lock file {str(path)!r}, removed when that sweep ends)")
+
+
+def _clean_temporaries(out: Path) -> None:
+    """Remove what killed writers left: the temporary files of atomic writes (we hold the lock)."""
+    for folder, pattern in ((out / "points", ".*.tmp"), (out / "trials", ".*.tmp"),
+                            (out, ".sweep.csv.*.tmp"), (out, ".events.json.*.tmp")):
+        if folder.is_dir():
+            for f in folder.glob(pattern):
+                try:
+                    f.unlink()
+                except OSError:
+                    pass
+
+
+def _stored_count(out: Path) -> int:
+    return sum(len(list((out / d).glob("*.nc"))) for d in ("points", "trials") if (out / d).is_dir())
+
+
+# ---- events.json reused while its inputs are unchanged ------------------------
+
+_EVENT_INPUTS = ("id", "T", "params", "per_turn", "success", "status", "energy", "case", "x0", "x1", "G", "P",
+                 "p", "atoms")
+
+
+def _events_key(rows: list[dict], warm: bool, tol: float) -> str:
+    """Hash of what the events are located from: the rows (ids hash the configs), warm, tolerance."""
+    # through jsonable: a fresh row holds NumPy numbers, a stored one (read back) plain ones
+    canon = json.dumps(jsonable({"rows": [{k: r.get(k) for k in _EVENT_INPUTS} for r in rows], "warm": warm,
+                                 "tol": tol, "rodopt": __version__}), sort_keys=True)
+    return hashlib.sha256(canon.encode()).hexdigest()
+
+
+def _events_current(out: Path, key: str) -> bool:
+    """Whether ``events.json`` was written from these inputs (``trials/events.key``) and is unchanged since."""
+    try:
+        rec = json.loads((out / "trials" / "events.key").read_text(encoding="utf-8"))
+        digest = hashlib.sha256((out / "events.json").read_bytes()).hexdigest()
+    except (OSError, ValueError):
+        return False
+    return isinstance(rec, dict) and rec.get("inputs") == key and rec.get("events_sha256") == digest
 
 
 def _convex(pt: SweepPoint) -> bool:
@@ -456,7 +789,7 @@ def _costliest_first(chains: dict) -> list[list[SweepPoint]]:
 
 
 def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = True,
-              log=print, events: bool = True, scheduler: str | None = None) -> list[dict]:
+              log=print, events: bool = True, scheduler: str | None = None, bar: bool | None = None) -> list[dict]:
     """Run (or resume) a sweep; write ``points/*.nc`` and ``sweep.csv``; return the rows by T.
 
     Parameters
@@ -464,6 +797,7 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
     data : dict
         A config dict with a ``sweep`` section.
     out_dir : path
+        The output folder; locked while the sweep runs (:data:`LOCK_FILE`).
     workers : int
         Worker processes; chains are distributed over them (one thread each).
     warm : bool
@@ -474,13 +808,31 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
         write ``events.json``.
     scheduler : str, optional
         Address of a dask.distributed scheduler (``tcp://host:port``); `workers` is then unused.
+    bar : bool, optional
+        A progress bar on stderr (default: when `log` is print and stderr a terminal).
+
+    Raises
+    ------
+    ConfigError
+        A bad sweep, before anything is written; :class:`FolderBusy` (a UsageError) when
+        another sweep holds `out_dir`, or a UsageError when it cannot be written.
+    WorkersLost
+        When the workers keep dying.  Then, and when interrupted (KeyboardInterrupt, or any
+        exception), ``sweep.csv`` lists the points finished so far before the exception
+        goes on; the same call resumes.
     """
     points = expand(data)
+    out = check_output_dir(out_dir, "--out")
+    out.mkdir(parents=True, exist_ok=True)
+    with _folder_lock(out, log):
+        _clean_temporaries(out)
+        return _run_locked(points, out, workers, warm, log, events, scheduler, bar)
+
+
+def _run_locked(points, out: Path, workers, warm, log, events, scheduler, bar) -> list[dict]:
     chains: dict[str, list[SweepPoint]] = {}
     for pt in points:
         chains.setdefault(pt.chain, []).append(pt)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     n_par = workers if not scheduler else max(workers, 2 * len(chains))
     if len(chains) < n_par and all(_convex(ch[0]) for ch in chains.values()):
         # fewer chains than workers: cut each chain into contiguous segments in T, each
@@ -496,37 +848,100 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
                   for i, seg in enumerate(np.array_split(np.array(sorted(ch, key=lambda p: p.T), dtype=object),
                                                          min(pieces, len(ch))))}
         chains = {k: list(v) for k, v in chains.items() if len(v)}
-    rows: list[dict] = []
-    done = sum((out / "points" / f"{pt.id}.nc").exists() for pt in points)
-    serial = scheduler is None and (workers <= 1 or len(chains) == 1)
+    # finished chains are read here, not sent to a worker: a rerun of a finished sweep
+    # starts no process and solves nothing
+    stored = _stored_rows(points, out)
+    rows = [stored[p.id] for ch in chains.values() if all(p.id in stored for p in ch) for p in ch]
+    todo = [ch for ch in _costliest_first(chains) if not all(p.id in stored for p in ch)]
+    serial = scheduler is None and (workers <= 1 or len(todo) <= 1)
     log(f"sweep: {len(points)} points in {len(chains)} chain(s) on "
-        f"{'a dask cluster' if scheduler else f'{1 if serial else min(workers, len(chains))} worker(s)'}"
-        + (f"; {done} already done, resumed" if done else "")
+        f"{'a dask cluster' if scheduler else f'{1 if serial else min(workers, len(todo))} worker(s)'}"
+        + (f"; {len(stored)} already done, resumed" if stored else "")
         + ("; a nonconvex chain is continued in order, not split, so one worker runs it"
            if workers > 1 and len(chains) == 1 and not scheduler else ""))
-    progress = _Progress(len(points), log)
-    tasks = [(ch, str(out), warm, progress.point if serial else None) for ch in _costliest_first(chains)]
-    for r in _run_tasks(run_chain, tasks, workers, scheduler):
-        rows += r
-        if not serial:
-            progress.update(r, len(points))
+    progress = _Progress(len(points), log, bar)
+    if rows:
+        progress.update(rows, len(points))
+    try:
+        tasks = [(ch, str(out), warm, progress.point if serial else None) for ch in todo]
+        with closing(_run_tasks(_run_chain, tasks, workers, scheduler, log, lambda: _stored_count(out))) as results:
+            for r, _ in results:
+                rows += r
+                if not serial:
+                    progress.update(r, len(points))
+    except BaseException as exc:
+        progress.close()
+        _stopped(exc, points, out, log)
+        raise
     progress.close()
     rows.sort(key=lambda r: (r["params"], r["per_turn"], r["T"]))
     write_sweep_table(out / "sweep.csv", rows)
-    if events:
-        brackets = _brackets(rows, points)
-        if brackets:
-            log(f"locating {len(brackets)} event(s) by bisection in T (to {EVENT_TOL:g})")
-        evs = []
-        for k, e in enumerate(_run_tasks(locate_event, [(br, str(out), warm) for br in brackets], workers,
-                                         scheduler), 1):
+    try:
+        trials = _events(rows, points, out, warm, workers, scheduler, log) if events else 0
+    except BaseException as exc:
+        if _why(exc) or isinstance(exc, WorkersLost):
+            log(f"sweep: stopped while locating events; {out / 'sweep.csv'} is complete and the trial solves "
+                f"done so far are stored; run the same command again to finish events.json")
+        raise
+    failed = sum(not r["success"] for r in rows)
+    log(f"sweep: {len(rows)} points, {failed} failed, {sum(r['iterations'] for r in rows)} IPOPT iterations; "
+        f"{len(points) - len(stored)} point(s) and {trials} event trial(s) solved in this run; wrote {out / 'sweep.csv'}")
+    return rows
+
+
+def _why(exc: BaseException) -> str | None:
+    """'interrupted' (Ctrl-C), 'terminated' (SIGTERM: the command line's Terminated, named
+    here rather than imported, the library not depending on its front end), else None."""
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted"
+    return "terminated" if type(exc).__name__ == "Terminated" else None
+
+
+def _stored_rows(points: list[SweepPoint], out: Path) -> dict[str, dict]:
+    """id -> row of every point stored in `out` (a complete, matching file)."""
+    rows = {}
+    for pt in points:
+        path = out / "points" / f"{pt.id}.nc"
+        done = _stored(pt, path) if path.exists() else None
+        if done is not None:
+            rows[pt.id] = done[0]
+    return rows
+
+
+def _stopped(exc: BaseException, points: list[SweepPoint], out: Path, log) -> None:
+    """The sweep stops on `exc`: ``sweep.csv`` for the points stored so far (a second
+    Ctrl-C does not cut this short), and what to do next."""
+    with deferred():
+        rows = sorted(_stored_rows(points, out).values(), key=lambda r: (r["params"], r["per_turn"], r["T"]))
+        write_sweep_table(out / "sweep.csv", rows)
+    why = _why(exc) or "stopped"
+    try:
+        log(f"sweep: {why}; {len(rows)} of {len(points)} points are finished, stored and listed in "
+            f"{out / 'sweep.csv'}; run the same command again to resume")
+    except Exception:
+        pass
+
+
+def _events(rows: list[dict], points: list[SweepPoint], out: Path, warm: bool, workers: int, scheduler, log) -> int:
+    """Locate the events (or reuse ``events.json``); return the number of trials solved."""
+    key = _events_key(rows, warm, EVENT_TOL)
+    if _events_current(out, key):
+        log("events: the points are unchanged since events.json was written; reused")
+        return 0
+    brackets = _brackets(rows, points)
+    if brackets:
+        log(f"locating {len(brackets)} event(s) by bisection in T (to {EVENT_TOL:g})")
+    evs, solved = [], 0
+    tasks = [(br, str(out), warm) for br in brackets]
+    with closing(_run_tasks(_locate, tasks, workers, scheduler, log, lambda: _stored_count(out))) as results:
+        for k, (e, n) in enumerate(results, 1):
+            solved += n
             if e is not None:
                 evs.append(e)
                 log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.4f} "
                     f"(between {e['T_low']:.4f} and {e['T_high']:.4f})")
-        evs.sort(key=lambda e: (e["params"], e["per_turn"], e["T"]))
-        write_events(out / "events.json", EVENT_TOL, evs)
-    failed = sum(not r["success"] for r in rows)
-    log(f"sweep: {len(rows)} points, {failed} failed, "
-        f"{sum(r['iterations'] for r in rows)} IPOPT iterations; wrote {out / 'sweep.csv'}")
-    return rows
+    evs.sort(key=lambda e: (e["params"], e["per_turn"], e["T"]))
+    write_events(out / "events.json", EVENT_TOL, evs)
+    digest = hashlib.sha256((out / "events.json").read_bytes()).hexdigest()
+    write_json(out / "trials" / "events.key", {"inputs": key, "events_sha256": digest})
+    return solved

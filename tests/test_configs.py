@@ -12,6 +12,7 @@ PINNED = {
     "paper-rod.yaml": 0.08186775803713332,   # nearly axial rod at a critical point of b, no contact
     "double-well.yaml": 15.775297913735068,  # positive bump, window inactive
     "custom.yaml": 13.036304065098372,       # convex custom model, contact interval [0.9, 8.1]
+    "thick-rod.yaml": -1.30144991555,        # the rod coil at thickness d = 0.1 r (closest pairing)
 }
 
 

@@ -72,11 +72,12 @@ def test_every_failure_status_says_what_to_try():
 
 def test_sweep_records_a_failed_point_and_goes_on(tmp_path):
     # max_iter 9: T = 2 and 2.5 (no contact) converge in 8 IPOPT iterations, T = 4 and 5 need 13+
+    # (cold: the warm path's active-set corrector would not need IPOPT at all)
     data = {"domain": {"T": 2}, "mesh": {"per_turn": 20}, "solver": {"max_iter": 9},
             "sweep": {"T": [2.0, 2.5, 4.0, 5.0]}}
     out = tmp_path / "s"
     lines = []
-    rows = run_sweep(data, out, log=lines.append, events=False)
+    rows = run_sweep(data, out, log=lines.append, events=False, warm=False)
     assert [r["success"] for r in rows] == [True, True, False, False]
     assert [r["status"] for r in rows][2:] == ["Maximum_Iterations_Exceeded"] * 2
     assert [r["case"] for r in rows][2:] == ["failed", "failed"]
@@ -88,7 +89,7 @@ def test_sweep_records_a_failed_point_and_goes_on(tmp_path):
     assert "4 points, 2 failed" in lines[-1]
     # the command line says so by its exit code
     (tmp_path / "s.yaml").write_text(json.dumps(data))
-    assert main(["sweep", str(tmp_path / "s.yaml"), "--out", str(out), "--no-events"]) == 1
+    assert main(["sweep", str(tmp_path / "s.yaml"), "--out", str(out), "--no-events", "--cold"]) == 1
 
 
 SWEEP = "domain: {T: 3}\nmesh: {per_turn: 40}\nsweep: {T: {start: 3.0, stop: 7.5, step: 0.5}}\n"   # 10 points

@@ -140,3 +140,107 @@ def test_fuzz_expression_parser(parts):
     with np.errstate(all="ignore"):
         v = np.asarray(f(np.linspace(-2, 2, 5)), float)       # evaluates elementwise, whatever the values
     assert v.shape in ((5,), ())
+
+
+# ---- fuzz: YAML structure (anchors, aliases, merge keys, nesting) ----------------------------
+
+KEYS = ["T", "u_left", "per_turn", "name", "params", "r", "alpha", "tol", "kind", "x", "<<"]
+SCALARS = ["1", "2.5", "-1", "true", "null", "'u'", "simple", "'>='", "1e999", ".nan", "[]", "{}"]
+
+
+@st.composite
+def yaml_structures(draw):
+    """A config with anchors whose values use earlier anchors (aliases, merge keys, repeats
+    that multiply), wrapped in brackets to a random depth, in random sections."""
+    anchors, lines = [], []
+    for i in range(draw(st.integers(0, 6))):
+        kind = draw(st.sampled_from(["list", "map", "scalar"]))
+        refs = [f"*{a}" for a in anchors]
+        items = draw(st.lists(st.sampled_from(refs + SCALARS) if refs else st.sampled_from(SCALARS),
+                              min_size=0, max_size=draw(st.integers(0, 12))))
+        if kind == "list":
+            value = "[" + ", ".join(items) + "]"
+        elif kind == "map":
+            maps = [r for r in refs if r.startswith("*m")]
+            merge = [f"<<: {draw(st.sampled_from(maps))}"] if maps and draw(st.booleans()) else []
+            value = "{" + ", ".join(merge + [f"{draw(st.sampled_from(KEYS[:-1]))}{k}: {v}"
+                                             for k, v in enumerate(items)]) + "}"
+        else:
+            value = draw(st.sampled_from(SCALARS))
+        name = f"{kind[0]}{i}"
+        anchors.append(name)
+        lines.append(f"x-{name}: &{name} {value}")
+    depth = draw(st.integers(0, 80))
+    refs = [f"*{a}" for a in anchors] + SCALARS
+    for section in draw(st.lists(st.sampled_from(["domain", "model", "mesh", "solver", "sweep", "x-y"]),
+                                 unique=True, max_size=4)):
+        key = draw(st.sampled_from(KEYS))
+        value = draw(st.sampled_from(refs))
+        if key == "<<":
+            value = draw(st.sampled_from([f"*{a}" for a in anchors if a.startswith("m")] or ["{}"]))
+        body = "[" * depth + value + "]" * depth if draw(st.booleans()) else value
+        lines.append(f"{section}: {{T: 3, {key}: {body}}}" if section == "domain" else f"{section}: {{{key}: {body}}}")
+    return ("\n".join(lines) + "\n").encode()
+
+
+@settings(max_examples=3 * FUZZ, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=yaml_structures())
+def test_fuzz_yaml_anchors_aliases_merge_keys_and_nesting(data):
+    import time
+    t0 = time.perf_counter()
+    _load_or_refuse(data)                      # never anything but ConfigError: no RecursionError, no blow-up
+    assert time.perf_counter() - t0 < 5.0
+
+
+def test_yaml_alias_chains_are_refused_by_their_expanded_size():
+    # every level doubles (anchor i expands to 2^(i+2) - 1 nodes, the document to about
+    # 2^(n+2)): the limit of 100000 nodes falls between 14 and 15 levels
+    def chain(n):
+        lines = ["x-a0: &a0 [1, 1]"] + [f"x-a{i}: &a{i} [*a{i - 1}, *a{i - 1}]" for i in range(1, n)]
+        return "\n".join(lines) + "\ndomain: {T: 3}\n"
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "c.yaml"
+        path.write_text(chain(14))
+        assert load_yaml(path)["domain"] == {"T": 3}
+        path.write_text(chain(15))
+        with pytest.raises(ConfigError, match="expands to more than 100000 YAML nodes"):
+            load_yaml(path)
+
+
+# ---- fuzz: expression depth and length -------------------------------------------------------
+
+def _nest(draw, inner: str, depth: int) -> str:
+    for _ in range(depth):
+        kind = draw(st.sampled_from(["paren", "neg", "call", "pow", "plus"]))
+        inner = {"paren": f"({inner})", "neg": f"-{inner}", "call": f"tanh({inner})",
+                 "pow": f"{inner}^1" if not inner.endswith("^1") else f"({inner})^1", "plus": f"+{inner}"}[kind]
+    return inner
+
+
+@st.composite
+def deep_expressions(draw):
+    depth = draw(st.integers(0, 120))
+    terms = draw(st.integers(1, 1200))
+    leaf = draw(st.sampled_from(["u", "k", "2.5", "pi", "u^2"]))
+    body = _nest(draw, leaf, depth)
+    return "+".join([body] + ["u"] * (terms - 1)) if draw(st.booleans()) else body, depth
+
+
+@settings(max_examples=2 * FUZZ, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=deep_expressions())
+def test_fuzz_expression_depth_and_length(case):
+    import casadi as ca
+    text, depth = case
+    try:
+        f = parse_expression(text, {"k": 2.0}, key="model.b")
+    except ModelError as exc:
+        msg = str(exc)
+        assert msg.startswith("model.b") and len(msg) < 400
+        assert "limit" in msg                    # only the limits refuse these well-formed texts
+        return
+    assert depth <= 50 or text.count("(") <= 50
+    with np.errstate(all="ignore"):
+        v = np.asarray(f(np.linspace(-2, 2, 5)), float)
+    assert v.shape == (5,)
+    x = ca.SX.sym("x")
+    ca.Function("f", [x], [f(x)])                # CasADi builds it too (no recursion either)

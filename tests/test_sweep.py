@@ -1,4 +1,5 @@
-"""Sweeps: same results as independent cold solves, resume, events, bad sweep specs (kills: test_failures)."""
+"""Sweeps: same results as independent cold solves, resume, events, bad sweep specs, dask (kills:
+test_failures and test_hostile)."""
 
 import csv
 import re
@@ -79,16 +80,39 @@ def test_events_contact_onset_and_point_to_interval(tmp_path):
     assert abs(split["T"] - tc) <= 2 / 100
 
 
-def test_dask_local_cluster_gives_the_same_table(tmp_path):
-    from distributed import LocalCluster
+def test_dask_local_cluster_gives_the_same_table_and_survives_a_killed_worker(tmp_path):
+    import os
+    import signal
+    import threading
+    import time
+    from distributed import Client, LocalCluster
     spec = {"domain": {"T": 3}, "mesh": {"per_turn": 30},
             "sweep": {"T": [3.0, 3.5, 4.0], "per_turn": [20, 30]}}          # two chains
     local = run_sweep(spec, tmp_path / "a", events=False, log=lambda s: None)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl:
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+            Client(cl) as client:
         remote = run_sweep(spec, tmp_path / "b", events=False, log=lambda s: None, scheduler=cl.scheduler_address)
-    assert len(remote) == 6
-    assert [(r["T"], r["per_turn"]) for r in remote] == [(r["T"], r["per_turn"]) for r in local]
-    assert np.allclose([r["energy"] for r in remote], [r["energy"] for r in local], atol=1e-10)
+        assert len(remote) == 6
+        assert [(r["T"], r["per_turn"]) for r in remote] == [(r["T"], r["per_turn"]) for r in local]
+        assert np.allclose([r["energy"] for r in remote], [r["energy"] for r in local], atol=1e-10)
+        # a worker killed mid-sweep (preemption): noted, its task rerun on another, every point once
+        pid = next(iter(client.run(os.getpid).values()))
+        out, lines = tmp_path / "c", []
+        spec = {**spec, "sweep": {"T": [3.0, 3.5, 4.0], "per_turn": [40, 50]}}               # 6 new points
+
+        def kill_one():
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and not list((out / "points").glob("*.nc")):
+                time.sleep(0.01)
+            os.kill(pid, signal.SIGKILL)
+
+        t = threading.Thread(target=kill_one, daemon=True)
+        t.start()
+        rows = run_sweep(spec, out, events=False, log=lines.append, scheduler=cl.scheduler_address)
+        t.join()
+    assert any("left the cluster" in s for s in lines), lines
+    assert len(rows) == 6 and len({r["id"] for r in rows}) == 6 and all(r["success"] for r in rows)
+    assert sorted(p.stem for p in (out / "points").glob("*.nc")) == sorted(r["id"] for r in rows)
 
 
 def test_plot_a_sweep(tmp_path):

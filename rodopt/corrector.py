@@ -1,0 +1,883 @@
+"""Continuation along a T-chain: an active-set corrector on the discrete KKT system, IPOPT as the fallback.
+
+Why.  On the convex simple model IPOPT's interior point takes 15–20 iterations from any
+start, a near-optimal one included, so continuation in T saved nothing (150 points: 2801
+iterations continued against 2800 cold).  The discrete problem itself changes little from
+one T to the next.  Measured on T = 4 … 43.5 in steps of 0.5 at 100 per turn (uniform
+meshes), with each window indexed by (family, index) and X atoms mapped from the left end,
+Y atoms from the right: from T = 19.5 on, every step kept the exact active set (2 windows
+per atom), and every change of P only added the 4 windows of the two new atoms; below
+T ≈ 19, x0 moves by 2–46·10⁻³ per step (up to 5 h), so the atoms cross nodes, and at T = 9
+and 18 they sit on nodes (one window each, with satellites of 10⁻⁵–10⁻³ of the force).  The
+KKT matrix, ordered along x with each window row at its end node, is banded one turn wide:
+its LU fills 13.5 N entries (T = 43.5), one factorization costs O(N).
+
+What.  :func:`correct` maps the previous point's atoms onto the new mesh, each by its anchor
+(an X atom x0 + i keeps x, a Y atom x1 − i keeps T − x, a single contact point moves by
+ΔT/2), extends or cuts the two trains when the interval's length passes a multiple of the
+window (the structure theorem: that is where P changes), then runs Newton on the KKT system
+of "min F_h subject to the active windows closed" (:func:`_kkt_solve`, one banded LU per
+step; one step for a quadratic energy) inside an active-set loop with three safeguards:
+signs first (while a multiplier is negative, atoms move and no window enters), whole-atom
+moves (an atom goes to the two windows around the first moment of its multipliers, not one
+cell per round), and a switch to plain primal–dual steps (drop negatives, add the most
+violated window of each run of violated windows, never whole runs) when an active set
+repeats, with a second repeat ending the corrector.  A point is accepted only with a
+certificate at the solver tolerance: feasibility, multiplier signs, complementarity,
+stationarity per node ≤ tol, and, unless the problem is convex, the second-order check
+(:func:`rodopt.kkt.second_order`).  It is the exact discrete KKT point: IPOPT's energy at
+tol 1e-10 lies above it by its barrier error (up to 1.9e-9 relative at 100 per turn; at
+tol 1e-12, 3e-11).
+
+:class:`Corrector` is the method for a chain: the corrector, else IPOPT warm from the mapped
+previous point (``"corrector→ipopt"``), else the cold solve (``"corrector→cold"``);
+``Solution.method`` says which path produced the point and :meth:`Corrector.solve_with_stats`
+also returns the cost (:class:`CorrectorStats`).  :class:`FromCoarse` is a cold solve in two
+levels: IPOPT on a quarter of the nodes, then the corrector onto the fine mesh.
+
+Scope: Problem (A) with ``>=`` windows and nothing else (no length or shortening, no
+symmetric reduction, no finite box) and a previous solution with the same window length.
+Anything else goes straight to the fallback (``reason`` says why).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .contact import contact_intervals
+from .kkt import START_FRACTION, energy_derivatives, kkt_residual, second_order
+from .mesh import make_mesh, primitive, window_matrix
+from .methods import Direct, Method, Warm
+from .solution import Result, Solution
+from .solve import SolverOptions, checked, solve_problem
+from .tolerances import Tolerances
+from .transcribe import Problem
+
+__all__ = ["Corrector", "FromCoarse", "CorrectorStats", "Atoms", "correct", "map_active", "map_guess", "atoms_of",
+           "previous_active", "coarse_per_turn"]
+
+#: Active-set rounds before the corrector gives up (T = 4 … 43.5 at 100 per turn: 0–2 at most
+#: steps, 16–24 where the atoms land on nodes, at T = 9 and 18).
+MAX_ROUNDS = 30
+
+#: Rounds of :class:`FromCoarse`: at long T, windows violated by 1e-9 – 1e-8 inside the contact
+#: interval enter one turn further in per round from each end (:func:`_images` shortens that):
+#: 11 rounds at T = 100, 24 at T = 200, 100 per turn.
+MAX_ROUNDS_COARSE = 120
+
+#: A quadratic energy's KKT solves border one factorization (:class:`_Bordered`): a new one when a
+#: round brings more than BORDER_NEW columns or the border grows beyond BORDER_MAX.
+BORDER_NEW, BORDER_MAX = 16, 96
+
+#: From another resolution the corrector gives up when, after STALL_ROUNDS rounds, more than
+#: STALL_FRACTION of the active windows still move: a whole train of atoms off by several windows
+#: moves one window per round (T = 500 from 25 per turn: 640, 380, 350, 310, … of ~2000).
+STALL_ROUNDS, STALL_FRACTION = 6, 0.1
+
+#: Newton steps per active set on a non-quadratic energy.
+MAX_NEWTON = 25
+
+#: Windows of one atom are at most this many h apart (the ATOM_GAP of rodopt.contact).
+_ATOM_GAP = 2.5
+
+
+@dataclass(frozen=True)
+class CorrectorStats:
+    """What one corrector step cost and how it ended.
+
+    Attributes
+    ----------
+    path : str
+        ``'corrector'`` (its own KKT point, certified), ``'corrector→ipopt'`` (IPOPT warm
+        from the mapped previous point), ``'corrector→cold'`` (the cold method).
+    linear_solves : int
+        KKT systems the corrector solved (the fallback's not counted): one per Newton step,
+        one per active-set round of a quadratic energy.
+    factorizations : int
+        Of those, the ones that took a new LU (the others bordered it, :class:`_Bordered`).
+    rounds : int
+        Active-set rounds after the first solve (0: the mapped set was right).
+    changes : list of (added, dropped)
+        Per round.
+    mapped, active : int
+        Windows in the mapped start set and in the final set.
+    reason : str or None
+        Why the corrector's point was not used (None when it was).
+    residual : dict
+        :func:`rodopt.kkt.kkt_residual` of the corrector's last point (empty if none).
+    seconds : float
+        Wall time of the corrector (mapping, solves, certificate).
+    fallback_seconds : float
+    ipopt_iterations : int
+        Iterations of the fallback solves.
+    """
+
+    path: str
+    linear_solves: int = 0
+    factorizations: int = 0
+    rounds: int = 0
+    changes: list = field(default_factory=list)
+    mapped: int = 0
+    active: int = 0
+    reason: str | None = None
+    residual: dict = field(default_factory=dict)
+    seconds: float = 0.0
+    fallback_seconds: float = 0.0
+    ipopt_iterations: int = 0
+
+
+# ---- mapping the previous point onto the new mesh -------------------------------------
+
+def _T(sol: Solution) -> float:
+    return float(sol.x[-1])
+
+
+def map_guess(previous: Solution, x: np.ndarray, T: float) -> np.ndarray:
+    """Previous u onto the nodes x of domain length T, each half measured from its own end."""
+    Tp = _T(previous)
+    left = np.interp(np.minimum(x, 0.5 * Tp), previous.x, previous.u)
+    right = np.interp(Tp - (T - np.maximum(x, T - 0.5 * Tp)), previous.x, previous.u)
+    return np.where(x <= 0.5 * T, left, right)
+
+
+def previous_active(previous: Solution) -> np.ndarray:
+    """The windows of `previous` that carry its contact force (bool, one per window).
+
+    Exact multipliers (the corrector's own points, :class:`~rodopt.methods.Exact`: zero off
+    the active set) count above 10⁻⁶ of the largest.  Interior-point multipliers keep a
+    tail (B_i f_i ≈ μ on every nearly closed window), so there, as in the polish's start,
+    a window counts when its multiplier is at least :data:`rodopt.kkt.START_FRACTION` of
+    the largest and B_i ≤ :attr:`Tolerances.contact`.
+    """
+    f = np.asarray(previous.force, float)
+    if f.size == 0 or not np.any(f > 0):
+        return np.zeros(f.size, bool)
+    fmax = float(f.max())
+    if np.mean(f == 0.0) > 0.5:
+        return f > 1e-6 * fmax
+    return (f >= START_FRACTION * fmax) & (previous.B <= previous.tolerances.contact)
+
+
+@dataclass(frozen=True)
+class Atoms:
+    """The atoms of a point's active windows: what :func:`map_active` moves.
+
+    Attributes
+    ----------
+    windows : list of ndarray
+        Window indices of each atom, in increasing x.
+    position : ndarray
+        Mass-weighted window start of each atom.
+    anchor : ndarray
+        0 for an atom fixed from the left end (an X atom x0 + i of a contact interval),
+        1 for one fixed from the right end (a Y atom x1 − i), ½ for a single contact point
+        (it moves with the midpoint).
+    piece : ndarray of int
+        The piece of the contact set each atom belongs to.
+    """
+
+    windows: list
+    position: np.ndarray
+    anchor: np.ndarray
+    piece: np.ndarray
+
+
+def atoms_of(sol: Solution, active: np.ndarray) -> Atoms:
+    """Group the active windows of `sol` into atoms, pieces and anchors (:class:`Atoms`).
+
+    Windows at most 2.5 h apart are one atom; atoms joined by a run of windows with
+    B ≤ max(:attr:`Tolerances.piece_join`, :attr:`Tolerances.contact`) are one piece (B
+    between the atoms of an interval is O(h³), not 0).  In a piece of several atoms an
+    atom is X when its distance to the piece's first atom is nearer an integer number of
+    windows than its distance to the last one; the first is X and the last Y.
+    """
+    idx = np.flatnonzero(active)
+    if idx.size == 0:
+        return Atoms([], np.zeros(0), np.zeros(0), np.zeros(0, int))
+    w = float(sol.window_end[0] - sol.window_start[0])
+    h = w / max(1, int(round(sol.per_turn * w))) if sol.per_turn else float(np.diff(sol.x).max())
+    s = sol.window_start
+    groups = np.split(idx, np.flatnonzero(np.diff(s[idx]) > _ATOM_GAP * h * (1 + 1e-9)) + 1)
+    f = np.abs(np.asarray(sol.force, float))
+    pos = np.array([float(s[g] @ f[g] / f[g].sum()) if f[g].sum() > 0 else float(s[g].mean()) for g in groups])
+    t = sol.tolerances
+    runs = contact_intervals(s, sol.B, t.run_gap, max(t.piece_join, t.contact))
+    piece = np.full(pos.size, -1)
+    for k, (a, b) in enumerate(runs):
+        piece[(pos >= a - _ATOM_GAP * h) & (pos <= b + _ATOM_GAP * h)] = k
+    # atoms outside every run (should not happen) are their own pieces
+    lone = piece < 0
+    piece[lone] = len(runs) + np.arange(int(lone.sum()))
+    anchor = np.zeros(pos.size)
+    for k in np.unique(piece):
+        sel = np.flatnonzero(piece == k)
+        z = pos[sel]
+        if z.size == 1:
+            anchor[sel] = 0.5
+            continue
+        x0, x1 = z[0], z[-1]
+        dx = np.abs((z - x0) / w - np.rint((z - x0) / w))
+        dy = np.abs((x1 - z) / w - np.rint((x1 - z) / w))
+        a = (dy < dx).astype(float)
+        a[0], a[-1] = 0.0, 1.0
+        anchor[sel] = a
+    return Atoms(list(groups), pos, anchor, piece)
+
+
+def _moved(at: Atoms, sol: Solution, dT: float, w: float, h: float) -> list[tuple[np.ndarray, float]]:
+    """(window starts, position) of each atom at T + dT: moved with its anchor, each interval's trains extended or cut.
+
+    On an interval [x0, x1] the X train is x0 + i w and the Y train x1 − i w, each as far
+    as the other end (the structure theorem); when x1 − x0 grows past a multiple of w
+    (P grows) each train gains an atom one window beyond its last, with that atom's
+    windows shifted by w (on the shift-closed mesh x + w is a node of the same family),
+    and when it shrinks the atoms past the other end are dropped.
+    """
+    s = sol.window_start
+    out = []
+    for k in np.unique(at.piece):
+        sel = np.flatnonzero(at.piece == k)
+        starts = [s[at.windows[i]] + at.anchor[i] * dT for i in sel]
+        z = at.position[sel] + at.anchor[sel] * dT
+        if sel.size == 1:
+            out.append((starts[0], float(z[0])))
+            continue
+        X = [j for j in range(sel.size) if at.anchor[sel[j]] == 0.0]
+        Y = [j for j in range(sel.size) if at.anchor[sel[j]] == 1.0]
+        # the ends: the first X atom and the last Y atom (a Y atom can pass x0 when T shrinks)
+        x0 = float(min(z[X])) if X else float(z.min())
+        x1 = float(max(z[Y])) if Y else float(z.max())
+        out += [(starts[j], float(z[j])) for j in range(sel.size)
+                if not (j in X and z[j] > x1 + _ATOM_GAP * h) and not (j in Y and z[j] < x0 - _ATOM_GAP * h)]
+        if X:
+            j = max(X, key=lambda j: z[j])
+            n = 1
+            while z[j] + n * w < x1 - _ATOM_GAP * h:
+                out.append((starts[j] + n * w, float(z[j] + n * w)))
+                n += 1
+        if Y:
+            j = min(Y, key=lambda j: z[j])
+            n = 1
+            while z[j] - n * w > x0 + _ATOM_GAP * h:
+                out.append((starts[j] - n * w, float(z[j] - n * w)))
+                n += 1
+    return out
+
+
+def map_active(previous: Solution, problem: Problem, before: Solution | None = None) -> np.ndarray:
+    """The previous active windows on the new mesh (bool, one per window of `problem`).
+
+    Each atom of `previous` (:func:`atoms_of`) moves with its anchor: an X atom's windows
+    keep their start x (on the shift-closed mesh the same node k h of family A), a Y
+    atom's keep T − x (family B, same index), a single point's move by ΔT/2; an interval
+    whose length passes a multiple of the window gains or loses atoms at the ends of its
+    trains (:func:`_moved`); each start lands on the nearest window start of the new mesh.
+    With `before` (the point before `previous`), when neither step changes the number of
+    atoms, each atom's drift beyond its anchor's motion over the last step is
+    extrapolated (a secant).
+    """
+    mesh = problem.mesh
+    M = problem.windows.shape[0]
+    out = np.zeros(M, bool)
+    at = atoms_of(previous, previous_active(previous))
+    if not at.windows or M == 0:
+        return out
+    T, Tp = mesh.T, _T(previous)
+    moved = _moved(at, previous, T - Tp, mesh.window, mesh.h)
+    if before is not None and _T(before) != Tp and len(moved) == len(at.windows):
+        bt = atoms_of(before, previous_active(before))
+        if len(bt.windows) == len(at.windows):
+            drift = (at.position - at.anchor * (Tp - _T(before))) - bt.position
+            if np.all(np.abs(drift) < 0.1):
+                r = (T - Tp) / (Tp - _T(before))
+                moved = [(m + d * r, z + d * r) for (m, z), d in zip(moved, drift)]
+    starts = mesh.x[problem.windows[:, 0]]
+    coarse = previous.per_turn != mesh.per_turn      # another resolution: each atom on the two windows around it
+    for target, z in moved:
+        # each old window onto the nearest new one
+        j = np.clip(np.searchsorted(starts, target), 1, max(M - 1, 1))
+        j = np.where(np.abs(starts[j - 1] - target) <= np.abs(starts[np.minimum(j, M - 1)] - target), j - 1, j)
+        j = np.unique(j[(target >= starts[0] - mesh.h) & (target <= starts[-1] + mesh.h)])
+        if j.size == 1 or coarse or (j.size and not starts[j].min() <= z <= starts[j].max()):
+            # one window, or windows that do not bracket the atom (two old windows landed on one
+            # new one, from a mesh whose node families interleave differently): the two around it
+            k = int(np.clip(np.searchsorted(starts, z) - 1, 0, M - 2))
+            j = np.array([k, k + 1])
+        out[j] = True
+    return out
+
+
+# ---- Newton on the KKT system of a fixed active set ----------------------------------
+
+class _Energy:
+    """F_h, ∇F_h and the (tridiagonal) Hessian at u; for a quadratic energy evaluated once and then exact.
+
+    A quadratic energy (:attr:`Model.quadratic`) is e₀ + g₀ᵀd + ½ dᵀH d in d = u − u₀ with a
+    constant H, so the gradient at any u is one sparse product (at 10⁴ nodes the cell
+    evaluation costs 8 ms, a third of a KKT solve).
+    """
+
+    def __init__(self, problem: Problem, u0: np.ndarray):
+        self.problem, self.quadratic = problem, bool(problem.model.quadratic)
+        self.u0 = np.asarray(u0, float).copy()
+        self.e0, self.g0, self.H0 = energy_derivatives(problem, self.u0)
+        self.H0 = self.H0.tocsr()
+
+    def __call__(self, u: np.ndarray):
+        if not self.quadratic:
+            e, g, H = energy_derivatives(self.problem, u)
+            return e, g, H.tocsr()
+        d = u - self.u0
+        Hd = self.H0 @ d
+        return self.e0 + float(self.g0 @ d + 0.5 * d @ Hd), self.g0 + Hd, self.H0
+
+
+def _factor(H: sp.csr_matrix, pairs: np.ndarray, W: sp.csr_matrix, N: int):
+    """LU of the KKT matrix [[H_ff, W_fᵀ], [W_f, 0]] over the free nodes 1 … N−2, ordered along x.
+
+    The unknowns and equations are numbered along x — each free node at its index, each
+    window row just after its end node — and the LU is taken in that order: the matrix is
+    banded one turn wide and the factors fill O(N) (13.5–14.4 N entries from T = 20 to 500 at
+    100 per turn, against 27–34 N in SuperLU's COLAMD order; at T = 43.5, 3 ms against 7 ms
+    for the lifted [u, ζ] system in the same order).  Returns solve(rhs) for 1-D or 2-D
+    right-hand sides, or None if the matrix is singular.
+    """
+    n, m = N - 2, pairs.shape[0]
+    # position of each unknown in the order along x: node k ↦ key k, window row ↦ its end + 0.25
+    key = np.concatenate([np.arange(1, N - 1, dtype=float), pairs[:, 1] + 0.25])
+    perm = np.argsort(key, kind="stable")
+    pos = np.empty_like(perm)
+    pos[perm] = np.arange(perm.size)
+    Hc = H[1:-1, 1:-1].tocoo()
+    Wc = W[:, 1:-1].tocoo()
+    rows = np.concatenate([Hc.row, n + Wc.row, Wc.col])
+    cols = np.concatenate([Hc.col, Wc.col, n + Wc.row])
+    vals = np.concatenate([Hc.data, Wc.data, Wc.data])
+    K = sp.csc_matrix((vals, (pos[rows], pos[cols])), shape=(n + m, n + m))
+    try:
+        lu = spla.splu(K, permc_spec="NATURAL")
+    except RuntimeError:                      # "Factor is exactly singular": a dependent active set
+        return None
+
+    def solve(rhs):
+        out = np.empty_like(rhs)
+        out[perm] = lu.solve(np.ascontiguousarray(rhs[perm]))
+        return out
+    return solve
+
+
+def _kkt_solve(H: sp.csr_matrix, pairs: np.ndarray, W: sp.csr_matrix, N: int, rhs_u: np.ndarray,
+               rhs_w: np.ndarray):
+    """Solve [[H_ff, W_fᵀ], [W_f, 0]] [du; y] = [rhs_u; rhs_w] (:func:`_factor`); (du, y) or None."""
+    solve = _factor(H, pairs, W, N)
+    if solve is None:
+        return None
+    sol = solve(np.concatenate([rhs_u, rhs_w]))
+    if not np.all(np.isfinite(sol)):
+        return None
+    return sol[: N - 2], sol[N - 2:]
+
+
+class _Bordered:
+    """The KKT solves of a quadratic energy on a sequence of active sets: one LU, the changes as a border.
+
+    With H constant the KKT system of an active set A differs from that of a base set A₀
+    only in the windows added (E, in A and not in A₀: rows [W_e, 0]) and dropped (D, in A₀ and not in A: the
+    condition y_d = 0, which frees row d).  Bordering K₀ with those k columns C,
+
+        [K₀  C] [v]   [b]
+        [Cᵀ  0] [z] = [c],     S = Cᵀ K₀⁻¹ C,   S z = Cᵀ K₀⁻¹ b − c,   v = K₀⁻¹ (b − C z),
+
+    costs one solve with K₀'s factors per new column and a k × k system, instead of a new
+    LU (at 5·10⁴ nodes a factorization takes 0.26 s, a solve a few ms).  A new base is
+    factorized when a round brings more than :data:`BORDER_NEW` columns or the border
+    exceeds :data:`BORDER_MAX`, or when S is singular.
+    """
+
+    def __init__(self, problem: Problem, energy: "_Energy", u0: np.ndarray):
+        self.problem, self.energy = problem, energy
+        self.u0 = np.asarray(u0, float).copy()
+        _, g0, self.H = energy(self.u0)
+        self.rhs_u = -g0[1:-1]
+        self.N = problem.mesh.n
+        self.base = None
+        self.factorizations = 0
+
+    def _rebase(self, active: np.ndarray) -> bool:
+        mesh = self.problem.mesh
+        pairs = self.problem.windows[active]
+        W = window_matrix(mesh.x, pairs).tocsr()
+        solve = _factor(self.H, pairs, W, self.N)
+        self.factorizations += 1
+        if solve is None:
+            self.base = None
+            return False
+        idx = np.flatnonzero(active)
+        row = np.full(active.size, -1)
+        row[idx] = np.arange(idx.size)
+        v0 = solve(np.concatenate([self.rhs_u, -(W @ self.u0)]))
+        self.base = dict(active=active.copy(), row=row, solve=solve, v0=v0, cols={})
+        return bool(np.all(np.isfinite(v0)))
+
+    def solve(self, active: np.ndarray):
+        """(u, f on every window) for the KKT point of `active`, or None if its system is singular."""
+        n = self.N - 2
+        if self.base is None:
+            if not self._rebase(active):
+                return None
+        b = self.base
+        E = np.flatnonzero(active & ~b["active"])
+        D = np.flatnonzero(b["active"] & ~active)
+        new = [("e", j) for j in E if ("e", j) not in b["cols"]] + [("d", j) for j in D if ("d", j) not in b["cols"]]
+        if len(new) > BORDER_NEW or E.size + D.size > BORDER_MAX:
+            if not self._rebase(active):
+                return None
+            b, E, D, new = self.base, np.zeros(0, int), np.zeros(0, int), []
+        mesh = self.problem.mesh
+        WE = window_matrix(mesh.x, self.problem.windows[E]).tocsr()[:, 1:-1] if E.size else None
+        if new:
+            C = np.zeros((b["v0"].size, len(new)))
+            for c, (kind, j) in enumerate(new):
+                if kind == "e":
+                    w = window_matrix(mesh.x, self.problem.windows[[j]]).tocsr()[:, 1:-1]
+                    C[w.indices, c] = w.data
+                else:
+                    C[n + b["row"][j], c] = 1.0
+            Z = b["solve"](C)
+            for c, k in enumerate(new):
+                b["cols"][k] = Z[:, c]
+        v = b["v0"]
+        z = np.zeros(0)
+        if E.size + D.size:
+            keys = [("e", j) for j in E] + [("d", j) for j in D]
+            Z = np.stack([b["cols"][k] for k in keys], axis=1)
+
+            def Ct(X):                                   # Cᵀ X for a vector or the columns of a matrix
+                top = WE @ X[:n] if E.size else np.zeros((0,) + X.shape[1:])
+                return np.concatenate([top, X[n + b["row"][D]]]) if D.size else top
+
+            S = Ct(Z)
+            c = np.concatenate([-(window_matrix(mesh.x, self.problem.windows[E]).tocsr() @ self.u0) if E.size
+                                else np.zeros(0), np.zeros(D.size)])
+            try:
+                z = np.linalg.solve(S, Ct(v) - c)
+            except np.linalg.LinAlgError:
+                if not self._rebase(active):
+                    return None
+                return self.solve(active)
+            v = v - Z @ z
+        if not np.all(np.isfinite(v)):
+            return None
+        u = self.u0.copy()
+        u[1:-1] += v[:n]
+        f = np.zeros(active.size)
+        keep = np.flatnonzero(b["active"] & active)
+        f[keep] = -v[n + b["row"][keep]]
+        f[E] = -z[:E.size]
+        return u, f
+
+
+def _newton(problem: Problem, energy: _Energy, u: np.ndarray, active: np.ndarray):
+    """Newton on min F_h(u) s.t. the windows of `active` closed and the end values held.
+
+    Returns (u, f on the active windows, solves, converged, F_h(u), ∇F_h(u)).  A quadratic
+    energy takes one solve; otherwise Newton stops when the KKT residual reaches rounding
+    level or stops shrinking once small.
+    """
+    mesh = problem.mesh
+    N = mesh.n
+    pairs = problem.windows[active]
+    W = window_matrix(mesh.x, pairs).tocsr()
+    f = np.zeros(pairs.shape[0])
+    solves, prev = 0, np.inf
+    e, g, H = energy(u)
+    for it in range(MAX_NEWTON + 1):
+        if solves:
+            if energy.quadratic:
+                return u, f, solves, True, e, g
+            r = np.concatenate([(g - W.T @ f)[1:-1], W @ u])
+            size = float(np.abs(r).max())
+            scale = max(1.0, float(np.abs(g).max()))
+            if size <= 1e-12 * scale or (size < 1e-8 * scale and size > 0.5 * prev):
+                return u, f, solves, True, e, g
+            if not np.isfinite(size) or size > 1e3 * prev:
+                return u, f, solves, False, e, g
+            prev = size
+        if it == MAX_NEWTON:
+            break
+        out = _kkt_solve(H, pairs, W, N, -g[1:-1], -(W @ u))
+        solves += 1
+        if out is None:
+            return u, f, solves, False, e, g
+        du, y = out
+        u = u.copy()
+        u[1:-1] += du
+        f = -y                                     # stationarity ∇F = Wᵀ f: f is the contact force
+        e, g, H = energy(u)
+    return u, f, solves, False, e, g
+
+
+def _most_violated(starts: np.ndarray, B: np.ndarray, violated: np.ndarray, h: float) -> np.ndarray:
+    """The most violated window of each run of violated windows (runs split at gaps > 1.5 h).
+
+    Never whole runs: closing every violated window of a contact interval excites the
+    alternating multiplier mode that only the ends of the interval control (rodopt.kkt).
+    """
+    idx = np.flatnonzero(violated)
+    out = np.zeros_like(violated)
+    if idx.size:
+        for run in np.split(idx, np.flatnonzero(np.diff(starts[idx]) > 1.5 * h) + 1):
+            out[run[np.argmin(B[run])]] = True
+    return out
+
+
+def _images(add: np.ndarray, active: np.ndarray, B: np.ndarray, starts: np.ndarray, w: float, h: float) -> np.ndarray:
+    """The windows whole turns away from each window in `add` whose B is negative, as far as it stays so.
+
+    Closing a window inside a long contact interval pushes B below 0 one turn further on
+    (the KKT system couples each turn to the next), so without this a front of violated
+    windows of 1e-9 – 4e-9 crossed the interval one turn per round (T = 200, 100 per turn:
+    47 solves from the coarse start, 25 with the images; T = 100: 17 and 12).
+    """
+    out = np.zeros_like(add)
+    M = starts.size
+    for j in np.flatnonzero(add):
+        for step in (w, -w):
+            s = starts[j] + step
+            while True:
+                k = int(np.searchsorted(starts, s - 1e-6 * h))
+                if k >= M or abs(starts[k] - s) > 1e-6 * h or active[k] or not B[k] < 0:
+                    break
+                out[k] = True
+                s += step
+    return out & ~add
+
+
+def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float, eps: float,
+                previous: np.ndarray | None = None):
+    """Windows to drop and to add so that each atom with a negative multiplier sits where its multipliers put it.
+
+    An atom (active windows at most 2.5 h apart) with a negative multiplier is a point mass
+    at z = Σ s_i f_i / Σ f_i (the first moment of its multipliers, which the Newton solve
+    gets right whatever windows carry it).  If z lies outside the span of its windows, the
+    atom moves whole to the two windows around z, in one round (dropping the negative
+    window alone leaves the atom on one window and the next round adds a window on *each*
+    side, one of them wrong); if z lies inside, its negative windows just leave (an atom on
+    a node is carried by one window).  An atom whose total multiplier is not positive
+    leaves whole.  An atom that would move back to windows it left in the `previous` round
+    keeps its windows and gains those.
+    """
+    drop = np.zeros_like(active)
+    add = np.zeros_like(active)
+    idx = np.flatnonzero(active)
+    if idx.size == 0:
+        return drop, add
+    M = active.size
+    for g in np.split(idx, np.flatnonzero(np.diff(starts[idx]) > _ATOM_GAP * h * (1 + 1e-9)) + 1):
+        neg = f[g] < -eps
+        if not neg.any():
+            continue
+        mass = float(f[g].sum())
+        if mass <= eps:
+            drop[g] = True
+            continue
+        z = float(starts[g] @ f[g]) / mass
+        if starts[g[0]] - 1e-9 * h <= z <= starts[g[-1]] + 1e-9 * h:
+            drop[g[neg]] = True
+            continue
+        k = int(np.clip(np.searchsorted(starts, z) - 1, 0, M - 2))      # starts[k] <= z < starts[k + 1]
+        new = np.array([k, k + 1])
+        if previous is not None and np.any(previous[new] & ~active[new]):
+            # back to where it came from last round (an atom on a node, its moment on one side
+            # and then the other): it keeps both, and the next round drops what is negative
+            add[new[~active[new]]] = True
+            continue
+        drop[g] = True
+        drop[new] = False
+        add[new[~active[new]]] = True
+    return drop, add
+
+
+def _applicable(problem: Problem, previous: Solution) -> str | None:
+    """Why the corrector cannot take this step (None when it can)."""
+    if problem.kind != ">=" or len(problem.constraints) != 1:
+        return "the corrector handles Problem (A) with '>=' windows and no other constraint"
+    if problem.symmetric:
+        return "the corrector does not handle the symmetric reduction"
+    if np.isfinite(problem.bounds[0]) or np.isfinite(problem.bounds[1]):
+        return "the corrector does not handle box bounds on u"
+    if previous is None or not previous.success:
+        return "no successful previous point"
+    if previous.force.size != previous.window_start.size or previous.window_start.size == 0:
+        return "the previous point has no window multipliers"
+    if abs(float(previous.window_end[0] - previous.window_start[0]) - problem.mesh.window) > 1e-12:
+        return "the previous point has another window length"
+    return None
+
+
+def _qp_step(qp: "_Bordered", energy: "_Energy", u: np.ndarray, active: np.ndarray):
+    """:func:`_newton`'s record for a quadratic energy, from the bordered solver (one linear solve)."""
+    out = qp.solve(active)
+    if out is None:
+        return u, np.zeros(int(active.sum())), 1, False, None, None
+    un, f = out
+    e, g, _ = energy(un)
+    return un, f[active], 1, True, e, g
+
+
+def _certificate(problem: Problem, u: np.ndarray, f: np.ndarray, zeta: np.ndarray, grad: np.ndarray, tol: float):
+    """(kkt_residual, failed checks) of the KKT point (u, f) at the solver tolerance `tol`."""
+    mesh = problem.mesh
+    res = kkt_residual(problem, u, f)
+    fmax = float(np.abs(f).max()) if f.size else 0.0
+    t = Tolerances.for_solution(tol, mesh.x, u, zeta, h=mesh.h)
+    per_node = res["stationarity"] * float(mesh.cells.mean())      # kkt_residual's is per unit x
+    fails = [name for name, val, lim in (
+        ("feasibility", res["primal"], t.feasibility),
+        ("multiplier signs", res["dual"], t.multiplier_sign(fmax)),
+        ("complementarity", res["complementarity"], t.complementarity(fmax)),
+        ("stationarity", per_node, tol * max(1.0, fmax, float(np.abs(grad).max()))),
+    ) if not val <= lim]
+    return res, fails
+
+
+def correct(problem: Problem, previous: Solution, options: SolverOptions | None = None,
+            before: Solution | None = None, max_rounds: int = MAX_ROUNDS) -> tuple[Solution | None, CorrectorStats]:
+    """The KKT point of `problem` continued from `previous` (a solution at a nearby T), or None.
+
+    Parameters
+    ----------
+    problem : Problem
+    previous : Solution
+        The last point of the chain (any method: its active windows by
+        :func:`previous_active`), or a solution of the same T on a coarser mesh.
+    options : SolverOptions, optional
+        ``tol`` sets the certificate's tolerances.
+    before : Solution, optional
+        The point before `previous`: a secant for the atoms' drift and for the Newton start.
+        Measured not to help on the simple model or the rod (fewer solves without it: 197
+        against 202 on 64 steps of 0.25, 58 against 60 on the rod chain T = 3.5 … 8).
+    max_rounds : int
+
+    Returns
+    -------
+    (Solution or None, CorrectorStats)
+        The certified point (``method='corrector'``), or None with the reason in the stats.
+    """
+    options = options or SolverOptions()
+    t0 = time.perf_counter()
+    why = _applicable(problem, previous)
+    if why is not None:
+        return None, CorrectorStats("corrector", reason=why, seconds=time.perf_counter() - t0)
+    mesh = problem.mesh
+    x, pairs, tol = mesh.x, problem.windows, options.tol
+    u = map_guess(previous, x, mesh.T)
+    if before is not None and _T(before) != _T(previous) and not problem.model.quadratic:
+        # secant predictor for the Newton start (a quadratic energy does not need one)
+        u = u + (u - map_guess(before, x, mesh.T)) * (mesh.T - _T(previous)) / (_T(previous) - _T(before))
+    u[0], u[-1] = problem.u_left, problem.u_right
+    energy = _Energy(problem, u)
+    qp = _Bordered(problem, energy, u) if energy.quadratic else None
+    active = map_active(previous, problem, before)
+    mapped = int(active.sum())
+    coarse = previous.per_turn != mesh.per_turn          # a start from another resolution
+    starts = x[pairs[:, 0]]
+    # Active-set rounds.  Signs first: while a multiplier is negative, the atoms move
+    # (:func:`_move_atoms`) and nothing else enters — the violations beside an atom on the
+    # wrong windows are that configuration's, and closing them adds windows that later rounds
+    # remove one cell at a time (20–40 rounds at the P changes below T = 19, 100 per turn).
+    # Once every sign is right, the most violated window of each run of violated windows
+    # enters.  When an active set repeats, the rounds go on in 'plain' mode (negative windows
+    # just leave); a repeat there ends the corrector.  Newton results are kept per active set.
+    seen, cache, changes, solves, mode, last = set(), {}, [], 0, "move", None
+    reason, f_all, B, zeta = None, np.zeros(pairs.shape[0]), None, None
+    e = grad = None
+    for rnd in range(max_rounds + 1):
+        key = active.tobytes()
+        if (mode, key) in seen:
+            if mode == "plain":
+                reason = f"the active set cycled after {rnd} rounds"
+                break
+            mode = "plain"
+        seen.add((mode, key))
+        if key not in cache:
+            cache[key] = _qp_step(qp, energy, u, active) if qp is not None else _newton(problem, energy, u, active)
+            solves += cache[key][2]
+        un, fa, _, ok, e, grad = cache[key]
+        if not ok:
+            reason = f"Newton did not converge on the active set of round {rnd}"
+            break
+        f_all = np.zeros(pairs.shape[0])
+        f_all[active] = fa
+        zeta = primitive(x, un)
+        B = zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
+        t = Tolerances.for_solution(tol, x, un, zeta, h=mesh.h)
+        eps_f = t.multiplier_sign(float(np.abs(fa).max()) if fa.size else 0.0)
+        if mode == "move":
+            drop, moved = _move_atoms(active, f_all, starts, mesh.h, eps_f, last)
+        else:
+            drop, moved = active & (f_all < -eps_f), np.zeros_like(active)
+        violated = ~active & ~moved & (B < -t.polish_violation) & (not drop.any())
+        add = _most_violated(starts, B, violated, mesh.h)
+        if add.any():
+            add |= _images(add, active, B, starts, mesh.window, mesh.h)
+        add |= moved
+        u = un                  # (a non-quadratic energy: the next Newton starts here)
+        if not drop.any() and not add.any():
+            break
+        changes.append((int(add.sum()), int(drop.sum())))
+        if coarse and rnd >= STALL_ROUNDS and int(moved.sum()) > STALL_FRACTION * max(1, int(active.sum())):
+            reason = (f"{int(moved.sum())} windows still moving after {rnd} rounds (the start is too far "
+                      "off: the atoms move one window per round)")
+            break
+        last, active = active, (active & ~drop) | add
+    else:
+        reason = f"no settled active set in {max_rounds} rounds"
+    stats = dict(linear_solves=solves, factorizations=qp.factorizations if qp is not None else solves,
+                 rounds=len(changes), changes=changes, mapped=mapped, active=int(active.sum()))
+    if reason is not None:
+        return None, CorrectorStats("corrector", reason=reason, seconds=time.perf_counter() - t0, **stats)
+    # ---- the certificate, at the solver tolerance -------------------------------------
+    res, fails = _certificate(problem, u, f_all, zeta, grad, tol)
+    if fails and qp is not None and (qp.base is None or not np.array_equal(qp.base["active"], active)):
+        # the bordered solve was not accurate enough: the final active set factorized afresh
+        qp._rebase(active)
+        out = _qp_step(qp, energy, u, active)
+        stats["linear_solves"] += 1
+        stats["factorizations"] += 1
+        if out[3]:
+            u, f_all = out[0], np.zeros(pairs.shape[0])
+            f_all[active] = out[1]
+            zeta = primitive(x, u)
+            B = zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
+            res, fails = _certificate(problem, u, f_all, zeta, out[5], tol)
+    if not fails and not problem.convex:
+        so = second_order(problem, u, f_all)
+        if not so.local_min:
+            fails.append(f"second order (min eigenvalue {so.min_eig:.3g})")
+    if fails:
+        return None, CorrectorStats("corrector", reason="certificate failed: " + ", ".join(fails), residual=res,
+                                    seconds=time.perf_counter() - t0, **stats)
+    energy_u = energy_derivatives(problem, u)[0]          # F_h itself, not the expansion
+    seconds = time.perf_counter() - t0
+    sol = Solution(x=x, u=u, zeta=zeta, window_start=starts, window_end=x[pairs[:, 1]], B=B, force=f_all,
+                   energy=float(energy_u), result=Result.SUCCESS, status="Corrector_Succeeded",
+                   iterations=stats["linear_solves"], build_seconds=0.0, solve_seconds=seconds, tol=tol,
+                   per_turn=mesh.per_turn,
+                   method="corrector")
+    sol = checked(problem, sol)
+    if not sol.success:                                  # (the certificate already checked the windows)
+        return None, CorrectorStats("corrector", reason=f"re-check failed: {sol.result.value}", residual=res,
+                                    seconds=seconds, **stats)
+    return sol, CorrectorStats("corrector", residual=res, seconds=seconds, **stats)
+
+
+# ---- the methods ---------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Corrector(Method):
+    """Continue from `previous` (a solution at a nearby T): the active-set corrector, else IPOPT, else cold.
+
+    The corrector (:func:`correct`) returns a certified KKT point of the discrete problem;
+    when it cannot (an event it does not resolve in ``max_rounds``, a failed certificate,
+    a problem it does not handle), IPOPT starts warm from `previous` mapped onto the new
+    mesh (:class:`~rodopt.methods.Warm`), and if that fails too, `cold` solves from scratch.
+    ``Solution.method`` is ``'corrector'``, ``'corrector→ipopt'`` or ``'corrector→cold'``;
+    :meth:`solve_with_stats` also returns the cost (:class:`CorrectorStats`).
+
+    Parameters
+    ----------
+    previous : Solution
+    before : Solution, optional
+        The point before `previous` (secant predictor; see :func:`correct`).
+    cold : Method, optional
+        The last resort (default :class:`~rodopt.methods.Direct`).
+    max_rounds : int
+    """
+
+    previous: Solution
+    before: Solution | None = None
+    cold: Method | None = None
+    max_rounds: int = MAX_ROUNDS
+    name = "corrector"
+
+    def solve(self, problem, options=None):
+        return self.solve_with_stats(problem, options)[0]
+
+    def solve_with_stats(self, problem: Problem, options: SolverOptions | None = None
+                         ) -> tuple[Solution, CorrectorStats]:
+        """The solution and what it cost (:class:`CorrectorStats`)."""
+        options = options or SolverOptions()
+        sol, st = correct(problem, self.previous, options, self.before, self.max_rounds)
+        if sol is not None:
+            return sol, st
+        t1, its = time.perf_counter(), 0
+        if self.previous is not None and self.previous.success:
+            sol = Warm(map_guess(self.previous, problem.mesh.x, problem.mesh.T)).solve(problem, options)
+            its += sol.iterations
+            if sol.success:
+                return replace(sol, method="corrector→ipopt"), \
+                    replace(st, path="corrector→ipopt", fallback_seconds=time.perf_counter() - t1, ipopt_iterations=its)
+        sol = (self.cold or Direct()).solve(problem, options)
+        its += sol.iterations
+        return replace(sol, method="corrector→cold"), \
+            replace(st, path="corrector→cold", fallback_seconds=time.perf_counter() - t1, ipopt_iterations=its)
+
+
+def coarse_per_turn(per_turn: int) -> int:
+    """The resolution :class:`FromCoarse` solves first: a quarter of `per_turn`, at least 25 (at 10 per turn the
+    atoms of T = 20 were too far off for 60 rounds)."""
+    return max(25, per_turn // 4)
+
+
+@dataclass(frozen=True)
+class FromCoarse(Method):
+    """A cold solve in two levels: IPOPT on a coarser mesh of the same T, then the corrector onto the problem's mesh.
+
+    The coarse solve costs a fraction of the fine one (a quarter of the nodes) and places
+    every atom within a coarse cell; the corrector moves each atom to its fine windows in a
+    few rounds and certifies the exact discrete KKT point.  If the corrector fails, IPOPT
+    solves the fine problem warm from the coarse solution, then cold.  ``Solution.method``
+    is ``'coarse→corrector'`` (or ``…→ipopt``, ``…→cold``).  Not the default path (yet):
+    ``benchmarks/peers.py --goal`` measures it against IPOPT and the peers.
+
+    Parameters
+    ----------
+    per_turn : int, optional
+        The coarse resolution (default :func:`coarse_per_turn`).
+    coarse_tol : float
+        IPOPT's tolerance on the coarse mesh (its atoms only need to be in the right cells).
+    max_rounds : int
+        Active-set rounds of the corrector (:data:`MAX_ROUNDS_COARSE`).
+    """
+
+    per_turn: int | None = None
+    coarse_tol: float = 1e-8
+    max_rounds: int = MAX_ROUNDS_COARSE
+    name = "coarse→corrector"
+
+    def solve(self, problem, options=None):
+        return self.solve_with_stats(problem, options)[0]
+
+    def solve_with_stats(self, problem: Problem, options: SolverOptions | None = None
+                         ) -> tuple[Solution, CorrectorStats]:
+        options = options or SolverOptions()
+        t0 = time.perf_counter()
+        mesh = problem.mesh
+        n = self.per_turn or coarse_per_turn(mesh.per_turn)
+        if n >= mesh.per_turn:
+            sol = Direct().solve(problem, options)
+            return sol, CorrectorStats("ipopt", reason="the mesh is not finer than the coarse level",
+                                       ipopt_iterations=sol.iterations)
+        coarse_problem = replace(problem, mesh=make_mesh(mesh.T, n, mesh.window))
+        coarse = solve_problem(coarse_problem, replace(options, tol=max(options.tol, self.coarse_tol)))
+        sol, st = Corrector(coarse, max_rounds=self.max_rounds).solve_with_stats(problem, options)
+        seconds = time.perf_counter() - t0
+        path = "coarse→" + st.path
+        sol = replace(sol, method=path, solve_seconds=seconds if st.path == "corrector" else sol.solve_seconds)
+        return sol, replace(st, path=path, seconds=seconds, ipopt_iterations=st.ipopt_iterations + coarse.iterations)

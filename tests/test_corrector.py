@@ -1,0 +1,109 @@
+"""The active-set corrector along T-chains (rodopt.corrector): same answers as IPOPT, certified, or a fallback."""
+
+import numpy as np
+import pytest
+
+from rodopt import Problem, SolverOptions, make_mesh, make_model
+from rodopt.analysis import certify, measure
+from rodopt.constraints import Length, Windows
+from rodopt.corrector import Corrector, FromCoarse, correct, map_active, previous_active
+from rodopt.exact import regime_thresholds
+from rodopt.kkt import kkt_residual
+from rodopt.solve import solve_problem
+
+SIMPLE = make_model("simple")
+
+
+def _problem(T, n=50, model=SIMPLE):
+    return Problem(model, make_mesh(T, n))
+
+
+def _certified(problem, sol):
+    an = measure(problem, sol)
+    cert = certify(problem, sol, an)
+    assert cert.passed, {k: (c.error, c.tolerance) for k, c in cert.checks.items() if c.passed is False}
+
+
+def _rel(a, b):
+    return abs(a - b) / abs(b)
+
+
+def test_chain_matches_cold_ipopt_and_is_certified():
+    prev = solve_problem(_problem(6.0), SolverOptions())
+    for T in (6.5, 7.0, 7.5):
+        p = _problem(T)
+        sol, st = Corrector(prev).solve_with_stats(p, SolverOptions())
+        cold = solve_problem(p, SolverOptions())
+        assert sol.method == "corrector" and st.path == "corrector" and st.reason is None
+        assert st.linear_solves <= 3
+        assert _rel(sol.energy, cold.energy) <= 1e-9
+        # the exact discrete KKT point: below IPOPT's interior point by its barrier error, never above
+        assert sol.energy <= cold.energy + 1e-12 * abs(cold.energy)
+        res = kkt_residual(p, sol.u, sol.force)
+        assert res["primal"] <= 1e-9 and res["dual"] <= 1e-9 and res["complementarity"] <= 1e-12
+        _certified(p, sol)
+        prev = sol
+
+
+def test_mapped_active_set_is_kept_at_long_T():
+    """Observation 1: along T with windows indexed by (family, index) the active set is invariant."""
+    p0 = _problem(20.0)
+    prev, _ = correct(p0, solve_problem(p0, SolverOptions()))
+    p = _problem(20.5)
+    sol, st = correct(p, prev)
+    assert sol is not None and st.rounds == 0 and st.linear_solves == 1
+    assert np.array_equal(map_active(prev, p), previous_active(sol))
+
+
+@pytest.mark.parametrize("Ts", [(4.5, 5.0), (3.5, regime_thresholds(1.0)[1] + 0.05)],
+                         ids=["P change", "point to interval"])
+def test_across_an_event_corrects_or_falls_back(Ts):
+    """Across a change of P or the point → interval change at T_c: a changed active set or a fallback, never
+    a wrong answer."""
+    prev = solve_problem(_problem(Ts[0]), SolverOptions())
+    before = previous_active(correct(_problem(Ts[0]), prev)[0])
+    p = _problem(Ts[1])
+    sol, st = Corrector(prev).solve_with_stats(p, SolverOptions())
+    ref = solve_problem(p, SolverOptions(tol=1e-12))
+    assert sol.success and st.path in ("corrector", "corrector→ipopt", "corrector→cold")
+    assert _rel(sol.energy, ref.energy) <= 1e-9
+    if st.path == "corrector":
+        assert previous_active(sol).sum() != before.sum()        # the atoms changed
+        _certified(p, sol)
+
+
+def test_fallback_to_ipopt_when_the_rounds_run_out():
+    prev = solve_problem(_problem(4.0), SolverOptions())
+    p = _problem(4.5)
+    sol, st = Corrector(prev, max_rounds=0).solve_with_stats(p, SolverOptions())
+    assert st.path == sol.method == "corrector→ipopt" and "rounds" in st.reason
+    assert sol.success and st.ipopt_iterations == sol.iterations
+    assert _rel(sol.energy, solve_problem(p, SolverOptions()).energy) <= 1e-12
+
+
+def test_problems_it_does_not_handle_go_to_ipopt():
+    prev = solve_problem(_problem(6.0), SolverOptions())
+    p = Problem(SIMPLE, make_mesh(6.5, 50), symmetric=True)
+    sol, st = Corrector(prev).solve_with_stats(p, SolverOptions())
+    assert sol.method == "corrector→ipopt" and "symmetric" in st.reason and sol.success
+    with_length = Problem(SIMPLE, make_mesh(6.5, 50), constraints=(Windows(), Length(7.0)))
+    assert "no other constraint" in correct(with_length, prev)[1].reason
+
+
+def test_nonconvex_rod_step_has_a_second_order_certificate():
+    rod = make_model("rod", {"r": 2.0, "alpha": 0.5})
+    prev = solve_problem(_problem(3.5, 25, rod), SolverOptions())
+    p = _problem(4.0, 25, rod)
+    sol, st = Corrector(prev).solve_with_stats(p, SolverOptions())
+    warm = solve_problem(p, SolverOptions().warm(p), guess=prev)
+    assert st.path == "corrector", st.reason
+    assert _rel(sol.energy, warm.energy) <= 1e-8
+    _certified(p, sol)
+
+
+def test_from_coarse_is_the_fine_discrete_minimum():
+    p = _problem(10.0, 100)
+    sol, st = FromCoarse().solve_with_stats(p, SolverOptions())
+    assert sol.method == "coarse→corrector" and st.path == "coarse→corrector"
+    assert _rel(sol.energy, solve_problem(p, SolverOptions(tol=1e-12)).energy) <= 1e-10
+    _certified(p, sol)
