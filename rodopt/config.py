@@ -337,6 +337,10 @@ def load_yaml(path: str | Path) -> dict:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        if "maximum nesting depth" in str(getattr(exc, "problem", None) or exc):
+            # PyYAML ≥ 6.0.4 stops deep nesting in its scanner, before rodopt's own count
+            raise ConfigError(f"config: {str(path)!r}{where} is nested deeper than the limit of "
+                              f"{MAX_YAML_DEPTH} levels") from None
         raise ConfigError(f"config: {str(path)!r} is not valid YAML{where}: "
                           f"{_clip(str(getattr(exc, 'problem', None) or exc), 200)}") from None
     if data is None:
