@@ -524,10 +524,18 @@ def _run_pool(fn, tasks: list[tuple], workers: int, log, stored):
         with _one_thread_env():        # workers start at submit and read the environment then
             pool = ProcessPoolExecutor(min(workers, len(pending)), mp_context=mp.get_context("spawn"),
                                        initializer=_worker_init)
-            futures = {pool.submit(fn, *pending[k]): k for k in sorted(pending)}
+            try:
+                futures = {pool.submit(fn, *pending[k]): k for k in sorted(pending)}
+                started = True
+            except (BrokenProcessPool, OSError):
+                # a worker died while the pool was still spawning the others (its pipe is
+                # closed under the next spawn): the same loss as one during the run
+                futures, started = {}, False
         procs = list((getattr(pool, "_processes", None) or {}).values())
         finished = False
         try:
+            if not started:
+                raise BrokenProcessPool("a worker process died while the pool was starting")
             for f in as_completed(futures):
                 result = f.result()
                 del pending[futures[f]]
