@@ -125,13 +125,18 @@ def test_every_public_record_is_exported():
         assert name in rodopt.__all__ and hasattr(rodopt, name), name
 
 
+#: Names of documents that live outside the repository (spelled in pieces, so that this file
+#: does not itself name them).
+OUTSIDE = ("MATH" + ".md", "FINDINGS" + ".md", ".." + "/shared")
+
+
 def test_no_file_names_a_document_outside_the_repository():
     texts = [p for d in ("rodopt", "tests", "docs", "benchmarks", "configs") for p in (ROOT / d).rglob("*")
              if p.is_file() and p.suffix in (".py", ".rst", ".md", ".yaml", ".txt") and "_build" not in p.parts
              and "auto_examples" not in p.parts and p.name != "test_architecture.py"]
     texts.append(ROOT / "README.md")
     bad = [str(p.relative_to(ROOT)) for p in texts
-           if any(s in p.read_text(errors="ignore") for s in ("MATH.md", "FINDINGS.md", "../shared"))]
+           if any(s in p.read_text(errors="ignore") for s in OUTSIDE)]
     assert bad == []
 
 
