@@ -27,8 +27,11 @@ def window_g(n_nodes: int, pairs: np.ndarray, force: np.ndarray) -> np.ndarray:
     return np.cumsum(d)[: n_nodes - 1]
 
 
-#: A run of windows whose mass is below this fraction of the heaviest run is diffuse, not an atom.
-ATOM_MIN_FRACTION = 1e-3
+#: A run of windows whose mass is below this fraction of the heaviest run is diffuse, not an
+#: atom.  The lightest atoms of a long contact interval weigh g1/P (T = 1000, 100 per turn:
+#: 1.0e-3 of the heaviest), and the discrete measure can carry such an atom as a light
+#: shadow only (4.2e-4 of the heaviest, 12 h from the theorem's position; see SATELLITE_MOMENT).
+ATOM_MIN_FRACTION = 1e-4
 
 
 #: Windows of one atom are at most this many h apart.  The polished discrete measure
@@ -36,23 +39,35 @@ ATOM_MIN_FRACTION = 1e-3
 #: pairs with 1.5 h, the theorem's 4 with 2.5 h, positions within 2.9e-6).
 ATOM_GAP = 2.5
 
-#: A run lighter than SATELLITE_FRACTION of a neighbouring run at most SATELLITE_GAP · h
-#: away belongs to that run's atom.  At long T the atoms of small weight are spread by the
-#: discretization, with satellites beside them (100 per turn: T = 200, 1–3 % of the mass
-#: 4–5 h away, 398 "atoms" for the theorem's 394 without the merge; T = 80, 10 % 3 h away).
-SATELLITE_FRACTION = 0.25
-SATELLITE_GAP = 6.0
+#: A run of mass m joins the heavier of its nearest neighbours (mass ≥ m, d apart) when
+#: m·d ≤ SATELLITE_MOMENT · h · (heaviest run's mass) and d ≤ SATELLITE_GAP · h: merging
+#: it then moves that atom's mean by less than SATELLITE_MOMENT · h.  On long contact
+#: intervals the exact discrete measure has a light "shadow" beside each atom of a family,
+#: heavy near the family's light end (100 per turn: T = 500, 1.35e-3 of the heaviest run
+#: 4–5 h away, m·d/h = 6.7e-3; T = 1000, 4.2e-4 at 11–12 h, 5.0e-3).  Two atoms of the
+#: theorem are far from that: T = 9.75 at 50 per turn has X0 and Y0 (1/7 of it) 5.5 h apart,
+#: m·d/h = 0.79 (the old rule, a quarter of the neighbour within 6 h, merged them and
+#: lost both atoms to the diffuse mass); the lightest atom of a family at T = 1000 sits
+#: p = 0.37 from its neighbour, 3.6e-2.  A light atom closer than SATELLITE_MOMENT / (its
+#: relative weight) · h to another one is merged into it: at T = 1000 that is p < 0.1.
+SATELLITE_MOMENT = 1e-2
+SATELLITE_GAP = 25.0
 
-#: An atom (after the merge) has a mass-weighted standard deviation of at most this many
-#: h; a wider run is an unresolved spread, e.g. interior-point multipliers when the polish
-#: did not converge.  (The extent is no measure: satellites of 0.1 % of the mass 7 h out.)
+#: An atom has a mass-weighted standard deviation of at most this many h over the run of
+#: windows it grew from (before satellites join); a wider run is an unresolved spread, e.g.
+#: interior-point multipliers when the polish did not converge.
 ATOM_SPREAD = 3.0
 
 
-def _merge_satellites(runs: list, starts: np.ndarray, force: np.ndarray, h: float) -> list:
-    """Join each light run to the heavier of its neighbours when that one is close (one pass, lightest first)."""
+def _merge_satellites(runs: list, starts: np.ndarray, force: np.ndarray, h: float) -> tuple[list, list]:
+    """Join light runs to a heavier neighbour (SATELLITE_MOMENT), lightest first.
+
+    Returns the merged runs and, for each, the index of the run it grew from (its core).
+    """
     runs = list(runs)
     mass = [float(force[r].sum()) for r in runs]
+    core = list(range(len(runs)))
+    top = max(mass) if mass else 0.0
     alive = np.ones(len(runs), bool)
     for i in np.argsort(mass):
         if not alive[i]:
@@ -61,17 +76,18 @@ def _merge_satellites(runs: list, starts: np.ndarray, force: np.ndarray, h: floa
         for j in (i - 1, i + 1):
             while 0 <= j < len(runs) and not alive[j]:   # the nearest surviving neighbour
                 j += j - i
-            if not 0 <= j < len(runs):
+            if not 0 <= j < len(runs) or mass[j] < mass[i]:
                 continue
             gap = starts[runs[max(i, j)][0]] - starts[runs[min(i, j)][-1]]
-            if gap <= SATELLITE_GAP * h and mass[i] < SATELLITE_FRACTION * mass[j] \
+            if gap <= SATELLITE_GAP * h and max(mass[i], 0.0) * gap <= SATELLITE_MOMENT * h * top \
                     and (best is None or mass[j] > mass[best]):
                 best = j
         if best is not None:
             runs[best] = np.sort(np.concatenate([runs[best], runs[i]]))
             mass[best] += mass[i]
             alive[i] = False
-    return [r for r, a in zip(runs, alive) if a]
+    keep = np.flatnonzero(alive)
+    return [runs[i] for i in keep], [core[i] for i in keep]
 
 
 def find_atoms(starts: np.ndarray, force: np.ndarray, h: float, rel_zero: float = 1e-12):
@@ -79,14 +95,15 @@ def find_atoms(starts: np.ndarray, force: np.ndarray, h: float, rel_zero: float 
 
     A run is a maximal set of windows with force > rel_zero · max force whose starts
     follow each other at most ATOM_GAP · h apart (h the nominal spacing).  A Dirac between
-    two nodes spreads over the two or three windows around it, and on a two-family
-    mesh (T not a multiple of h) over windows of one family, h apart with a node of
-    the other family between them: so the gap is measured in x, not in index.  A run
-    lighter than SATELLITE_FRACTION of a neighbour within SATELLITE_GAP · h joins it.
-    Each run of mass ≥ ATOM_MIN_FRACTION of the heaviest run and a mass-weighted standard
-    deviation of at most ATOM_SPREAD · h is an atom: position = the mass-weighted mean of its window starts, weight = its
-    mass, width = its extent.  What is left (runs below the fraction, wider runs, and
-    negative weights) is the diffuse mass.
+    two nodes spreads over the two to four windows around it, and on a two-family mesh
+    (T not a multiple of h) over windows of one family, h apart with a node of the other
+    family between them: so the gap is measured in x, not in index.  A light run joins a
+    heavier neighbour when merging it moves that atom by little (SATELLITE_MOMENT).  Each
+    run of mass ≥ ATOM_MIN_FRACTION of the heaviest run whose core (the run before
+    satellites joined) has a mass-weighted standard deviation of at most ATOM_SPREAD · h is
+    an atom: position = the mass-weighted mean of its window starts, weight = its whole
+    mass (satellites included), width = its extent.  What is left (runs below the fraction,
+    wider runs, and negative weights) is the diffuse mass.
 
     Returns
     -------
@@ -99,10 +116,11 @@ def find_atoms(starts: np.ndarray, force: np.ndarray, h: float, rel_zero: float 
         return np.zeros((0, 3)), float(np.abs(force).sum())
     idx = np.flatnonzero(force > rel_zero * force.max())
     runs = np.split(idx, np.flatnonzero(np.diff(starts[idx]) > ATOM_GAP * h) + 1)
-    runs = _merge_satellites(runs, starts, force, h)
+    spread = [np.sqrt(max(np.average((starts[r] - np.average(starts[r], weights=force[r])) ** 2,
+                                     weights=force[r]), 0.0)) if r.size > 1 else 0.0 for r in runs]
+    runs, core = _merge_satellites(runs, starts, force, h)
     mass = np.array([force[r].sum() for r in runs])
-    spread = np.array([np.sqrt(np.cov(starts[r], aweights=np.abs(force[r]))) if r.size > 1 else 0.0
-                       for r in runs])
+    spread = np.array([spread[c] for c in core])
     keep = (mass >= ATOM_MIN_FRACTION * mass.max()) & (spread <= ATOM_SPREAD * h)
     rows = [(float(np.dot(starts[r], force[r]) / m), float(m), float(starts[r[-1]] - starts[r[0]]))
             for r, m, k in zip(runs, mass, keep) if k]

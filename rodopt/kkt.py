@@ -2,15 +2,28 @@
 
 Why a polish.  IPOPT is an interior-point method: at its last iterate every
 nearly active window keeps B_i λ_i ≈ μ.  On a contact interval the windows
-between the atoms of f are nearly active (the exact discrete B_i there is tiny,
-~1e-10 for the simple model at 50 per turn, but positive), so the iterate carries
-a spread-out tail of small multipliers with B_i ≈ √μ.  The exact discrete active
-set is small: one or two windows per atom (a Dirac between two nodes splits over
-the two windows next to it).  Starting from the windows that carry a sizeable
-multiplier, Newton's method on "min F_h subject to the windows of 𝒜 closed"
-gives the exact discrete minimizer and its (unique) multipliers if 𝒜 is right,
-and primal-dual active-set steps correct 𝒜 (drop windows whose multiplier is
-negative, add windows that the new iterate violates) until nothing changes.
+between the atoms of f are nearly active (the exact discrete B_i there is zero to
+rounding), so the iterate carries a spread-out tail of small multipliers with
+B_i ≈ √μ, and on long intervals worse: the discrete problem barely tells one
+multiplier pattern from another in the middle of an interval (T = 100, 100 per turn:
+taking a window of weight 1.8e-3 out moves the multipliers by 3e-3 along the whole
+interval and B by 1e-8), so IPOPT's atoms there are smeared over tens of h (T = 1000:
+weights off by 1 %, peaks 4 h from the atoms, spurious peaks).  The exact discrete
+active set is small: two or three windows per atom (a Dirac between two nodes splits
+over the windows next to it), plus light "shadows" near the ends of long intervals.
+Newton's method on "min F_h subject to the windows of 𝒜 closed" gives the exact
+discrete minimizer and its multipliers if 𝒜 is right; active-set steps correct 𝒜
+(:func:`polish`).  Because of the weakly determined modes the polish works to a
+residual below the solver's (:attr:`Tolerances.polish_exact`): a looser one left the
+lightest atoms of long intervals wrong.
+
+The start copies the atoms of the first and last turn of each contact interval along
+the shift chains (windows one window length apart, the same two nodes of each turn
+on a shift-closed mesh), where IPOPT's atoms are sharp; the active-set steps add
+windows along whole chains in one round, so the number of rounds stops growing with
+the length of the interval (100 per turn: 0 up to T = 60, 3 at T = 100, 10–19 from T = 150
+to 1000; 50 per turn: 5–22 for T = 50 … 500), each round one LU of a saddle system
+banded one turn wide, O(N) (T = 1000: 0.18 s of 0.27 s per round).
 
 Do not start from "all windows with B_i below a tolerance": closing every window
 of a contact interval excites an alternating multiplier mode that only the ends
@@ -30,7 +43,7 @@ import scipy.sparse as sp
 import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
-from .contact import window_g
+from .contact import ATOM_GAP, contact_intervals, window_g
 from .mesh import window_integrals, window_matrix
 from .tolerances import Tolerances
 from .transcribe import Problem, Transcription, cell_derivatives, transcribe
@@ -52,8 +65,9 @@ class KKTPoint:
         :func:`kkt_residual` of the input and of the polished point.
     converged : bool
     iterations : int
-        Newton solves in total.
+        Newton iterations in total (one per round for a quadratic energy).
     active_set_changes : list of (added, dropped)
+        One entry per active-set round of the polish (its length is the number of rounds).
     """
 
     u: np.ndarray
@@ -123,17 +137,19 @@ def _free_nodes(problem: Problem, u: np.ndarray, eps: float = 1e-12) -> np.ndarr
     return free
 
 
-def kkt_residual(problem: Problem, u: np.ndarray, force: np.ndarray) -> dict:
+def kkt_residual(problem: Problem, u: np.ndarray, force: np.ndarray, grad: np.ndarray | None = None) -> dict:
     """Infinity norms of the KKT conditions of the discrete problem at (u, f).
 
     ``stationarity``: ∂F_h/∂u_k − (h_{k−1} g_{k−1} + h_k g_k)/2 at the free nodes (the
     discrete Euler–Lagrange equation N_h(u) = g); ``primal``: max(−B_i, 0) (or ``|B_i|`` for
     equality windows); ``dual``: max(−f_i, 0) (inequality windows only);
-    ``complementarity``: max ``|f_i B_i|``; ``max``: the largest of the four.
+    ``complementarity``: max ``|f_i B_i|``; ``max``: the largest of the four.  `grad`, if
+    given, is ∂F_h/∂u at `u` (else evaluated).
     """
     u = np.asarray(u, float)
     h = problem.mesh.cells
-    _, grad, _ = energy_derivatives(problem, u)
+    if grad is None:
+        _, grad, _ = energy_derivatives(problem, u)
     gc = window_g(problem.mesh.n, problem.windows, force)
     r = grad.copy()
     r[1:-1] -= 0.5 * (h[:-1] * gc[:-1] + h[1:] * gc[1:])
@@ -152,47 +168,111 @@ def kkt_residual(problem: Problem, u: np.ndarray, force: np.ndarray) -> dict:
     return out
 
 
-def _newton(tr: Transcription, u0: np.ndarray, active: np.ndarray, fixed: np.ndarray,
-            max_iter: int = 30, tol: float = 1e-13):
-    """Newton on min F_h(u) s.t. recursion, windows of `active` closed, `fixed` nodes held.
+class _Saddle:
+    """The saddle systems of the polish: Newton on "min F_h s.t. the windows of an active set closed".
 
-    Returns u, the window multipliers y (CasADi sign) on `active`, iterations, converged.
+    Everything that does not depend on the active set is built once: the ζ recursion and
+    fixed-node rows, and for a quadratic energy (:attr:`Model.quadratic`) the gradient and
+    Hessian at the start, so that a round costs one assembly in the banded order and one
+    LU (T = 200, 100 per turn: the CasADi cell derivatives had been 1.3 s of 8.4 s, the
+    sparse reshuffles 0.7 s).
     """
-    p = tr.problem
-    N, n_v = p.mesh.n, tr.n_v
-    P = sp.csr_matrix((np.ones(N), (np.arange(N), tr.u_index)), shape=(N, n_v))   # u = P v
-    rows_rec = np.arange(N)[tr.rows["zeta"]]
-    rows_win = tr.window_rows.start + np.flatnonzero(active)
-    A = tr.A[np.concatenate([rows_rec, rows_win])]
-    fix_v = np.unique(tr.u_index[fixed])
-    Efix = sp.csr_matrix((np.ones(fix_v.size + 1), (np.arange(fix_v.size + 1),
-                                                    np.concatenate([fix_v, [n_v]]))), shape=(fix_v.size + 1, n_v + N))
-    E = sp.vstack([A, Efix]).tocsr()
-    w = tr.pack(u0)
-    target = np.concatenate([np.zeros(A.shape[0]), w[fix_v], [0.0]])
-    y = np.zeros(E.shape[0])
-    perm = _banded_order(tr, active, fix_v, E.shape[0])
-    converged, prev = False, np.inf
-    for it in range(1, max_iter + 1):
-        u, _ = tr.split(w)
-        _, grad_u, hess_u = energy_derivatives(p, u)
-        grad = np.concatenate([P.T @ grad_u, np.zeros(N)])
-        res = np.concatenate([grad + E.T @ y, E @ w - target])
-        size = float(np.abs(res).max())
-        # Converged when the KKT residual reaches rounding level, or stops shrinking
-        # once small (a QP is solved by the first step; later steps are rounding noise).
-        if it > 1 and (size <= tol * max(1.0, float(np.abs(grad).max())) or (size > 0.5 * prev and size < 1e-8)):
-            converged = True
-            break
-        prev = size
-        H = sp.block_diag([(P.T @ hess_u @ P), sp.csr_matrix((N, N))]).tocsr()
-        K = sp.bmat([[H, E.T], [E, None]], format="csc")
-        sol = _solve_saddle(K, -np.concatenate([grad, E @ w - target]), perm)
-        if sol is None or not np.all(np.isfinite(sol)):     # singular K: a dependent active set
-            break
-        w, y = w + sol[: w.size], sol[w.size:]
-    u, _ = tr.split(w)
-    return u, y[N - 1: A.shape[0]], it, converged
+
+    def __init__(self, tr: Transcription, u0: np.ndarray, fixed: np.ndarray):
+        p = tr.problem
+        self.tr, self.problem = tr, p
+        N, n_v = p.mesh.n, tr.n_v
+        self.N, self.n_v, self.n_w = N, n_v, n_v + N
+        self.P = sp.csr_matrix((np.ones(N), (np.arange(N), tr.u_index)), shape=(N, n_v))   # u = P v
+        self.rec = tr.A[np.arange(N)[tr.rows["zeta"]]][:, : self.n_w].tocoo()
+        self.win = tr.A[tr.window_rows][:, : self.n_w].tocsr()
+        self.fix_v = np.unique(tr.u_index[fixed])
+        nf = self.fix_v.size + 1
+        self.fix = sp.coo_matrix((np.ones(nf), (np.arange(nf), np.concatenate([self.fix_v, [n_v]]))),
+                                 shape=(nf, self.n_w))
+        self.u0 = np.asarray(u0, float)
+        self.w0 = tr.pack(self.u0)[: self.n_w]
+        self.quadratic = bool(getattr(p.model, "quadratic", False))
+        if self.quadratic:
+            _, self.g0, self.H0 = energy_derivatives(p, self.u0)
+            self.Hw = self._hess_w(self.H0)
+
+    def _hess_w(self, hess_u: sp.spmatrix) -> sp.coo_matrix:
+        Hv = (self.P.T @ hess_u @ self.P).tocoo()
+        return sp.coo_matrix((Hv.data, (Hv.row, Hv.col)), shape=(self.n_w, self.n_w))
+
+    def grad_u(self, u: np.ndarray) -> np.ndarray:
+        """∂F_h/∂u at `u` (exact from the start's derivatives for a quadratic energy)."""
+        if self.quadratic:
+            return self.g0 + self.H0 @ (np.asarray(u, float) - self.u0)
+        return energy_derivatives(self.problem, u)[1]
+
+    def solve(self, active: np.ndarray, u_start: np.ndarray, max_iter: int = 30, tol: float = 1e-13):
+        """Newton from `u_start`: u, the window multipliers y (CasADi sign) on `active`, iterations, converged."""
+        tr, p, N, n_w = self.tr, self.problem, self.N, self.n_w
+        win = self.win[np.flatnonzero(active)].tocoo()
+        n_rec, n_win = self.rec.shape[0], win.shape[0]
+        E = sp.coo_matrix((np.concatenate([self.rec.data, win.data, self.fix.data]),
+                           (np.concatenate([self.rec.row, win.row + n_rec, self.fix.row + n_rec + n_win]),
+                            np.concatenate([self.rec.col, win.col, self.fix.col]))),
+                          shape=(n_rec + n_win + self.fix.shape[0], n_w)).tocsr()
+        w = self.w0.copy() if u_start is self.u0 else tr.pack(u_start)[:n_w]
+        target = np.concatenate([np.zeros(n_rec + n_win), w[self.fix_v], [0.0]])
+        y = np.zeros(E.shape[0])
+        perm = _banded_order(tr, active, self.fix_v, E.shape[0])
+        iperm = None
+        if perm is not None:
+            iperm = np.empty_like(perm)
+            iperm[perm] = np.arange(perm.size)
+        Ec = E.tocoo()
+        converged, prev, it = False, np.inf, 0
+        for it in range(1, max_iter + 1):
+            u = w[: self.n_v][tr.u_index]
+            if self.quadratic:
+                grad_u, Hw = self.grad_u(u), self.Hw
+            else:
+                _, grad_u, hess_u = energy_derivatives(p, u)
+                Hw = self._hess_w(hess_u)
+            grad = np.concatenate([self.P.T @ grad_u, np.zeros(N)])
+            if it > 1 or not self.quadratic:
+                res = np.concatenate([grad + E.T @ y, E @ w - target])
+                size = float(np.abs(res).max())
+                # Converged when the KKT residual reaches rounding level, or stops shrinking
+                # once small (a QP is solved by the first step; later steps are rounding noise).
+                if it > 1 and (size <= tol * max(1.0, float(np.abs(grad).max())) or (size > 0.5 * prev and size < 1e-8)):
+                    converged = True
+                    break
+                prev = size
+            n = n_w + E.shape[0]
+            r = np.concatenate([Hw.row, Ec.col, n_w + Ec.row])
+            c = np.concatenate([Hw.col, n_w + Ec.row, Ec.col])
+            v = np.concatenate([Hw.data, Ec.data, Ec.data])
+            rhs = -np.concatenate([grad, E @ w - target])
+            if iperm is not None:
+                K = sp.csc_matrix((v, (iperm[r], iperm[c])), shape=(n, n))
+                sol = _lu_solve(K, rhs[perm])
+                if sol is not None:
+                    sol = sol[iperm]
+            else:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", spla.MatrixRankWarning)
+                    sol = spla.spsolve(sp.csc_matrix((v, (r, c)), shape=(n, n)), rhs)
+            if sol is None or not np.all(np.isfinite(sol)):     # singular K: a dependent active set
+                break
+            w, y = w + sol[:n_w], sol[n_w:]
+            if self.quadratic:                  # the step solves the QP (up to rounding)
+                converged = True
+                break
+        u = w[: self.n_v][tr.u_index]
+        return u, y[n_rec: n_rec + n_win], it, converged
+
+
+def _lu_solve(K: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray | None:
+    """K⁻¹ rhs by SuperLU in the given (banded) order; None if K is singular."""
+    try:
+        return spla.splu(K, permc_spec="NATURAL").solve(rhs)
+    except RuntimeError:                       # "Factor is exactly singular"
+        return None
 
 
 def _banded_order(tr: Transcription, active: np.ndarray, fix_v: np.ndarray, n_rows: int):
@@ -218,46 +298,189 @@ def _banded_order(tr: Transcription, active: np.ndarray, fix_v: np.ndarray, n_ro
     return np.argsort(key, kind="stable")
 
 
-def _solve_saddle(K: sp.csc_matrix, rhs: np.ndarray, perm) -> np.ndarray | None:
-    """K⁻¹ rhs: LU in the banded order when there is one, SuperLU's own order otherwise."""
-    try:
-        if perm is None:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", spla.MatrixRankWarning)
-                return spla.spsolve(K, rhs)
-        lu = spla.splu(K[perm][:, perm].tocsc(), permc_spec="NATURAL")
-        out = np.empty_like(rhs)
-        out[perm] = lu.solve(rhs[perm])
-        return out
-    except RuntimeError:                       # "Factor is exactly singular"
-        return None
-
-
-def _most_violated(starts: np.ndarray, B: np.ndarray, violated: np.ndarray, h: float) -> np.ndarray:
-    """The most violated window of each run of violated windows (runs split at gaps > 1.5 h).
-
-    Adding every violated window at once closes whole runs of nearly degenerate windows
-    and makes the active-set steps cycle; one per run lets the next Newton solve decide
-    whether its neighbours are still violated.
-    """
-    idx = np.flatnonzero(violated)
-    out = np.zeros_like(violated)
-    if idx.size:
-        for run in np.split(idx, np.flatnonzero(np.diff(starts[idx]) > 1.5 * h) + 1):
-            out[run[np.argmin(B[run])]] = True
-    return out
-
-
 #: Up to this many free nodes the second-order check is dense (null-space basis + eigh).
 DENSE_MAX = 1500
 
-#: A window starts in the active set when its multiplier is at least this fraction of
-#: the largest one (the interior-point tail is ~1e-4 of it, true atoms ≳ 1e-2).
+#: IPOPT's multipliers carry an interior-point tail of about 1e-4 of the largest one around
+#: every atom (true atoms ≳ 1e-2): a window with at least this fraction of the largest
+#: multiplier is taken as part of an atom (used by :mod:`rodopt.corrector`'s start).
 START_FRACTION = 1e-2
+
+#: A local maximum of IPOPT's multipliers seeds an atom of the polish's start when it is at
+#: least this fraction of the largest multiplier.  No prominence test: the lightest atom of
+#: a family can be a shoulder of the interior-point tail (T = 500, 100 per turn: 3.2e-5
+#: between valleys of 1.5e-5 and 2.9e-5, for an atom of weight 2e-3); a spurious seed only
+#: costs a re-bracketing round.
+PEAK_FRACTION = 1e-6
+
+#: Half-width (in windows) of the multiplier mass whose mean places a seed.
+PEAK_HALF = 3
+
+#: Two seeds of the first and last turn of a contact interval lie on one shift chain when
+#: their positions agree to this many h modulo the window (an atom sits between the same
+#: two nodes of every turn; the light end's seed is off by up to 3.3 h at T = 1000).
+CHAIN_MATCH = 5.0
+
+#: An atom moves only when the first moment of its multipliers is more than this many h
+#: beyond its windows (see :func:`_rebracket`).
+MOVE_MIN = 0.25
+
+#: A run of active windows whose multiplier mass is at least this fraction of the heaviest
+#: run's is an established atom: a violated window next to it makes the atom grow (with
+#: the same window on every turn of the chain), next to a lighter run it does not (a light
+#: run grown that way walks: one window added beside it, itself dropped, every round).
+ESTABLISHED = 1e-3
+
+#: A run of violated windows whose nearer end lies within this many h of an established atom
+#: (but not next to it) seeds a shadow: that end enters, copied along its chain.  A run
+#: farther from the atoms only adds its most violated window, alone: copied along its
+#: chain it is mostly wrong (T = 500: 1000–4000 windows in and out per round for 15 rounds,
+#: 26 rounds in all; 14 with this rule).  Shadows sit 4–12 h from their atoms (T = 500–1000,
+#: 100 per turn; :data:`rodopt.contact.SATELLITE_MOMENT`).
+SHADOW_REACH = 12.0
+
+
+def _runs(starts: np.ndarray, idx: np.ndarray, gap: float) -> list[np.ndarray]:
+    """Split the sorted window indices `idx` where their starts are more than `gap` apart."""
+    if idx.size == 0:
+        return []
+    return np.split(idx, np.flatnonzero(np.diff(starts[idx]) > gap) + 1)
+
+
+def _bracket(starts: np.ndarray, c: float) -> list[int]:
+    """The windows whose starts bracket `c` (a Dirac between two nodes sits on both), or the one at `c`."""
+    j = int(np.searchsorted(starts, c))
+    for i in (j - 1, j):
+        if 0 <= i < starts.size and abs(starts[i] - c) <= 1e-6 * (starts[-1] - starts[0]) / max(starts.size, 1):
+            return [i]
+    return [i for i in (j - 1, j) if 0 <= i < starts.size]
+
+
+def _turn_maps(pairs: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each window the window one turn later and one turn earlier (−1 if none).
+
+    Window (i, j) is followed by the window that starts at node j: on a shift-closed
+    mesh that is the same family's window one window length on, found by index.
+    """
+    start_of = np.full(n_nodes, -1)
+    start_of[pairs[:, 0]] = np.arange(len(pairs))
+    nxt = start_of[pairs[:, 1]]
+    prv = np.full(len(pairs), -1)
+    ok = nxt >= 0
+    prv[nxt[ok]] = np.flatnonzero(ok)
+    return nxt, prv
+
+
+def _peaks(starts: np.ndarray, force: np.ndarray) -> np.ndarray:
+    """Local maxima of IPOPT's multipliers as rows (position, mass around it)."""
+    f = np.asarray(force, float)
+    if f.size == 0 or f.max() <= 0:
+        return np.zeros((0, 2))
+    fm = np.concatenate([[-np.inf], f, [-np.inf]])
+    pk = np.flatnonzero((f > fm[:-2]) & (f >= fm[2:]) & (f > PEAK_FRACTION * f.max()))
+    out = []
+    for k in pk:
+        a, b = max(0, k - PEAK_HALF), min(f.size - 1, k + PEAK_HALF)
+        w = np.maximum(f[a:b + 1], 0)
+        out.append((float(np.dot(starts[a:b + 1], w) / w.sum()), float(w.sum())))
+    return np.array(out).reshape(-1, 2)
+
+
+def _start_active_set(problem: Problem, u: np.ndarray, force: np.ndarray, tolerances: Tolerances) -> np.ndarray:
+    """The polish's first active set: two windows around each atom, copied along the shift chains.
+
+    IPOPT's multipliers are sharp near the ends of a contact interval and smeared in its
+    middle (T = 1000, 100 per turn: the mass around an atom centred up to 4.4 h off it,
+    atoms of 1e-3 of the largest without a peak, spurious peaks), because there the
+    discrete problem barely tells one multiplier pattern from another.  The discrete
+    solution repeats with the window on a contact interval (every atom sits between the same
+    two nodes of each turn: the mesh is shift-closed), so the seeds of the first and of the
+    last turn are copied along the chains of windows one window length apart.  A seed of
+    the first turn and one of the last on the same chain are one family: the heavier seed
+    (the better resolved) is copied over the whole interval; a seed without a partner is
+    copied to the middle.  This is a start only: the active-set steps correct it and the
+    result is certified by its KKT residual.
+    """
+    mesh = problem.mesh
+    pairs = problem.windows
+    starts = mesh.x[pairs[:, 0]]
+    h, w = mesh.h, mesh.window
+    nxt, prv = _turn_maps(pairs, mesh.n)
+    active = np.zeros(pairs.shape[0], bool)
+    if float(np.maximum(force, 0).sum()) <= tolerances.contact_mass:      # no contact
+        return active
+    B = window_integrals(mesh.x, u, pairs)
+    pk = _peaks(starts, force)
+    # seeds only where IPOPT's windows are nearly closed (a multiplier of μ/B elsewhere)
+    pk = pk[[bool(np.all(B[_bracket(starts, c)] <= tolerances.contact)) for c in pk[:, 0]]] if pk.size else pk
+    if pk.shape[0] == 0:
+        return active
+    intervals = contact_intervals(starts, B, tolerances.run_gap, tolerances.contact)
+
+    def copy(c, step, lo, hi):
+        for j in _bracket(starts, c):
+            k = j
+            while k >= 0 and lo <= starts[k] <= hi:
+                active[k] = True
+                k = step[k]
+
+    inside_any = np.zeros(pk.shape[0], bool)
+    for a, b in intervals:
+        sel = (pk[:, 0] >= a - ATOM_GAP * h) & (pk[:, 0] <= b + ATOM_GAP * h)
+        inside_any |= sel
+        seeds = pk[sel]
+        if b - a <= 2 * w:
+            for c in seeds[:, 0]:
+                active[_bracket(starts, c)] = True
+            continue
+        lo, hi = a - ATOM_GAP * h, b + ATOM_GAP * h
+        first = seeds[seeds[:, 0] < a + w - ATOM_GAP * h]
+        last = seeds[seeds[:, 0] > b - w + ATOM_GAP * h]
+        used = np.zeros(len(last), bool)
+        for cl, ml in first:
+            d = np.abs((last[:, 0] - cl + 0.5 * w) % w - 0.5 * w) if len(last) else np.zeros(0)
+            d[used] = np.inf
+            q = int(np.argmin(d)) if d.size else -1
+            if q >= 0 and d[q] <= CHAIN_MATCH * h:
+                used[q] = True
+                c = cl if ml >= last[q, 1] else last[q, 0]
+                copy(c, nxt, lo, hi)
+                copy(c, prv, lo, hi)
+            else:
+                copy(cl, nxt, lo, hi)
+        for (cr, _), u_ in zip(last, used):
+            if not u_:
+                copy(cr, prv, lo, hi)
+    for c in pk[~inside_any, 0]:                    # isolated points of contact
+        active[_bracket(starts, c)] = True
+    return active
+
+
+def _rebracket(starts: np.ndarray, f: np.ndarray, run: np.ndarray, eps_f: float, h: float,
+               new: np.ndarray) -> bool:
+    """Drop the negative windows of an atom; if its first moment left the run, move it there.
+
+    The first moment of a run's multipliers (negative ones included) is where the Newton
+    solution wants the atom: with weights (−a, b) on windows k, k + 1 it lies beyond k + 1,
+    and the atom moves to the two windows around it.  A moment less than MOVE_MIN · h
+    beyond the run is an atom on a node with a slightly negative neighbour: it only loses
+    the negative window (moved, it would swing between the node's two sides).  Returns
+    whether the atom moved.
+    """
+    new[run[f[run] < -eps_f]] = False
+    m = float(f[run].sum())
+    if m <= eps_f:
+        return False
+    c = float(np.dot(starts[run], f[run]) / m)
+    if starts[run[0]] - MOVE_MIN * h <= c <= starts[run[-1]] + MOVE_MIN * h:
+        return False
+    for i in _bracket(starts, c):
+        new[i] = True
+    return True
 
 
 def polish(problem: Problem, u: np.ndarray, force: np.ndarray, tolerances: Tolerances,
-           transcription: Transcription | None = None, max_rounds: int = 100) -> KKTPoint:
+           transcription: Transcription | None = None, max_rounds: int = 60) -> KKTPoint:
     """Exact multipliers of the discrete problem near the interior-point solution (u, force).
 
     Parameters
@@ -266,17 +489,46 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, tolerances: Toler
     u, force : ndarray
         IPOPT's solution and window multipliers.
     tolerances : Tolerances
-        Only windows with B_i ≤ ``tolerances.contact`` and a multiplier of at least
-        START_FRACTION of the largest start in the active set; windows violated by less
-        than ``tolerances.polish_violation`` stay inactive.
+        The polish accepts windows violated by at most ``tolerances.polish_exact`` and
+        multipliers negative by at most ``tolerances.polish_exact_multiplier(max f)``, so
+        its KKT residual ends below the solver's (0.1·tol against the interior point's μ).
     transcription : Transcription, optional
         Reused if given.
+    max_rounds : int
+        Active-set rounds (one Newton solve each) of the two phases together.
 
     Returns
     -------
     KKTPoint
         ``converged`` is False if Newton or the active-set iteration did not settle; the
-        input is then returned unchanged with its residual.
+        best polished point is returned if its KKT residual is below the input's, else the
+        input unchanged with its residual.
+
+    Notes
+    -----
+    The start (:func:`_start_active_set`) puts two windows around each atom and copies
+    them along the shift chains of each contact interval.  Phase one only re-brackets
+    atoms whose multipliers came out negative (:func:`_rebracket`), until none is or an
+    active set repeats.  Phase two also adds windows, so that the start's missing
+    windows come in a few rounds: near a contact interval's ends the discrete solution
+    has a third window beside many atoms and light "shadow" atoms 5–12 h from them
+    (T = 500–1000 at 100 per turn), and in the middle of the interval its windows repeat
+    turn by turn with weights linear along the chain, while B there is zero to rounding
+    whatever the weights (from 10⁻⁷ in the first turn after a light atom to 10⁻¹⁴ three
+    turns in), so a window added at an end must be copied along its chain in the same
+    round, or the change crawls inward one turn per round (measured: 150 rounds at
+    T = 1000).  Per round: windows with a negative multiplier leave (atoms re-bracketed);
+    of each run of violated windows next to an established atom (:data:`ESTABLISHED`)
+    the window next to it enters, at most one per atom and round, with the same window on
+    every turn of the chain while that one is inactive, nearly closed (B below the
+    tolerance) and next to an established atom on the same side; of each run of violated
+    windows within :data:`SHADOW_REACH` of an atom the end nearest to it enters (a
+    shadow), copied along its chain while nearly closed; of a run farther from the atoms
+    only the most violated window.  Windows just outside a contact interval are never
+    copied to (B > 0 there): closing one forces a negative multiplier that excites an
+    alternating mode along the whole chain (T = 100: multipliers ±3).  For a quadratic
+    energy each round is one Newton step from IPOPT's u, which solves the QP; otherwise
+    Newton starts from the previous round's point.
     """
     u = np.asarray(u, float)
     force = np.asarray(force, float)
@@ -285,33 +537,148 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, tolerances: Toler
     if M == 0 or problem.kind == "=":
         return KKTPoint(u, force, np.ones(M, bool), before, before, True, 0)
     tr = transcription or transcribe(problem)
-    pairs = problem.windows
-    active = (window_integrals(problem.mesh.x, u, pairs) <= tolerances.contact) & \
-        (force >= START_FRACTION * max(float(force.max()), 0.0)) & (force > 0)
-    fixed = ~_free_nodes(problem, u)
-    # Tolerances of the active-set steps (why these: Tolerances.polish_violation): a window
-    # enters only when violated beyond the solver's own tolerance, and the residual reports
-    # what the sub-tolerance violations leave.
-    eps_f = Tolerances.polish_multiplier(float(np.abs(force).max()))
-    eps_b = tolerances.polish_violation
-    total_it, changes = 0, []
-    uu, f = u, force
+    mesh, pairs = problem.mesh, problem.windows
+    starts, h = mesh.x[pairs[:, 0]], mesh.h
+    nxt, prv = _turn_maps(pairs, mesh.n)
+    saddle = _Saddle(tr, u, ~_free_nodes(problem, u))
+    eps_b = tolerances.polish_exact
+    eps_f = tolerances.polish_exact_multiplier(float(np.abs(force).max()))
+    active = _start_active_set(problem, u, force, tolerances)
+    total_it, changes, seen = 0, [], set()
+    best = None                                  # (residual, u, f, active) of phase two
+    phase, uu, fallback = 1, u, True
+    dropped = np.zeros(M, bool)                  # left with a negative multiplier last round
     for _ in range(max_rounds):
-        uu, y, it, ok = _newton(tr, u, active, fixed)
+        uu_new, y, it, ok = saddle.solve(active, u if saddle.quadratic else uu)
         total_it += it
         if not ok:
-            return KKTPoint(u, force, active, before, before, False, total_it, changes)
+            if fallback and not changes:         # the chain start failed: two windows per peak
+                fallback = False
+                B0 = window_integrals(mesh.x, u, pairs)
+                active = np.zeros(M, bool)
+                for c in _peaks(starts, force)[:, 0]:
+                    if np.all(B0[_bracket(starts, c)] <= tolerances.contact):
+                        active[_bracket(starts, c)] = True
+                continue
+            break
+        uu, fallback = uu_new, False
         f = np.zeros(M)
         f[active] = -y
-        B = window_integrals(problem.mesh.x, uu, pairs)
-        drop = active & (f < -eps_f)
-        add = _most_violated(problem.mesh.x[pairs[:, 0]], B, ~active & (B < -eps_b), problem.mesh.h)
-        if not drop.any() and not add.any():
-            after = kkt_residual(problem, uu, f)
-            return KKTPoint(uu, f, active, before, after, True, total_it, changes)
-        changes.append((int(add.sum()), int(drop.sum())))
-        active = (active & ~drop) | add
+        B = window_integrals(mesh.x, uu, pairs)
+        neg = active & (f < -eps_f)
+        new = active.copy()
+        runs = _runs(starts, np.flatnonzero(active), ATOM_GAP * h)
+        for run in runs:
+            if neg[run].any():
+                _rebracket(starts, f, run, eps_f, h, new)
+        key = hash(np.packbits(new).tobytes())
+        if phase == 1:
+            if neg.any() and key not in seen:    # phase one: only signs, until settled or cycling
+                seen.add(key)
+                changes.append((int((new & ~active).sum()), int((active & ~new).sum())))
+                active = new
+                continue
+            phase, seen = 2, set()
+        add = _additions(starts, B, f, active, runs, eps_b, h, nxt, prv, dropped)
+        dropped = neg
+        new |= add
+        res = kkt_residual(problem, uu, f, saddle.grad_u(uu))
+        if best is None or res["max"] < best[0]["max"]:
+            best = (res, uu, f, active)
+        if not neg.any() and not add.any():
+            return KKTPoint(uu, f, active, before, res, True, total_it, changes)
+        key = hash(np.packbits(new).tobytes())
+        if key in seen:                          # phase two repeats an active set
+            break
+        seen.add(key)
+        changes.append((int((new & ~active).sum()), int((active & ~new).sum())))
+        active = new
+    if best is not None and best[0]["max"] < before["max"]:
+        res, uu, f, active = best
+        return KKTPoint(uu, f, active, before, res, False, total_it, changes)
     return KKTPoint(u, force, active, before, before, False, total_it, changes)
+
+
+def _chain(j: int, blocked: np.ndarray, B: np.ndarray, eps_b: float, nxt: np.ndarray, prv: np.ndarray,
+           add: np.ndarray) -> None:
+    """Add the windows of `j`'s shift chain, both ways, while not `blocked` and nearly closed."""
+    for step in (nxt, prv):
+        k = step[j]
+        while k >= 0 and not blocked[k] and B[k] < eps_b:
+            add[k] = True
+            k = step[k]
+
+
+def _additions(starts, B, f, active, runs, eps_b, h, nxt, prv, dropped=None, reach=None) -> np.ndarray:
+    """Windows that enter the active set in a round of phase two (see :func:`polish`).
+
+    `dropped`: windows that left with a negative multiplier in the previous round;
+    copying along a chain stops at them (else a chain's negative part comes back the
+    next round: T = 250 cycled through the same 416 windows).
+    """
+    M = starts.size
+    reach = SHADOW_REACH * h if reach is None else reach
+    blocked = active if dropped is None else active | dropped
+    add = np.zeros(M, bool)
+    violated = ~active & (B < -eps_b)
+    if not violated.any():
+        return add
+    run_of = np.full(M, -1)
+    mass = np.array([f[r].sum() for r in runs]) if runs else np.zeros(0)
+    for q, r in enumerate(runs):
+        run_of[r] = q
+    established = np.zeros(M, bool)
+    if mass.size and mass.max() > 0:
+        big = mass >= ESTABLISHED * mass.max()
+        established[active] = big[run_of[active]]
+    # a window that leaves this round (negative) is no atom to grow from: growing beside it
+    # made a walker (T = 400, 50 per turn: X1 grew one window left per round, each dropped)
+    established &= f >= 0
+    atoms = np.flatnonzero(established)
+    near = 1.5 * h
+    beside = []                                   # (B, window, side of its atom)
+    for run in _runs(starts, np.flatnonzero(violated), near):
+        a, b = run[0], run[-1]
+        adjacent = False
+        if a > 0 and established[a - 1] and starts[a] - starts[a - 1] <= near:
+            beside.append((B[a], a, -1))
+            adjacent = True
+        if b < M - 1 and established[b + 1] and starts[b + 1] - starts[b] <= near:
+            beside.append((B[b], b, +1))
+            adjacent = True
+        if adjacent:
+            continue
+        d, j = min((_near_atom(starts, atoms, a), a), (_near_atom(starts, atoms, b), b))
+        if d <= reach:                            # a shadow of that atom, on its chain
+            add[j] = True
+            _chain(j, blocked, B, eps_b, nxt, prv, add)
+        else:                                     # away from the atoms: the most violated, alone
+            add[run[np.argmin(B[run])]] = True
+    grown = np.zeros(len(runs), bool)            # one new window per atom and round
+    for _, j, side in sorted(beside):
+        if grown[run_of[j + side]]:
+            continue
+        chain = [j]
+        for step in (nxt, prv):
+            k = step[j]
+            while (k >= 0 and 0 <= k + side < M and not blocked[k] and B[k] < eps_b
+                   and established[k + side] and abs(starts[k + side] - starts[k]) <= near):
+                chain.append(k)
+                k = step[k]
+        for k in chain:
+            if not grown[run_of[k + side]]:
+                add[k] = True
+                grown[run_of[k + side]] = True
+    return add
+
+
+def _near_atom(starts: np.ndarray, atoms: np.ndarray, e: int) -> float:
+    """Distance from window `e` to the nearest window of `atoms` (sorted indices; inf if none)."""
+    if not atoms.size:
+        return np.inf
+    xs = starts[atoms]
+    q = int(np.searchsorted(xs, starts[e]))
+    return float(min(abs(xs[qq] - starts[e]) for qq in (q - 1, q) if 0 <= qq < xs.size))
 
 
 # ---- second-order check ------------------------------------------------------

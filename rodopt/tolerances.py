@@ -117,6 +117,32 @@ class Tolerances:
         return 1e-8 * max(1.0, force_scale)
 
     @property
+    def polish_exact(self) -> float:
+        """The polish (:func:`rodopt.kkt.polish`) accepts a window violated by this: min(0.1·tol, 1e-3·h³) · u_scale.
+
+        Below the solver's own residual (IPOPT ends with f_i B_i ≈ μ ≈ tol/3), so the polished
+        KKT point is the better one.  Looser is wrong on long domains: the multipliers of a
+        contact interval have modes that barely move B (T = 100, 100 per turn: dropping a
+        window of weight 1.8e-3 changes f by 3e-3 along the whole interval and B by 1e-8), so
+        :attr:`polish_violation`'s 1e-9 leaves f free at the 3e-4 level, a third of the
+        lightest atoms at T = 1000 (1e-3 of the heaviest).  Measured KKT residuals after the
+        polish at 100 per turn: 2e-12–1e-11 for T = 20 … 1000 against the solver's
+        3e-11–7e-11 (at 400–800 per turn the stationarity of the Newton solves, 3e-11–1.2e-10
+        per unit x, is the floor, still below the solver's).  The h³ cap is
+        :attr:`polish_violation`'s: B between the atoms is ~h³ on fine meshes.  B itself is
+        recomputed to ~1e-15 (max ``|ζ|`` ≈ 1).
+        """
+        return min(0.1 * self.tol, 1e-3 * self.h ** 3) * self.u_scale
+
+    def polish_exact_multiplier(self, force_scale: float) -> float:
+        """The polish accepts a multiplier negative by this: 0.1·tol · max(1, max f).
+
+        The same margin below the solver's residual as :attr:`polish_exact`, for the dual
+        side; the Newton solves on an active set end at stationarity ~2e-12.
+        """
+        return 0.1 * self.tol * max(1.0, force_scale)
+
+    @property
     def polished_contact(self) -> float:
         """B(u) ≤ this counts as closed at the polished point: 100·tol · u_scale.
 

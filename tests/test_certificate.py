@@ -46,7 +46,7 @@ def solved(cfg, per_turn=100):
 #: The polish loses two atoms of this case at 100 per turn (diffuse mass 17 %), so its theorem
 #: checks fail on a correct solve: the one false verdict left on the table, until the polish is
 #: fixed (strict: this test fails the suite as soon as the case passes, to be moved back).
-KNOWN_FALSE = {"unequal ends 1, 2": "the polish loses two atoms at 100 per turn (diffuse mass 17 %)"}
+KNOWN_FALSE: dict[str, str] = {}
 
 
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=KNOWN_FALSE[n]))
