@@ -2,11 +2,18 @@
 
 Run:  python benchmarks/bench_sweep.py [--points 150] [--per-turn 100] [--cold-only] [--rod]
       python benchmarks/bench_sweep.py --corrector [--points 80] [--per-turn 100] [--reference]
+      python benchmarks/bench_sweep.py --end-to-end [--points 80]
 
 The simple model for T = 3, 3.25, ... (``--points`` values), events off.  Prints wall
 time and total IPOPT iterations for each of the four runs, and the ratios.  ``--rod``
 adds the rod coil (r = 2, α = 0.5, T = 3 … 8 in steps of 0.5, 50 per turn), cold
 against continuation on one worker (a nonconvex chain is never cut between workers).
+
+``--end-to-end``: the goal of the sweeps, whole commands: the points T = 4, 4.5, … solved
+cold by IPOPT one after the other in this process (no analysis, no files), against
+``rodopt sweep`` of the same points in a fresh process (start-up, analysis and files
+included) without events and with them; the ratios, the events and their trial solves,
+the paths and the corrector's linear solves per point, the energies against the cold ones.
 
 ``--corrector``: one chain T = 4, 4.5, … (80 points to 43.5 by default), simple model,
 solved three ways side by side, point by point (so the load of a shared machine falls on
@@ -151,6 +158,55 @@ def _summary(r: dict, title: str, reference: bool) -> None:
             print(f"  against cold IPOPT at tol 1e-12: max relative difference of {name} {d.max():.2e}")
 
 
+# ---- end to end: `rodopt sweep` in a fresh process against cold solves ------------------
+
+def _cli_sweep(cfg_path: str, out: str, *flags: str) -> float:
+    """Wall seconds of ``rodopt sweep`` in a fresh process (start-up included)."""
+    import subprocess
+    import sys
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "rodopt.cli", "sweep", cfg_path, "--out", out, *flags], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def end_to_end(Ts, per_turn: int, model: dict | None = None) -> None:
+    """Cold IPOPT solves of the points in one process against ``rodopt sweep`` with and without events."""
+    import json
+    from pathlib import Path
+
+    import yaml
+
+    from rodopt import solve
+    from rodopt.io import read_sweep_table
+    model = model or {"name": "simple"}
+    d = Path(tempfile.mkdtemp())
+    try:
+        cfg = {"model": model, "mesh": {"per_turn": per_turn}, "sweep": {"T": [float(T) for T in Ts]}}
+        (d / "sweep.yaml").write_text(yaml.safe_dump(cfg))
+        t0 = time.perf_counter()
+        cold = [solve({"model": model, "domain": {"T": float(T)}, "mesh": {"per_turn": per_turn}}) for T in Ts]
+        t_cold = time.perf_counter() - t0
+        t_plain = _cli_sweep(str(d / "sweep.yaml"), str(d / "plain"), "--no-events")
+        t_events = _cli_sweep(str(d / "sweep.yaml"), str(d / "events"))
+        rows = read_sweep_table(d / "events")
+        ev = json.loads((d / "events" / "events.json").read_text())["events"]
+        trials = len(list((d / "events" / "trials").glob("*.nc")))
+        dE = max(abs(r["energy"] - c.energy) / abs(c.energy) for r, c in zip(rows, cold))
+        paths = {p: sum(r["path"] == p for r in rows) for p in sorted({r["path"] for r in rows})}
+        solves = [r["linear_solves"] for r in rows if r["linear_solves"] is not None]
+        print(f"{model['name']} model, {len(Ts)} points T = {Ts[0]:g} … {Ts[-1]:g}, {per_turn} per turn, one worker")
+        print(f"{'run':<44} {'wall s':>8} {'/ cold':>7}")
+        print(f"{'cold IPOPT solves, one process (no analysis)':<44} {t_cold:>8.2f} {1:>7.3f}")
+        print(f"{'rodopt sweep --no-events (fresh process)':<44} {t_plain:>8.2f} {t_plain / t_cold:>7.3f}")
+        print(f"{'rodopt sweep (events located)':<44} {t_events:>8.2f} {t_events / t_cold:>7.3f}")
+        print(f"events: {len(ev)}, trial solves {trials} ({trials / max(1, len(ev)):.2f} per event)")
+        print(f"paths: {paths}; corrector linear solves per point: {_dist(np.asarray(solves, int))}")
+        print(f"max |F_sweep − F_cold| / |F_cold| = {dE:.2e}")
+    finally:
+        shutil.rmtree(d)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=None, help="150 (sweeps) or 80 (--corrector)")
@@ -159,7 +215,13 @@ def main(argv=None):
     ap.add_argument("--rod", action="store_true", help="also the rod chain, cold against continuation")
     ap.add_argument("--corrector", action="store_true", help="cold, warm and corrector along one chain")
     ap.add_argument("--reference", action="store_true", help="with --corrector: also cold solves at tol 1e-12")
+    ap.add_argument("--end-to-end", action="store_true",
+                    help="cold solves against `rodopt sweep` with and without events, in fresh processes")
     a = ap.parse_args(argv)
+    if a.end_to_end:
+        n = a.points or 80
+        end_to_end([4.0 + 0.5 * k for k in range(n)], a.per_turn)
+        return
     if a.corrector:
         n = a.points or 80
         Ts = [4.0 + 0.5 * k for k in range(n)]

@@ -323,7 +323,11 @@ def _pieces(problem: Problem, x: np.ndarray, g: np.ndarray, atoms: np.ndarray, r
     return result
 
 
-def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True) -> Analysis:
+#: Methods whose window multipliers are the discrete problem's exact ones (no polish needed).
+EXACT_MULTIPLIERS = ("corrector",)
+
+
+def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True, kkt: KKTPoint | None = None) -> Analysis:
     """Measure the contact force of `sol` without assuming the theorem.
 
     Polish the multipliers (:func:`rodopt.kkt.polish`), group them into atoms
@@ -337,10 +341,21 @@ def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True) ->
         effective Problem (A) (:meth:`Problem.effective`).
     sol : Solution
     polish_multipliers : bool
-        False takes ``sol.force`` as it is (for the exact solution).
+        False takes ``sol.force`` as it is (for the exact solution).  A solution of the
+        active-set corrector (``sol.method == "corrector"``) is never polished: its
+        multipliers already are the discrete problem's own, solved exactly on its active
+        set and certified.  Polishing it again costs one Newton solve and gives another
+        exact point of the degenerate windows inside an atom (T = 12.5 at 100 per turn: the same
+        active-set rounds, none; weights within 4e-5, positions within 3e-5), 20 ms instead of 4.
+    kkt : KKTPoint, optional
+        An exact KKT point of the discrete problem near `sol` found otherwise (the
+        corrector started from `sol`, when the polish did not settle): used as the polished
+        point.
     """
     tols = Tolerances.for_solution(sol.tol, sol.x, sol.u, sol.zeta, h=problem.mesh.h)
-    if polish_multipliers and problem.kind == ">=":
+    if kkt is not None:
+        pass
+    elif polish_multipliers and problem.kind == ">=" and sol.method not in EXACT_MULTIPLIERS:
         kkt = polish(problem, sol.u, sol.force, tols)
     else:
         r = kkt_residual(problem, sol.u, sol.force)
@@ -367,6 +382,13 @@ def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True) ->
                     runs=runs)
 
 
+
+#: Predicted atoms closer than this many h may not be told apart by the discrete measure:
+#: each spreads over the 2–4 windows around it (up to 3 h) and runs of windows at most
+#: :data:`rodopt.contact.ATOM_GAP` h apart are one atom, so two atoms within 5.5 h can merge
+#: (T = 38.625 at 100 per turn: p = 0.990, the X and Y atoms 0.97 h apart, 36 runs for the
+#: theorem's 70).  Such a piece's atoms are compared only if their count agrees.
+ATOM_RESOLUTION = 5.5
 
 #: Atoms of at least this fraction of the heaviest weight must sit within h of the prediction.
 ATOM_RESOLVED = 0.05
@@ -444,13 +466,23 @@ def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float 
     else:
         out["no_contact"] = Check.not_applicable("the solution is in contact")
     # ---- atoms, piece by piece ---------------------------------------------------------
-    if ok:
-        counts = [(pc.atoms.shape[0], pc.prediction.atoms.shape[0]) for pc in ok]
+    # two predicted atoms closer than the mesh resolves fall into one run of windows
+    # (a piece whose count agrees is compared all the same)
+    resolved = [pc for pc in ok if _gap(pc.prediction) >= ATOM_RESOLUTION * h
+                or pc.atoms.shape[0] == pc.prediction.atoms.shape[0]]
+    if ok and not resolved:
+        gap = min(_gap(pc.prediction) for pc in ok)
+        out["atom_count"] = out["atom_positions"] = out["atom_weights"] = Check.not_applicable(
+            f"the theorem's neighbouring atoms are {gap:.3g} apart, closer than the {ATOM_RESOLUTION:g} h "
+            f"= {ATOM_RESOLUTION * h:.3g} the discrete measure resolves (they share a run of windows): "
+            "refine the mesh to count them", _STRUCTURE)
+    if resolved:
+        counts = [(pc.atoms.shape[0], pc.prediction.atoms.shape[0]) for pc in resolved]
         out["atom_count"] = Check.of([c[0] for c in counts], [c[1] for c in counts],
                                      sum(abs(a - b) for a, b in counts), 0, _STRUCTURE)
         pos_err, w_err = [], []
         tols = an.tolerances
-        for pc in ok:
+        for pc in resolved:
             meas, pr = pc.atoms[:, :2], pc.prediction
             if meas.shape[0] != pr.atoms.shape[0]:
                 continue
@@ -469,6 +501,8 @@ def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float 
         else:
             out["atom_positions"] = out["atom_weights"] = Check.not_applicable(
                 "the atom count differs from the theorem's: positions and weights are not compared", _STRUCTURE)
+    if ok:
+        tols = an.tolerances
         # g and H on each piece's support [x0, x1 + w], away from the jumps
         mid = 0.5 * (x[1:] + x[:-1])
         g_err, spreads = [], []

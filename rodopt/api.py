@@ -13,6 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse.linalg as spla
 
 from ._version import versions
 from .analysis import Analysis, certify, compare_with_theorem, measure, theory_reasons
@@ -21,6 +22,8 @@ from .bvp import solve_structured
 from .config import Config, ConfigError
 from .diagnostics import diagnose
 from .io import write_results
+from .corrector import correct
+from .kkt import KKTPoint, energy_derivatives, kkt_residual
 from .methods import Direct, Method
 from .mesh import window_integrals
 from .solution import Solution
@@ -102,12 +105,65 @@ def unconstrained_min_window(problem: Problem, sol: Solution) -> float | None:
     """
     if not (problem.constrained and problem.convex and sol.force.size and sol.force.max() > 0):
         return None
-    free = solve_problem(problem.unconstrained(), SolverOptions(tol=sol.tol, max_iter=500))
-    return float(window_integrals(free.x, free.u, problem.mesh.pairs, free.zeta).min()) if free.success else None
+    free = problem.unconstrained()
+    u = _quadratic_minimizer(free, sol.u) if getattr(problem.model, "quadratic", False) else None
+    if u is not None:
+        return float(window_integrals(free.mesh.x, u, problem.mesh.pairs).min())
+    s = solve_problem(free, SolverOptions(tol=sol.tol, max_iter=500))
+    return float(window_integrals(s.x, s.u, problem.mesh.pairs, s.zeta).min()) if s.success else None
+
+
+def _quadratic_minimizer(problem: Problem, u0: np.ndarray) -> np.ndarray | None:
+    """The minimizer of a quadratic energy with only the end values fixed: one sparse solve.
+
+    None when the problem has other constraints or bounds that bind, or when the Newton step
+    does not zero the gradient (a model flagged quadratic that is not), so that the caller
+    falls back to IPOPT.  A sweep point of the simple model: 1 ms against 65 ms for IPOPT.
+    """
+    if problem.constraints or problem.symmetric:
+        return None
+    _, g, H = energy_derivatives(problem, u0)
+    u = np.asarray(u0, float).copy()
+    u[0], u[-1] = problem.u_left, problem.u_right
+    g = g + H @ (u - u0)
+    inner = slice(1, problem.mesh.n - 1)
+    try:
+        u[inner] -= spla.spsolve(H[inner, inner].tocsc(), g[inner])
+    except (RuntimeError, ValueError):
+        return None
+    lo, hi = problem.bounds
+    if not np.all(np.isfinite(u)) or np.any(u <= lo) or np.any(u >= hi):
+        return None
+    grad = energy_derivatives(problem, u)[1][inner]
+    return u if float(np.abs(grad).max()) <= 1e-9 * max(1.0, float(np.abs(g).max())) else None
+
+
+def measure_contact(problem: Problem, sol: Solution, polish_multipliers: bool = True) -> Analysis:
+    """:func:`rodopt.analysis.measure`, with the active-set corrector where the polish does not settle.
+
+    The polish's active-set rounds can cycle near a change of the contact structure
+    (T = 38.625 at 100 per turn, one cell from a P change: 60 rounds of 400–600 windows in
+    and out, every atom lost).  The corrector (:func:`rodopt.corrector.correct`) started
+    from `sol` itself finds the exact KKT point there in 3 linear solves; it is taken as the
+    polished point when it is certified (:func:`~rodopt.corrector.correct` returns only
+    certified points).
+    """
+    an = measure(problem, sol, polish_multipliers)
+    if an.kkt.converged or problem.kind != ">=" or not polish_multipliers or not sol.force.size:
+        return an
+    c, _ = correct(problem, sol, SolverOptions(tol=sol.tol))
+    if c is None:
+        return an
+    # certified by the corrector at the solver's tolerance (its residual can exceed the interior
+    # point's by a sub-tolerance negative multiplier: 4.5e-10 against 2.3e-11 at T = 38.625)
+    kkt = KKTPoint(c.u, c.force, c.force > 0, an.kkt.residual_before, kkt_residual(problem, c.u, c.force),
+                   True, c.iterations,
+                   an.kkt.active_set_changes)
+    return measure(problem, sol, kkt=kkt)
 
 
 def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None = None,
-            unconstrained: bool = True) -> Analysis:
+            unconstrained: bool = True, diagnostics: bool = True) -> Analysis:
     """Measure the contact force of `sol`, compare it with the theorem, and diagnose it.
 
     Parameters
@@ -121,6 +177,11 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
     unconstrained : bool
         Also solve the problem without windows, for Corollary `cor:contact` (when `sol`
         is in contact); False skips it.
+    diagnostics : bool
+        Also run :func:`rodopt.diagnostics.diagnose` (escapes, box, refinement, the
+        second-order check).  False leaves ``diagnostics`` None and the certificate's
+        second-order check "not computed" (a sweep of a convex model: a KKT point of a convex
+        problem is its global minimizer).
 
     Returns
     -------
@@ -138,10 +199,10 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
     # with a length or shortening constraint the KKT point is one of Problem (A) with
     # the tension on b (Problem.effective): the contact analysis runs on that problem
     eff = problem.effective(sol.constraints)
-    an = measure(eff, sol, polish_multipliers=sol.method != "exact")
+    an = measure_contact(eff, sol, polish_multipliers=sol.method != "exact")
     B_free = unconstrained_min_window(problem, sol) if unconstrained else None
     refine = bool(solver.get("refine_check", False)) if refine is None else refine
-    diag = diagnose(problem, sol, an, refine=refine, options=SolverOptions(tol=sol.tol))
+    diag = diagnose(problem, sol, an, refine=refine, options=SolverOptions(tol=sol.tol)) if diagnostics else None
     an = replace(an, theory=compare_with_theorem(eff, an, B_free), theory_reasons=theory_reasons(eff, an),
                  diagnostics=diag)
     return replace(an, certificate=certify(eff, sol, an))

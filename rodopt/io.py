@@ -133,6 +133,17 @@ def _diagnostics_block(d: Diagnostics) -> dict:
     return out
 
 
+def _no_piece_case(an: Analysis) -> str:
+    """``none`` without contact force; ``unresolved`` when there is force but no atom.
+
+    The second is a polish that did not settle, leaving the interior-point multipliers,
+    whose tails are no atoms (measured: T = 38.625 at 100 per turn, 36.0 of force, all of it
+    diffuse).  Calling that "none" made a sweep report contact lost between two contact
+    intervals.
+    """
+    return "unresolved" if an.diffuse_mass > an.tolerances.contact_mass else "none"
+
+
 def analysis_summary(an: Analysis) -> dict:
     """The ``contact``, ``kkt``, ``theory``, ``certificate`` (and ``diagnostics``) blocks of summary.json."""
     pr = an.prediction
@@ -151,7 +162,7 @@ def analysis_summary(an: Analysis) -> dict:
             "diffuse_mass": an.diffuse_mass,
             "polished_mass": float(an.force.sum()),
             "x0": an.x0, "x1": an.x1, "G": an.G,
-            "case": "pieces" if many else pr.case if pr else "none",
+            "case": "pieces" if many else pr.case if pr else _no_piece_case(an),
             "g1": pr.g1 if pr else None, "g2": pr.g2 if pr else None,
             "P": pr.P if pr else None, "p": pr.p if pr else None,
         },
@@ -209,15 +220,12 @@ _ARRAYS = {  # name: (dimension, long_name, units)
 }
 
 
-def solution_dataset(sol: Solution, an: Analysis | None = None, extra_info: dict | None = None):
-    """The :class:`xarray.Dataset` of ``solution.nc``: the solution, and the analysis (f, g, H, atoms) if given."""
-    import xarray as xr
+def _solution_contents(sol: Solution, an: Analysis | None = None, extra_info: dict | None = None):
+    """The variables ``{name: (dims, values, attrs)}`` and the global attributes of ``solution.nc``."""
     data = {}
     for name, (dim, long_name, units) in _ARRAYS.items():
-        data[name] = xr.Variable((dim,), np.asarray(getattr(sol, name), float),
-                                 {"long_name": long_name, "units": units})
-    ds = xr.Dataset(data)
-    ds.attrs.update({
+        data[name] = ((dim,), np.asarray(getattr(sol, name), float), {"long_name": long_name, "units": units})
+    attrs = {
         "title": "rodopt solution of Problem (A)",
         "rodopt_format_version": FORMAT_VERSION,
         "energy": float(sol.energy),
@@ -234,24 +242,34 @@ def solution_dataset(sol: Solution, an: Analysis | None = None, extra_info: dict
         "config": json.dumps(sol.config),
         "versions": json.dumps(sol.versions),
         "info": json.dumps(jsonable({**sol.info, **(extra_info or {})})),
-    })
+    }
     if an is None:
-        return ds
+        return data, attrs
     x = sol.x
-    ds["f"] = xr.Variable(("window",), an.force, {"long_name": "polished window multipliers: "
-                                                   "the discrete contact measure f", "units": "1"})
-    ds["cell_mid"] = xr.Variable(("cell",), 0.5 * (x[1:] + x[:-1]), {"long_name": "cell midpoint", "units": "1"})
-    ds["g"] = xr.Variable(("cell",), an.g, {"long_name": "g(x) = integral of f over [x - 1, x]", "units": "1"})
-    ds["H"] = xr.Variable(("cell",), an.H, {"long_name": "H = -a(u) u'^2 + b(u) - g u", "units": "1"})
+    data["f"] = (("window",), np.asarray(an.force, float),
+                 {"long_name": "polished window multipliers: the discrete contact measure f", "units": "1"})
+    data["cell_mid"] = (("cell",), 0.5 * (x[1:] + x[:-1]), {"long_name": "cell midpoint", "units": "1"})
+    data["g"] = (("cell",), np.asarray(an.g, float),
+                 {"long_name": "g(x) = integral of f over [x - 1, x]", "units": "1"})
+    data["H"] = (("cell",), np.asarray(an.H, float), {"long_name": "H = -a(u) u'^2 + b(u) - g u", "units": "1"})
     for name, col, long in (("atom_position", 0, "position of an atom of f"),
                             ("atom_weight", 1, "weight (mass) of an atom of f"),
                             ("atom_width", 2, "extent of the windows an atom spreads over")):
-        ds[name] = xr.Variable(("atom",), an.atoms[:, col], {"long_name": long, "units": "1"})
+        data[name] = (("atom",), np.asarray(an.atoms[:, col], float), {"long_name": long, "units": "1"})
     # 1 passed, 0 failed, -1 the theorem does not apply (summary.json says why)
-    ds.attrs["theory_passed"] = -1 if an.theory_passed is None else int(an.theory_passed)
+    attrs["theory_passed"] = -1 if an.theory_passed is None else int(an.theory_passed)
     if an.certificate is not None:
-        ds.attrs["certificate_passed"] = int(an.certificate.passed)
-    ds.attrs["diffuse_mass"] = float(an.diffuse_mass)
+        attrs["certificate_passed"] = int(an.certificate.passed)
+    attrs["diffuse_mass"] = float(an.diffuse_mass)
+    return data, attrs
+
+
+def solution_dataset(sol: Solution, an: Analysis | None = None, extra_info: dict | None = None):
+    """The :class:`xarray.Dataset` of ``solution.nc``: the solution, and the analysis (f, g, H, atoms) if given."""
+    import xarray as xr
+    data, attrs = _solution_contents(sol, an, extra_info)
+    ds = xr.Dataset({k: xr.Variable(*v) for k, v in data.items()})
+    ds.attrs.update(attrs)
     return ds
 
 
@@ -260,11 +278,23 @@ def write_solution(path: str | os.PathLike, sol: Solution, an: Analysis | None =
     """Write ``solution.nc`` (netCDF4 via h5netcdf, CF-style attributes), atomically.
 
     `extra_info` is stored beside the solution's own records in the ``info`` attribute
-    (a sweep stores its row there).
+    (a sweep stores its row there).  The file is the one ``solution_dataset(...).to_netcdf``
+    writes (xarray reads the two as identical datasets), written through h5netcdf directly:
+    26 ms against 81 ms per sweep point of 1300 nodes, most of a warm sweep's time before.
     """
-    ds = solution_dataset(sol, an, extra_info)
+    import h5netcdf
+    data, attrs = _solution_contents(sol, an, extra_info)
     with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+        with h5netcdf.File(tmp, "w") as f:
+            for name, (dims, values, _) in data.items():
+                for d, n in zip(dims, values.shape):
+                    if d not in f.dimensions:
+                        f.dimensions[d] = n
+            for name, (dims, values, vattrs) in data.items():
+                # NaN marks missing values, as xarray's default encoding of floats says
+                var = f.create_variable(name, dims, data=values, fillvalue=np.nan)
+                var.attrs.update(vattrs)
+            f.attrs.update(attrs)
     return Path(path)
 
 

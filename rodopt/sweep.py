@@ -47,8 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
-from .analysis import measure
-from .api import analyze
+from .api import analyze, measure_contact
 from .build import build, check_memory, convex
 from .config import Config, ConfigError, UsageError, check_output_dir
 from .io import (SWEEP_COLUMNS, analysis_summary, jsonable, load, load_point, write_events, write_json,
@@ -217,6 +216,15 @@ def _stored(pt: SweepPoint, path: Path):
     return (row, sol) if row.get("id") == pt.id else None
 
 
+def _stored_row(path: Path, pid: str) -> dict | None:
+    """The sweep row stored in a point file, or None."""
+    try:
+        row = load_point(path)[1].get("sweep_row", {})
+    except (ValueError, OSError):
+        return None
+    return row if row.get("id") == pid else None
+
+
 def run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True, on_point=None) -> list[dict]:
     """Solve one chain in order of T (in this process), store each point, return the rows.
 
@@ -242,7 +250,8 @@ def _run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True, on_poi
         t0 = time.perf_counter()
         problem, sol, used_warm, solves = _solve_point(pt.cfg, prev, warm)
         solved += 1
-        an = analyze(sol, problem) if sol.success else None
+        # a convex model's KKT point is its global minimizer: no second-order check per point
+        an = analyze(sol, problem, diagnostics=not problem.convex) if sol.success else None
         row = _row(pt, sol, an, time.perf_counter() - t0, used_warm, solves)
         write_solution(path, sol, an, extra_info={"sweep_row": row})
         rows.append(row)
@@ -315,9 +324,12 @@ def _brackets(rows: list[dict], points: list[SweepPoint]) -> list[dict]:
     out = []
     for ch in chains.values():
         ch.sort(key=lambda r: r["T"])
-        for a, b in zip(ch, ch[1:]):
+        for k, (a, b) in enumerate(zip(ch, ch[1:])):
             if _key(a) != _key(b):
-                out.append({"kind": "structure", "a": a, "b": b, "config": by_id[a["id"]].config})
+                # the chain's points beside the bracket extrapolate the event's indicator
+                out.append({"kind": "structure", "a": a, "b": b, "config": by_id[a["id"]].config,
+                            "outer": [r["id"] for r in ch[max(k - 1, 0):k] + ch[k + 2:k + 3]],
+                            "convex": _convex(by_id[a["id"]])})
         ok = [r for r in ch if r["success"]]
         # a convex model has one minimizer: no branch to switch to
         for name in (() if _convex(by_id[ch[0]["id"]]) else ("energy", "x0")):
@@ -354,7 +366,7 @@ def locate_event(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
 
 
 #: What a stored trial keeps of its contact analysis (all a bisection step reads).
-_TRIAL_FIELDS = ("case", "P", "p", "x0", "x1", "G")
+_TRIAL_FIELDS = ("case", "P", "p", "x0", "x1", "G", "polished_mass")
 
 
 def _trial(cfg: Config, prev, prev_id: str, warm: bool, out_dir: str):
@@ -371,42 +383,159 @@ def _trial(cfg: Config, prev, prev_id: str, warm: bool, out_dir: str):
             pass                                    # unreadable or foreign: solve again
     problem, sol = _solve_point(cfg, prev, warm)[:2]
     # the contact structure only: no unconstrained solve, no diagnostics
-    c = analysis_summary(measure(problem.effective(sol.constraints), sol))["contact"] if sol.success else {}
+    c = analysis_summary(measure_contact(problem.effective(sol.constraints), sol))["contact"] if sol.success else {}
     c = {k: c.get(k) for k in _TRIAL_FIELDS}
+    c["min_B"] = float(sol.B.min()) if sol.success and sol.B.size else None
     write_solution(path, sol, None, extra_info={"trial": {"id": tid, "T": cfg.domain.T, "contact": c}})
     return sol, c, tid, True
 
 
+def _indicator(klo: tuple, khi: tuple, c: dict, res: float, window: float):
+    """A smooth function of T that crosses 0 where the structure changes from `klo` to `khi`.
+
+    ``c`` is a contact record (a row or a trial's) with ``success``; ``res`` is the length
+    resolution (h/2) that decides point against interval and the integer case.  Contact
+    onset or loss: the least window integral while there is no contact, minus the contact
+    mass once there is (both → 0 at the onset).  A point that becomes an interval: the
+    interval's length less ``res``.  A change of P: L − (P_low + res/w), L = (x1 − x0)/w,
+    since P = ⌈L − res/w⌉ and L is smooth in T across it.  None where no such function is
+    known (failures, several pieces; the locator then bisects) or the record lacks it.
+    """
+    if not c.get("success", True) or "failed" in (klo[0], khi[0]):
+        return None
+    names = {klo[0], khi[0]}
+    case = "interval" if c.get("case") == "integer" else c.get("case")
+    if "none" in names and names <= {"none", "point", "interval"}:
+        if case == "none":
+            return c.get("min_B")
+        m = c.get("polished_mass")
+        return None if m is None else -float(m)
+    if c.get("x0") is None or c.get("x1") is None:
+        return None
+    L = (float(c["x1"]) - float(c["x0"])) / window
+    if names == {"point", "interval"}:
+        return None if case == "point" else L - res / window       # flat on the point side
+    if klo[0] == khi[0] == "interval" and None not in (klo[1], khi[1]):
+        return L - (min(klo[1], khi[1]) + res / window)
+    return None
+
+
+def _root(samples: list[tuple[float, float, bool]], lo: float, hi: float) -> float | None:
+    """Where the indicator crosses 0 between lo and hi, from samples (T, φ, on the left side).
+
+    Far from the event each side's two samples nearest the bracket extrapolate linearly
+    (at an onset the indicator has a kink: both slopes are used, not a secant across it);
+    once the bracket is narrow (or the extrapolations leave it: near a change of P the
+    measured length bends, two atoms merging in one run of windows) the secant across the
+    bracket's innermost samples.  None if there is nothing to go on.
+    """
+    left = sorted((t, v) for t, v, is_left in samples if is_left and v is not None and t <= lo)
+    right = sorted((t, v) for t, v, is_left in samples if not is_left and v is not None and t >= hi)
+    across = None
+    if left and right and left[-1][1] != right[0][1]:
+        (t0, v0), (t1, v1) = left[-1], right[0]
+        across = t0 - v0 * (t1 - t0) / (v1 - v0)
+    if across is not None and (right[0][0] - left[-1][0]) <= NARROW:
+        return float(across) if np.isfinite(across) else None
+    est = []
+    for side in (left[-2:], right[:2]):
+        if len(side) == 2 and side[0][1] != side[1][1]:
+            (t0, v0), (t1, v1) = side
+            e = t1 - v1 * (t1 - t0) / (v1 - v0)
+            if np.isfinite(e) and lo < e < hi:
+                est.append(e)
+    if est:
+        return float(np.mean(est))
+    return float(across) if across is not None and np.isfinite(across) else None
+
+
+#: A bracket this narrow in T (between samples of the indicator on both sides) is located
+#: by the secant across it.
+NARROW = 0.05
+
+
 def _locate(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_TOL) -> tuple[dict | None, int]:
-    """:func:`locate_event` and the number of trials it solved (the others were stored)."""
+    """:func:`locate_event` and the number of trials it solved (the others were stored).
+
+    A structure event is located from the branch: a smooth indicator of the change
+    (:func:`_indicator`) is extrapolated from the points on each side (:func:`_root`), the
+    first trial goes there, and the next one a little more than the estimate's error beyond
+    it, so that two trials usually bracket the event to `tol`; where the indicator is not
+    defined, or the estimate falls outside the bracket, the step is a bisection.  Jumps
+    (branch switches) are bisected.
+    """
     a, b, base = br["a"], br["b"], br["config"]
     lo, hi = a["T"], b["T"]
     klo, khi = _key(a), _key(b)
     q = br.get("quantity")
-    prev, prev_id = load(Path(out_dir) / "points" / f"{a['id']}.nc"), a["id"]
+    pts = Path(out_dir) / "points"
+    prev, prev_id = load(pts / f"{a['id']}.nc"), a["id"]
     v_lo, v_hi = (a[q], b[q]) if q else (None, None)
     failures, solved = [], 0
+    window = float(base.get("constraint", {}).get("window", 1.0))
+    per_turn = int(base.get("mesh", {}).get("per_turn", 100))
+    res = 0.5 * window / max(1, round(per_turn * window))          # Tolerances.length_resolution
+    samples: list[tuple[float, float | None, bool]] = []
+    nearest_right = None
+    if br["kind"] == "structure":
+        def record(row_id, row, is_left):
+            sol = load(pts / f"{row_id}.nc")
+            c = {**row, "min_B": float(sol.B.min()) if sol.B.size else None,
+                 "polished_mass": float(sol.force.sum())}
+            samples.append((row["T"], _indicator(klo, khi, c, res, window), is_left))
+            return sol
+        record(a["id"], a, True)
+        nearest_right = (record(b["id"], b, False), b["id"])
+        by_T = {}
+        for rid in br.get("outer", []):
+            done = _stored_row(pts / f"{rid}.nc", rid)
+            if done is not None:
+                by_T[done["T"]] = done
+        for T, row in by_T.items():
+            c = {**row, "min_B": None, "polished_mass": None}
+            samples.append((T, _indicator(klo, khi, c, res, window), T < lo))
+    # a convex model has one branch: a trial may continue from the nearer side
+    convex_model = br.get("convex", False)
 
-    def trial(T):
+    def trial(T, side=None):
+        # a convex model's trial continues from the nearer solved point (measured: starting on
+        # the side the trial is expected on made more corrector failures, 73 of 125 against 57)
         nonlocal solved
-        sol, c, tid, new = _trial(Config.from_dict({**base, "domain": {**base["domain"], "T": T}}), prev, prev_id,
-                                  warm, out_dir)
+        start, start_id = prev, prev_id
+        if convex_model and nearest_right is not None and hi - T < T - lo:
+            start, start_id = nearest_right
+        sol, c, tid, new = _trial(Config.from_dict({**base, "domain": {**base["domain"], "T": T}}), start,
+                                  start_id, warm, out_dir)
         solved += new
         return sol, c, tid
 
+    step = 0
     while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        sol, c, tid = trial(mid)
+        step += 1
+        mid, side = 0.5 * (lo + hi), None
+        guess = _root(samples, lo, hi) if br["kind"] == "structure" else None
+        if guess is not None and lo < guess < hi:
+            # beside a trial that came close, the next one goes just past the estimate, so that
+            # the two bracket the event within tol
+            if guess - lo < 0.5 * tol and step > 1:
+                mid, side = min(lo + 0.95 * tol, 0.5 * (lo + hi)), "right"
+            elif hi - guess < 0.5 * tol and step > 1:
+                mid, side = max(hi - 0.95 * tol, 0.5 * (lo + hi)), "left"
+            else:
+                mid = min(max(guess, lo + 0.25 * tol), hi - 0.25 * tol)
+        sol, c, tid = trial(mid, side)
         if not sol.success and "failed" not in (klo[0], khi[0]):
             # an isolated failed trial (IPOPT stopping at its acceptable level at one T)
             # must not hide the change being bisected: note it, try a nearby T once
             failures.append({"T": mid, "status": sol.status})
             mid = lo + 0.6 * (hi - lo)
             sol, c, tid = trial(mid)
-        km = _key({**c, "success": sol.success})
+        cs = {**c, "success": sol.success}
+        km = _key(cs)
         v = None
         if br["kind"] == "structure":
             left = km == klo
+            samples.append((mid, _indicator(klo, khi, cs, res, window), left))
         else:
             v = sol.energy if q == "energy" else c.get("x0")
             left = km == klo and v is not None and \
@@ -415,20 +544,26 @@ def _locate(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_TOL) -
             lo, prev, prev_id, v_lo = mid, sol, tid, v
         else:
             hi, khi, v_hi = mid, km, v
+            nearest_right = (sol, tid) if sol.success else nearest_right
     if q:
         jump = b[q] - _extrapolate(br["left"], b["T"])     # what the candidate looked like
         if v_lo is None or v_hi is None or abs(v_hi - v_lo) < 0.5 * abs(jump):
             return None, solved      # the difference shrank with the bracket: a kink, not a jump
+    T_event = 0.5 * (lo + hi)
     if br["kind"] == "structure":
         kind = _EVENT_NAMES.get((klo[0], khi[0]))
         if kind is None:
             kind = "solve failed" if "failed" in (klo[0], khi[0]) else \
                 f"{klo[0]} → {khi[0]}" if klo[0] != khi[0] else f"P {klo[1]} → {khi[1]}"
         before, after = list(klo), list(khi)
+        root = _root(samples, lo, hi)
+        if root is not None and lo <= root <= hi:
+            T_event = root                    # the indicator's zero inside the final bracket
     else:
         kind, before, after = f"jump in {q} (branch switch)", a[q], b[q]
-    return {"event": kind, "T_low": lo, "T_high": hi, "T": 0.5 * (lo + hi), "before": before,
-            "after": after, "params": a["params"], "per_turn": a["per_turn"], "failed_trials": failures}, solved
+    return {"event": kind, "T_low": lo, "T_high": hi, "T": T_event, "before": before,
+            "after": after, "params": a["params"], "per_turn": a["per_turn"], "failed_trials": failures,
+            "trials": step}, solved
 
 
 class _Progress:

@@ -2,6 +2,7 @@
 test_failures and test_hostile)."""
 
 import csv
+import math
 import re
 
 import numpy as np
@@ -158,3 +159,48 @@ def test_rod_events_are_p_changes_continued_along_the_branch(tmp_path):
     assert [e["event"] for e in ev] == ["P 2 → 3"]                     # no spurious branch switches
     # L = T − 2 x0 − 1 crosses 1 here (measured 3.854 at 50 per turn)
     assert 3.5 < ev[0]["T"] < 4.0 and ev[0]["T_high"] - ev[0]["T_low"] <= 1e-3
+
+
+def test_the_event_indicator_crosses_zero_where_the_key_changes():
+    from rodopt.sweep import _indicator, _key
+    res, w = 0.005, 1.0
+    lo, hi = ("interval", 16), ("interval", 17)
+    # P = ceil(L - res): the key changes where L = 16 + res, and there the indicator is 0
+    for L in (15.9, 16.0, 16.004, 16.006, 16.3):
+        c = {"success": True, "case": "interval", "x0": 1.3, "x1": 1.3 + L, "P": math.ceil(L - res)}
+        assert np.sign(_indicator(lo, hi, c, res, w)) == (1 if L > 16 + res else -1)
+        assert (_key(c) == hi) == (L > 16 + res)
+    # onset: the least window integral before, minus the contact mass after
+    on = (("none", None), ("point", 1))
+    assert _indicator(*on, {"success": True, "case": "none", "min_B": 0.02}, res, w) == 0.02
+    assert _indicator(*on, {"success": True, "case": "point", "polished_mass": 0.3, "x0": 1, "x1": 1}, res, w) == -0.3
+    # a failed solve has none: the locator bisects
+    assert _indicator(lo, ("failed", None), {"success": False}, res, w) is None
+
+
+def test_the_events_root_extrapolates_each_side_and_takes_the_secant_across_a_narrow_bracket():
+    from rodopt.sweep import NARROW, _root
+    line = lambda T: 0.99 * (T - 19.6394)                   # noqa: E731
+    far = [(19.0, line(19.0), True), (19.5, line(19.5), True), (20.0, line(20.0), False),
+           (20.5, line(20.5), False)]
+    assert _root(far, 19.5, 20.0) == pytest.approx(19.6394, abs=1e-12)
+    # a kink at the root (an onset): each side's slope, never the secant across it
+    kink = lambda T: 2.0 * (T - 3.0) if T < 3.0 else 0.5 * (T - 3.0)   # noqa: E731
+    s = [(T, kink(T), T < 3.0) for T in (2.0, 2.5, 3.5, 4.0)]
+    assert _root(s, 2.5, 3.5) == pytest.approx(3.0, abs=1e-12)
+    near = [(3.0 - 0.3 * NARROW, -0.3, True), (3.0 + 0.3 * NARROW, 0.1, False)]
+    assert _root(near, near[0][0], near[1][0]) == pytest.approx(near[0][0] + 0.75 * 0.6 * NARROW)
+    assert _root([], 1.0, 2.0) is None
+
+
+def test_a_change_of_P_is_located_from_the_branch_in_a_few_trials(tmp_path):
+    import json
+    from rodopt.exact import p_change_thresholds
+    run_sweep({"mesh": {"per_turn": 50}, "sweep": {"T": [4.0, 4.5, 5.0, 5.5]}}, tmp_path / "p", log=lambda s: None)
+    (e,) = json.loads((tmp_path / "p" / "events.json").read_text())["events"]
+    assert e["event"] == "P 1 → 2" and e["T_high"] - e["T_low"] <= 1e-3 and e["T_low"] <= e["T"] <= e["T_high"]
+    # bisection from a bracket of 0.5 to 1e-3 takes 9 trials; the indicator's estimates 5
+    assert e["trials"] <= 5 == len(list((tmp_path / "p" / "trials").glob("*.nc")))
+    # the discrete event sits O(h) after the exact one (h = 0.02)
+    exact = p_change_thresholds(1)[0]                        # T_c + 1 = 4.63392
+    assert 0 <= e["T"] - exact <= 2 * 0.02

@@ -1,0 +1,93 @@
+"""The short cuts a sweep point takes give the same answers as the long way round."""
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import rodopt
+from rodopt.build import build_problem
+from rodopt.config import Config
+from rodopt import Problem, SolverOptions, make_mesh, make_model
+from rodopt.analysis import measure
+from rodopt.api import _quadratic_minimizer, measure_contact, unconstrained_min_window
+from rodopt.corrector import Corrector
+from rodopt.kkt import polish
+from rodopt.io import analysis_summary, load, solution_dataset, write_solution
+from rodopt.mesh import window_integrals
+from rodopt.solve import solve_problem
+from rodopt.tolerances import Tolerances
+
+SIMPLE = make_model("simple")
+
+
+def solved(T, per_turn=100):
+    p = Problem(SIMPLE, make_mesh(T, per_turn))
+    return p, solve_problem(p, SolverOptions())
+
+
+@pytest.mark.parametrize("T", [4.0, 20.0])
+def test_the_unconstrained_minimizer_of_a_quadratic_model_is_one_linear_solve(T):
+    p, s = solved(T)
+    free = solve_problem(p.unconstrained(), SolverOptions(max_iter=500))
+    u = _quadratic_minimizer(p.unconstrained(), s.u)
+    assert u is not None and np.abs(u - free.u).max() < 1e-8
+    B_ipopt = float(window_integrals(free.x, free.u, p.mesh.pairs, free.zeta).min())
+    assert unconstrained_min_window(p, s) == pytest.approx(B_ipopt, abs=1e-8) and B_ipopt < -0.4
+
+
+def test_a_model_flagged_quadratic_that_is_not_falls_back_to_ipopt():
+    # |u - 0.5| is not quadratic (a kink that u crosses): the Newton step leaves a gradient
+    p = build_problem(Config.from_dict({"model": {"name": "custom", "a": "1/2", "b": "(u+1)^2/2 + abs(u - 0.5)"},
+                                        "domain": {"T": 6.0}, "mesh": {"per_turn": 40}}))
+    s = solve_problem(p, SolverOptions())
+    assert s.u.min() < 0.5 < s.u.max()
+    assert _quadratic_minimizer(p.unconstrained(), s.u) is None
+
+
+def test_the_fast_writer_writes_the_dataset_xarray_writes(tmp_path):
+    s = rodopt.solve({"domain": {"T": 6.0}, "mesh": {"per_turn": 40}})
+    an = rodopt.analyze(s)
+    solution_dataset(s, an, {"k": 1}).to_netcdf(tmp_path / "ref.nc", engine="h5netcdf")
+    write_solution(tmp_path / "new.nc", s, an, {"k": 1})
+    with xr.open_dataset(tmp_path / "ref.nc", engine="h5netcdf") as a, \
+            xr.open_dataset(tmp_path / "new.nc", engine="h5netcdf") as b:
+        assert a.load().identical(b.load())
+        assert all(a[k].encoding.get("_FillValue") is not None and np.isnan(b[k].encoding["_FillValue"])
+                   for k in a.variables)
+    assert load(tmp_path / "new.nc").energy == s.energy
+
+
+def test_a_corrector_point_is_its_own_polished_measure():
+    p, prev = solved(12.0)
+    q = Problem(SIMPLE, make_mesh(12.5, 100))
+    c = Corrector(prev).solve(q)
+    assert c.method == "corrector"
+    given = measure(q, c)
+    # polishing it anyway: one Newton solve, no change of the active set, the same atoms
+    kk = polish(q, c.u, c.force, Tolerances.for_solution(c.tol, c.x, c.u, c.zeta, h=q.mesh.h))
+    assert given.kkt.iterations == 0 and kk.converged and not kk.active_set_changes
+    assert given.atoms.shape == (18, 3)
+    # the windows inside an atom are degenerate: the two active sets differ by a window at some
+    # atoms and split its weight differently, within the weights' discretization error
+    other = measure(q, c, kkt=kk).atoms
+    assert np.abs(given.atoms[:, 0] - other[:, 0]).max() < 0.1 * q.mesh.h
+    assert np.abs(given.atoms[:, 1] - other[:, 1]).max() < 1e-3 * given.atoms[:, 1].max()
+
+
+def test_where_the_polish_cycles_the_corrector_measures_and_the_case_is_never_none():
+    # one cell before a P change the polish's rounds cycled (400-600 windows in and out) and
+    # every atom went to the diffuse mass, which summary.json called case "none"
+    p, s = solved(38.625)
+    plain = measure(p, s)
+    assert not plain.kkt.converged and plain.atoms.shape[0] == 0
+    assert analysis_summary(plain)["contact"]["case"] == "unresolved"
+    an = measure_contact(p, s)
+    c = analysis_summary(an)["contact"]
+    assert an.kkt.converged and c["case"] == "interval" and c["P"] == 35
+    assert an.diffuse_mass <= 1e-6 * an.force.sum()
+    full = rodopt.analyze(s, p)
+    assert full.certificate.passed and full.theory_passed is True
+    # X and Y atoms 0.97 h apart: one run of windows each, so the count is not judged, and says why
+    ac = full.theory["atom_count"]
+    assert not ac.applicable and "closer than" in ac.reason
+    assert full.theory["g_values"].applicable and full.theory["g_values"].passed
