@@ -178,6 +178,33 @@ def _check_table(an) -> str:
     return "\n".join(rows)
 
 
+#: A thick rod's printout lists at most this many atoms (all are in summary.json).
+THICK_ATOMS_SHOWN = 12
+
+
+def _thick_contact_lines(t: dict) -> str:
+    """The contacts of a thick rod (``an.thickness``, :func:`rodopt.thickness.analyze_thickness`), as lines."""
+    atoms = t["atoms"]
+    where = ", ".join(f"[{a:.4f}, {b:.4f}]" for a, b in t["contact_intervals"]) or "none"
+    n = t["atom_count"]
+    lines = [f"  thick rod d = {t['d']:g} r ({t['model']}): {n} contact{'' if n == 1 else 's'} x -> y (atoms of "
+             f"{t['contact_count']} pair rows), total weight {t['total_weight']:.6g}, total force "
+             f"{t['total_force']:.6g}"]
+    for a in atoms[:THICK_ATOMS_SHOWN]:
+        lines.append(f"    x {a['x']:9.6f} -> y {a['y']:9.6f}   weight {a['weight']:.6g}   force {a['force']:.6g}"
+                     f"   distance {a['distance']:.6g} r")
+    if len(atoms) > THICK_ATOMS_SHOWN:
+        lines.append(f"    ... {len(atoms) - THICK_ATOMS_SHOWN} more in summary.json (thickness.atoms)")
+    if t["force_per_turn"]:
+        lines.append("    force per turn " + " ".join(f"{v:.4g}" for v in t["force_per_turn"])
+                     + (f"; spread weight {100 * t['spread_fraction']:.2g}% outside the atoms"
+                        if t["spread_fraction"] is not None else ""))
+    lines.append(f"  turns touching (within the contact gap) on {where}")
+    lines.append(f"  min distance between turns {t['min_distance']:.6g} r against d = {t['d']:g} r "
+                 f"(deficit {t['distance_deficit']:.2g}, recomputed from u on a sampling finer than the mesh)")
+    return "\n".join(lines) + "\n"
+
+
 def _report(sol, out: Path, an=None) -> str:
     from .io import summary
     s = summary(sol, an)
@@ -186,10 +213,13 @@ def _report(sol, out: Path, an=None) -> str:
                       [f"point {x:.6f}" for x in c["points"]]) or "none"
     if an is None:
         where += " (IPOPT's raw set: B ≤ √tol)"
+    thick = an is not None and an.thickness is not None
     return (f"{'solved' if sol.success else 'FAILED'}: {s['status']} after {s['iterations']} iterations "
             f"({s['build_seconds']:.2f} s build, {s['solve_seconds']:.2f} s solve)\n"
             f"  energy {s['energy']:.12g}   T {s['T']:g}   nodes {s['nodes']}   |u|max {s['u_max_abs']:.4g}\n"
-            + (f"  contact mass {c['total_mass']:.6g}   contact {where}\n" if c["total_mass"] is not None else
+            # a thick rod's contact is its pair rows (the thin windows carry nothing)
+            + (_thick_contact_lines(an.thickness) if thick else
+               f"  contact mass {c['total_mass']:.6g}   contact {where}\n" if c["total_mass"] is not None else
                f"  equality windows: multiplier sum {c['multiplier_sum']:.6g} (signed)\n")
             + ("" if sol.success else f"  {s['message']}\n")
             + f"  wrote {out / 'solution.nc'} and {out / 'summary.json'}")
@@ -285,9 +315,10 @@ def _solve(args) -> int:
         print(_report(sol, out, an), file=sys.stdout if sol.success else sys.stderr)
     if an is not None and not args.quiet and an.thickness is not None:
         t = an.thickness
-        print(f"  thick rod d = {t['d']:g} r ({t['model']}): {t['atom_count']} contacts, min distance between "
-              f"turns {t['min_distance']:.6g} (recomputed from u), {'feasible' if t['feasible'] else 'NOT feasible'}; "
-              "the thin-rod theorem does not apply")
+        print(f"  {'feasible' if t['feasible'] else 'NOT feasible'}: the distance condition at every node "
+              f"(recomputed from u); between nodes min distance {t['min_distance']:.6g} r "
+              f"{'within' if t['feasible_between_nodes'] else 'BEYOND'} the pairing's discretization error "
+              f"{t['distance_tolerance']:.2g} r of d; the thin-rod theorem does not apply (rodopt check {out})")
     elif an is not None and not args.quiet:
         theory = an.theory_passed
         print(f"  certificate {'passed' if an.certificate.passed else 'FAILED'}; theory checks: "

@@ -15,6 +15,11 @@ L = x1 − x0, P = ⌈L⌉, p = L − (P − 1),
 (i = 0 … P − 1), P + 1 equal atoms at x0 + i when L is an integer, one atom for a
 single contact point.  Summing the two families per turn would give equal bars
 (a_i + b_i = g1 (1 + 1/P)) and hide that structure.
+
+A thick rod (``constraint.thickness``, an analysis with ``an.thickness``) has no thin
+atoms: its figures draw the pair forces of :mod:`rodopt.thickness` instead, each a
+force between the points x and y of the rod, and the 3D figure draws the rod as a tube
+of its real diameter d r (:func:`tube_surface`).
 """
 
 from __future__ import annotations
@@ -29,8 +34,9 @@ import numpy as np
 from .analysis import Analysis
 from .io import atomic_path, read_events, read_sweep_table
 from .solution import Solution
+from .thickness import pair_load, zeta_at
 
-__all__ = ["atom_families", "figure_fg", "figure_forces", "figure_3d", "figures_sweep",
+__all__ = ["atom_families", "figure_fg", "figure_forces", "figure_3d", "figures_sweep", "tube_surface",
            "plot_fg", "plot_forces", "plot_3d", "plot_all", "plot_sweep"]
 
 #: Colour and legend text of each family of atoms.
@@ -208,7 +214,13 @@ def _title(sol, an) -> str:
 # ---------------------------------------------------------------------------
 
 def figure_fg(sol: Solution, an: Analysis):
-    """g on top, f as stems in the middle, u at the bottom (as Figure `fig:fg` of the paper)."""
+    """g on top, f as stems in the middle, u at the bottom (as Figure `fig:fg` of the paper).
+
+    For a thick rod: the load of the pair rows (:func:`rodopt.thickness.pair_load`), the
+    pair-force atoms (weight against x) and u.
+    """
+    if _thick(an) is not None:
+        return _figure_fg_thick(sol, an)
     from matplotlib.patches import Patch
     fig = _figure(figsize=(9, 7.5), layout="constrained")
     ax_g, ax_f, ax_u = fig.subplots(3, 1, sharex=True)
@@ -243,7 +255,13 @@ def figure_fg(sol: Solution, an: Analysis):
 
 def figure_forces(sol: Solution, an: Analysis):
     """The contact force per atom: one bar per atom at its position, coloured by family,
-    with the theorem's predicted atoms as hollow circles."""
+    with the theorem's predicted atoms as hollow circles.
+
+    For a thick rod: one bar per pair-force atom at its x (its weight), the pair rows
+    it groups as grey stems.
+    """
+    if _thick(an) is not None:
+        return _figure_forces_thick(sol, an)
     fig = _figure(figsize=(8, 4.2), layout="constrained")
     ax = fig.subplots()
     hs = _draw_atoms(ax, an)
@@ -272,7 +290,15 @@ def figure_3d(sol: Solution, an: Analysis, radius: float | None = None, pitch: f
     contact between the points x_a and x_a + 1 (one turn apart, at the same angle):
     both are marked, in the colour of the atom's family, and joined.  Beside: the
     contact force per atom.
+
+    For a thick rod the rod is drawn at its real thickness, a tube of diameter d r
+    around the centre line (:func:`tube_surface`), with nothing added to the height
+    (`pitch` is not used), and each pair-force atom as a segment from X(x) to X(y),
+    its line of action, with a width that grows with its weight.  Beside: the weight
+    per atom.
     """
+    if _thick(an) is not None:
+        return _figure_3d_thick(sol, an, radius)
     from matplotlib.lines import Line2D
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3d projection)
     r = float(radius if radius is not None else sol.config.get("model", {}).get("params", {}).get("r", 1.0))
@@ -324,6 +350,208 @@ def figure_3d(sol: Solution, an: Analysis, radius: float | None = None, pitch: f
         ax.set_ylim(0, 1)
     _draw_status(ax, an, fontsize=9, width=45)
     ax.set_title(textwrap.fill(_title(sol, an), 60), fontsize=8)
+    return fig
+
+
+# ---------------------------------------------------------------------------
+# thick rods: the pair forces and the rod at its real thickness
+# ---------------------------------------------------------------------------
+
+#: Colour of the pair-force atoms of a thick rod, and of the pair rows they group.
+THICK_ATOM_COLOUR, THICK_ROW_COLOUR = "C3", "0.6"
+#: Colour of the tube of a thick rod.
+TUBE_COLOUR = "C0"
+
+
+def _thick(an) -> dict | None:
+    """The thick-rod block of an analysis (:func:`rodopt.thickness.analyze_thickness`), or None."""
+    return getattr(an, "thickness", None)
+
+
+def _thick_status(an) -> list[str]:
+    """What a thick rod's figure must say: 'degenerate: …' and/or 'no contact'."""
+    bad, reasons = _degenerate(an)
+    out = [f"degenerate: {reasons[0]}" if reasons else "degenerate"] if bad else []
+    if not _thick(an)["atoms"]:
+        out.append("no contact")
+    return out
+
+
+def _draw_thick_status(ax, an, fontsize: float = 11, width: int = 70) -> None:
+    for text in _thick_status(an):
+        bad = text.startswith("degenerate")
+        ax.text(0.5, 0.92 if bad else 0.5, textwrap.fill(text, width), transform=ax.transAxes, ha="center",
+                va="top" if bad else "center", fontsize=fontsize, color="C3" if bad else "0.3", zorder=10,
+                bbox={"boxstyle": "round", "fc": "white", "ec": "C3" if bad else "0.6", "alpha": 0.9})
+
+
+def _thick_title(sol, t: dict) -> str:
+    return (f"T = {sol.T:g}, thick rod d = {t['d']:g} r ({t['model']}): {t['atom_count']} contacts x → y, "
+            f"total weight {t['total_weight']:.4g}, force {t['total_force']:.4g}; "
+            f"min distance {t['min_distance']:.6g} r")
+
+
+def _draw_thick_atoms(ax, t: dict, lw: float = 2.5) -> list:
+    """The pair rows as grey stems and the atoms as bars (weight against x); the legend handles."""
+    from matplotlib.lines import Line2D
+    rows, atoms = t["contacts"], t["atoms"]
+    if rows:
+        ax.vlines([c["x"] for c in rows], 0, [c["weight"] for c in rows], color=THICK_ROW_COLOUR, lw=0.8,
+                  gid="pair rows")
+    if atoms:
+        ax.vlines([a["x"] for a in atoms], 0, [a["weight"] for a in atoms], color=THICK_ATOM_COLOUR, lw=lw,
+                  gid="atoms")
+    ax.axhline(0, color="0.6", lw=0.6)
+    if not atoms:
+        return []
+    return [Line2D([], [], color=THICK_ATOM_COLOUR, lw=lw,
+                   label=f"atoms of the pair force ({len(atoms)}): weight at x, partner y one turn on"),
+            Line2D([], [], color=THICK_ROW_COLOUR, lw=0.8, label=f"pair rows ({len(rows)}) with their weights")]
+
+
+def _figure_fg_thick(sol: Solution, an: Analysis):
+    from matplotlib.patches import Patch
+    t = _thick(an)
+    fig = _figure(figsize=(9, 7.5), layout="constrained")
+    ax_g, ax_f, ax_u = fig.subplots(3, 1, sharex=True)
+    x = sol.x
+    rows = t["contacts"]
+    g = pair_load(x, [c["x"] for c in rows], [c["y"] for c in rows], [c["weight"] for c in rows])
+    ax_g.stairs(g, x, color="k", lw=1.2, label="g(s): weight of the pairs [x, y] covering s")
+    ax_g.set_ylabel("g (pair load)")
+    hs = _draw_thick_atoms(ax_f, t)
+    ax_f.set_ylabel("pair weights")
+    ax_u.plot(x, sol.u, color="C2", lw=1.2)
+    ax_u.axhline(0, color="0.7", lw=0.8)
+    ax_u.set_ylabel("u")
+    ax_u.set_xlabel("x (turns)")
+    ax_u.set_xlim(0, sol.T)
+    cs = t["contact_intervals"]
+    if cs:
+        for ax in (ax_g, ax_f, ax_u):
+            for a, b in cs:
+                ax.axvspan(a, b, color=SHADE, zorder=0, lw=0)
+        hs.append(Patch(color=SHADE, label="turns touching (within the contact gap): "
+                        + ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in cs[:3]) + (" …" if len(cs) > 3 else "")))
+    if not np.any(g):
+        ax_g.set_ylim(-0.05, 1.05)
+    if hs:
+        fig.legend(handles=hs, fontsize=8, loc="outside lower center", ncol=1, frameon=False)
+    _draw_thick_status(ax_f, an)
+    fig.suptitle(_thick_title(sol, t), fontsize=10)
+    return fig
+
+
+def _figure_forces_thick(sol: Solution, an: Analysis):
+    t = _thick(an)
+    fig = _figure(figsize=(8, 4.2), layout="constrained")
+    ax = fig.subplots()
+    hs = _draw_thick_atoms(ax, t)
+    if hs:
+        fig.legend(handles=hs, fontsize=7, loc="outside lower center", ncol=1, frameon=False)
+    ax.set_xlabel("contact position x (turns)")
+    ax.set_ylabel("pair force (atom weight)")
+    ax.set_xlim(0, sol.T)
+    ax.set_ylim(0, 1.12 * max([a["weight"] for a in t["atoms"]], default=1 / 1.12))
+    _draw_thick_status(ax, an)
+    ax.set_title(textwrap.fill(_thick_title(sol, t), 90), fontsize=9)
+    return fig
+
+
+def tube_surface(s: np.ndarray, zeta: np.ndarray, u: np.ndarray, radius: float, diameter: float,
+                 around: int = 16):
+    """The surface of a rod of diameter `diameter` around the centre line X(s) = r (cos 2πs, sin 2πs, 2πζ(s)).
+
+    Each circle of the tube lies in the plane normal to the centre line at X(s), spanned
+    by the radial unit vector e = (cos 2πs, sin 2πs, 0) (normal to X' for every u) and
+    b = t × e, t the unit tangent, ∝ (−sin 2πs, cos 2πs, u).
+
+    Parameters
+    ----------
+    s, zeta, u : ndarray
+        Points along the rod (turns), ζ and u there.
+    radius : float
+        The cylinder radius r.
+    diameter : float
+        The rod's diameter, a length (d r for ``constraint.thickness`` d).
+    around : int
+        Points around each circle (the first is repeated at the end).
+
+    Returns
+    -------
+    X, Y, Z : ndarray of shape (len(s), around + 1)
+        The surface, for ``plot_surface``.
+    """
+    s, zeta, u = (np.asarray(a, float) for a in (s, zeta, u))
+    ang = 2 * np.pi * s
+    centre = radius * np.stack([np.cos(ang), np.sin(ang), 2 * np.pi * zeta], -1)
+    e = np.stack([np.cos(ang), np.sin(ang), np.zeros_like(s)], -1)
+    tan = np.stack([-np.sin(ang), np.cos(ang), u], -1)
+    tan /= np.linalg.norm(tan, axis=-1, keepdims=True)
+    b = np.cross(tan, e)
+    phi = np.linspace(0, 2 * np.pi, around + 1)
+    ring = np.cos(phi)[None, :, None] * e[:, None, :] + np.sin(phi)[None, :, None] * b[:, None, :]
+    P = centre[:, None, :] + 0.5 * diameter * ring
+    return P[..., 0], P[..., 1], P[..., 2]
+
+
+def _figure_3d_thick(sol: Solution, an: Analysis, radius: float | None = None):
+    from matplotlib.lines import Line2D
+    from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3d projection)
+    t = _thick(an)
+    r = float(radius if radius is not None else t.get("radius", 1.0))
+    dia = t["d"] * r
+    s = np.linspace(0, sol.T, max(300, int(60 * sol.T)))
+    zs = zeta_at(sol.x, sol.u, sol.zeta, s)
+    us = np.interp(s, sol.x, sol.u)
+    TX, TY, TZ = tube_surface(s, zs, us, r, dia)
+    atoms = t["atoms"]
+    wmax = max([a["weight"] for a in atoms], default=1.0)
+
+    def point(q):
+        q = np.asarray(q, float)
+        return r * np.cos(2 * np.pi * q), r * np.sin(2 * np.pi * q), r * 2 * np.pi * zeta_at(sol.x, sol.u, sol.zeta, q)
+
+    fig = _figure(figsize=(13, 5.2))
+    gs = fig.add_gridspec(1, 3, width_ratios=(1, 1, 1.25), wspace=0.05)
+    lo, hi = float(TZ.min()), float(TZ.max())
+    th, zz = np.meshgrid(np.linspace(0, 2 * np.pi, 60), np.linspace(lo, hi, 2))
+    for k, azim in enumerate((-60, 120)):
+        ax = fig.add_subplot(gs[0, k], projection="3d")
+        ax.computed_zorder = False              # the forces on top of the tube that holds them
+        rc = r - 0.5 * dia                      # the cylinder the rod lies on
+        ax.plot_surface(rc * np.cos(th), rc * np.sin(th), zz, color="0.8", alpha=0.2, linewidth=0)
+        tube = ax.plot_surface(TX, TY, TZ, color=TUBE_COLOUR, alpha=0.55, linewidth=0, shade=True,
+                               rstride=1, cstride=1, antialiased=False)
+        tube.set_gid("tube")
+        tube.set_rasterized(True)               # thousands of facets: a bitmap in the PDF
+        if atoms:
+            xa, ya, za = point([a["x"] for a in atoms])
+            xb, yb, zb = point([a["y"] for a in atoms])
+            for n, a in enumerate(atoms):      # one segment X(x) → X(y) per atom, its line of action
+                ax.plot([xa[n], xb[n]], [ya[n], yb[n]], [za[n], zb[n]], color=THICK_ATOM_COLOUR,
+                        lw=1.0 + 3.0 * a["weight"] / wmax, solid_capstyle="round", gid="force")
+            ax.scatter(np.r_[xa, xb], np.r_[ya, yb], np.r_[za, zb], color=THICK_ATOM_COLOUR, s=8,
+                       depthshade=False)
+        ax.view_init(elev=12, azim=azim)
+        ax.set_title(("front" if k == 0 else "back") + f" (the rod at its real diameter {dia:.3g} = {t['d']:g} r)",
+                     fontsize=9)
+        ax.set_box_aspect((2 * r + dia, 2 * r + dia, max(hi - lo, 1e-9)))   # to scale: one unit on all axes
+        ax.set_axis_off()
+    ax = fig.add_subplot(gs[0, 2])
+    hs = _draw_thick_atoms(ax, t)
+    ax.set_xlim(0, sol.T)
+    ax.set_xlabel("contact position x (turns)")
+    ax.set_ylabel("pair force (atom weight)")
+    ax.set_ylim(0, 1.12 * wmax)
+    if atoms:
+        hs += [Line2D([], [], color=TUBE_COLOUR, lw=6, alpha=0.55,
+                      label=f"the rod, a tube of diameter d r = {dia:.3g}"),
+               Line2D([], [], color=THICK_ATOM_COLOUR, lw=2.5, marker="o", ms=3,
+                      label="pair force: segment X(x) → X(y), width growing with the weight")]
+        ax.legend(handles=hs, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=1, frameon=False)
+    _draw_thick_status(ax, an, fontsize=9, width=45)
+    ax.set_title(textwrap.fill(_thick_title(sol, t), 60), fontsize=8)
     return fig
 
 

@@ -59,8 +59,13 @@ window's force.  It tends to Problem (A)'s window force f as d → 0.  The same 
 distance constraint ``|X(y) − X(x)| ≥ d`` on its branch, where dD = (c/δ) d(2πZ).  The force
 it transmits, along the unit vector n from X(x) to X(y), is therefore
 F_p = w_p δ / (2π c(t)) per unit of D/r.  Their sum is dF/dδ.  The report
-(:meth:`Thickness.invert`) lists the contacts (x, y, weight, force, n), the atoms (contacts
-grouped in x), the total per turn and :func:`min_distance`.
+(:meth:`Thickness.invert`) lists the contacts (:data:`CONTACT_KEYS`: x, y, weight, force, n
+and the distance D/r recomputed from u), the atoms (contacts grouped in x, :data:`ATOM_KEYS`,
+with the direction of their resultant), the total per turn and :func:`min_distance`.
+:func:`analyze_thickness` carries them into summary.json (:data:`ANALYSIS_KEYS`).  The
+weights balance the elastic forces: the gradient of the discrete energy in the nodal u_k
+is Σ_p w_p ∫ φ_k over [x_p, y_p] (φ_k the hat function of node k), the load Σ_p w_p 1[x_p, y_p]
+of :func:`pair_load` tested against φ_k.
 
 The thin-rod structure theorem (a train of atoms at X_i, Y_i) is about B(u) ≥ 0.  Its checks
 do not apply for d > 0 (:data:`THIN_THEOREM_NOT_APPLICABLE`); :func:`analyze_thickness`
@@ -90,7 +95,8 @@ from .transcribe import Problem
 __all__ = ["Thickness", "ThicknessContinuation", "THICKNESS_MODELS", "THIN_THEOREM_NOT_APPLICABLE",
            "check_thickness", "band_half_width", "gap_bound", "zeta_at", "closest_partners",
            "min_distance", "curvature", "helix_closest", "helix_min_distance", "helix_min_slope",
-           "thickness_report", "distance_report", "group_atoms", "atom_test", "analyze_thickness"]
+           "thickness_report", "distance_report", "group_atoms", "pair_distance", "pair_load", "atom_test",
+           "analyze_thickness", "ANALYSIS_KEYS", "CONTACT_KEYS", "ATOM_KEYS"]
 
 #: ``constraint.thickness_model``: the pairwise distance condition, or the parallel-strand gap.
 THICKNESS_MODELS = ("pairwise", "parallel")
@@ -116,6 +122,23 @@ ATOM_GAP = 2.5
 #: A node is in geometric contact when its closest partner's slack is below this (ζ units;
 #: √tol for the default tol = 1e-10, the level IPOPT leaves on nearly active rows).
 CONTACT_GAP = 1e-5
+
+#: The keys of one contact (one pair row) in the reports: the node x and its partner y
+#: (turns), the weight −λ (window-force units), the force along the line X(x) → X(y) (per
+#: unit of D/r), the unit vector ``direction`` from X(x) to X(y), and the ``distance``
+#: ``|X(y) − X(x)|/r`` recomputed from u.  Keys are added, never renamed.
+CONTACT_KEYS = ("x", "y", "weight", "force", "direction", "distance")
+#: The keys of one atom: weighted mean x and y, total weight and force, extent ``width``
+#: in x, the number of ``rows`` it groups, the ``direction`` of its resultant force and the
+#: ``distance`` D/r between its x and y.
+ATOM_KEYS = ("x", "y", "weight", "force", "width", "rows", "direction", "distance")
+#: The keys of :func:`analyze_thickness`, the ``thickness`` block of summary.json.
+ANALYSIS_KEYS = ("thin_theorem", "d", "model", "radius", "diameter", "atoms", "atom_count", "contacts",
+                 "contact_count", "spread_weight", "spread_fraction", "tail_weight", "contact_intervals",
+                 "weight_per_turn", "force_per_turn", "total_weight", "total_force", "min_distance",
+                 "min_distance_at", "min_distance_turns_apart", "min_distance_at_nodes", "distance_deficit",
+                 "local_condition", "pitch", "feasible", "atom_test", "distance_tolerance",
+                 "feasible_between_nodes")
 
 #: Samples of t per band in :func:`closest_partners` before the golden-section refinement.
 BAND_SAMPLES = 64
@@ -186,6 +209,61 @@ def zeta_at(x: np.ndarray, u: np.ndarray, zeta: np.ndarray, y) -> np.ndarray:
     y = np.asarray(y, float)
     j, tau, h = _cell(x, y)
     return zeta[j] + h * (tau * u[j] + 0.5 * tau ** 2 * (u[j + 1] - u[j]))
+
+
+def pair_distance(x: np.ndarray, u: np.ndarray, xs, ys, zeta: np.ndarray | None = None) -> np.ndarray:
+    """The distance ``|X(y) − X(x)|/r`` between the points xs and ys of the centre line, from nodal u.
+
+    ``D²/r² = 4 sin²(π(y − x)) + (2π(ζ(y) − ζ(x)))²``, with ζ exact between the nodes
+    (:func:`zeta_at`).  xs and ys may be anywhere in [0, T].
+    """
+    x, u = np.asarray(x, float), np.asarray(u, float)
+    zeta = primitive(x, u) if zeta is None else np.asarray(zeta, float)
+    xs, ys = np.asarray(xs, float), np.asarray(ys, float)
+    Z = zeta_at(x, u, zeta, ys) - zeta_at(x, u, zeta, xs)
+    return np.sqrt(4 * np.sin(np.pi * (ys - xs)) ** 2 + (2 * np.pi * Z) ** 2)
+
+
+def pair_load(x: np.ndarray, xs, ys, weights) -> np.ndarray:
+    """The load g of the pair rows on each cell: ``g(s) = Σ_p w_p 1[x_p ≤ s ≤ y_p]``, cell averages.
+
+    A pairwise row p is ζ(y_p) − ζ(x_p) ≥ c/2π.  Its gradient in u is the indicator of
+    [x_p, y_p] (ζ is the integral of u), so ``Σ_p w_p 1[x_p, y_p]`` is the right-hand side
+    of the Euler–Lagrange equation, as g is for a thin rod.  For window rows, y = x + 1,
+    it is the thin g(s) = ∫_{s−1}^s f.  For the parallel model it leaves out the
+    ū-dependence of the rows' bound.
+
+    Parameters
+    ----------
+    x : ndarray
+        The mesh nodes.
+    xs, ys, weights : array_like
+        The pairs' ends (xs ≤ ys) and weights.
+
+    Returns
+    -------
+    ndarray
+        One value per cell [x_k, x_k+1]: the weight of the pairs covering it, averaged
+        over the cell.
+    """
+    x = np.asarray(x, float)
+    xs, ys, w = (np.asarray(a, float).ravel() for a in (xs, ys, weights))
+    # the covered length of each cell, as the difference of a cumulative coverage function
+    # C(s) = Σ_p w_p |[x_p, y_p] ∩ [0, s]|, piecewise linear with kinks at the ends
+    ends = np.concatenate([xs, ys])
+    slope = np.concatenate([w, -w])
+    order = np.argsort(ends, kind="stable")
+    ends, slope = ends[order], slope[order]
+    cum_slope = np.cumsum(slope)
+    # C at the kinks, then at the nodes by integrating the step function of slopes
+    C_k = np.concatenate([[0.0], np.cumsum(cum_slope[:-1] * np.diff(ends))]) if ends.size else np.zeros(0)
+    if ends.size == 0:
+        return np.zeros(x.size - 1)
+    k = np.searchsorted(ends, x, side="right") - 1
+    inside = k >= 0
+    C = np.zeros(x.size)
+    C[inside] = C_k[k[inside]] + cum_slope[k[inside]] * (x[inside] - ends[k[inside]])
+    return np.diff(C) / np.diff(x)
 
 
 def _row_weights(x: np.ndarray, y: np.ndarray):
@@ -573,7 +651,8 @@ def _directions(x: np.ndarray, y: np.ndarray, Z: np.ndarray) -> np.ndarray:
     return v / np.where(n > 0, n, 1.0)
 
 
-def group_atoms(xs: np.ndarray, ys: np.ndarray, weights: np.ndarray, forces: np.ndarray, h: float):
+def group_atoms(xs: np.ndarray, ys: np.ndarray, weights: np.ndarray, forces: np.ndarray, h: float,
+                directions: np.ndarray | None = None):
     """Group contact weights (by node x) into atoms and a spread part.
 
     A peak is a node whose weight is at least :data:`PEAK_FRACTION` of the heaviest
@@ -581,11 +660,22 @@ def group_atoms(xs: np.ndarray, ys: np.ndarray, weights: np.ndarray, forces: np.
     the weight within ATOM_GAP · h of its peaks: a Dirac between two nodes spreads over
     the rows next to it.  Everything else is the spread part.
 
+    Parameters
+    ----------
+    xs, ys, weights, forces : ndarray
+        Per contact: its node x, its partner y, its weight and its force.
+    h : float
+        The mesh spacing.
+    directions : ndarray of shape (n, 3), optional
+        Per contact: the unit vector n from X(x) to X(y).  Given, each atom also gets the
+        direction of its resultant force.
+
     Returns
     -------
     atoms : list of dict
         ``x`` (weighted mean), ``y`` (weighted mean partner), ``weight``, ``force``,
-        ``width`` (extent in x).
+        ``width`` (extent in x), ``rows`` (how many contacts), and with `directions`
+        ``direction``: Σ F_p n_p normalized, the unit vector of the atom's resultant.
     spread : ndarray of bool
         Per contact: not in an atom.
     """
@@ -603,9 +693,13 @@ def group_atoms(xs: np.ndarray, ys: np.ndarray, weights: np.ndarray, forces: np.
     for k in range(len(runs)):
         sel = member == k
         w = weights[sel]
-        atoms.append({"x": float(np.dot(xs[sel], w) / w.sum()), "y": float(np.dot(ys[sel], w) / w.sum()),
-                      "weight": float(w.sum()), "force": float(forces[sel].sum()),
-                      "width": float(xs[sel].max() - xs[sel].min())})
+        atom = {"x": float(np.dot(xs[sel], w) / w.sum()), "y": float(np.dot(ys[sel], w) / w.sum()),
+                "weight": float(w.sum()), "force": float(forces[sel].sum()),
+                "width": float(xs[sel].max() - xs[sel].min()), "rows": int(sel.sum())}
+        if directions is not None:
+            v = (np.asarray(forces)[sel, None] * np.asarray(directions)[sel]).sum(0)
+            atom["direction"] = [float(c) for c in v / max(float(np.linalg.norm(v)), 1e-300)]
+        atoms.append(atom)
     return atoms, member < 0
 
 
@@ -628,8 +722,9 @@ def thickness_report(con: Thickness, mesh: Mesh, u: np.ndarray, weight: np.ndarr
     -------
     dict
         ``contacts``: the rows with a weight of at least :data:`CONTACT_FRACTION` of the
-        heaviest, each with x, y, weight, force and direction.  ``tail_weight``: what the
-        lighter rows carry.  ``atoms``, ``spread_weight``: :func:`group_atoms`.
+        heaviest, each with the keys of :data:`CONTACT_KEYS` (x, y, weight, force,
+        direction, distance).  ``tail_weight``: what the lighter rows carry.  ``atoms``
+        (each with :data:`ATOM_KEYS`), ``spread_weight``: :func:`group_atoms`.
         ``contact_intervals``: the runs of nodes whose closest partner is within
         :data:`CONTACT_GAP` of touching, a geometric set.  ``weight_per_turn`` and
         ``force_per_turn``, by the turn of x.  ``min_distance`` and its companions:
@@ -655,9 +750,11 @@ def thickness_report(con: Thickness, mesh: Mesh, u: np.ndarray, weight: np.ndarr
     keep = (weight > 0) & (weight >= CONTACT_FRACTION * wmax)
     order = np.argsort(x[i][keep] + 1e-9 * y[keep], kind="stable")
     ci, cy, cw, cf, cn = i[keep][order], y[keep][order], weight[keep][order], force[keep][order], n[keep][order]
+    cd = pair_distance(x, u, x[ci], cy, zeta)
     contacts = [{"x": float(x[a]), "y": float(b), "weight": float(wt), "force": float(f),
-                 "direction": [float(v) for v in d]} for a, b, wt, f, d in zip(ci, cy, cw, cf, cn)]
-    atoms, spread = group_atoms(x[ci], cy, cw, cf, mesh.h)
+                 "direction": [float(v) for v in d], "distance": float(D)}
+                for a, b, wt, f, d, D in zip(ci, cy, cw, cf, cn, cd)]
+    atoms, spread = _contact_atoms(x, u, zeta, x[ci], cy, cw, cf, cn, mesh.h)
     turns = max(1, int(math.ceil(mesh.T)))
     turn = np.minimum(np.floor(x[ci]).astype(int), turns - 1)
     per_turn_w = np.bincount(turn, weights=cw, minlength=turns)
@@ -697,6 +794,16 @@ def thickness_report(con: Thickness, mesh: Mesh, u: np.ndarray, weight: np.ndarr
     if fine:
         out.update(distance_report(x, u, delta, fine, zeta))
     return out
+
+
+def _contact_atoms(x, u, zeta, xs, ys, weights, forces, directions, h):
+    """:func:`group_atoms` with each atom's direction and the distance D/r between its x and y."""
+    atoms, spread = group_atoms(xs, ys, weights, forces, h, directions)
+    if atoms:
+        D = pair_distance(x, u, [a["x"] for a in atoms], [a["y"] for a in atoms], zeta)
+        for a, v in zip(atoms, D):
+            a["distance"] = float(v)
+    return atoms, spread
 
 
 def distance_report(x: np.ndarray, u: np.ndarray, delta: float, fine: int = 8, zeta=None) -> dict:
@@ -871,25 +978,45 @@ def analyze_thickness(problem: Problem, sol, test_atoms: bool = True) -> dict:
     Returns
     -------
     dict
-        ``thin_theorem`` ({applicable: False, reason}), ``atoms``, ``atom_count``,
-        ``spread_weight``, ``spread_fraction``, ``contact_intervals``, ``weight_per_turn``,
-        ``force_per_turn``, ``min_distance``, ``distance_deficit``, ``local_condition``,
-        ``feasible`` (the condition at every node, every y in the band, recomputed
-        from u), ``atom_test``.
+        The ``thickness`` block of summary.json, with the keys of :data:`ANALYSIS_KEYS`:
+        ``thin_theorem`` ({applicable: False, reason}), ``d``, ``model``, ``radius``,
+        ``diameter``; ``atoms`` (each with :data:`ATOM_KEYS`) and ``atom_count``;
+        ``contacts`` (each with :data:`CONTACT_KEYS`) and ``contact_count``;
+        ``spread_weight``, ``spread_fraction``, ``tail_weight``; ``contact_intervals``;
+        ``weight_per_turn``, ``force_per_turn``, ``total_weight``, ``total_force``;
+        ``min_distance`` with ``min_distance_at``, ``min_distance_turns_apart``,
+        ``min_distance_at_nodes`` and ``distance_deficit``; ``local_condition``,
+        ``pitch``; ``feasible`` (the condition at every node, every y in the band,
+        recomputed from u) and ``atom_test``.
     """
     th = problem.constraint("thickness")
     if not isinstance(th, Thickness):
         raise ValueError("analyze_thickness: the problem has no constraint.thickness")
     rep = dict(sol.constraints.get("thickness", {}))
+    mesh = problem.mesh
     if "min_distance" not in rep:
-        rep.update(distance_report(problem.mesh.x, sol.u, th.d, zeta=sol.zeta))
+        rep.update(distance_report(mesh.x, sol.u, th.d, zeta=sol.zeta))
     total = rep.get("total_weight", 0.0) or 0.0
     tol = Tolerances.for_solution(sol.tol, sol.x, sol.u, sol.zeta).feasibility
+    # the contacts and atoms with their geometry, recomputed from u (a solution file of an
+    # earlier version carries the contacts without the distances)
+    contacts, atoms = list(rep.get("contacts", [])), rep.get("atoms", [])
+    if contacts:
+        zeta = primitive(mesh.x, sol.u)
+        xs, ys = (np.array([c[k] for c in contacts], float) for k in ("x", "y"))
+        D = pair_distance(mesh.x, sol.u, xs, ys, zeta)
+        contacts = [{**c, "distance": float(v)} for c, v in zip(contacts, D)]
+        atoms, _ = _contact_atoms(mesh.x, sol.u, zeta, xs, ys, np.array([c["weight"] for c in contacts], float),
+                                  np.array([c["force"] for c in contacts], float),
+                                  np.array([c["direction"] for c in contacts], float).reshape(-1, 3), mesh.h)
     out = {
         "thin_theorem": {"applicable": False, "reason": THIN_THEOREM_NOT_APPLICABLE},
         "d": th.d, "model": th.model,
-        "atoms": rep.get("atoms", []),
-        "atom_count": len(rep.get("atoms", [])),
+        "radius": th.radius, "diameter": th.d * th.radius,
+        "atoms": atoms,
+        "atom_count": len(atoms),
+        "contacts": contacts,
+        "contact_count": len(contacts),
         "spread_weight": rep.get("spread_weight"),
         "spread_fraction": (rep.get("spread_weight", 0.0) / total) if total > 0 else None,
         "tail_weight": rep.get("tail_weight"),
@@ -897,11 +1024,20 @@ def analyze_thickness(problem: Problem, sol, test_atoms: bool = True) -> dict:
         "weight_per_turn": rep.get("weight_per_turn", []),
         "force_per_turn": rep.get("force_per_turn", []),
         "total_weight": total,
+        "total_force": rep.get("total_force", 0.0),
         "min_distance": rep["min_distance"],
+        "min_distance_at": rep.get("min_distance_at"),
+        "min_distance_turns_apart": rep.get("min_distance_turns_apart"),
+        "min_distance_at_nodes": rep.get("min_distance_at_nodes"),
         "distance_deficit": rep["distance_deficit"],
         "local_condition": rep.get("local_condition"),
         "pitch": rep.get("pitch"),
-        "feasible": bool(th.violation(problem.mesh, sol.u) <= tol),
+        "feasible": bool(th.violation(mesh, sol.u) <= tol),
     }
+    # between nodes the pairing can miss the closest point by the gap bound (the mesh's own
+    # discretization error, not the solver's): the recomputed distance is judged against it
+    slope = float(np.abs(sol.u).max()) if sol.u.size else 0.0
+    out["distance_tolerance"] = gap_bound(th.d, mesh.h, slope)
+    out["feasible_between_nodes"] = bool(rep["min_distance"] >= th.d - out["distance_tolerance"])
     out["atom_test"] = atom_test(problem, sol) if test_atoms and sol.success else None
     return out

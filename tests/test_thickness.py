@@ -319,3 +319,235 @@ def test_bad_thickness_in_a_config_exits_2_naming_the_key(tmp_path, capsys, d):
     assert main(["solve", str(cfg), "--set", f"constraint.thickness={d}", "--out", str(out)]) == 2
     assert "constraint.thickness" in capsys.readouterr().err
     assert not out.exists()
+
+
+# ---- the contact forces of a thick rod: pairs x ↔ y, in the outputs, the printout, the figures ----
+
+def _centre_line(x, u, pts, r=1.0):
+    """X(s)/r at the points s, with ζ integrated here from the nodal u (trapezoid of the linear
+    interpolant up to s: exact for piecewise-linear u); nothing from rodopt.thickness."""
+    z = np.concatenate([[0.0], np.cumsum(np.diff(x) * 0.5 * (u[1:] + u[:-1]))])
+    pts = np.asarray(pts, float)
+    j = np.clip(np.searchsorted(x, pts, side="right") - 1, 0, x.size - 2)
+    zp = z[j] + (pts - x[j]) * 0.5 * (u[j] + np.interp(pts, x, u))
+    return r * np.stack([np.cos(2 * np.pi * pts), np.sin(2 * np.pi * pts), 2 * np.pi * zp], -1)
+
+
+def test_pair_directions_and_distances_recomputed_independently(thick30):
+    p, s = thick30
+    an = analyze_thickness(p, s, test_atoms=False)
+    c = an["contacts"]
+    assert an["contact_count"] == len(c) > an["atom_count"] == 10
+    x, y = np.array([q["x"] for q in c]), np.array([q["y"] for q in c])
+    w = np.array([q["weight"] for q in c])
+    v = _centre_line(p.mesh.x, s.u, y) - _centre_line(p.mesh.x, s.u, x)
+    D = np.linalg.norm(v, axis=1)
+    n = np.array([q["direction"] for q in c])
+    assert np.allclose(n, v / D[:, None], rtol=0, atol=1e-9)        # unit vectors along X(y) − X(x)
+    assert np.allclose([q["distance"] for q in c], D, rtol=0, atol=1e-12)
+    # every pair is at distance d: the heavy ones exactly (active rows), the light ones off by
+    # what complementarity lets an interior point leave (w (D − d) ≈ μ)
+    assert D.min() >= 0.1 - 1e-9
+    assert np.abs(D - 0.1)[w >= 1e-2 * w.max()].max() <= 1e-6
+    assert (w * (D - 0.1)).max() <= 1e-9
+    # the partner is on the next turn, within the band t* of a whole turn, and pushed upwards
+    assert np.abs(y - x - 1).max() <= band_half_width(0.1) and n[:, 2].min() > 0.99
+    for a in an["atoms"]:
+        assert np.linalg.norm(a["direction"]) == pytest.approx(1, abs=1e-12) and a["direction"][2] > 0.99
+        # between nodes the distance dips by the discretization error only
+        assert an["min_distance"] - 1e-12 <= a["distance"] <= 0.1 + 1e-6
+        assert a["rows"] >= 1 and 0 < a["y"] - a["x"] - 1 + band_half_width(0.1)
+
+
+def test_pair_forces_balance_the_elastic_forces(thick30):
+    # the KKT stationarity of the reduced problem in nodal u: dE/du_k = Σ_p w_p ∂(ζ(y_p) − ζ(x_p))/∂u_k,
+    # and ∂ζ(y)/∂u_k is the integral of the hat function φ_k over [0, y]
+    from rodopt.transcribe import cell_derivatives
+    p, s = thick30
+    x, u = p.mesh.x, s.u
+    cell = cell_derivatives(ROD)
+    grad = np.zeros(x.size)
+    for k in range(x.size - 1):
+        g = np.array(cell(u[k], u[k + 1], x[k + 1] - x[k])[1]).ravel()
+        grad[k:k + 2] += g
+
+    def hats(a, b):
+        out = np.zeros(x.size)
+        for j in range(x.size - 1):
+            lo, hi = max(a, x[j]), min(b, x[j + 1])
+            if hi > lo:
+                h = x[j + 1] - x[j]
+                ta, tb = (lo - x[j]) / h, (hi - x[j]) / h
+                out[j + 1] += h * (tb ** 2 - ta ** 2) / 2
+                out[j] += h * (tb - ta) - h * (tb ** 2 - ta ** 2) / 2
+        return out
+
+    rep = s.constraints["thickness"]
+    load = sum(q["weight"] * hats(q["x"], q["y"]) for q in rep["contacts"])
+    res = np.abs(grad - load)[1:-1]                 # the ends are fixed
+    # the rows lighter than the contacts (the tail) each move a node by at most weight · h
+    bound = p.mesh.h * rep["tail_weight"] + 1e-8
+    assert res.max() <= bound
+    assert np.abs(grad[1:-1]).max() > 100 * bound    # the forces carry the elastic load, not nothing
+    heaviest = max(rep["atoms"], key=lambda a: a["weight"])
+    without = sum(q["weight"] * hats(q["x"], q["y"]) for q in rep["contacts"]
+                  if abs(q["x"] - heaviest["x"]) > 3 * p.mesh.h)
+    assert np.abs(grad - without)[1:-1].max() > 10 * bound
+
+
+def test_force_per_turn_is_the_rows_forces_along_the_distance(thick30):
+    p, s = thick30
+    an = analyze_thickness(p, s, test_atoms=False)
+    c = an["contacts"]
+    x, y, w = (np.array([q[k] for q in c]) for k in ("x", "y", "weight"))
+    t = y - x - 1
+    F = w * 0.1 / (2 * np.pi * np.sqrt(0.01 - 4 * np.sin(np.pi * t) ** 2))     # F_p = w_p δ / (2π c(t))
+    assert np.allclose([q["force"] for q in c], F, rtol=1e-12, atol=0)
+    turn = np.floor(x).astype(int)
+    assert np.allclose(an["force_per_turn"], np.bincount(turn, F, minlength=6), rtol=1e-12, atol=1e-15)
+    assert np.allclose(an["weight_per_turn"], np.bincount(turn, w, minlength=6), rtol=1e-12, atol=1e-15)
+    assert sum(an["force_per_turn"]) == pytest.approx(an["total_force"], rel=1e-12)
+    assert sum(a["force"] for a in an["atoms"]) <= an["total_force"] * (1 + 1e-12)
+    # even over the contact interval, nothing on the last turn (it touches none after it)
+    ft = np.array(an["force_per_turn"])
+    assert np.ptp(ft[:5]) <= 2e-3 * ft[:5].mean() and ft[5] == 0
+
+
+def test_pair_load_is_the_weight_of_the_pairs_covering_each_point():
+    from rodopt.thickness import pair_load
+    rng = np.random.default_rng(4)
+    x = make_mesh(4.0, 10).x
+    a = rng.uniform(0, 3, 40)
+    b = a + rng.uniform(0.9, 1.1, 40).clip(max=4 - a)
+    w = rng.uniform(0, 1, 40)
+    g = pair_load(x, a, b, w)
+    fine = (x[:-1, None] + np.diff(x)[:, None] * (np.arange(2000)[None, :] + 0.5) / 2000)
+    brute = ((fine[..., None] >= a) & (fine[..., None] <= b)).astype(float) @ w
+    assert np.allclose(g, brute.mean(1), atol=2e-3)
+    # for window rows (y = x + 1) it is the thin rod's g(s) = f([s − 1, s])
+    xs = x[x <= 3 + 1e-12]
+    f = rng.uniform(0, 1, xs.size)
+    thin = np.array([f[(xs <= m) & (xs + 1 >= m)].sum() for m in 0.5 * (x[1:] + x[:-1])])
+    inside = np.abs(np.subtract.outer(0.5 * (x[1:] + x[:-1]), np.r_[xs, xs + 1])).min(1) > 1e-9
+    assert np.allclose(pair_load(x, xs, xs + 1, f)[inside], thin[inside])
+
+
+def test_tube_is_the_rod_s_diameter_around_the_centre_line():
+    from rodopt.plot import tube_surface
+    rng = np.random.default_rng(5)
+    x = make_mesh(3.0, 20).x
+    u = rng.normal(scale=0.5, size=x.size)
+    s_ = np.linspace(0.01, 2.99, 300)
+    us = np.interp(s_, x, u)
+    centre = _centre_line(x, u, s_, r=2.0)
+    X, Y, Z = tube_surface(s_, centre[:, 2] / (2 * np.pi * 2.0), us, 2.0, 0.3, around=12)
+    P = np.stack([X, Y, Z], -1) - centre[:, None, :]
+    assert X.shape == (300, 13)
+    assert np.allclose(np.linalg.norm(P, axis=-1), 0.15)               # diameter 0.3 around X(s)
+    h = 1e-6                                                            # the tangent by differences
+    tan = _centre_line(x, u, s_ + h, 2.0) - _centre_line(x, u, s_ - h, 2.0)
+    tan /= np.linalg.norm(tan, axis=1, keepdims=True)
+    assert np.abs(np.einsum("nkc,nc->nk", P, tan)).max() <= 1e-6       # each ring normal to the rod
+
+
+@pytest.fixture(scope="module")
+def thick_cli(tmp_path_factory):
+    """``rodopt solve configs/thick-rod.yaml`` on a coarse mesh (30 per turn): the output folder and the printout."""
+    import contextlib
+    import io
+
+    from rodopt.cli import main
+    out = tmp_path_factory.mktemp("thick") / "o"
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(["solve", str(ROOT / "configs" / "thick-rod.yaml"), "--set", "mesh.per_turn=30",
+                     "--out", str(out)])
+    return code, out, buf.getvalue()
+
+
+def test_solve_prints_the_thick_contacts(thick_cli):
+    import json
+    code, out, text = thick_cli
+    assert code == 0
+    s = json.loads((out / "summary.json").read_text())
+    t = s["thickness"]
+    assert "contact none" not in text and "contact mass" not in text
+    assert f"{t['atom_count']} contacts x -> y" in text and t["atom_count"] == 10
+    for a in t["atoms"]:                             # every atom named with its x, y and weight
+        assert f"x {a['x']:9.6f} -> y {a['y']:9.6f}   weight {a['weight']:.6g}" in text
+    assert f"min distance between turns {t['min_distance']:.6g} r against d = 0.1 r" in text
+    assert "force per turn " + " ".join(f"{v:.4g}" for v in t["force_per_turn"]) in text
+
+
+def test_summary_json_carries_the_pair_forces_with_stable_keys(thick_cli):
+    import json
+
+    from rodopt.thickness import ANALYSIS_KEYS, ATOM_KEYS, CONTACT_KEYS
+    _, out, _ = thick_cli
+    s = json.loads((out / "summary.json").read_text())
+    t = s["thickness"]
+    assert set(ANALYSIS_KEYS) <= set(t)
+    assert all(set(ATOM_KEYS) <= set(a) for a in t["atoms"]) and t["atoms"]
+    assert all(set(CONTACT_KEYS) <= set(c) for c in t["contacts"]) and t["contacts"]
+    assert t["min_distance"] == s["constraint"]["thickness"]["min_distance"] and 0.0999 < t["min_distance"] < 0.1
+    assert t["total_force"] == pytest.approx(sum(t["force_per_turn"]))
+    assert t["radius"] == 2.0 and t["diameter"] == pytest.approx(0.2)
+    # the first round's keys of the solver's own report stay
+    assert {"contacts", "atoms", "total_weight", "total_force", "weight_per_turn", "force_per_turn",
+            "min_distance", "distance_deficit"} <= set(s["constraint"]["thickness"])
+
+
+def test_figures_of_a_thick_rod_draw_the_tube_and_one_force_per_atom(thick_cli, tmp_path):
+    import rodopt
+    from rodopt.plot import figure_3d, figure_fg, figure_forces, plot_all
+    _, out, _ = thick_cli
+    sol = rodopt.load(out / "solution.nc")
+    an = rodopt.analyze(sol)
+    t = an.thickness
+    atoms = t["atoms"]
+    fig = figure_3d(sol, an)
+    axes3d = [ax for ax in fig.axes if ax.name == "3d"]
+    assert len(axes3d) == 2
+    X = lambda q: _centre_line(sol.x, sol.u, [q], r=2.0)[0]        # noqa: E731
+    for ax in axes3d:
+        assert [c.get_gid() for c in ax.collections].count("tube") == 1
+        forces = [ln for ln in ax.get_lines() if ln.get_gid() == "force"]
+        assert len(forces) == len(atoms) == 10
+        for ln, a in zip(forces, atoms):                            # X(x) → X(y), d r long
+            ends = np.array(ln.get_data_3d()).T
+            assert np.allclose(ends, [X(a["x"]), X(a["y"])], atol=1e-9)
+            assert np.linalg.norm(ends[1] - ends[0]) == pytest.approx(0.1 * 2.0, abs=2e-4)
+    bars = [c for c in figure_forces(sol, an).axes[0].collections if c.get_gid() == "atoms"]
+    assert len(bars) == 1 and len(bars[0].get_segments()) == len(atoms)
+    def texts(f):
+        return [o.get_text() for o in f.findobj(match=lambda o: hasattr(o, "get_text"))]
+
+    assert "no contact" not in texts(figure_fg(sol, an))
+    # without contacts the figures say so (and draw no force)
+    from dataclasses import replace
+    bare = replace(an, thickness={**t, "atoms": [], "contacts": [], "atom_count": 0})
+    for f in (figure_fg(sol, bare), figure_forces(sol, bare), figure_3d(sol, bare)):
+        assert "no contact" in texts(f)
+        assert not [ln for ax in f.axes for ln in ax.get_lines() if ln.get_gid() == "force"]
+    paths = plot_all(sol, an, tmp_path, three_d=True)
+    assert {p.name for p in paths} == {f"{n}.{e}" for n in ("fg", "forces", "rod3d") for e in ("png", "pdf")}
+
+
+def test_the_distance_between_nodes_is_judged_against_the_pairings_discretization_error():
+    # a short steep rod: the condition holds at every node, the fine resampling dips below d
+    # between them, by less than the gap bound pi^2 (1 + max u^2) h^2 / (2 d)
+    from rodopt import Config
+    from rodopt.api import analyze
+    cfg = Config.from_dict({"model": {"name": "rod", "params": {"r": 2.0, "alpha": 0.5}},
+                            "domain": {"T": 1.3, "u_left": 3, "u_right": 3}, "mesh": {"per_turn": 30},
+                            "constraint": {"thickness": 0.1}})
+    from rodopt import solve as solve_config
+    sol = solve_config(cfg)
+    t = analyze(sol).thickness
+    assert t["feasible"]
+    assert t["min_distance"] < 0.1 * (1 - 0.01)                          # below d between the nodes
+    h = 1.0 / 30
+    bound = math.pi ** 2 * (1 + np.abs(sol.u).max() ** 2) * h ** 2 / (2 * 0.1)
+    assert t["distance_tolerance"] == pytest.approx(bound)
+    assert t["feasible_between_nodes"] == (t["min_distance"] >= 0.1 - bound)
+    assert t["feasible_between_nodes"]
