@@ -9,8 +9,9 @@ uses); equalities ζ_0 = 0, the ζ recursion, the end values; inequalities ζ_j 
 on the window pairs of the shift-closed mesh.  Every solver gets these matrices (SLSQP
 and trust-constr, being dense, the reduced form in u with dense window rows).
 
-Solvers: rodopt (rodopt.solve; "+polish" with the KKT polish of the multipliers),
-rodopt-coarse (rodopt.corrector.FromCoarse: IPOPT on a mesh of a quarter of the nodes,
+Solvers: rodopt (rodopt.solve, its default cold path: for this convex QP up to 25 000
+nodes FromCoarse, below; "+polish" IPOPT with the KKT polish of the multipliers), rodopt-ipopt
+(IPOPT alone on the fine mesh, the path of every other model), rodopt-coarse (rodopt.corrector.FromCoarse: IPOPT on a mesh of a quarter of the nodes,
 then the active-set corrector onto the fine mesh, which returns the exact discrete KKT
 point with a certificate), Clarabel (its own Python API, tol 1e-10, and through cvxpy),
 PIQP (its sparse LDLᵀ KKT solver at its default eps_abs 1e-8, eps_rel 1e-9, and "piqp-1e-10"
@@ -25,7 +26,7 @@ status, energy_error (|F − F_exact|, rodopt.exact), atom_position_error (large
 of an exact atom to the nearest atom of the solver's multipliers, where it returns them).
 Writes DIR/peers.csv, DIR/peers.md and DIR/peers.png (time against nodes, log-log).
 ``--goal`` runs the sizes of the issue's goal (T = 20 at 100 and 400 per turn, T = 100 at 100
-per turn) for rodopt, rodopt-coarse, PIQP, Clarabel and OSQP.
+per turn) for rodopt, rodopt-ipopt, PIQP (both tolerances), Clarabel and OSQP.
 """
 
 from __future__ import annotations
@@ -104,6 +105,15 @@ def atom_error(mesh, force, exact) -> float | None:
 # ---- the solvers: each returns (seconds, iterations, status, energy, force or None) ---
 
 def run_rodopt(T, n, cap):
+    """rodopt's default cold path (:func:`rodopt.corrector.default_method`: FromCoarse up to 25 000 nodes)."""
+    import rodopt
+    t0 = time.perf_counter()
+    s = rodopt.solve(Problem(SIMPLE, make_mesh(T, n)), SolverOptions())
+    return time.perf_counter() - t0, s.iterations, s.status, s.energy, s.force
+
+
+def run_rodopt_ipopt(T, n, cap):
+    """IPOPT alone on the fine mesh (rodopt's path for models that are not a convex QP)."""
     t0 = time.perf_counter()
     s = solve_problem(Problem(SIMPLE, make_mesh(T, n)), SolverOptions())
     return time.perf_counter() - t0, s.iterations, s.status, s.energy, s.force
@@ -277,7 +287,7 @@ def run_naive_casadi(T, n, cap):
         -np.asarray(r["lam_g"]).ravel()
 
 
-SOLVERS = {"rodopt": run_rodopt, "rodopt+polish": run_rodopt_polished, "rodopt-coarse": run_rodopt_coarse,
+SOLVERS = {"rodopt": run_rodopt, "rodopt-ipopt": run_rodopt_ipopt, "rodopt+polish": run_rodopt_polished, "rodopt-coarse": run_rodopt_coarse,
            "clarabel": run_clarabel, "cvxpy-clarabel": run_cvxpy_clarabel, "piqp": _piqp(1e-8, 1e-9),
            "piqp-1e-10": _piqp(1e-10, 1e-10), "osqp": run_osqp, "slsqp": _scipy("SLSQP"),
            "trust-constr": _scipy("trust-constr"), "bvp": run_bvp, "casadi-dense": run_naive_casadi}
@@ -292,7 +302,7 @@ FULL = QUICK + [(s, 20.0, n) for n in (200, 400) for s in ("rodopt", "rodopt+pol
     [("casadi-dense", 20.0, 100)]
 #: the sizes of the single-solve goal, every fast peer
 GOAL = [(s, T, n) for T, n in ((20.0, 100), (20.0, 400), (100.0, 100))
-        for s in ("rodopt", "rodopt-coarse", "piqp", "piqp-1e-10", "clarabel", "osqp")]
+        for s in ("rodopt", "rodopt-ipopt", "piqp", "piqp-1e-10", "clarabel", "osqp")]
 
 
 def main(argv=None):

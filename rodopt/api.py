@@ -22,7 +22,7 @@ from .bvp import solve_structured
 from .config import Config, ConfigError
 from .diagnostics import diagnose
 from .io import write_results
-from .corrector import correct
+from .corrector import correct, default_method
 from .kkt import KKTPoint, energy_derivatives, kkt_residual
 from .methods import Direct, Method
 from .mesh import window_integrals
@@ -54,7 +54,8 @@ def solve(problem, method: Method | None = None, options: SolverOptions | None =
         A ready :class:`Problem`, or a configuration (object, dict or YAML file).
     method : Method, optional
         How to solve it (:mod:`rodopt.methods`); a configuration's own by default,
-        :class:`~rodopt.methods.Direct` for a Problem.  ``solve(problem, SolverOptions(...))``
+        :func:`rodopt.corrector.default_method` for a Problem (:class:`~rodopt.corrector.FromCoarse`
+        for a convex quadratic one up to 25 000 nodes, :class:`~rodopt.methods.Direct` otherwise).  ``solve(problem, SolverOptions(...))``
         is read as the options.
     options : SolverOptions, optional
         IPOPT controls; a configuration's own by default.
@@ -73,7 +74,8 @@ def solve(problem, method: Method | None = None, options: SolverOptions | None =
     if isinstance(method, SolverOptions) and options is None:
         method, options = None, method
     if isinstance(problem, Problem):
-        default = ThicknessContinuation() if problem.constraint("thickness") is not None else Direct()
+        default = ThicknessContinuation() if problem.constraint("thickness") is not None else \
+            default_method(problem)
         return replace((method or default).solve(problem, options), versions=versions())
     cfg = as_config(problem)
     setup = build(cfg)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import Config, ConfigError
+from .corrector import default_method
 from .constraints import CONSTRAINTS, Windows
 from .io import load
 from .mesh import make_mesh
@@ -129,7 +130,7 @@ def _start(cfg: Config, problem: Problem) -> Method:
     """The method for ``solver.initial_guess``: a named start or a solution file of the same model."""
     guess = cfg.solver.initial_guess
     if guess == "constant":
-        return Direct()
+        return default_method(problem)
     if guess == "simple":
         return FromSimple()
     if guess == "homotopy":

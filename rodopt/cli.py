@@ -214,7 +214,8 @@ def _report(sol, out: Path, an=None) -> str:
     if an is None:
         where += " (IPOPT's raw set: B ≤ √tol)"
     thick = an is not None and an.thickness is not None
-    return (f"{'solved' if sol.success else 'FAILED'}: {s['status']} after {s['iterations']} iterations "
+    steps = "linear solves" if s["status"] == "Corrector_Succeeded" else "iterations"
+    return (f"{'solved' if sol.success else 'FAILED'}: {s['status']} after {s['iterations']} {steps} "
             f"({s['build_seconds']:.2f} s build, {s['solve_seconds']:.2f} s solve)\n"
             f"  energy {s['energy']:.12g}   T {s['T']:g}   nodes {s['nodes']}   |u|max {s['u_max_abs']:.4g}\n"
             # a thick rod's contact is its pair rows (the thin windows carry nothing)

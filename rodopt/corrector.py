@@ -58,7 +58,7 @@ from .solve import SolverOptions, checked, solve_problem
 from .tolerances import Tolerances
 from .transcribe import Problem
 
-__all__ = ["Corrector", "FromCoarse", "CorrectorStats", "Atoms", "correct", "map_active", "map_guess", "atoms_of",
+__all__ = ["Corrector", "FromCoarse", "default_method", "COARSE_MAX_NODES", "CorrectorStats", "Atoms", "correct", "map_active", "map_guess", "atoms_of",
            "previous_active", "coarse_per_turn"]
 
 #: Active-set rounds before the corrector gives up (T = 4 … 43.5 at 100 per turn: 0–2 at most
@@ -829,6 +829,32 @@ class Corrector(Method):
             replace(st, path="corrector→cold", fallback_seconds=time.perf_counter() - t1, ipopt_iterations=its)
 
 
+#: :class:`FromCoarse` is the default cold path of a convex quadratic Problem (A) up to this
+#: many nodes.  Measured against IPOPT, same process, one solve each (simple model, 100 per
+#: turn unless noted): 0.14–0.59× from 531 to 20 001 nodes (T = 20 at 400 and 800 per turn:
+#: 0.29×, 0.23×), 1.22× where the corrector falls back next to a change of P (T = 19.64), and
+#: beyond: 0.68× at 50 001 and 1.21× at 100 001 nodes, where the coarse atoms are too far off
+#: and IPOPT finishes.
+COARSE_MAX_NODES = 25_000
+
+
+def default_method(problem: Problem) -> Method:
+    """The cold path rodopt takes for `problem`: :class:`FromCoarse` or :class:`~rodopt.methods.Direct`.
+
+    FromCoarse for a convex quadratic energy (found symbolically) with '>=' windows and no
+    other constraint, no symmetric reduction, no box, at least 50 nodes per turn (the coarse
+    level is a quarter of them, at least 25) and at most :data:`COARSE_MAX_NODES` nodes; IPOPT
+    (Direct) otherwise.
+    """
+    m = problem.mesh
+    qp = bool(getattr(problem.model, "quadratic", False)) and problem.convex
+    plain = problem.kind == ">=" and len(problem.constraints) == 1 and not problem.symmetric and \
+        not (np.isfinite(problem.bounds[0]) or np.isfinite(problem.bounds[1]))
+    if qp and plain and m.per_turn >= 2 * coarse_per_turn(m.per_turn) and m.n <= COARSE_MAX_NODES and m.pairs.size:
+        return FromCoarse()
+    return Direct()
+
+
 def coarse_per_turn(per_turn: int) -> int:
     """The resolution :class:`FromCoarse` solves first: a quarter of `per_turn`, at least 25 (at 10 per turn the
     atoms of T = 20 were too far off for 60 rounds)."""
@@ -843,8 +869,9 @@ class FromCoarse(Method):
     every atom within a coarse cell; the corrector moves each atom to its fine windows in a
     few rounds and certifies the exact discrete KKT point.  If the corrector fails, IPOPT
     solves the fine problem warm from the coarse solution, then cold.  ``Solution.method``
-    is ``'coarse→corrector'`` (or ``…→ipopt``, ``…→cold``).  Not the default path (yet):
-    ``benchmarks/peers.py --goal`` measures it against IPOPT and the peers.
+    is ``'coarse→corrector'`` (or ``…→ipopt``, ``…→cold``).  The default cold path of a
+    convex quadratic problem (:func:`default_method`); ``benchmarks/peers.py --goal``
+    measures it against IPOPT and the peers.
 
     Parameters
     ----------

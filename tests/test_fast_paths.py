@@ -91,3 +91,24 @@ def test_where_the_polish_cycles_the_corrector_measures_and_the_case_is_never_no
     ac = full.theory["atom_count"]
     assert not ac.applicable and "closer than" in ac.reason
     assert full.theory["g_values"].applicable and full.theory["g_values"].passed
+
+
+def test_a_convex_qp_is_solved_from_a_coarse_mesh_and_everything_else_by_ipopt():
+    from rodopt.corrector import COARSE_MAX_NODES, FromCoarse, default_method
+    from rodopt.methods import Direct
+    p = Problem(SIMPLE, make_mesh(20.0, 100))
+    assert isinstance(default_method(p), FromCoarse)
+    s = rodopt.solve(p)
+    ipopt = solve_problem(p, SolverOptions())
+    assert s.method == "coarse→corrector" and s.status == "Corrector_Succeeded"
+    # the exact discrete KKT point: at or below IPOPT's energy, by IPOPT's own error
+    assert -1e-8 <= (s.energy - ipopt.energy) / ipopt.energy <= 1e-12
+    assert np.abs(s.u - ipopt.u).max() < 1e-4          # IPOPT's u is off by ~√tol near the contact set
+    assert s.force.sum() == pytest.approx(ipopt.force.sum(), rel=1e-6)
+    # not a convex QP, a coarse mesh, too many nodes, another constraint: IPOPT
+    rod = Problem(make_model("rod", {"r": 2.0, "alpha": 0.5}), make_mesh(6.0, 100))
+    assert isinstance(default_method(rod), Direct)
+    assert isinstance(default_method(Problem(SIMPLE, make_mesh(20.0, 40))), Direct)
+    big = COARSE_MAX_NODES // 100 + 1
+    assert isinstance(default_method(Problem(SIMPLE, make_mesh(float(big), 100))), Direct)
+    assert isinstance(default_method(Problem(SIMPLE, make_mesh(6.0, 100), bounds=(-2.0, 5.0))), Direct)
