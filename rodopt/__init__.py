@@ -27,6 +27,7 @@ from .api import analyze, check, crosscheck, run, solve, verify  # noqa: E402
 from .build import Setup, build, build_problem  # noqa: E402
 from .config import Config, ConfigError  # noqa: E402
 from .constraints import Constraint, Length, Shortening, Windows  # noqa: E402
+from .continuation import ContinuationResult, follow_branch, parameter_family, stability  # noqa: E402
 from .corrector import Corrector, FromCoarse  # noqa: E402
 from .io import load, write_results, write_solution  # noqa: E402
 from .kkt import KKTPoint  # noqa: E402
@@ -53,4 +54,5 @@ __all__ = ["solve", "run", "analyze", "check", "crosscheck", "verify", "load", "
            "Method", "Direct", "Warm", "FromSimple", "Homotopy", "Multistart", "Exact", "Corrector", "FromCoarse",
            "SolverOptions",
            "Solution", "Result", "HomotopyPath", "Minimum", "MultistartRecord",
-           "Analysis", "Check", "Diagnostics", "KKTPoint", "Prediction", "Tolerances", "__version__"]
+           "Analysis", "Check", "Diagnostics", "KKTPoint", "Prediction", "Tolerances", "__version__",
+           "ContinuationResult", "follow_branch", "parameter_family", "stability"]

@@ -1,0 +1,1678 @@
+"""Pseudo-arclength continuation of the discrete KKT points in a scalar parameter, with exact windows.
+
+What.  :func:`follow_branch` follows the KKT points of the discrete Problem (A) — nodal u on a
+fixed shift-closed mesh, the multipliers f of the closed windows, and a scalar parameter λ that
+enters the model or the end values through a caller's ``problem_at(λ) -> Problem`` — through
+folds, bifurcation points and contact events, and switches onto the branches that bifurcate.
+Nothing is smoothed: on a piece of branch where the set 𝒜 of closed windows is fixed, the KKT
+conditions
+
+    G(v, f, λ) = [ ∂F_h/∂u (u) at the free nodes − W_𝒜ᵀ f ;  W_𝒜 u ] = 0,     u = (u_L(λ), v, u_R(λ)),
+
+are a smooth square system (W is :func:`rodopt.mesh.window_matrix`, W u = B(u) exactly), and
+the branch is its solution curve; the inequalities only decide where 𝒜 changes.
+
+How.
+
+- Predictor: the tangent t of the curve, from the bordered Jacobian [[G_z, G_λ], [⟨t_prev, ·⟩]]
+  (whose solution has ⟨t_prev, t⟩ = 1, so the orientation follows the previous tangent).  G_z
+  is the Hessian of F_h (CasADi, :func:`rodopt.kkt.energy_derivatives`) bordered by the window
+  rows, G_λ a central difference in λ (problems are rebuilt by ``problem_at``).  The inner
+  product weights u by the lumped mass (an L² norm that does not change with h), f and λ by 1.
+- Corrector: Newton on [G; ⟨t, z − z₀⟩ − Δs] = 0.  The step grows by
+  :attr:`ContinuationOptions.grow` after a quick convergence, halves after a failure or a turn of
+  the tangent sharper than :attr:`ContinuationOptions.min_cos`, between ``ds_min`` and ``ds_max``.
+- Contact events: a multiplier of 𝒜 crossing below zero (the window opens) or a window outside
+  𝒜 whose B crosses below zero (it closes).  The first crossing is located by the Illinois
+  secant on that function of the arclength (each trial a corrector solve from the last point).
+  Which windows change there is decided by the rates: with dλ = ±1, (du, df) solve the
+  linearized KKT system in which every window at zero is a complementarity pair (B-rate ≥ 0,
+  f-rate ≥ 0, one of them 0), a small LCP solved by a primal active-set loop (one linear solve
+  per round), so that degenerate events — mirror images crossing together, the whole interior
+  of a contact interval closing at once, several crossings at one point — get the one
+  admissible set of a convex problem; subsets of the candidates are the fallback.  The new
+  tangent is oriented by complementarity (a window that closed takes force, one that opened
+  opens), not by the old tangent, whose multiplier part jumps.  A point where weakly active
+  windows go the wrong way at once is an event at that point, resolved the same way.  Steps
+  whose event point or new point violates anything are halved, never accepted.
+- Each accepted point is certified as the corrector's points are: feasibility, multiplier signs,
+  complementarity and stationarity at :attr:`ContinuationOptions.tol`, with the thresholds of
+  :class:`~rodopt.tolerances.Tolerances`.
+- Stability (:func:`stability`): the second variation on the critical cone.  Windows with
+  f > threshold are strongly active (their rows are held), windows with f ≈ 0 and B ≈ 0 weakly
+  active (inequalities).  On P = null space of the strong rows: the smallest eigenvalues of the
+  reduced Hessian in the lumped-mass pencil (dense up to :data:`DENSE_MAX` free nodes, else
+  ARPACK shift-invert on the saddle system) and the Morse index; on L = null space of strong and
+  weak rows (the cone's lineality space) the same; the minimum of the Rayleigh quotient on the
+  cone {v ∈ P : W_weak v ≥ 0} by enumerating its faces when there are at most
+  :attr:`ContinuationOptions.cone_enumerate` weak windows (exact up to repeated eigenvalues),
+  otherwise bounded (``cone_exact`` False).  ``stable``: no direction of negative curvature in
+  the cone — the Morse index is 0, or, with weakly active windows, the cone excludes every
+  negative direction.
+- Folds: dλ/ds changes sign along a piece with a fixed active set; located by the Illinois
+  secant on dλ/ds in arclength, with the error bound max ``|dλ/ds|`` × bracket.
+- Bifurcation points: the number of negative eigenvalues on P (or on L: a bifurcation in the face
+  where the weak windows stay closed) changes while dλ/ds keeps its sign; located by the secant
+  on that eigenvalue, with the bracket in λ as the error.  The critical mode is classified under
+  x → T − x when the problem and the point are mirror symmetric (``'symmetric'``,
+  ``'antisymmetric'``, None otherwise).
+- Branch switching (``max_branches`` > 1): from the located point z*, the predictor z* ± ε d with
+  d the critical mode (and its multipliers) made orthogonal to the old tangent, the corrector
+  with the arclength row ⟨d, z − z*⟩ = ± ε, then each half followed away from z*; a half that
+  violates a window or a multiplier sign is no KKT point of the problem and is dropped (a
+  one-sided bifurcation at a weakly active window).  Bifurcations found on new branches are
+  switched in turn while the number of branches stays below ``max_branches``.
+
+Scope: Problem (A) with ``'>='`` or ``'='`` windows or none, no length or shortening constraint,
+no finite box, no symmetric reduction; ``problem_at`` must keep the mesh (continuation in T,
+where the mesh changes, is not done here).  A start is a :class:`~rodopt.solution.Solution`, a
+nodal array (Newton from it) or None (IPOPT at λ₀).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .corrector import previous_active
+from .diagnostics import escape_threshold
+from .kkt import energy_derivatives, kkt_residual, polish
+from .mesh import Mesh, primitive, window_matrix
+from .models import PRESETS, ModelError, make_model
+from .solution import Result, Solution
+from .solve import SolverOptions, solve_problem
+from .tolerances import Tolerances
+from .transcribe import Problem
+
+__all__ = ["ContinuationOptions", "Stability", "BranchPoint", "Branch", "SpecialPoint", "ContinuationResult",
+           "follow_branch", "stability", "parameter_family", "mirror_class", "DENSE_MAX"]
+
+#: Up to this many free nodes the second variation is dense (a null-space basis and ``eigh``).
+DENSE_MAX = 800
+
+#: A window of the active set is strongly active when f > STRONG · max f (and above the sign
+#: tolerance): the rule of :func:`rodopt.kkt.second_order`.
+STRONG = 1e-6
+
+#: A mode is symmetric (antisymmetric) when ``‖φ ∓ Rφ‖ ≤ MIRROR_TOL ‖φ‖`` in the lumped-mass norm,
+#: R the reflection x → T − x; the base point must be symmetric to MIRROR_TOL · max(1, max ``|u|``).
+MIRROR_TOL = 1e-6
+
+#: Trials of one location (events, folds, bifurcations, the end of the range).
+MAX_LOCATE = 40
+
+
+@dataclass(frozen=True)
+class ContinuationOptions:
+    """Controls of :func:`follow_branch`.
+
+    Parameters
+    ----------
+    ds, ds_min, ds_max : float
+        First, smallest and largest arclength step.  The arclength measures u in the
+        lumped-mass (L²) norm, the multipliers and λ as they are.
+    grow : float
+        Step factor after a corrector that converged in at most `fast` Newton iterations.
+    fast : int
+    max_newton : int
+        Newton iterations per corrector solve.
+    max_steps : int
+        Accepted steps per direction of a branch.
+    max_events : int
+        Contact events per direction of a branch (an atom crossing the nodes makes one per node).
+    min_cos : float
+        A step whose new tangent makes an angle with the old one of cosine below this is
+        retried with half the step (keeps the corrector from jumping between branches).
+    tol : float
+        The certificate's tolerance (as :attr:`rodopt.solve.SolverOptions.tol`).
+    newton_tol : float
+        Newton stops when the residual is below this, relative to max(1, ``|∇F_h|``).
+    locate_tol : float
+        Special points are located until the error bound on λ is below this.
+    fd_step : float
+        Relative step of the central difference in λ.
+    n_eigs : int
+        Smallest eigenvalues kept per point (all are computed on the dense path).
+    eig_tol : float
+        An eigenvalue below −eig_tol · max(1, spectral radius) is negative.
+    cone_enumerate : int
+        Up to this many weakly active windows the cone test enumerates the faces (2^k dense
+        eigenproblems); beyond, it is bounded and marked approximate.
+    switch_step : float
+        The distance ε of a branch switch's first point from the bifurcation point.
+    u_max : float or None
+        A branch stops when max ``|u|`` exceeds this (default: the model's escape threshold,
+        :func:`rodopt.diagnostics.escape_threshold`).
+    """
+
+    ds: float = 0.05
+    ds_min: float = 1e-6
+    ds_max: float = 0.5
+    grow: float = 1.5
+    fast: int = 3
+    max_newton: int = 12
+    max_steps: int = 400
+    max_events: int = 200
+    min_cos: float = 0.8
+    tol: float = 1e-10
+    newton_tol: float = 1e-12
+    locate_tol: float = 1e-9
+    fd_step: float = 1e-6
+    n_eigs: int = 6
+    eig_tol: float = 1e-10
+    cone_enumerate: int = 6
+    switch_step: float = 0.05
+    u_max: float | None = None
+
+
+@dataclass(frozen=True)
+class Stability:
+    """The second variation of a KKT point on its critical cone.
+
+    Attributes
+    ----------
+    eigenvalues : ndarray
+        The smallest eigenvalues of the reduced Hessian on P, the null space of the strongly
+        active windows (mass-normalized: they approximate the spectrum of the second variation
+        and do not scale with h).
+    morse_index : int
+        Negative eigenvalues on P.
+    face_eigenvalues : ndarray
+        The same on L, the null space of the strongly and weakly active windows (equal to
+        `eigenvalues` without weakly active windows).
+    face_index : int
+        Negative eigenvalues on L.
+    cone_min : float
+        Minimum of the Rayleigh quotient on the critical cone {v ∈ P : W_weak v ≥ 0}.
+    cone_exact : bool
+        Whether `cone_min` was computed (face enumeration or a single weak window) rather than
+        bounded; with False, `stable` is only claimed when the bound proves it.
+    n_strong, n_weak : int
+        Strongly and weakly active windows.
+    stable : bool
+        No direction of negative curvature in the cone (cone_min ≥ −tolerance): with no weakly
+        active window, morse_index == 0.
+    morse_exact : bool
+        False when the sparse path found only negative eigenvalues among those it computed
+        (the Morse index is then a lower bound).
+    """
+
+    eigenvalues: np.ndarray
+    morse_index: int
+    face_eigenvalues: np.ndarray
+    face_index: int
+    cone_min: float
+    cone_exact: bool
+    n_strong: int
+    n_weak: int
+    stable: bool
+    morse_exact: bool = True
+
+    @property
+    def min_eig(self) -> float:
+        """The smallest eigenvalue on P (inf without free directions)."""
+        return float(self.eigenvalues[0]) if self.eigenvalues.size else math.inf
+
+
+@dataclass(frozen=True, eq=False)
+class BranchPoint:
+    """One certified KKT point of a branch.
+
+    Attributes
+    ----------
+    param : float
+        λ.
+    s : float
+        Arclength from the branch's start (negative on the part followed backwards).
+    u : ndarray (N,)
+        Nodal values, the end values included.
+    force : ndarray (M,)
+        Window multipliers (the contact force), zero off the active set.
+    B : ndarray (M,)
+        Window integrals.
+    active : ndarray of bool (M,)
+        The windows held closed on this piece of the branch.
+    energy : float
+        F_h(u).
+    dparam_ds : float
+        λ-component of the unit tangent, oriented along the branch.
+    stability : Stability
+    certified : bool
+        The KKT certificate passed (``failed`` lists what did not).
+    failed : tuple of str
+    residual : dict
+        :func:`rodopt.kkt.kkt_residual`.
+    newton_iterations : int
+    kind : str
+        ``'start'``, ``'regular'``, ``'fold'``, ``'bifurcation'``, ``'event'``, ``'end'``.
+    special : int or None
+        Index of its :class:`SpecialPoint` in :attr:`ContinuationResult.special_points`.
+    """
+
+    param: float
+    s: float
+    u: np.ndarray
+    force: np.ndarray
+    B: np.ndarray
+    active: np.ndarray
+    energy: float
+    dparam_ds: float
+    stability: Stability
+    certified: bool
+    failed: tuple = ()
+    residual: dict = field(default_factory=dict)
+    newton_iterations: int = 0
+    kind: str = "regular"
+    special: int | None = None
+
+    @property
+    def stable(self) -> bool:
+        return self.stability.stable
+
+    @property
+    def morse_index(self) -> int:
+        return self.stability.morse_index
+
+    @property
+    def n_active(self) -> int:
+        return int(self.active.sum())
+
+
+@dataclass(frozen=True, eq=False)
+class Branch:
+    """A solution curve: its points in arclength order.
+
+    Attributes
+    ----------
+    id : int
+    points : list of BranchPoint
+        Ordered along the curve; the start point has s = 0.
+    parent : int or None
+        The branch it was switched from.
+    origin : int or None
+        The special point (a bifurcation) it was switched at.
+    ends : tuple of (str, str)
+        Why the curve stops at its first and at its last point.
+    """
+
+    id: int
+    points: list
+    parent: int | None = None
+    origin: int | None = None
+    ends: tuple = ("", "")
+
+    def _col(self, f, dtype=float) -> np.ndarray:
+        return np.array([f(p) for p in self.points], dtype=dtype)
+
+    @property
+    def param(self) -> np.ndarray:
+        return self._col(lambda p: p.param)
+
+    @property
+    def s(self) -> np.ndarray:
+        return self._col(lambda p: p.s)
+
+    @property
+    def energy(self) -> np.ndarray:
+        return self._col(lambda p: p.energy)
+
+    @property
+    def stable(self) -> np.ndarray:
+        return self._col(lambda p: p.stable, bool)
+
+    @property
+    def morse_index(self) -> np.ndarray:
+        return self._col(lambda p: p.morse_index, int)
+
+    @property
+    def n_active(self) -> np.ndarray:
+        return self._col(lambda p: p.n_active, int)
+
+    @property
+    def u(self) -> np.ndarray:
+        """Nodal values of every point, shape (points, N)."""
+        return np.stack([p.u for p in self.points]) if self.points else np.zeros((0, 0))
+
+
+@dataclass(frozen=True, eq=False)
+class SpecialPoint:
+    """A fold, a bifurcation point or a contact event, located on a branch.
+
+    Attributes
+    ----------
+    type : str
+        ``'fold'``, ``'bifurcation'`` or ``'event'``.
+    param : float
+        λ at the located point.
+    branch : int
+        The branch it lies on; `point` indexes ``branch.points``.
+    point : int
+    s : float
+    energy : float
+    error : float
+        Bound on ``|param − λ*|`` when the location stopped: the bracket in λ for events and
+        bifurcations (λ is monotone across them), max ``|dλ/ds|`` × bracket in s for a fold.
+    tolerance : float
+        The requested bound (:attr:`ContinuationOptions.locate_tol`).
+    symmetry : str or None
+        Of the critical mode under x → T − x: ``'symmetric'``, ``'antisymmetric'``, or None
+        (the problem or the point is not mirror symmetric, or the mode is neither).
+    eigenvalue : float or None
+        The critical eigenvalue at the located point (bifurcation, fold).
+    space : str or None
+        Where the critical mode lives: ``'P'`` (null space of the strongly active windows) or
+        ``'face'`` (the weakly active windows held closed as well).
+    mode : ndarray or None
+        The critical mode, nodal (zero at the ends), unit lumped-mass norm.
+    u : ndarray
+    windows : tuple of int
+        The windows of an event.
+    window_starts : tuple of float
+    detail : str
+        In words: ``'window 12 (x = 1.1) closes'``, ``'index 1 → 2 on P'``, …
+    switched : tuple of int
+        Branches switched onto from here.
+    """
+
+    type: str
+    param: float
+    branch: int
+    point: int
+    s: float
+    energy: float
+    error: float
+    tolerance: float
+    symmetry: str | None = None
+    eigenvalue: float | None = None
+    space: str | None = None
+    mode: np.ndarray | None = field(default=None, repr=False)
+    u: np.ndarray | None = field(default=None, repr=False)
+    windows: tuple = ()
+    window_starts: tuple = ()
+    detail: str = ""
+    switched: tuple = ()
+
+    def to_dict(self) -> dict:
+        """The record without its arrays (for ``special_points.json``)."""
+        return {"type": self.type, "param": self.param, "branch": self.branch, "point": self.point, "s": self.s,
+                "energy": self.energy, "error": self.error, "tolerance": self.tolerance, "symmetry": self.symmetry,
+                "eigenvalue": self.eigenvalue, "space": self.space, "windows": list(self.windows),
+                "window_starts": list(self.window_starts), "detail": self.detail, "switched": list(self.switched)}
+
+
+@dataclass(frozen=True, eq=False)
+class ContinuationResult:
+    """Branches and special points of :func:`follow_branch`.
+
+    Attributes
+    ----------
+    branches : list of Branch
+    special_points : list of SpecialPoint
+    mesh : Mesh
+    windows : ndarray (M, 2)
+        The window pairs (node indices) the multipliers refer to.
+    param_range : (float, float)
+    options : ContinuationOptions
+    seconds : float
+    """
+
+    branches: list
+    special_points: list
+    mesh: Mesh
+    windows: np.ndarray
+    param_range: tuple
+    options: ContinuationOptions
+    seconds: float = 0.0
+
+    def _of(self, kind: str) -> list:
+        return [p for p in self.special_points if p.type == kind]
+
+    @property
+    def folds(self) -> list:
+        return self._of("fold")
+
+    @property
+    def bifurcations(self) -> list:
+        return self._of("bifurcation")
+
+    @property
+    def events(self) -> list:
+        return self._of("event")
+
+    def table(self) -> dict:
+        """One entry per point of every branch, as arrays (``branches.csv``'s columns)."""
+        rows = [(b.id, k, p) for b in self.branches for k, p in enumerate(b.points)]
+        col = (lambda f, dt=float: np.array([f(b, k, p) for b, k, p in rows], dtype=dt))
+        return {"branch": col(lambda b, k, p: b, int), "point": col(lambda b, k, p: k, int),
+                "s": col(lambda b, k, p: p.s), "param": col(lambda b, k, p: p.param),
+                "energy": col(lambda b, k, p: p.energy), "stable": col(lambda b, k, p: p.stable, bool),
+                "morse_index": col(lambda b, k, p: p.morse_index, int),
+                "face_index": col(lambda b, k, p: p.stability.face_index, int),
+                "min_eig": col(lambda b, k, p: p.stability.min_eig),
+                "cone_min": col(lambda b, k, p: p.stability.cone_min),
+                "n_active": col(lambda b, k, p: p.n_active, int),
+                "n_weak": col(lambda b, k, p: p.stability.n_weak, int),
+                "contact_mass": col(lambda b, k, p: float(p.force.sum())),
+                "u_max_abs": col(lambda b, k, p: float(np.abs(p.u).max())),
+                "certified": col(lambda b, k, p: p.certified, bool),
+                "kind": col(lambda b, k, p: p.kind, object)}
+
+    def solution(self, point: BranchPoint) -> Solution:
+        """A point as a :class:`~rodopt.solution.Solution` (to analyse or write it like any solve)."""
+        x, pairs = self.mesh.x, self.windows
+        return Solution(x=x, u=point.u, zeta=primitive(x, point.u), window_start=x[pairs[:, 0]],
+                        window_end=x[pairs[:, 1]], B=point.B, force=point.force, energy=point.energy,
+                        result=Result.SUCCESS if point.certified else Result.ERROR,
+                        status="Continuation_Point" if point.certified else "Continuation_Uncertified",
+                        iterations=point.newton_iterations, build_seconds=0.0, solve_seconds=0.0,
+                        tol=self.options.tol, per_turn=self.mesh.per_turn, method="continuation")
+
+
+# ---- the family of problems ------------------------------------------------------------
+
+def parameter_family(problem: Problem, key: str) -> Callable[[float], Problem]:
+    """``problem_at(λ)`` for a parameter of `problem`: ``'u_left'``, ``'u_right'``, ``'ends'`` (both
+    end values) or ``'model.params.NAME'`` of a preset model (a custom model's expressions are
+    not kept in its :class:`~rodopt.models.Model`: build its ``problem_at`` from the expressions)."""
+    if key in ("u_left", "u_right"):
+        return lambda lam: replace(problem, **{key: float(lam)})
+    if key == "ends":
+        return lambda lam: replace(problem, u_left=float(lam), u_right=float(lam))
+    if key.startswith("model.params."):
+        name, m = key.split(".", 2)[2], problem.model
+        if m.name not in PRESETS:
+            raise ValueError(f"{key}: model {m.name!r} is not a preset; pass problem_at built from its expressions")
+        if name not in PRESETS[m.name][0]:
+            raise ValueError(f"{key}: model {m.name!r} has no parameter {name!r}")
+        return lambda lam: replace(problem, model=make_model(m.name, {**m.params, name: float(lam)}))
+    raise ValueError(f"continuation parameter {key!r}: expected u_left, u_right, ends or model.params.NAME")
+
+
+def _check_problem(p: Problem, ref: Problem | None) -> None:
+    if not isinstance(p, Problem):
+        raise TypeError(f"problem_at must return a Problem, got {type(p).__name__}")
+    if any(c.name != "windows" for c in p.constraints):
+        raise ValueError("continuation handles the window constraint only (no length or shortening)")
+    if np.isfinite(p.bounds[0]) or np.isfinite(p.bounds[1]):
+        raise ValueError("continuation does not handle box bounds on u")
+    if p.symmetric:
+        raise ValueError("continuation does not handle the symmetric reduction")
+    if ref is not None and (p.mesh.n != ref.mesh.n or not np.array_equal(p.mesh.x, ref.mesh.x)
+                            or not np.array_equal(p.windows, ref.windows) or p.kind != ref.kind):
+        raise ValueError("problem_at must keep the mesh and the windows (continuation is on a fixed mesh)")
+
+
+class _Family:
+    """problem_at with a cache, the fixed mesh data, and the KKT residual of an active set."""
+
+    def __init__(self, problem_at: Callable[[float], Problem], lam0: float, opts: ContinuationOptions):
+        self.problem_at, self.opts = problem_at, opts
+        self.cache: dict = {}
+        self._rows: dict = {}
+        p0 = problem_at(float(lam0))
+        _check_problem(p0, None)
+        self.ref = p0
+        mesh = p0.mesh
+        self.mesh, self.x, self.N = mesh, mesh.x, mesh.n
+        self.n = self.N - 2
+        self.pairs = p0.windows
+        self.M = self.pairs.shape[0]
+        self.kind = p0.kind
+        self.W = window_matrix(self.x, self.pairs).tocsr() if self.M else sp.csr_matrix((0, self.N))
+        self.Wf = self.W[:, 1:-1].tocsr()
+        h = mesh.cells
+        m = np.zeros(self.N)
+        m[:-1] += 0.5 * h
+        m[1:] += 0.5 * h
+        self.mass = m
+        self.mf = m[1:-1]
+        self.starts = self.x[self.pairs[:, 0]] if self.M else np.zeros(0)
+        # the mirror image of each window (x -> T - x maps [s, s + w] onto [T - s - w, T - s]), or -1
+        self.mirror = np.full(self.M, -1)
+        if self.M and mesh.is_symmetric():
+            image = mesh.T - mesh.window - self.starts
+            k = np.clip(np.searchsorted(self.starts, image), 0, self.M - 1)
+            for cand in (k, np.clip(k - 1, 0, self.M - 1)):
+                hit = np.abs(self.starts[cand] - image) <= 1e-9 * max(1.0, mesh.T)
+                self.mirror[hit] = cand[hit]
+        self.u_max = opts.u_max if opts.u_max is not None else escape_threshold(p0.model)
+
+    def problem(self, lam: float) -> Problem:
+        key = float(lam)
+        p = self.cache.get(key)
+        if p is None:
+            p = self.problem_at(key)
+            _check_problem(p, self.ref)
+            if len(self.cache) > 64:
+                self.cache.clear()
+            self.cache[key] = p
+        return p
+
+    def full_u(self, v: np.ndarray, lam: float) -> np.ndarray:
+        p = self.problem(lam)
+        return np.concatenate([[p.u_left], v, [p.u_right]])
+
+    def residual(self, v, f, lam, A):
+        """(G, F_h, ∇F_h, Hessian, u) at (v, f, λ) for the active windows A (index array)."""
+        p = self.problem(lam)
+        u = self.full_u(v, lam)
+        e, g, H = energy_derivatives(p, u)
+        WA, WfA, _ = self.rows(A)
+        r = np.concatenate([g[1:-1] - WfA.T @ f, WA @ u])
+        return r, e, g, H, u
+
+    def rows(self, A) -> tuple:
+        """(W_A, W_A at the free nodes, W_A at the free nodes as COO), cached per active set."""
+        key = np.asarray(A, np.int64).tobytes()
+        hit = self._rows.get(key)
+        if hit is None:
+            if len(self._rows) > 256:
+                self._rows.clear()
+            WfA = self.Wf[A]
+            hit = self._rows[key] = (self.W[A], WfA, WfA.tocoo())
+        return hit
+
+    def r_lam(self, v, f, lam, A) -> np.ndarray:
+        d = self.opts.fd_step * max(1.0, abs(lam))
+        return (self.residual(v, f, lam + d, A)[0] - self.residual(v, f, lam - d, A)[0]) / (2 * d)
+
+    def weights(self, m: int) -> np.ndarray:
+        return np.concatenate([self.mf, np.ones(m), [1.0]])
+
+    def jacobian(self, H, A, col=None, row=None) -> sp.csc_matrix:
+        """[[H_ff, −W_Aᵀ, col_u], [W_A, 0, col_w], [row]] (the λ column and the border when given)."""
+        n, m = self.n, len(A)
+        Hc = H[1:-1, 1:-1].tocoo()
+        Wc = self.rows(A)[2]
+        rows = [Hc.row, Wc.col, n + Wc.row]
+        cols = [Hc.col, n + Wc.row, Wc.col]
+        vals = [Hc.data, -Wc.data, Wc.data]
+        size = n + m
+        if col is not None:
+            rows.append(np.arange(n + m))
+            cols.append(np.full(n + m, n + m))
+            vals.append(col)
+            size += 1
+        if row is not None:
+            rows.append(np.full(row.size, n + m))
+            cols.append(np.arange(row.size))
+            vals.append(row)
+        return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(size, size))
+
+
+def _solve(J: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray | None:
+    try:
+        out = spla.splu(J).solve(rhs)
+    except RuntimeError:                      # exactly singular
+        return None
+    return out if np.all(np.isfinite(out)) else None
+
+
+# ---- a point under construction ----------------------------------------------------------
+
+@dataclass
+class _Pt:
+    """z = [v, f_A, λ] with its active set, and what was evaluated there."""
+
+    z: np.ndarray
+    A: np.ndarray                   # sorted window indices
+    e: float
+    g: np.ndarray
+    H: sp.csr_matrix
+    u: np.ndarray
+    its: int = 0
+    t: np.ndarray | None = None     # unit tangent in the weighted norm
+    stab: Stability | None = None
+    spec: dict | None = None        # spectra with vectors (P and L)
+    s: float = 0.0
+
+    @property
+    def lam(self) -> float:
+        return float(self.z[-1])
+
+    def f_all(self, M: int) -> np.ndarray:
+        f = np.zeros(M)
+        n = self.z.size - 1 - self.A.size
+        f[self.A] = self.z[n:-1]
+        return f
+
+
+class _Continuer:
+    """The predictor, corrector, tangent, events and location on one family."""
+
+    def __init__(self, fam: _Family):
+        self.fam, self.o = fam, fam.opts
+        self.escaped = 0.0          # max |u| of the last corrector point refused as an escape
+
+    # -- pieces of z
+    def split(self, z, A):
+        n = self.fam.n
+        return z[:n], z[n:n + len(A)], float(z[-1])
+
+    def converged(self, r, g, n):
+        scale = max(1.0, float(np.abs(g).max()) if g.size else 1.0)
+        return float(np.abs(r).max()) <= self.o.newton_tol * scale if r.size else True
+
+    def correct(self, z0, t0, ds, A, lam_fixed: bool = False) -> _Pt | None:
+        """Newton from z0 + ds t0 on [G; ⟨t0, z − z0⟩ − ds] (or on G with λ fixed)."""
+        fam = self.fam
+        n = fam.n
+        z = z0 + ds * t0 if t0 is not None else z0.copy()
+        wt = fam.weights(len(A)) * t0 if t0 is not None else None
+        prev = np.inf
+        for it in range(self.o.max_newton + 1):
+            v, f, lam = self.split(z, A)
+            try:
+                r, e, g, H, u = fam.residual(v, f, lam, A)
+            except (ModelError, RuntimeError, FloatingPointError):     # the model refuses λ, or CasADi fails
+                return None
+            arc = np.array([]) if lam_fixed else np.array([wt @ (z - z0) - ds])
+            full = np.concatenate([r, arc])
+            size = float(np.abs(full).max()) if full.size else 0.0
+            if not np.isfinite(size) or size > 1e8 * max(prev, 1.0):
+                return None
+            if self.converged(full, g, n) and (it > 0 or size == 0.0):
+                if np.abs(u).max() > fam.u_max:
+                    self.escaped = float(np.abs(u).max())
+                    return None
+                return _Pt(z, A, e, g, H, u, its=it)
+            if it == self.o.max_newton:
+                return None
+            prev = min(prev, size)
+            if lam_fixed:
+                dz = _solve(fam.jacobian(H, A), -r)
+                if dz is None:
+                    return None
+                z = z.copy()
+                z[:-1] += dz
+            else:
+                col = fam.r_lam(v, f, lam, A)
+                dz = _solve(fam.jacobian(H, A, col, wt), -full)
+                if dz is None:
+                    return None
+                z = z + dz
+        return None
+
+    def tangent(self, p: _Pt, t_prev: np.ndarray) -> np.ndarray | None:
+        """The unit tangent at p with ⟨t_prev, t⟩ > 0."""
+        fam = self.fam
+        v, f, lam = self.split(p.z, p.A)
+        w = fam.weights(len(p.A))
+        col = fam.r_lam(v, f, lam, p.A)
+        rhs = np.zeros(p.z.size)
+        rhs[-1] = 1.0
+        t = _solve(fam.jacobian(p.H, p.A, col, w * t_prev), rhs)
+        if t is None:
+            return None
+        return t / math.sqrt(float(t @ (w * t)))
+
+    def event_rates(self, q: _Pt, closed, opened) -> np.ndarray:
+        """d f_j/ds of the windows that closed and dB_i/ds of those that opened, along q's tangent."""
+        fam = self.fam
+        n = fam.n
+        pos = {int(w): k for k, w in enumerate(q.A)}
+        lam = q.lam
+        d = fam.opts.fd_step * max(1.0, abs(lam))
+        hi, lo = fam.problem(lam + d), fam.problem(lam - d)
+        dends = np.array([hi.u_left - lo.u_left, hi.u_right - lo.u_right]) / (2 * d)
+        tu = np.concatenate([[dends[0] * q.t[-1]], q.t[:n], [dends[1] * q.t[-1]]])
+        df = [q.t[n + pos[int(j)]] for j in closed]
+        dB = [float((fam.W[int(i)] @ tu)[0]) for i in opened]
+        out = np.array(df + dB, float)
+        scale = max(1.0, float(np.abs(q.t).max()))
+        out[np.abs(out) <= 1e-9 * scale] = 0.0
+        return out
+
+    def dot(self, a, b, A) -> float:
+        return float(a @ (self.fam.weights(len(A)) * b))
+
+    def remap(self, z: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """z (or a tangent) from active set A to B: multipliers by window, new ones zero."""
+        fam = self.fam
+        n = fam.n
+        full = np.zeros(fam.M)
+        full[A] = z[n:n + len(A)]
+        return np.concatenate([z[:n], full[B], z[-1:]])
+
+    # -- the analysis of a point
+    def tols(self, p: _Pt) -> Tolerances:
+        fam = self.fam
+        return Tolerances.for_solution(self.o.tol, fam.x, p.u, primitive(fam.x, p.u), h=fam.mesh.h)
+
+    def B(self, p: _Pt) -> np.ndarray:
+        return self.fam.W @ p.u
+
+    def analyse(self, p: _Pt, vectors: bool = False) -> Stability:
+        fam = self.fam
+        f = p.f_all(fam.M)
+        active = np.zeros(fam.M, bool)
+        active[p.A] = True
+        if p.stab is not None and (not vectors or (p.spec is not None and "P" in p.spec)):
+            return p.stab
+        stab, spec = _second_variation(p.H, fam.Wf, fam.mf, f, self.B(p), active, fam.kind, self.tols(p), self.o,
+                                       vectors=vectors)
+        p.stab, p.spec = stab, spec
+        return stab
+
+    def certify(self, p: _Pt) -> tuple[bool, tuple, dict]:
+        fam = self.fam
+        prob = fam.problem(p.lam)
+        f = p.f_all(fam.M)
+        res = kkt_residual(prob, p.u, f, p.g)
+        t = self.tols(p)
+        fmax = float(np.abs(f).max()) if f.size else 0.0
+        per_node = res["stationarity"] * float(fam.mesh.cells.mean())
+        checks = [("feasibility", res["primal"], t.feasibility),
+                  ("stationarity", per_node, self.o.tol * max(1.0, fmax, float(np.abs(p.g).max())))]
+        if fam.kind == ">=":
+            checks += [("multiplier signs", res["dual"], t.multiplier_sign(fmax)),
+                       ("complementarity", res["complementarity"], t.complementarity(fmax))]
+        fails = tuple(name for name, val, lim in checks if not val <= lim)
+        return not fails, fails, res
+
+    def record(self, p: _Pt, kind: str = "regular") -> BranchPoint:
+        fam = self.fam
+        if p.stab is None:
+            self.analyse(p)
+        ok, fails, res = self.certify(p)
+        active = np.zeros(fam.M, bool)
+        active[p.A] = True
+        return BranchPoint(param=p.lam, s=p.s, u=p.u.copy(), force=p.f_all(fam.M), B=self.B(p), active=active,
+                           energy=float(p.e), dparam_ds=float(p.t[-1]) if p.t is not None else math.nan,
+                           stability=p.stab, certified=ok, failed=fails, residual=res, newton_iterations=p.its,
+                           kind=kind)
+
+    # -- event functions
+    def violations(self, p: _Pt) -> tuple[np.ndarray, np.ndarray]:
+        """(windows of A with a negative multiplier, windows outside A with negative B)."""
+        fam = self.fam
+        if fam.kind != ">=" or fam.M == 0:
+            return np.zeros(0, int), np.zeros(0, int)
+        t = self.tols(p)
+        f = p.f_all(fam.M)
+        B = self.B(p)
+        inA = np.zeros(fam.M, bool)
+        inA[p.A] = True
+        drop = np.flatnonzero(inA & (f < -t.multiplier_sign(float(np.abs(f).max()))))
+        enter = np.flatnonzero(~inA & (B < -t.feasibility))
+        return drop, enter
+
+    def step_to(self, p0: _Pt, sigma: float, tangent: bool = False, stab: bool = False) -> _Pt | None:
+        """The point at pseudo-arclength sigma from p0 along its tangent, with its tangent and stability."""
+        q = self.correct(p0.z, p0.t, sigma, p0.A)
+        if q is None:
+            return None
+        q.s = p0.s + sigma
+        if tangent or stab:
+            q.t = self.tangent(q, p0.t)
+            if q.t is None:
+                return None
+        if stab:
+            self.analyse(q)
+        return q
+
+    def locate(self, p0: _Pt, p1: _Pt, ds: float, phi, tangent=False, stab=False, kind="root", prefer="best"):
+        """Illinois in σ ∈ (0, ds) for phi(point) = 0 (phi(p0), phi(p1) of opposite signs).
+
+        Returns (point, error bound on λ, (pa, pb)) with [pa, pb] the final bracket.  For kind
+        ``'fold'`` the bound is max ``|dλ/ds|`` × bracket in s, else the bracket in λ.  `prefer`
+        ``'before'`` returns the bracket end on p0's side (an event point that is still a KKT point
+        of the old active set), ``'best'`` the end with the smaller ``|phi|``.
+        """
+        a, b, pa, pb = 0.0, ds, p0, p1
+        va, vb = phi(p0), phi(p1)
+        fa, fb = va, vb                         # Illinois-weighted copies
+
+        def bound():
+            if kind == "fold":
+                return max(abs(va), abs(vb)) * (b - a)
+            return abs(pb.lam - pa.lam)
+        side = 0
+        for _ in range(MAX_LOCATE):
+            if bound() <= self.o.locate_tol or b - a <= 1e-14 * max(1.0, ds):
+                break
+            c = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
+            c = min(max(c, a + 1e-3 * (b - a)), b - 1e-3 * (b - a))
+            q = self.step_to(p0, c, tangent, stab)
+            if q is None:
+                c = 0.5 * (a + b)
+                q = self.step_to(p0, c, tangent, stab)
+                if q is None:
+                    break
+            vc = phi(q)
+            if vc == 0.0:
+                a = b = c
+                pa = pb = q
+                va = vb = 0.0
+                break
+            if np.sign(vc) == np.sign(va):
+                a, pa, va, fa = c, q, vc, vc
+                if side == -1:
+                    fb *= 0.5
+                side = -1
+            else:
+                b, pb, vb, fb = c, q, vc, vc
+                if side == +1:
+                    fa *= 0.5
+                side = +1
+        err = float(bound())
+        if prefer == "before":
+            best = pa if pa is not p0 else pb
+        else:
+            best = pa if (abs(va) <= abs(vb) and pa is not p0) else pb
+        return best, err, (pa, pb)
+
+
+# ---- the second variation --------------------------------------------------------------
+
+def _spectrum(Hd: np.ndarray, m: np.ndarray, C: np.ndarray, vectors: bool = False, count: int | None = None):
+    """Eigenvalues (and nodal eigenvectors, unit in the lumped-mass norm) of the pencil (H, diag m)
+    on {C v = 0}: mass-scaled to a standard problem w = m^{1/2} v, with an orthonormal basis of
+    the scaled null space; tridiagonal when nothing is held.  `count`: the smallest few only."""
+    d = 1.0 / np.sqrt(m)
+    Hs = d[:, None] * Hd * d[None, :]
+    n = Hd.shape[0]
+    sub = None if count is None or count >= n else [0, count - 1]
+    if C.shape[0] == 0:
+        if not vectors:
+            sel = {} if sub is None else {"select": "i", "select_range": tuple(sub)}
+            return sla.eigvalsh_tridiagonal(np.diag(Hs).copy(), np.diag(Hs, 1).copy(), **sel), None
+        mu, Y = sla.eigh(Hs, subset_by_index=sub)
+        return mu, d[:, None] * Y
+    Z = sla.null_space(C * d[None, :])
+    if Z.shape[1] == 0:
+        return np.zeros(0), np.zeros((n, 0))
+    if sub is not None and sub[1] >= Z.shape[1]:
+        sub = None
+    A = Z.T @ Hs @ Z
+    if not vectors:
+        return sla.eigh(A, eigvals_only=True, subset_by_index=sub), None
+    mu, Y = sla.eigh(A, subset_by_index=sub)
+    return mu, d[:, None] * (Z @ Y)
+
+
+def _sparse_smallest(H: sp.csc_matrix, m: np.ndarray, C: sp.csr_matrix, k: int):
+    """The k smallest eigenpairs of the pencil (H, diag m) on {C v = 0} by shift-invert Lanczos."""
+    n = H.shape[0]
+    Hs = (sp.diags(1 / np.sqrt(m)) @ H @ sp.diags(1 / np.sqrt(m))).tocsr()
+    diag = Hs.diagonal()
+    radius = np.asarray(abs(Hs).sum(axis=1)).ravel() - np.abs(diag)
+    sigma = float((diag - radius).min()) - 1.0
+    K = (H - sigma * sp.diags(m)).tocsc()
+    c = C.shape[0]
+    if c:
+        K = sp.bmat([[K, C.T], [C, None]], format="csc")
+    lu = spla.splu(K)
+
+    def solve(w):
+        return lu.solve(np.concatenate([w, np.zeros(c)]))[:n]
+
+    op = spla.LinearOperator((n, n), matvec=solve, dtype=float)
+    k = min(k, n - c - 1)
+    mu, V = spla.eigsh(H, k=k, M=sp.diags(m).tocsc(), sigma=sigma, which="LM", OPinv=op, tol=1e-10,
+                       maxiter=20 * n, v0=solve(m))
+    order = np.argsort(mu)
+    return mu[order], V[:, order]
+
+
+def _cone(muP, muL, VP, Hd, mf, Wf, S, Wk, o: ContinuationOptions, tol: float) -> tuple[float, bool]:
+    """(minimum of the Rayleigh quotient on the cone {v ∈ P : W_weak v ≥ 0}, whether it is exact).
+
+    The minimum is an eigenvalue of one of the cone's faces {v ∈ P : W_F v = 0} (F ⊂ weak)
+    whose eigenvector, or its negative, satisfies the other weak rows: exact when P's own
+    minimizer does (always so for one weak window: v or −v lies in a half-space), or by
+    enumerating the 2^k faces (dense, k ≤ ``cone_enumerate``).  Otherwise the bounds
+    min over P ≤ cone minimum ≤ min over L decide the sign when they can; the value returned
+    is then the bound that decides it (or the lower one), with exact False.
+    """
+    if Wk.size == 0 or muP.size == 0:
+        return (float(muP[0]) if muP.size else math.inf), True
+    if Wk.size == 1:
+        return float(muP[0]), True
+    Wd = Wf[Wk]
+
+    def admissible(val):
+        return bool(np.all(val >= -1e-9) or np.all(val <= 1e-9))
+    v0 = VP[:, 0] if VP is not None and VP.shape[1] else None
+    if v0 is None and Hd is not None:
+        v0 = _spectrum(Hd, mf, Wf[S].toarray(), True, 1)[1][:, 0]
+    if v0 is not None and admissible(Wd @ v0):
+        return float(muP[0]), True
+    if Hd is not None and Wk.size <= o.cone_enumerate:
+        Cs, Wdd = Wf[S].toarray(), Wd.toarray()
+        cone = float(muL[0]) if muL.size else math.inf          # the face F = every weak window
+        for r in range(Wk.size):
+            for F in itertools.combinations(range(Wk.size), r):
+                rest = [j for j in range(Wk.size) if j not in F]
+                mu, V = _spectrum(Hd, mf, np.vstack([Cs, Wdd[list(F)]]) if F else Cs, True)
+                for j in range(mu.size):
+                    if mu[j] >= cone:
+                        break
+                    if admissible(Wdd[rest] @ V[:, j]):
+                        cone = float(mu[j])
+                        break
+        return cone, True
+    lo, hi = float(muP[0]), (float(muL[0]) if muL.size else math.inf)
+    return (hi if lo < -tol and hi < -tol else lo), False
+
+
+def _second_variation(H, Wf, mf, f, B, active, kind, t: Tolerances, o: ContinuationOptions, vectors=False):
+    """(Stability, spectra) of the KKT point with Hessian H (all nodes), window rows Wf (free nodes'
+    columns), multipliers f, window integrals B and the active set; the spectra dict has the
+    strong and weak window indices and, with `vectors`, the eigenpairs on P and L."""
+    n = H.shape[0] - 2
+    M = Wf.shape[0]
+    Hf = H[1:-1, 1:-1].tocsc()
+    fmax = float(np.abs(f).max()) if f.size else 0.0
+    if kind == "=":
+        strong, weak = np.ones(M, bool), np.zeros(M, bool)
+    elif M:
+        eps_f = max(t.multiplier_sign(fmax), STRONG * fmax)
+        strong = active & (f > eps_f)
+        weak = ~strong & ((active & (np.abs(f) <= eps_f)) | (~active & (np.abs(B) <= t.feasibility)))
+    else:
+        strong = weak = np.zeros(0, bool)
+    S, Wk = np.flatnonzero(strong), np.flatnonzero(weak)
+    dense = n <= DENSE_MAX
+    diag = np.abs(Hf.diagonal() / mf) if n else np.zeros(0)
+    tol = o.eig_tol * max(1.0, 2.0 * float(diag.max()) if diag.size else 1.0)
+    morse_exact = True
+    if dense:
+        Hd = Hf.toarray()
+        Cs = Wf[S].toarray()
+        Cl = np.vstack([Cs, Wf[Wk].toarray()]) if Wk.size else Cs
+        muP, VP = _spectrum(Hd, mf, Cs, vectors)
+        muL, VL = _spectrum(Hd, mf, Cl, vectors) if Wk.size else (muP, VP)
+    else:
+        k = max(o.n_eigs, 2)
+        while True:
+            muP, VP = _sparse_smallest(Hf, mf, Wf[S], k)
+            if muP.size == 0 or muP[-1] >= -tol or k >= 64:
+                morse_exact = bool(muP.size == 0 or muP[-1] >= -tol)
+                break
+            k *= 2
+        muL, VL = _sparse_smallest(Hf, mf, Wf[np.concatenate([S, Wk])], max(o.n_eigs, 2)) if Wk.size else (muP, VP)
+    morse = int((muP < -tol).sum())
+    face = int((muL < -tol).sum())
+    cone, cone_exact = _cone(muP, muL, VP, Hd if dense else None, mf, Wf, S, Wk, o, tol)
+    stable = bool(cone >= -tol) if cone_exact else bool(muP.size == 0 or muP[0] >= -tol)
+    k = o.n_eigs
+    stab = Stability(eigenvalues=np.asarray(muP[:k], float), morse_index=morse,
+                     face_eigenvalues=np.asarray(muL[:k], float), face_index=face, cone_min=float(cone),
+                     cone_exact=bool(cone_exact), n_strong=int(S.size), n_weak=int(Wk.size), stable=stable,
+                     morse_exact=morse_exact)
+    spec = {"strong": S, "weak": Wk, "muP": muP, "muL": muL}
+    if vectors:
+        spec.update(P=(muP, VP), L=(muL, VL))
+    return stab, spec
+
+
+def stability(problem: Problem, solution, options: ContinuationOptions | None = None) -> Stability:
+    """The second variation of a KKT point of `problem` on its critical cone (see :class:`Stability`).
+
+    Parameters
+    ----------
+    problem : Problem
+    solution : Solution or BranchPoint
+        Its ``u`` and ``force`` (exact multipliers: a polished or corrector point, or a branch
+        point; an interior-point solution's multiplier tail would blur strong and weak).
+    options : ContinuationOptions, optional
+        ``eig_tol``, ``n_eigs``, ``cone_enumerate`` and ``tol`` (the tolerances of "B ≈ 0").
+
+    Returns
+    -------
+    Stability
+    """
+    o = options or ContinuationOptions(tol=getattr(solution, "tol", 1e-10))
+    u = np.asarray(solution.u, float)
+    f = np.asarray(solution.force, float)
+    mesh, pairs = problem.mesh, problem.windows
+    W = window_matrix(mesh.x, pairs).tocsr() if pairs.shape[0] else sp.csr_matrix((0, mesh.n))
+    _, _, H = energy_derivatives(problem, u)
+    h = mesh.cells
+    m = np.zeros(mesh.n)
+    m[:-1] += 0.5 * h
+    m[1:] += 0.5 * h
+    active = np.asarray(getattr(solution, "active", f > 0), bool) if f.size else np.zeros(0, bool)
+    t = Tolerances.for_solution(o.tol, mesh.x, u, primitive(mesh.x, u), h=mesh.h)
+    return _second_variation(H, W[:, 1:-1].tocsr(), m[1:-1], f, W @ u, active, problem.kind, t, o)[0]
+
+
+def mirror_class(x: np.ndarray, u: np.ndarray, mode: np.ndarray, mass: np.ndarray | None = None,
+                 tol: float = MIRROR_TOL) -> str | None:
+    """``'symmetric'`` or ``'antisymmetric'`` for a mode φ with φ(T − x) = ±φ(x), or None.
+
+    None also when the mesh or the base point u is not mirror symmetric (then the reflection
+    does not map the linearization onto itself and the class means nothing).
+    """
+    x, u, mode = (np.asarray(a, float) for a in (x, u, mode))
+    T = float(x[-1])
+    if not np.allclose(x + x[::-1], T, rtol=0, atol=1e-12 * max(1.0, T)):
+        return None
+    if float(np.abs(u - u[::-1]).max()) > tol * max(1.0, float(np.abs(u).max())):
+        return None
+    m = np.ones_like(x) if mass is None else np.asarray(mass, float)
+    norm = math.sqrt(float(m @ mode ** 2))
+    if norm == 0:
+        return None
+    if math.sqrt(float(m @ (mode - mode[::-1]) ** 2)) <= tol * norm:
+        return "symmetric"
+    if math.sqrt(float(m @ (mode + mode[::-1]) ** 2)) <= tol * norm:
+        return "antisymmetric"
+    return None
+
+
+# ---- the start -----------------------------------------------------------------------
+
+def _settle(c: _Continuer, lam: float, u: np.ndarray, f0: np.ndarray | None, max_rounds: int = 30) -> _Pt:
+    """The exact KKT point at λ near (u, f0): Newton on an active set, windows in and out until it settles."""
+    fam = c.fam
+    if fam.kind == "=":
+        A = np.arange(fam.M)
+    elif fam.kind == ">=" and f0 is not None and f0.size and np.any(f0 > 0):
+        fake = Solution(x=fam.x, u=u, zeta=primitive(fam.x, u), window_start=fam.starts,
+                        window_end=fam.x[fam.pairs[:, 1]], B=fam.W @ u, force=f0, energy=0.0,
+                        result=Result.SUCCESS, status="", iterations=0, build_seconds=0.0, solve_seconds=0.0,
+                        tol=c.o.tol, per_turn=fam.mesh.per_turn)
+        A = np.flatnonzero(previous_active(fake))
+    else:
+        A = np.zeros(0, int)
+    f_start = np.zeros(fam.M) if f0 is None or not np.asarray(f0).size else np.asarray(f0, float)
+    seen = set()
+    for _ in range(max_rounds):
+        z = np.concatenate([u[1:-1], f_start[A], [lam]])
+        p = c.correct(z, None, 0.0, A, lam_fixed=True)
+        if p is None:
+            raise RuntimeError(f"continuation start: Newton did not converge at λ = {lam:g} on an active set "
+                               f"of {A.size} windows")
+        drop, enter = c.violations(p)
+        if not drop.size and not enter.size:
+            return p
+        B = c.B(p)
+        f = p.f_all(fam.M)
+        new = np.setdiff1d(A, drop)
+        if enter.size:                                  # the most violated window of each run
+            runs = np.split(enter, np.flatnonzero(np.diff(fam.starts[enter]) > 1.5 * fam.mesh.h) + 1)
+            new = np.union1d(new, [r[np.argmin(B[r])] for r in runs])
+        key = new.tobytes()
+        if key in seen:
+            raise RuntimeError("continuation start: the active set cycled")
+        seen.add(key)
+        A, u, f_start = new, p.u, f
+    raise RuntimeError(f"continuation start: no settled active set in {max_rounds} rounds")
+
+
+def _start_point(c: _Continuer, lam0: float, start, solver: SolverOptions | None) -> _Pt:
+    fam = c.fam
+    if start is None:
+        start = solve_problem(fam.problem(lam0), solver or SolverOptions(tol=c.o.tol))
+        if not start.success:
+            raise RuntimeError(f"continuation start: IPOPT failed at λ = {lam0:g} ({start.status})")
+    if isinstance(start, Solution) or hasattr(start, "force"):
+        u = np.asarray(start.u, float).copy()
+        f0 = np.asarray(start.force, float)
+        if u.shape != fam.x.shape:
+            raise ValueError("continuation start: the solution is on another mesh")
+        if fam.kind == ">=" and f0.size and np.any(f0 > 0) and not np.all((f0 == 0) | (f0 > 1e-6 * f0.max())):
+            kp = polish(fam.problem(lam0), u, f0, Tolerances.for_solution(c.o.tol, fam.x, u, primitive(fam.x, u),
+                                                                       h=fam.mesh.h))
+            if kp.converged:
+                u, f0 = kp.u, kp.force
+    else:
+        u = np.asarray(start, float).copy()
+        if u.shape != fam.x.shape:
+            raise ValueError(f"continuation start: an array of shape {u.shape}, the mesh has {fam.x.shape}")
+        f0 = None
+    p = fam.problem(lam0)
+    u[0], u[-1] = p.u_left, p.u_right
+    return _settle(c, lam0, u, f0)
+
+
+# ---- following one direction -------------------------------------------------------------
+
+@dataclass
+class _Special:
+    """A special point before the branches are assembled."""
+
+    type: str
+    pt: _Pt
+    error: float
+    detail: str = ""
+    symmetry: str | None = None
+    eigenvalue: float | None = None
+    space: str | None = None
+    mode: np.ndarray | None = None
+    windows: tuple = ()
+    old_tangent: np.ndarray | None = None    # the old branch's tangent at a bifurcation (for the switch)
+    new_A: np.ndarray | None = None
+
+
+def _sets(p: _Pt) -> tuple:
+    return (p.spec["strong"].tobytes(), p.spec["weak"].tobytes())
+
+
+def _event(c: _Continuer, p0: _Pt, p1: _Pt, ds: float, drop, enter):
+    """Locate the first window that changes between p0 and p1; (located point, error, opened, closed).
+
+    Windows that cross at the located point too (mirror images cross together) change with it:
+    those whose own crossing, interpolated from the located point towards p1, lies at it.  A
+    window already past its crossing at the located point crossed earlier: it is located
+    instead.
+    """
+    fam = c.fam
+
+    def value(q, closes, w):
+        return float((fam.W[w] @ q.u)[0]) if closes else float(q.f_all(fam.M)[w])
+    cands = [(0, int(i)) for i in drop] + [(1, int(j)) for j in enter]
+    end, sigma = p1, ds
+    for _ in range(6):
+        theta = []
+        for closes, w in cands:
+            v0, v1 = value(p0, closes, w), value(end, closes, w)
+            theta.append(v0 / (v0 - v1) if v1 < 0 and v0 != v1 else np.inf)
+        closes, w = cands[int(np.argmin(theta))]
+        pe, err, _ = c.locate(p0, end, sigma, lambda q: value(q, closes, w), tangent=True, prefer="before")
+        t = c.tols(pe)
+        fe = pe.f_all(fam.M)
+        tol_f, tol_b = t.multiplier_sign(float(np.abs(fe).max())), t.feasibility
+        earlier = [(cl, k) for cl, k in cands
+                   if (cl, k) != (closes, w) and value(pe, cl, k) < -(tol_b if cl else tol_f)]
+        if not earlier or pe is p0:
+            break
+        end, sigma = pe, pe.s - p0.s
+    out, inn = [], []
+    sym = mirror_class(fam.x, pe.u, np.ones(fam.N)) == "symmetric"
+    lead = {w, int(fam.mirror[w])} if sym and fam.mirror[w] >= 0 else {w}
+    for cl, k in cands:
+        ve, v1 = value(pe, cl, k), value(p1, cl, k)
+        at = (cl == closes and k in lead) or (v1 < 0 and (ve <= 0 or ve / (ve - v1) <= 1e-6))
+        if at:
+            (inn if cl else out).append(k)
+    if sym:                                  # a mirror-symmetric point: images change together
+        out += [int(fam.mirror[k]) for k in out if (0, int(fam.mirror[k])) in cands]
+        inn += [int(fam.mirror[k]) for k in inn if (1, int(fam.mirror[k])) in cands]
+    return pe, err, sorted(set(out)), sorted(set(inn))
+
+
+#: Subsets of the windows changing at one event tried (smallest first), before all of them together.
+EVENT_TRIALS = 64
+
+
+def _rate_set(c: _Continuer, pe: _Pt, cands: list, sign: float):
+    """The active set of the directional derivative at the event pe with dλ = sign, or None.
+
+    The rates (du, df) of the KKT point solve the linearized KKT system with dλ fixed, in
+    which the windows that stay active are equalities and each candidate (a multiplier or a
+    B at zero) is a complementarity pair: its B-rate ≥ 0, its f-rate ≥ 0, one of them zero.
+    A primal active-set loop on the candidates (drop the most negative f-rate, else add the
+    most negative B-rate; one linear solve each) finds it; for a convex problem it is
+    unique.  Returns the candidates held closed, or None (no admissible rates, or cycling).
+    """
+    fam = c.fam
+    n = fam.n
+    cand = sorted({k for _, k in cands})
+    keep = np.setdiff1d(pe.A, cand)                      # strongly active: stay closed
+    lam = pe.lam
+    d = fam.opts.fd_step * max(1.0, abs(lam))
+    hi, lo = fam.problem(lam + d), fam.problem(lam - d)
+    dends = np.array([hi.u_left - lo.u_left, hi.u_right - lo.u_right]) / (2 * d)
+    work = set(int(k) for k in np.intersect1d(pe.A, cand))
+    seen = set()
+    f_all = pe.f_all(fam.M)
+    for _ in range(4 * len(cand) + 10):
+        key = tuple(sorted(work))
+        if key in seen:
+            return None
+        seen.add(key)
+        A = np.union1d(keep, list(work)).astype(int)
+        v, f = pe.z[:n], f_all[A]
+        rl = fam.r_lam(v, f, lam, A)
+        x = _solve(fam.jacobian(pe.H, A), -sign * rl)
+        if x is None:
+            return None
+        du = np.concatenate([[dends[0] * sign], x[:n], [dends[1] * sign]])
+        df = dict(zip(A.tolist(), x[n:].tolist()))
+        scale = 1e-9 * max(1.0, float(np.abs(x).max()))
+        f_rate = {k: df[k] for k in work}
+        B_rate = {k: float((fam.W[k] @ du)[0]) for k in cand if k not in work}
+        neg = min(f_rate.items(), key=lambda kv: kv[1], default=(None, 0.0))
+        vio = min(B_rate.items(), key=lambda kv: kv[1], default=(None, 0.0))
+        if neg[1] < -scale and neg[1] <= vio[1]:
+            work.discard(neg[0])
+        elif vio[1] < -scale:
+            work.add(vio[0])
+        else:
+            return sorted(work)
+    return None
+
+
+def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list):
+    """The active set after the event at pe, and the point on it with its oriented tangent.
+
+    The candidates (windows whose multiplier reaches 0 and windows whose B reaches 0 at pe)
+    can change together or in part (a degenerate event: several crossings at one point).  The
+    new set is that of the directional derivative (:func:`_rate_set`), with λ going on as
+    before or, if that has no admissible rates, turning back; failing that, subsets of the
+    candidates are tried, smallest first and mirror images together, for one whose branch lets
+    every changed window go the right way (a window that closed takes force, one that opened
+    opens) while every candidate left as it was stays admissible.  (point, opened, closed) or
+    None when nothing works.
+    """
+    fam = c.fam
+    cands = [(0, k) for k in out] + [(1, k) for k in inn]
+    tries = []
+    for sign in (np.sign(pe.t[-1]) or 1.0, -(np.sign(pe.t[-1]) or 1.0)):
+        held = _rate_set(c, pe, cands, sign)
+        if held is not None:
+            tries.append([(0, k) for k in out if k not in held] + [(1, k) for k in inn if k in held])
+    # mirror images change together when the point is mirror symmetric: enumerate orbits
+    orbits, seen = [], set()
+    sym = mirror_class(fam.x, pe.u, np.ones(fam.N)) == "symmetric"
+    for cl, k in cands:
+        if (cl, k) in seen:
+            continue
+        orb = [(cl, k)]
+        m = int(fam.mirror[k]) if sym else -1
+        if m >= 0 and m != k and (cl, m) in cands:
+            orb.append((cl, m))
+        seen.update(orb)
+        orbits.append(orb)
+    subsets = (list(itertools.chain(*s)) for r in range(1, len(orbits) + 1)
+               for s in itertools.combinations(orbits, r))
+    tries += list(itertools.islice(subsets, EVENT_TRIALS)) + [cands]
+    for sub in tries:
+        if not sub:
+            continue
+        opened = [k for cl, k in sub if cl == 0]
+        closed = [k for cl, k in sub if cl == 1]
+        A_new = np.union1d(np.setdiff1d(pe.A, opened), closed).astype(int)
+        t_new = c.remap(pe.t, pe.A, A_new)
+        q = c.correct(c.remap(pe.z, pe.A, A_new), t_new, 0.0, A_new)
+        if q is None:
+            continue
+        q.s = pe.s
+        q.t = c.tangent(q, t_new)
+        if q.t is None:
+            continue
+        rest_open = [k for cl, k in cands if cl == 0 and (cl, k) not in sub]     # still active, f = 0
+        rest_closed = [k for cl, k in cands if cl == 1 and (cl, k) not in sub]   # still inactive, B = 0
+        rates = c.event_rates(q, closed + rest_open, opened + rest_closed)
+        must = np.r_[rates[:len(closed)], rates[len(closed) + len(rest_open): len(closed) + len(rest_open)
+                                                 + len(opened)]]
+        if np.all(rates <= 0) and np.any(must < 0):
+            q.t, rates, must = -q.t, -rates, -must
+        if np.all(rates >= 0) and np.any(must > 0):
+            return q, sorted(opened), sorted(closed)
+    return None
+
+
+def _detect(c: _Continuer, p0: _Pt, p1: _Pt, ds: float, lam_lo: float, lam_hi: float, pts: list,
+            specials: list) -> None:
+    """Folds and bifurcation points between p0 and p1 (one active set), located and appended."""
+    fam = c.fam
+    s0, s1 = c.analyse(p0), c.analyse(p1)
+    if p0.t[-1] != 0 and np.sign(p0.t[-1]) != np.sign(p1.t[-1]):
+        q, err, _ = c.locate(p0, p1, ds, lambda r: float(r.t[-1]), tangent=True, kind="fold")
+        c.analyse(q, vectors=True)
+        mu, V = q.spec["P"]
+        j = int(np.argmin(np.abs(mu))) if mu.size else 0
+        mode = _nodal(V[:, j]) if mu.size else None
+        if lam_lo <= q.lam <= lam_hi:
+            specials.append(_Special(
+                "fold", q, err, detail=f"dλ/ds changes sign; Morse index {s0.morse_index} → {s1.morse_index}",
+                symmetry=mirror_class(fam.x, q.u, mode, fam.mass) if mode is not None else None,
+                eigenvalue=float(mu[j]) if mu.size else None, space="P", mode=mode))
+            pts.append((q, "fold", len(specials) - 1))
+        return
+    if _sets(p0) != _sets(p1):
+        return
+    found = []
+    for space, key, i0, i1 in (("P", "P", s0.morse_index, s1.morse_index),
+                               ("face", "L", s0.face_index, s1.face_index)):
+        if i0 == i1 or (space == "face" and (s0.n_weak == 0 or s0.morse_index != s1.morse_index)):
+            continue
+        for idx in range(min(i0, i1), max(i0, i1)):
+            if idx >= min(p0.spec["mu" + key].size, p1.spec["mu" + key].size):
+                continue                             # (the sparse path keeps the smallest few only)
+
+            def phi(r, idx=idx, key=key):
+                c.analyse(r)
+                return float(r.spec["mu" + key][idx])
+            q, err, (qa, qb) = c.locate(p0, p1, ds, phi, tangent=True)
+            if not lam_lo <= q.lam <= lam_hi:
+                continue
+            c.analyse(q, vectors=True)
+            mu, V = q.spec[key]
+            mode = _nodal(V[:, idx])
+            S = q.spec["strong"]
+            new_A = S if space == "P" else np.union1d(S, q.spec["weak"]).astype(int)
+            found.append((q.s, _Special(
+                "bifurcation", q, err,
+                detail=f"eigenvalue {idx} crosses zero on {'P' if space == 'P' else 'the face'} (index {i0} → {i1})",
+                symmetry=mirror_class(fam.x, q.u, mode, fam.mass), eigenvalue=float(mu[idx]), space=space,
+                mode=mode, old_tangent=qa.t if qa.t is not None else p0.t, new_A=new_A)))
+    for _, sp_ in sorted(found, key=lambda x: x[0]):
+        specials.append(sp_)
+        pts.append((sp_.pt, "bifurcation", len(specials) - 1))
+
+
+def _follow(c: _Continuer, p0: _Pt, lam_lo: float, lam_hi: float):
+    """Follow from p0 (with its tangent) until the range ends, a step limit or a failure.
+
+    Returns (points, specials, reason): points as (point, kind, index into specials or None).
+    """
+    o, fam = c.o, c.fam
+    c.analyse(p0)
+    pts: list = [(p0, "start", None)]
+    specials: list = []
+    ds = o.ds
+    steps = 0
+    reason = f"{o.max_steps} steps"
+    last_change = None
+    events = 0
+    attempts = 0
+    while steps < o.max_steps:
+        attempts += 1
+        if attempts > 4 * o.max_steps + 50:
+            reason = f"stalled at λ = {p0.lam:.10g} (a cascade of contact events the steps do not resolve)"
+            break
+        if ds < o.ds_min:
+            reason = f"the step fell below ds_min = {o.ds_min:g} at λ = {p0.lam:.10g}"
+            if c.escaped:
+                reason = (f"escape at λ = {p0.lam:.10g}: the branch runs to max |u| = {c.escaped:.6g} > "
+                          f"u_max = {fam.u_max:.6g}")
+            break
+        c.escaped = 0.0
+        p1 = c.step_to(p0, ds, tangent=True)
+        if p1 is None or c.dot(p1.t, p0.t, p0.A) < o.min_cos:
+            ds *= 0.5
+            continue
+        c.analyse(p1)
+        out_of_range = p1.lam > lam_hi or p1.lam < lam_lo
+        # ---- contact events --------------------------------------------------------
+        drop, enter = c.violations(p1)
+        if drop.size or enter.size:
+            # windows weakly active at p0 that go the wrong way: the event is at p0 itself, and its
+            # new set comes from the rates of every weakly active window there
+            weak0 = p0.spec["weak"]
+            if np.intersect1d(weak0, np.concatenate([drop, enter])).size and (
+                    last_change is None or last_change[3] is not p0):
+                inA = np.isin(weak0, p0.A)
+                got = _new_set(c, p0, [int(k) for k in weak0[inA]], [int(k) for k in weak0[~inA]])
+                if got is not None and (got[1] or got[2]) and not any(v.size for v in c.violations(got[0])):
+                    q, out, inn = got
+                    c.analyse(q)
+                    words = "; ".join([f"window {k} (x = {fam.starts[k]:.6g}) opens" for k in out] +
+                                      [f"window {k} (x = {fam.starts[k]:.6g}) closes" for k in inn])
+                    specials.append(_Special("event", q, 0.0, detail=words + " (at a weakly active point)",
+                                             windows=tuple(sorted(out + inn))))
+                    pts.append((q, "event", len(specials) - 1))
+                    events += 1
+                    last_change = (steps, np.asarray(out, int), np.asarray(inn, int), q)
+                    p0 = q
+                    steps += 1
+                    continue
+            pe, err, out, inn = _event(c, p0, p1, ds, drop, enter)
+            d_pe, e_pe = c.violations(pe)
+            if np.setdiff1d(d_pe, out).size or np.setdiff1d(e_pe, inn).size or pe is p0:
+                # another window crossed inside the step as well: a smaller step sorts them out
+                ds *= 0.5
+                continue
+            if last_change is not None and last_change[0] == steps - 1 and pe.s - p0.s <= 1e-6 * ds and (
+                    np.intersect1d(out, last_change[2]).size or np.intersect1d(inn, last_change[1]).size):
+                reason = (f"a non-regular contact event at λ = {p0.lam:.10g}: the window that just changed "
+                          "crosses back at once (the branch turns at a corner of the complementarity conditions)")
+                break
+            if lam_lo <= pe.lam <= lam_hi:
+                got = _new_set(c, pe, out, inn)
+                words_all = "; ".join([f"window {k} (x = {fam.starts[k]:.6g}) opens" for k in out] +
+                                      [f"window {k} (x = {fam.starts[k]:.6g}) closes" for k in inn])
+                if got is None:
+                    reason = (f"a non-regular contact event at λ = {pe.lam:.10g} ({words_all}): no active set "
+                              "lets every window that changes go the right way")
+                    break
+                q, out, inn = got
+                d_q, e_q = c.violations(q)
+                if d_q.size or e_q.size:
+                    ds *= 0.5
+                    continue
+                events += 1
+                if events > o.max_events:
+                    reason = f"more than {o.max_events} contact events"
+                    break
+                ds = min(ds, max(4 * (pe.s - p0.s), 4 * o.ds_min))
+                _detect(c, p0, pe, pe.s - p0.s, lam_lo, lam_hi, pts, specials)     # before the event
+                words = "; ".join([f"window {k} (x = {fam.starts[k]:.6g}) opens" for k in out] +
+                                  [f"window {k} (x = {fam.starts[k]:.6g}) closes" for k in inn])
+                if np.sign(q.t[-1]) != np.sign(pe.t[-1]):
+                    words += "; λ turns back here"
+                c.analyse(q)
+                # the event point as recorded: the located point on the new active set (a KKT point of
+                # both sets up to the location error; pe itself carries the crossing's residue)
+                specials.append(_Special("event", q, err, detail=words, windows=tuple(sorted(out + inn))))
+                pts.append((q, "event", len(specials) - 1))
+                last_change = (steps, np.asarray(out, int), np.asarray(inn, int), q)
+                p0 = q
+                steps += 1
+                continue
+        _detect(c, p0, p1, ds, lam_lo, lam_hi, pts, specials)
+        # ---- the end of the range ------------------------------------------------------
+        if out_of_range:
+            bound = lam_hi if p1.lam > lam_hi else lam_lo
+            q, _, _ = c.locate(p0, p1, ds, lambda r: r.lam - bound, tangent=True)
+            c.analyse(q)
+            pts.append((q, "end", None))
+            reason = f"reached λ = {bound:g}"
+            break
+        pts.append((p1, "regular", None))
+        p0 = p1
+        steps += 1
+        if p1.its <= o.fast:
+            ds = min(ds * o.grow, o.ds_max)
+    return pts, specials, reason
+
+
+def _nodal(v: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], v, [0.0]])
+
+
+# ---- the driver -------------------------------------------------------------------------
+
+def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: float, lam_max: float,
+                  start=None, *, options: ContinuationOptions | None = None, direction: int = 0,
+                  max_branches: int = 1, solver: SolverOptions | None = None) -> ContinuationResult:
+    """Follow the branch of KKT points through the solution at λ₀, and the branches it meets.
+
+    Parameters
+    ----------
+    problem_at : callable
+        λ ↦ :class:`~rodopt.transcribe.Problem` on one fixed mesh (:func:`parameter_family` builds
+        it for an end value or a preset model's parameter).
+    lam0 : float
+        The start; ``lam_min ≤ lam0 ≤ lam_max``.
+    lam_min, lam_max : float
+        The range of λ: a branch stops where it leaves it (its last point on the bound) and
+        goes on around the folds inside it.
+    start : Solution, ndarray or None
+        The point to start from: a solution at λ₀ (an interior-point solution's multipliers are
+        polished first), nodal values (Newton at λ₀ from them), or None (IPOPT at λ₀ with
+        `solver`).
+    options : ContinuationOptions, optional
+    direction : int
+        +1 towards increasing λ, −1 decreasing, 0 both ways (the two halves make one branch).
+    max_branches : int
+        At most this many branches in the result (1: no branch switching).  The bifurcation
+        points are switched at in the order they are found while there is room; each switch
+        gives one branch through the point, its two halves (± the critical mode) followed
+        away from it.
+    solver : SolverOptions, optional
+        IPOPT's options for the start from None.
+
+    Returns
+    -------
+    ContinuationResult
+
+    Examples
+    --------
+    The classical Bratu fold, −u'' = λ eᵘ on [0, 1] with u = 0 at the ends (a = 1,
+    b = −2λeᵘ; windows of half a turn that stay open):
+
+    >>> from rodopt import Problem, make_mesh, make_model
+    >>> mesh = make_mesh(1.0, 40, window=0.5)
+    >>> bratu = lambda lam: Problem(make_model("custom", {"lam": lam}, a="1", b="-2*lam*exp(u)"), mesh, 0.0, 0.0)
+    >>> res = follow_branch(bratu, 0.5, 0.5, 4.0, np.zeros(mesh.n), direction=+1)
+    >>> print(f"{res.folds[0].param:.4f}")      # λ* = 3.5138 for −u'' = λeᵘ; the offset is 2.9 h²
+    3.5156
+    """
+    t_start = time.perf_counter()
+    o = options or ContinuationOptions()
+    if not (lam_min <= lam0 <= lam_max):
+        raise ValueError(f"continuation: λ₀ = {lam0!r} is outside [{lam_min!r}, {lam_max!r}]")
+    fam = _Family(problem_at, lam0, o)
+    c = _Continuer(fam)
+    p0 = _start_point(c, float(lam0), start, solver)
+    e_lam = np.zeros(p0.z.size)
+    e_lam[-1] = 1.0
+    halves = {}
+    for d in ([+1, -1] if direction == 0 else [int(np.sign(direction))]):
+        q = _Pt(p0.z.copy(), p0.A, p0.e, p0.g, p0.H, p0.u, p0.its)
+        q.t = c.tangent(q, d * e_lam)
+        if q.t is None:
+            raise RuntimeError(f"continuation start: the bordered system is singular at λ = {lam0:g} "
+                               "(a fold or a bifurcation point: start elsewhere)")
+        if (d > 0 and lam0 >= lam_max) or (d < 0 and lam0 <= lam_min):
+            c.analyse(q)
+            halves[d] = ([(q, "start", None)], [], "λ₀ is the end of the range")
+        else:
+            halves[d] = _follow(c, q, lam_min, lam_max)
+    builder = _Builder(c, o)
+    builder.add_branch(halves.get(-1), halves.get(+1), parent=None, origin=None)
+    # ---- branch switching --------------------------------------------------------
+    while len(builder.branches) < max_branches:
+        todo = [k for k, s in enumerate(builder.specials) if s.type == "bifurcation" and k not in builder.tried]
+        if not todo:
+            break
+        k = todo[0]
+        builder.tried.add(k)
+        if builder.duplicate(k):
+            continue
+        got = _switch(c, builder.raw[k], lam_min, lam_max)
+        if got is not None:
+            builder.add_branch(*got, parent=builder.specials[k].branch, origin=k)
+    return builder.result(lam_min, lam_max, time.perf_counter() - t_start)
+
+
+def _switch(c: _Continuer, sp_: _Special, lam_lo: float, lam_hi: float):
+    """Both halves of the branch through the bifurcation point `sp_` as (minus, plus); None if neither starts.
+
+    A half is None when its corrector fails or its first point violates a window or a multiplier
+    sign (no KKT point of the problem on that side: a one-sided bifurcation).
+    """
+    fam, o = c.fam, c.o
+    q = sp_.pt
+    A = np.asarray(sp_.new_A, int)
+    z_star = c.remap(q.z, q.A, A)
+    old = c.remap(sp_.old_tangent, q.A, A)
+    phi = sp_.mode[1:-1]
+    y = np.zeros(len(A))
+    if len(A):
+        rhs = q.H[1:-1, 1:-1] @ phi - (sp_.eigenvalue or 0.0) * fam.mf * phi
+        y = np.linalg.lstsq(fam.Wf[A].toarray().T, rhs, rcond=None)[0]
+    d = np.concatenate([phi, y, [0.0]])
+    d = d - c.dot(d, old, A) / c.dot(old, old, A) * old
+    d = d / math.sqrt(c.dot(d, d, A))
+    halves = {}
+    for sign in (+1, -1):
+        eps, p1 = o.switch_step, None
+        for _ in range(4):
+            p1 = c.correct(z_star, sign * d, eps, A)
+            if p1 is not None:
+                break
+            eps *= 0.5
+        if p1 is None:
+            continue
+        drop, enter = c.violations(p1)
+        if drop.size or enter.size:
+            continue
+        p1.s = eps
+        p1.t = c.tangent(p1, sign * d)
+        if p1.t is None:
+            continue
+        start = _Pt(z_star, A, q.e, q.g, q.H, fam.full_u(z_star[:fam.n], q.lam), 0)
+        start.t, start.s = sign * d, 0.0
+        c.analyse(start)
+        pts, specials, reason = _follow(c, p1, lam_lo, lam_hi)
+        pts[0] = (p1, "regular", None)
+        halves[sign] = ([(start, "bifurcation", None)] + pts, specials, reason)
+    if not halves:
+        return None
+    if len(halves) == 1:                       # one-sided: the branch starts at the bifurcation point
+        return None, next(iter(halves.values()))
+    return halves.get(-1), halves.get(+1)
+
+
+class _Builder:
+    """Assembles the halves into Branch records with global special-point indices."""
+
+    def __init__(self, c: _Continuer, o: ContinuationOptions):
+        self.c, self.o = c, o
+        self.branches: list = []
+        self.specials: list = []      # SpecialPoint
+        self.raw: list = []           # _Special, in the same order
+        self.tried: set = set()
+
+    def duplicate(self, k: int) -> bool:
+        """Whether bifurcation k is one already switched at (same λ and u, reached from another branch)."""
+        a = self.specials[k]
+        for j in self.tried:
+            b = self.specials[j]
+            if j != k and b.type == "bifurcation" and b.switched and abs(a.param - b.param) <= 1e-6 * max(
+                    1.0, abs(a.param)) and float(np.abs(a.u - b.u).max()) <= 1e-6 * max(1.0, float(np.abs(a.u).max())):
+                return True
+        return False
+
+    def add_branch(self, minus, plus, parent, origin):
+        bid = len(self.branches)
+        seq: list = []
+        ends = ["start", "start"]
+        if minus is not None:
+            pts, specials, reason = minus
+            for p, kind, si in reversed(pts[1:] if plus is not None else pts):
+                p.s = -abs(p.s)
+                seq.append((p, kind, specials[si] if si is not None else None))
+            ends[0] = reason
+        if plus is not None:
+            pts, specials, reason = plus
+            seq += [(p, kind, specials[si] if si is not None else None) for p, kind, si in pts]
+            ends[1] = reason
+        records = []
+        for k, (p, kind, raw) in enumerate(seq):
+            rec = self.c.record(p, kind)
+            if raw is not None:
+                rec = replace(rec, special=len(self.specials))
+                self.raw.append(raw)
+                self.specials.append(SpecialPoint(
+                    type=raw.type, param=p.lam, branch=bid, point=k, s=rec.s, energy=rec.energy, error=raw.error,
+                    tolerance=self.o.locate_tol, symmetry=raw.symmetry, eigenvalue=raw.eigenvalue, space=raw.space,
+                    mode=raw.mode, u=p.u.copy(), windows=raw.windows,
+                    window_starts=tuple(float(self.c.fam.starts[w]) for w in raw.windows), detail=raw.detail))
+            elif kind == "bifurcation" and origin is not None:
+                rec = replace(rec, special=origin)
+            records.append(rec)
+        if origin is not None:
+            sp_ = self.specials[origin]
+            self.specials[origin] = replace(sp_, switched=sp_.switched + (bid,))
+        self.branches.append(Branch(bid, records, parent, origin, tuple(ends)))
+
+    def result(self, lo, hi, seconds) -> ContinuationResult:
+        fam = self.c.fam
+        return ContinuationResult(self.branches, self.specials, fam.mesh, fam.pairs, (float(lo), float(hi)), self.o,
+                                  seconds)
