@@ -4,12 +4,14 @@
 - :func:`analyze` — measure the contact force, compare it with the theorem, diagnose
   (what ``rodopt solve`` and ``rodopt check`` run after solving);
 - :func:`crosscheck` — solve the structured BVP from a solution and compare (``rodopt verify``);
-- :func:`run` — a configuration → solve, analyze, write ``solution.nc`` and ``summary.json``.
+- :func:`run` — a configuration → solve, analyze, write ``solution.nc`` and ``summary.json``;
+- :func:`continue_branch` — a configuration continued in one of its keys → branches, special
+  points, stability (``rodopt continue``; ``branches.csv``, ``special_points.json``, …).
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +33,8 @@ from .solve import SolverOptions, solve_problem
 from .thickness import THIN_THEOREM_NOT_APPLICABLE, ThicknessContinuation, analyze_thickness
 from .transcribe import Problem
 
-__all__ = ["solve", "analyze", "crosscheck", "run", "check", "verify", "as_config"]
+__all__ = ["solve", "analyze", "crosscheck", "run", "check", "verify", "as_config", "continue_branch",
+           "ContinuationRun", "ContinuationStartError"]
 
 
 def as_config(obj) -> Config:
@@ -258,3 +261,394 @@ def run(cfg: Config, out_dir: str | Path) -> tuple[Solution, Analysis | None]:
     an = analyze(sol, setup.problem) if sol.success else None
     write_results(out_dir, sol, an, None if an is not None else diagnose(setup.problem, sol))
     return sol, an
+
+
+# ---------------------------------------------------------------------------
+# continuation of a configuration in one of its keys (``rodopt continue``)
+# ---------------------------------------------------------------------------
+
+#: Seconds between two progress lines of a continuation.
+CONTINUATION_PROGRESS_SECONDS = 5.0
+
+#: Branches a continuation follows by default (``--max-branches``): the start's and up to three
+#: switched at bifurcation points.
+DEFAULT_MAX_BRANCHES = 4
+
+
+class ContinuationStartError(RuntimeError):
+    """The start of a continuation failed: the solve at ``KEY = --from``, or the start point
+    found from it (a singular start, a contact set that does not settle)."""
+
+
+@dataclass(frozen=True)
+class ContinuationRun:
+    """What :func:`continue_branch` computed, or found finished in its folder.
+
+    Attributes
+    ----------
+    key : str
+        The configuration key continued in.
+    param_range : (float, float)
+        ``(--from, --to)`` as given (the start first).
+    rows : list of dict
+        One per point of every branch: the columns of ``branches.csv``
+        (:data:`rodopt.io.BRANCH_COLUMNS`).
+    special_points : list of dict
+        The records of ``special_points.json``.
+    record : dict
+        ``continuation.json``: the configuration at the start, key, range, options, versions,
+        run key and summary.
+    result : ContinuationResult or None
+        The branches with their points' arrays; None when a finished run was reused.
+    out : Path or None
+        The folder written (None: nothing written).
+    solved : bool
+        False when a finished run with the same run key was found in `out` (nothing solved).
+    """
+
+    key: str
+    param_range: tuple
+    rows: list
+    special_points: list
+    record: dict
+    result: object = None
+    out: Path | None = None
+    solved: bool = True
+
+
+def _finite(name: str, value) -> float:
+    if isinstance(value, bool):
+        raise ConfigError(f"{name}: a boolean is not a number (got {value!r})")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: expected a number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise ConfigError(f"{name}: must be a finite number, got {value!r}")
+    return v
+
+
+def _count(name: str, value, low: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ConfigError(f"{name}: expected an integer ≥ {low}, got {value!r}")
+    return int(value)
+
+
+def _run_key(record: dict) -> str:
+    import hashlib
+    import json
+    from ._version import __version__
+    canon = json.dumps({k: record[k] for k in ("config", "key", "range", "options")} | {"rodopt": __version__},
+                       sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canon.encode()).hexdigest()[:16]
+
+
+def _finished(out: Path, run_key: str):
+    """(record, rows, special points) of a finished run with this key in `out`, else None."""
+    from .io import read_branches, read_continuation, read_special_points
+    try:
+        rec = read_continuation(out)
+        if rec.get("run_key") != run_key or not rec.get("complete"):
+            return None
+        rows, sps = read_branches(out), read_special_points(out)
+    except ValueError:
+        return None
+    if len(rows) != rec.get("summary", {}).get("points") or not all((out / r["file"]).is_file() for r in rows
+                                                                    if r.get("file")):
+        return None
+    return rec, rows, sps
+
+
+def _other_run(out: Path, run_key: str) -> dict | None:
+    """The record of a finished run with another key in `out` (which a new run must not overwrite)."""
+    from .io import read_continuation
+    if not (out / "continuation.json").is_file():
+        return None
+    try:
+        rec = read_continuation(out)
+    except ValueError:
+        return None
+    return rec if rec.get("complete") and rec.get("run_key") != run_key else None
+
+
+def _point_rows(res, problem_at, kind: str, files: bool) -> list[dict]:
+    """The rows of ``branches.csv``: the result's table, the contact structure of each point
+    (:func:`rodopt.analysis.measure` on the point's exact multipliers, no polish; 2 ms a point of
+    41 nodes), u at mid-domain."""
+    from .io import analysis_summary, point_file
+    table = res.table()
+    pts = [p for b in res.branches for p in b.points]
+    x = res.mesh.x
+    mid = 0.5 * res.mesh.T
+    rows = []
+    for i, p in enumerate(pts):
+        row = {k: (v[i].item() if hasattr(v[i], "item") else v[i]) for k, v in table.items()}
+        row.update(cone_exact=bool(p.stability.cone_exact), morse_exact=bool(p.stability.morse_exact),
+                   u_mid=float(np.interp(mid, x, p.u)), dparam_ds=float(p.dparam_ds), special=p.special,
+                   newton_iterations=int(p.newton_iterations),
+                   file=point_file(row["branch"], row["point"]) if files else None)
+        if kind == ">=":
+            sol = res.solution(p)
+            # multipliers within the certificate's sign tolerance of 0 are 0 (a weakly active
+            # window carries f ≈ 1e-32 from the linear solve: no atom)
+            f = np.where(np.abs(sol.force) <= sol.tolerances.multiplier_sign(float(np.abs(sol.force).max(initial=0))),
+                         0.0, sol.force)
+            an = measure(problem_at(p.param), replace(sol, force=f), polish_multipliers=False)
+            c = analysis_summary(an)["contact"]
+            row.update(case=c["case"], P=c["P"], p=c["p"], x0=c["x0"], x1=c["x1"], G=c["G"], atoms=len(c["atoms"]))
+        else:   # '=': every window held, signed multipliers (no contact force); 'none': no windows
+            row.update(case="equality" if kind == "=" else "none", P=None, p=None, x0=None, x1=None, G=None,
+                       atoms=0)
+        rows.append(row)
+    return rows
+
+
+def _special_records(res, files: bool) -> list[dict]:
+    from .io import point_file
+    out = []
+    for sp_ in res.special_points:
+        d = sp_.to_dict()
+        d["file"] = point_file(sp_.branch, sp_.point) if files else None
+        out.append(d)
+    return out
+
+
+def _summary(res, rows: list[dict], start_sol, seconds: float) -> dict:
+    types = {t: sum(s.type == t for s in res.special_points) for t in ("fold", "bifurcation", "event")}
+    return {"branches": len(res.branches), "points": len(rows), "special_points": types,
+            "uncertified_points": sum(not r["certified"] for r in rows),
+            "branch_ends": [{"branch": b.id, "parent": b.parent, "origin": b.origin, "points": len(b.points),
+                             "param_min": float(b.param.min()), "param_max": float(b.param.max()),
+                             "ends": list(b.ends)} for b in res.branches],
+            "start_solve": {"status": start_sol.status, "method": start_sol.method, "iterations": start_sol.iterations,
+                            "energy": start_sol.energy},
+            "continuation_seconds": res.seconds, "seconds": seconds}
+
+
+class _ContinuationProgress:
+    """Progress lines from :func:`rodopt.continuation.follow_branch`'s callback, every few seconds."""
+
+    def __init__(self, log, key: str):
+        import time
+        self.log, self.key, self.time = log, key, time.monotonic
+        self.t0 = self.last = self.time()
+
+    def __call__(self, info: dict) -> None:
+        now = self.time()
+        if self.log is None or now - self.last < CONTINUATION_PROGRESS_SECONDS:
+            return
+        self.last = now
+        types = ", ".join(f"{n} {t}{'s' if n > 1 else ''}" for t, n in sorted(info["types"].items()))
+        self.log(f"  ... {info['points']} points, {info['special_points']} special point(s)"
+                 + (f" ({types})" if types else "") + f"; branch {info['branch']} at {self.key} = "
+                 f"{info['param']:.6g} ({now - self.t0:.0f} s)")
+
+
+def _write_run(out: Path, cfg: Config, key: str, res, rows: list[dict], specials: list[dict], record: dict,
+               log) -> None:
+    """The files of a continuation folder: each point, then branches.csv and special_points.json, and
+    continuation.json last (a folder without it, or with complete false, is an unfinished run)."""
+    import re
+    from .build import with_value
+    from .io import point_file, write_branches, write_continuation, write_solution, write_special_points
+    vers = versions()
+    data = cfg.to_dict()
+    pts = [p for b in res.branches for p in b.points]
+    if log is not None and pts:
+        log(f"continue: writing {len(pts)} point files to {out / 'points'}")
+    for row, p in zip(rows, pts):
+        point_cfg = with_value(cfg, key, p.param).to_dict() if key else data
+        sol = replace(res.solution(p), config=point_cfg, versions=vers)
+        write_solution(out / point_file(row["branch"], row["point"]), sol,
+                       extra_info={"continuation_row": {k: row[k] for k in ("branch", "point", "param", "kind")}})
+    keep = {Path(r["file"]).name for r in rows}
+    for f in (out / "points").glob("*.nc") if (out / "points").is_dir() else []:
+        if re.fullmatch(r"\d+_\d+\.nc", f.name) and f.name not in keep:
+            f.unlink()          # a point of an unfinished earlier run in this folder
+    write_branches(out / "branches.csv", rows)
+    write_special_points(out / "special_points.json", specials)
+    write_continuation(out / "continuation.json", record)
+
+
+def _clean_continuation_temporaries(out: Path) -> None:
+    for folder in (out, out / "points"):
+        if folder.is_dir():
+            for f in folder.glob(".*.tmp"):
+                try:
+                    f.unlink()
+                except OSError:
+                    pass
+
+
+def continue_branch(config, key: str, start: float, stop: float, out=None, *, max_branches: int = DEFAULT_MAX_BRANCHES,
+                    ds: float | None = None, max_points: int | None = None, options=None, log=None,
+                    lock=None) -> ContinuationRun:
+    """Continue the solution of a configuration in one of its keys, from KEY = `start` to `stop` (``rodopt continue``).
+
+    The configuration is solved at KEY = `start` with its own method (``solver.method``,
+    ``solver.initial_guess``: a solution file continues from it); from that solution
+    :func:`rodopt.continuation.follow_branch` follows the branch of discrete KKT points with
+    exact windows, on the configuration's fixed mesh, while KEY stays in [`start`, `stop`]
+    (around the folds inside it), locates folds, bifurcations and contact events, computes the
+    stability and the Morse index of every point, and switches branches at the bifurcation
+    points (at most `max_branches` branches).  Each point's contact structure (case, P, x0, …)
+    is measured from its exact multipliers (:func:`rodopt.analysis.measure`, about 2 ms a point).
+
+    Parameters
+    ----------
+    config : Config, dict or path
+    key : str
+        ``model.params.NAME``, ``domain.u_left``, ``domain.u_right`` or ``domain.ends`` (both end
+        values); :func:`rodopt.build.continuation_family`.
+    start, stop : float
+        The start value (``--from``) and the other end of the range (``--to``); either order.
+    out : path, optional
+        Write ``points/<branch>_<k>.nc``, ``branches.csv``, ``special_points.json`` and
+        ``continuation.json`` there (:doc:`/user_guide/outputs`).  A folder holding the finished
+        run of the same run key (the hash of the configuration at `start`, the key, the range,
+        the options and the rodopt version) is read back and nothing is solved; a folder
+        holding a finished run of another key is refused.
+    max_branches : int
+        At most this many branches (1: no branch switching).
+    ds : float, optional
+        The first arclength step (:attr:`~rodopt.continuation.ContinuationOptions.ds`).
+    max_points : int, optional
+        At most this many steps per direction of each branch
+        (:attr:`~rodopt.continuation.ContinuationOptions.max_steps`).
+    options : ContinuationOptions, optional
+        Default: the library's with ``tol`` = ``solver.tol``; `ds` and `max_points` override it.
+    log : callable, optional
+        Called with progress lines (``print`` for the command line); None is silent.
+    lock : callable, optional
+        ``lock(folder)`` → a context manager held while `out` is read and written (the command
+        line passes the sweeps' folder lock); also removes what killed writers left there.
+
+    Returns
+    -------
+    ContinuationRun
+
+    Raises
+    ------
+    ConfigError
+        A bad configuration, key, range or option, before anything is solved or written.
+    ContinuationStartError
+        The solve at KEY = `start` failed (nothing is written).
+
+    Examples
+    --------
+    >>> cfg = {"model": {"name": "double-well", "params": {"alpha": 1}},
+    ...        "domain": {"T": 1, "u_left": 0, "u_right": 0}, "mesh": {"per_turn": 20}}
+    >>> run = continue_branch(cfg, "model.params.alpha", 1, 8, max_branches=2)
+    >>> [(s["type"], round(s["param"], 3), s["symmetry"]) for s in run.special_points]
+    [('bifurcation', 4.945, 'symmetric')]
+    """
+    import time
+    from contextlib import nullcontext
+    from dataclasses import asdict
+    from .build import check_continuation_key, continuation_family, with_value
+    from .config import UsageError, check_output_dir
+    from .continuation import ContinuationOptions
+    t0 = time.perf_counter()
+    cfg = as_config(config)
+    a, b = _finite("--from (start)", start), _finite("--to (stop)", stop)
+    if a == b:
+        raise ConfigError(f"--from/--to: the range [{a:g}, {b:g}] is empty; give two different values")
+    max_branches = _count("--max-branches", max_branches)
+    opts = options if options is not None else ContinuationOptions(tol=cfg.solver.tol)
+    if ds is not None:
+        ds = _finite("--ds", ds)
+        if ds <= 0:
+            raise ConfigError(f"--ds: the arclength step must be > 0, got {ds!r}")
+        opts = replace(opts, ds=ds, ds_max=max(opts.ds_max, ds), ds_min=min(opts.ds_min, ds))
+    if max_points is not None:
+        opts = replace(opts, max_steps=_count("--max-points", max_points))
+    check_continuation_key(cfg, key)
+    cfg_a = with_value(cfg, key, a)
+    try:
+        with_value(cfg, key, b)
+    except ConfigError as exc:
+        raise ConfigError(f"{exc} (at --to {b:g}, the end of the range)") from None
+    problem_at = continuation_family(cfg_a, key)       # the problem at `start` built once: the mesh, checks
+    setup = build(cfg_a)                                # the start's method (a guess file read and matched)
+    data = cfg_a.to_dict()
+    data["output"]["dir"] = None
+    record = {"config": data, "key": key, "range": [a, b], "start": a,
+              "options": {**asdict(opts), "max_branches": max_branches}}
+    record["run_key"] = _run_key(record)
+    if out is not None:
+        out = check_output_dir(out, "--out")
+        if (out / "sweep.csv").exists():
+            raise UsageError(f"--out {str(out)!r} is a sweep folder (sweep.csv); give a folder of its own")
+        other = _other_run(out, record["run_key"])
+        if other is not None:
+            raise UsageError(f"--out {str(out)!r} holds the finished continuation of another run ({other.get('key')} "
+                             f"over {other.get('range')}, run key {other.get('run_key')}); give another folder or "
+                             f"remove it")
+    created = out is not None and not out.exists()
+    try:
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+        with (lock(out) if (lock is not None and out is not None) else nullcontext()):
+            if out is not None:
+                if lock is not None:
+                    _clean_continuation_temporaries(out)
+                done = _finished(out, record["run_key"])
+                if done is not None:
+                    rec, rows, sps = done
+                    if log is not None:
+                        log(f"continue: {out} holds this finished run (run key {rec['run_key']}): "
+                            f"{rec['summary']['points']} points, {len(sps)} special point(s); nothing solved")
+                    return ContinuationRun(key, (a, b), rows, sps, rec, None, out, False)
+                if _other_run(out, record["run_key"]) is not None:
+                    raise UsageError(f"--out {str(out)!r}: another finished continuation appeared there")
+            run = _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out)
+            created = False
+            return run
+    finally:
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()         # nothing written (a failed start, an interrupt): leave no folder
+
+
+def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out) -> ContinuationRun:
+    """Solve the start, follow the branches, measure the points, write the folder (under its lock)."""
+    import time
+    from .continuation import follow_branch
+    if log is not None:
+        log(f"continue: solving the start, {key} = {a:g} (T = {cfg_a.domain.T:g}, model {cfg_a.model.name}, "
+            f"{cfg_a.mesh.per_turn} per turn)")
+    sol = _solve(cfg_a, setup.problem, setup.method, setup.options)
+    if not sol.success:
+        raise ContinuationStartError(f"the start solve at {key} = {a:g} failed: {sol.status} after "
+                                     f"{sol.iterations} iterations; {sol.message}")
+    lo, hi = min(a, b), max(a, b)
+    if log is not None:
+        log(f"  start solved: {sol.status}, energy {sol.energy:.10g}; following the branch towards {key} = {b:g}"
+            f" (at most {max_branches} branch{'es' if max_branches > 1 else ''})")
+    try:
+        res = follow_branch(problem_at, a, lo, hi, sol, options=opts, direction=1 if b > a else -1,
+                            max_branches=max_branches, progress=_ContinuationProgress(log, key))
+    except (RuntimeError, ValueError) as exc:
+        if str(exc).startswith("continuation start"):
+            raise ContinuationStartError(f"the start point at {key} = {a:g}: {exc}") from None
+        raise
+    kind = setup.problem.kind if setup.problem.constrained else "none"
+    rows = _point_rows(res, problem_at, kind, files=out is not None)
+    specials = _special_records(res, files=out is not None)
+    record = {**record, "complete": True, "versions": versions(),
+              "summary": _summary(res, rows, sol, time.perf_counter() - t0)}
+    if log is not None:
+        n = record["summary"]["special_points"]
+        log(f"continue: {len(res.branches)} branch(es), {len(rows)} points, {n['fold']} fold(s), "
+            f"{n['bifurcation']} bifurcation(s), {n['event']} contact event(s) in {res.seconds:.1f} s")
+        for s in specials:
+            sym = f", {s['symmetry']}" if s["type"] == "bifurcation" else ""
+            log(f"  {s['type']:<11} {key} = {s['param']:.10g} ± {s['error']:.1g} (branch {s['branch']}{sym})"
+                + (f": {s['detail']}" if s.get("detail") else ""))
+        for e in record["summary"]["branch_ends"]:
+            log(f"  branch {e['branch']}: {e['points']} points over [{e['param_min']:.6g}, {e['param_max']:.6g}]; "
+                f"ends: {e['ends'][0].replace('λ', key)} / {e['ends'][1].replace('λ', key)}")
+    if out is not None:
+        _write_run(out, cfg_a, key, res, rows, specials, record, log)
+        if log is not None:
+            log(f"  wrote {out / 'branches.csv'}, {out / 'special_points.json'}, {out / 'continuation.json'}")
+    return ContinuationRun(key, (a, b), rows, specials, record, res, out, True)

@@ -26,7 +26,9 @@ from .solve import SolverOptions, validate_ipopt_options
 from .thickness import Thickness, ThicknessContinuation
 from .transcribe import Problem
 
-__all__ = ["Setup", "build", "build_problem", "InfeasibleError", "check_memory", "STARTS", "CHECK_MARGIN"]
+__all__ = ["Setup", "build", "build_problem", "InfeasibleError", "check_memory", "STARTS", "CHECK_MARGIN",
+           "continuation_family", "continuation_keys", "check_continuation_key", "with_value", "MESH_KEYS",
+           "ENDS_KEY"]
 
 #: Named starts of ``solver.initial_guess`` (besides a solution.nc path).
 STARTS = ("constant", "simple", "homotopy")
@@ -178,3 +180,171 @@ def convex(cfg: Config) -> bool:
     m, c = cfg.model, cfg.constraint
     return bool(make_model(m.name, m.params, m.a, m.b).convex and c.length is None and c.shortening is None
                 and (c.thickness is None or c.thickness_model == "pairwise"))
+
+
+# ---------------------------------------------------------------------------
+# continuation: a configuration key as a one-parameter family of problems
+# ---------------------------------------------------------------------------
+
+#: Keys that change the mesh (continuation runs on one fixed mesh).
+MESH_KEYS = ("domain.T", "constraint.window", "mesh.per_turn")
+
+#: The pseudo-key for both end values at once.
+ENDS_KEY = "domain.ends"
+
+
+def _config_keys() -> dict[str, bool]:
+    """Every key of :class:`~rodopt.config.Config` (dotted) → whether it holds one number."""
+    import types
+    import typing
+
+    def number(a) -> bool:
+        if a in (float, int):
+            return True
+        if typing.get_origin(a) is typing.Annotated:
+            return number(typing.get_args(a)[0])
+        if typing.get_origin(a) in (typing.Union, types.UnionType):
+            args = [x for x in typing.get_args(a) if x is not type(None)]
+            return len(args) == 1 and number(args[0])
+        return False
+
+    def walk(model, prefix=""):
+        for name, f in model.model_fields.items():
+            a = f.annotation
+            if isinstance(a, type) and hasattr(a, "model_fields"):
+                yield from walk(a, f"{prefix}{name}.")
+            else:
+                yield prefix + name, number(a)
+
+    return dict(walk(Config))
+
+
+def _param_names(cfg: Config) -> list[str]:
+    from .models import PRESETS
+    m = cfg.model
+    return sorted(m.params) if m.name == "custom" else sorted(PRESETS[m.name][0]) if m.name in PRESETS else []
+
+
+def continuation_keys(cfg: Config) -> list[str]:
+    """The keys of `cfg` that :func:`continuation_family` accepts."""
+    return [f"model.params.{n}" for n in _param_names(cfg)] + ["domain.u_left", "domain.u_right", ENDS_KEY]
+
+
+def check_continuation_key(cfg: Config, key: str) -> None:
+    """Refuse a key (or a configuration) continuation cannot follow, with a message naming the key.
+
+    Supported: ``model.params.NAME`` (a preset's parameter or one of a custom model's
+    ``params``), ``domain.u_left``, ``domain.u_right`` and ``domain.ends`` (both end values).
+    Keys that change the mesh (``domain.T``, ``mesh.*``, ``constraint.window``) are refused
+    with the advice to sweep them; so are unknown keys, keys that do not hold one number, and
+    configurations with what continuation does not handle (a length, shortening or thickness
+    constraint, ``solver.bounds``, ``solver.symmetric``).
+
+    Raises
+    ------
+    ConfigError
+    """
+    import difflib
+    valid = continuation_keys(cfg)
+    listed = ", ".join(valid)
+    if not isinstance(key, str) or not key:
+        raise ConfigError(f"--param: expected a configuration key such as {valid[0]}, got {key!r}")
+    if key in MESH_KEYS or (key.startswith("mesh.") and key in _config_keys()):
+        how = {"domain.T": "a sweep section with T: {start, stop, step}",
+               "mesh.per_turn": "a sweep section with per_turn: [values]"}.get(
+            key, f"or solve each value with `rodopt solve CONFIG --set {key}=VALUE`")
+        raise ConfigError(f"--param {key}: continuation in {key} is not supported: it changes the mesh, and "
+                          f"continuation runs on one fixed mesh; use `rodopt sweep` ({how}), or continue in one "
+                          f"of {listed}")
+    if key.startswith("model.params."):
+        name = key.split(".", 2)[2]
+        if name not in _param_names(cfg):
+            names = _param_names(cfg)
+            raise ConfigError(f"--param {key}: model {cfg.model.name!r} has no parameter {name!r}; "
+                              + (f"valid: {', '.join('model.params.' + n for n in names)}" if names else
+                                 "it takes none (continue in domain.u_left, domain.u_right or domain.ends)"))
+    elif key not in valid:
+        known = _config_keys()
+        if key in known and known[key]:
+            why = ("continuation handles the window constraint only (no length, shortening or thickness)"
+                   if key.startswith("constraint.") else
+                   "it is a control of the solver, not a parameter of the problem")
+            raise ConfigError(f"--param {key}: continuation in {key} is not supported: {why}; valid keys: {listed}")
+        if key in known or key in ("model", "domain", "constraint", "mesh", "solver", "output", "model.params"):
+            raise ConfigError(f"--param {key}: not a scalar number, so not a continuation parameter; valid keys: "
+                              f"{listed}")
+        close = difflib.get_close_matches(key, valid + [k for k in known if known[k]], n=1)
+        raise ConfigError(f"--param {key}: unknown key" + (f"; did you mean {close[0]!r}?" if close else "")
+                          + f" (valid keys: {listed})")
+    c, s = cfg.constraint, cfg.solver
+    for name, value in (("constraint.length", c.length), ("constraint.shortening", c.shortening),
+                        ("constraint.thickness", c.thickness)):
+        if value is not None:
+            raise ConfigError(f"{name}: continuation handles the window constraint only; drop {name} "
+                              f"(got {value:g}) to continue in {key}")
+    if s.bounds is not None:
+        raise ConfigError(f"solver.bounds: continuation does not handle box bounds on u (got {list(s.bounds)})")
+    if s.symmetric:
+        raise ConfigError("solver.symmetric: continuation does not handle the symmetric reduction (got true); "
+                          "a mirror-symmetric problem is detected and its bifurcations classified without it")
+
+
+def with_value(cfg: Config, key: str, value: float) -> Config:
+    """`cfg` with the continuation key `key` set to `value` (both end values for ``domain.ends``).
+
+    Raises
+    ------
+    ConfigError
+        When the configuration is not valid at `value` (e.g. a cylinder radius ≤ 0).
+    """
+    data = cfg.to_dict()
+    value = float(value)
+    if key == ENDS_KEY:
+        data["domain"]["u_left"] = data["domain"]["u_right"] = value
+    elif key.startswith("model.params."):
+        data["model"]["params"][key.split(".", 2)[2]] = value
+    else:
+        section, name = key.split(".", 1)
+        data[section][name] = value
+    return Config.from_dict(data)
+
+
+def continuation_family(cfg: Config, key: str):
+    """``problem_at(λ)`` for the configuration key `key`, on the mesh of `cfg`.
+
+    `key` is ``model.params.NAME`` (a preset's or a custom model's parameter: the model is
+    rebuilt with the parameter at λ, expressions and the other parameters as configured),
+    ``domain.u_left``, ``domain.u_right`` or ``domain.ends`` (both end values).  The key and
+    the configuration are checked once (:func:`check_continuation_key`) and the problem of
+    `cfg` is built once (:func:`build_problem`: model sampled, mesh built); ``problem_at``
+    then only replaces the model or the end values, so every problem has the same mesh and
+    windows.  For presets and end values it is :func:`rodopt.continuation.parameter_family`.
+
+    Raises
+    ------
+    ConfigError
+
+    Examples
+    --------
+    >>> cfg = Config.from_dict({"model": {"name": "double-well", "params": {"alpha": 1}},
+    ...                         "domain": {"T": 1, "u_left": 0, "u_right": 0}, "mesh": {"per_turn": 20}})
+    >>> problem_at = continuation_family(cfg, "model.params.alpha")
+    >>> problem_at(30.0).model.params
+    {'alpha': 30.0}
+    """
+    from dataclasses import replace
+    from .continuation import parameter_family
+    check_continuation_key(cfg, key)
+    problem = build_problem(cfg)
+    if key in ("domain.u_left", "domain.u_right", ENDS_KEY):
+        return parameter_family(problem, key.split(".", 1)[1])
+    m = cfg.model
+    if m.name != "custom":
+        return parameter_family(problem, key)
+    name = key.split(".", 2)[2]
+    params = dict(m.params)
+
+    def problem_at(lam: float) -> Problem:
+        return replace(problem, model=make_model("custom", {**params, name: float(lam)}, m.a, m.b))
+
+    return problem_at

@@ -1,11 +1,13 @@
-"""Command line: ``rodopt solve CONFIG [--set KEY=VALUE ...] [--out DIR] [--quiet]``.
+"""Command line: ``rodopt solve CONFIG [--set KEY=VALUE ...] [--out DIR] [--quiet]``, and ``sweep``,
+``continue``, ``check``, ``verify``, ``plot``.
 
 Thin by design: parse arguments, build a :class:`~rodopt.config.Config`, call the API.
 Exit codes: 0 solved; 1 solver failure (files written, success false) or an internal
 error (one line on stderr, the traceback in ``rodopt-error.log`` in the output folder);
 2 bad configuration or usage (nothing written); 3 constraints infeasible before
 solving; 4 (``rodopt check``) a theory check failed; 130 interrupted (Ctrl-C) and 143
-terminated (SIGTERM), with nothing half-written.
+terminated (SIGTERM), with nothing half-written.  ``rodopt continue`` also exits 1 when its
+start solve fails (one line naming the key and the value; nothing written).
 
 A closed stdout or stderr (``rodopt sweep … | head``) never stops a run: output to it
 is dropped from then on.
@@ -116,13 +118,33 @@ def _parser() -> argparse.ArgumentParser:
                    "e.g. tcp://host:8786")
     w.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key of the base config, e.g. --set sweep.T.stop=5 (repeatable)")
+    k = sub.add_parser("continue", help="continue the solution in one config key (pseudo-arclength, exact windows): "
+                       "branches, stability, folds, bifurcations, branch switching; branches.csv; resumable")
+    k.add_argument("config", help="YAML configuration file")
+    k.add_argument("--param", required=True, metavar="KEY",
+                   help="the key continued in: model.params.NAME, domain.u_left, domain.u_right or domain.ends")
+    k.add_argument("--from", dest="start", required=True, type=float, metavar="A",
+                   help="start value of KEY (the configuration is solved there)")
+    k.add_argument("--to", dest="stop", required=True, type=float, metavar="B",
+                   help="the other end of the range [A, B] of KEY")
+    k.add_argument("--out", help="output folder (default: results/<config name>-continue-<KEY>)")
+    k.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a key of the configuration (repeatable)")
+    k.add_argument("--max-branches", type=int, default=None, metavar="N",
+                   help="at most N branches, the start's and those switched onto at bifurcations (default 4; "
+                        "1: no branch switching)")
+    k.add_argument("--ds", type=float, default=None, metavar="DS", help="first arclength step (default 0.05)")
+    k.add_argument("--max-points", type=int, default=None, metavar="N",
+                   help="at most N steps per direction of each branch (default 400)")
     c = sub.add_parser("check", help="re-run the theory checks on a saved solution (exit 4 if one fails)")
     c.add_argument("dir", help="folder with solution.nc, or a solution file (e.g. a sweep's points/ID.nc)")
     v = sub.add_parser("verify", help="solve the structured BVP from a saved solution, write verify.json")
     v.add_argument("dir", help="folder with solution.nc, or a solution file")
     q = sub.add_parser("plot", help="draw g, f, u (Figure fig:fg) and the contact forces, PNG and PDF; "
-                       "on a sweep folder, x0(T), F(T) and the atom map")
-    q.add_argument("dir", help="folder with solution.nc, a solution file, or a sweep folder (sweep.csv)")
+                       "on a sweep folder, x0(T), F(T) and the atom map; on a continuation folder, the "
+                       "bifurcation diagram")
+    q.add_argument("dir", help="folder with solution.nc, a solution file, a sweep folder (sweep.csv) or a "
+                   "continuation folder (branches.csv: bifurcation.png/pdf)")
     q.add_argument("--3d", dest="three_d", action="store_true",
                    help="also the centre line on its cylinder (front, back) with the forces per turn: rod3d.png/pdf")
     return p
@@ -241,6 +263,9 @@ def _load_dir(d: str):
     if path.is_dir() and not (path / "solution.nc").exists() and (path / "sweep.csv").exists():
         raise ConfigError(f"{d!r} is a sweep folder (sweep.csv): `rodopt plot {d}` draws the sweep; "
                           f"check or verify one point with its file, e.g. {d}/points/<id>.nc")
+    if path.is_dir() and not (path / "solution.nc").exists() and (path / "branches.csv").exists():
+        raise ConfigError(f"{d!r} is a continuation folder (branches.csv): `rodopt plot {d}` draws the "
+                          f"bifurcation diagram; check or verify one point with its file, e.g. {d}/points/0_0.nc")
     try:
         return load(path if path.is_file() else path / "solution.nc")
     except ValueError as exc:
@@ -252,6 +277,17 @@ def _check_or_plot(args) -> int:
     if args.command == "plot" and (Path(args.dir) / "sweep.csv").is_file():
         from .plot import plot_sweep
         for path in plot_sweep(args.dir):
+            print(f"wrote {path}")
+        return EXIT_OK
+    from .io import is_continuation_dir
+    if args.command == "plot" and is_continuation_dir(args.dir) and not (Path(args.dir) / "solution.nc").exists():
+        from .config import UsageError
+        from .plot import plot_bifurcation
+        try:
+            paths = plot_bifurcation(args.dir)
+        except ValueError as exc:           # an unreadable or foreign branches.csv / special_points.json
+            raise UsageError(str(exc)) from None
+        for path in paths:
             print(f"wrote {path}")
         return EXIT_OK
     args.log_dir = _results_dir(args.dir)
@@ -295,6 +331,37 @@ def _sweep(args) -> int:
     rows = run_sweep(data, args.out, workers=args.workers, warm=not args.cold,
                      log=print, events=not args.no_events, scheduler=args.scheduler)
     return EXIT_OK if all(r["success"] for r in rows) else EXIT_FAILED
+
+
+def _continue(args) -> int:
+    from contextlib import ExitStack, contextmanager
+    from .api import DEFAULT_MAX_BRANCHES, continue_branch
+    from .config import Config, check_output_dir
+    from .sweep import FolderBusy, _folder_lock
+    cfg = Config.from_yaml(args.config, args.sets)
+    out = Path(args.out or cfg.output.dir or Path("results") / f"{Path(args.config).stem}-continue-{args.param}")
+    check_output_dir(out, "--out" if args.out else "output.dir" if cfg.output.dir else "output folder")
+
+    @contextmanager
+    def lock(folder):
+        # the sweeps' folder lock: one run at a time on a folder, a dead holder's lock taken over
+        with ExitStack() as stack:
+            try:
+                stack.enter_context(_folder_lock(folder, print))
+            except FolderBusy as exc:
+                raise FolderBusy(str(exc).replace("another rodopt sweep", "another rodopt run")) from None
+            yield
+
+    args.log_dir = out
+    run = continue_branch(cfg, args.param, args.start, args.stop, out,
+                          max_branches=DEFAULT_MAX_BRANCHES if args.max_branches is None else args.max_branches,
+                          ds=args.ds, max_points=args.max_points, log=print, lock=lock)
+    if run.solved:
+        bad = run.record["summary"]["uncertified_points"]
+        if bad:
+            print(f"  note: {bad} point(s) did not pass the KKT certificate (certified false in branches.csv)")
+    print(f"  rodopt plot {out} draws the bifurcation diagram (bifurcation.png)")
+    return EXIT_OK
 
 
 def _solve(args) -> int:
@@ -391,7 +458,7 @@ def main(argv: list[str] | None = None) -> int:
     from .config import ConfigError, UsageError
     args = _parser().parse_args(argv)
     command = _check_or_plot if args.command in ("check", "plot", "verify") else \
-        _sweep if args.command == "sweep" else _solve
+        _sweep if args.command == "sweep" else _continue if args.command == "continue" else _solve
     streams = sys.stdout, sys.stderr
     sys.stdout, sys.stderr = (s if s is None else _SafeStream(s) for s in streams)
     saved = _signals(True)
@@ -415,7 +482,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rodopt: config error: {_bounded(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except Exception as exc:
+        from .api import ContinuationStartError
         from .sweep import WorkersLost
+        if isinstance(exc, ContinuationStartError):
+            print(f"rodopt: continue: {_bounded(exc)}", file=sys.stderr)
+            return EXIT_FAILED
         if isinstance(exc, WorkersLost):
             print(f"rodopt: {_bounded(exc)}", file=sys.stderr)
             return EXIT_FAILED

@@ -651,6 +651,19 @@ class _Continuer:
     def __init__(self, fam: _Family):
         self.fam, self.o = fam, fam.opts
         self.escaped = 0.0          # max |u| of the last corrector point refused as an escape
+        self.progress = None        # follow_branch's progress callback, or None
+        self.done = [0, {}]         # points and special points (by type) of the halves finished
+        self.branch = 0             # the branch being followed
+
+    def report(self, pts: list, specials: list, lam: float) -> None:
+        """Call the progress callback with the counts so far (nothing without one)."""
+        if self.progress is None:
+            return
+        types = dict(self.done[1])
+        for s in specials:
+            types[s.type] = types.get(s.type, 0) + 1
+        self.progress({"points": self.done[0] + len(pts), "special_points": sum(types.values()),
+                       "types": types, "param": float(lam), "branch": self.branch})
 
     # -- pieces of z
     def split(self, z, A):
@@ -1380,6 +1393,7 @@ def _follow(c: _Continuer, p0: _Pt, lam_lo: float, lam_hi: float):
     events = 0
     attempts = 0
     while steps < o.max_steps:
+        c.report(pts, specials, p0.lam)
         attempts += 1
         if attempts > 4 * o.max_steps + 50:
             reason = f"stalled at λ = {p0.lam:.10g} (a cascade of contact events the steps do not resolve)"
@@ -1477,6 +1491,10 @@ def _follow(c: _Continuer, p0: _Pt, lam_lo: float, lam_hi: float):
         steps += 1
         if p1.its <= o.fast:
             ds = min(ds * o.grow, o.ds_max)
+    c.done[0] += len(pts)
+    for s in specials:
+        c.done[1][s.type] = c.done[1].get(s.type, 0) + 1
+    c.report([], [], pts[-1][0].lam)
     return pts, specials, reason
 
 
@@ -1488,7 +1506,8 @@ def _nodal(v: np.ndarray) -> np.ndarray:
 
 def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: float, lam_max: float,
                   start=None, *, options: ContinuationOptions | None = None, direction: int = 0,
-                  max_branches: int = 1, solver: SolverOptions | None = None) -> ContinuationResult:
+                  max_branches: int = 1, solver: SolverOptions | None = None,
+                  progress: Callable[[dict], None] | None = None) -> ContinuationResult:
     """Follow the branch of KKT points through the solution at λ₀, and the branches it meets.
 
     Parameters
@@ -1515,6 +1534,12 @@ def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: 
         away from it.
     solver : SolverOptions, optional
         IPOPT's options for the start from None.
+    progress : callable, optional
+        Called as the branches are followed (at every step attempt) with a dict: ``points``
+        (accepted so far, all branches), ``special_points`` and ``types`` (their number, and
+        by type, as located so far, before duplicates are merged), ``param`` (λ of the last
+        point) and ``branch`` (the branch being followed).  ``rodopt continue`` prints its
+        progress lines from it.
 
     Returns
     -------
@@ -1538,6 +1563,7 @@ def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: 
         raise ValueError(f"continuation: λ₀ = {lam0!r} is outside [{lam_min!r}, {lam_max!r}]")
     fam = _Family(problem_at, lam0, o)
     c = _Continuer(fam)
+    c.progress = progress
     p0 = _start_point(c, float(lam0), start, solver)
     e_lam = np.zeros(p0.z.size)
     e_lam[-1] = 1.0
@@ -1564,6 +1590,7 @@ def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: 
         builder.tried.add(k)
         if builder.duplicate(k):
             continue
+        c.branch = len(builder.branches)
         got = _switch(c, builder.raw[k], lam_min, lam_max)
         if got is not None:
             builder.add_branch(*got, parent=builder.specials[k].branch, origin=k)

@@ -1,4 +1,5 @@
-"""Every file rodopt writes, and its reader: solution.nc, summary.json, sweep.csv, events.json.
+"""Every file rodopt writes, and its reader: solution.nc, summary.json, sweep.csv, events.json, and a
+continuation's branches.csv, special_points.json and continuation.json.
 
 One module owns the formats, so a key, a column or a variable has one writer and one
 reader.  They keep their names from version to version (fields are added, never
@@ -30,7 +31,10 @@ SUMMARY_VERSION = 1
 
 __all__ = ["atomic_path", "write_json", "jsonable", "FORMAT_VERSION", "SUMMARY_VERSION", "summary",
            "write_summary", "analysis_summary", "solution_dataset", "write_solution", "load", "load_point", "write_results",
-           "SWEEP_COLUMNS", "write_sweep_table", "read_sweep_table", "write_events", "read_events"]
+           "SWEEP_COLUMNS", "write_sweep_table", "read_sweep_table", "write_events", "read_events",
+           "CONTINUATION_VERSION", "BRANCH_COLUMNS", "point_file", "write_branches", "read_branches",
+           "write_special_points", "read_special_points", "write_continuation", "read_continuation",
+           "is_continuation_dir"]
 
 
 @contextmanager
@@ -556,3 +560,146 @@ def read_events(path: str | os.PathLike) -> list[dict]:
         return list(json.loads(path.read_text(encoding="utf-8")).get("events", []))
     except (OSError, ValueError, AttributeError) as exc:
         raise ValueError(f"cannot read {str(path)!r} as rodopt events: {exc}") from None
+
+
+# ---------------------------------------------------------------------------
+# continuation: branches.csv, special_points.json, continuation.json
+# ---------------------------------------------------------------------------
+
+#: Version of the continuation folder's layout (``schema_version`` of continuation.json).
+CONTINUATION_VERSION = 1
+
+#: branches.csv columns and their types (never renamed; new ones are appended).  One row per
+#: point of every branch, in arclength order along each branch; empty cells are None.
+BRANCH_COLUMNS: dict[str, type] = {
+    "branch": int, "point": int, "param": float, "energy": float, "stable": bool, "morse_index": int,
+    "case": str, "P": int, "x0": float, "x1": float, "G": float, "p": float, "atoms": int,
+    "s": float, "face_index": int, "min_eig": float, "cone_min": float, "cone_exact": bool, "morse_exact": bool,
+    "n_active": int, "n_weak": int, "contact_mass": float, "u_max_abs": float, "u_mid": float,
+    "dparam_ds": float, "certified": bool, "kind": str, "special": int, "newton_iterations": int, "file": str,
+}
+
+#: The files of a continuation folder.
+BRANCHES_FILE, SPECIAL_FILE, CONTINUATION_FILE, POINTS_DIR = ("branches.csv", "special_points.json",
+                                                              "continuation.json", "points")
+
+def point_file(branch: int, point: int) -> str:
+    """The solution file of point `point` of branch `branch`, relative to the folder: ``points/<branch>_<point>.nc``."""
+    return f"{POINTS_DIR}/{int(branch)}_{int(point)}.nc"
+
+
+def _csv_cell(v):
+    if v is None:
+        return ""
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return repr(f) if math.isfinite(f) else ""
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def write_branches(path: str | os.PathLike, rows: list[dict]) -> None:
+    """Write ``branches.csv`` (columns :data:`BRANCH_COLUMNS`; floats to full precision, non-finite
+    as empty), atomically."""
+    import csv
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(BRANCH_COLUMNS), extrasaction="ignore")
+            w.writeheader()
+            w.writerows({k: _csv_cell(r.get(k)) for k in BRANCH_COLUMNS} for r in rows)
+
+
+def _folder_file(path: str | os.PathLike, name: str) -> Path:
+    path = Path(path)
+    return path / name if path.is_dir() else path
+
+
+def read_branches(path: str | os.PathLike) -> list[dict]:
+    """Read ``branches.csv`` (a file or the continuation folder) into rows of typed values.
+
+    Numbers are floats or ints, ``stable``, ``certified``, ``cone_exact`` and ``morse_exact``
+    booleans, empty cells None; columns this rodopt does not know are kept as strings.
+
+    Raises
+    ------
+    ValueError
+        If the file is missing or its header lacks a column of :data:`BRANCH_COLUMNS`.
+    """
+    import csv
+    path = _folder_file(path, BRANCHES_FILE)
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            missing = [c for c in BRANCH_COLUMNS if c not in (reader.fieldnames or [])]
+            if missing:
+                raise ValueError(f"{str(path)!r} is not a rodopt branch table (no column {missing[0]!r})")
+            return [{k: _typed(BRANCH_COLUMNS[k], v) if k in BRANCH_COLUMNS else v for k, v in r.items()}
+                    for r in reader]
+    except OSError as exc:
+        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+
+
+def write_special_points(path: str | os.PathLike, points: list[dict]) -> None:
+    """Write ``special_points.json``: a list of objects (:meth:`rodopt.continuation.SpecialPoint.to_dict`
+    and ``file``), atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(jsonable(list(points)), indent=2, allow_nan=False, ensure_ascii=False) + "\n",
+                       encoding="utf-8")
+
+
+def read_special_points(path: str | os.PathLike) -> list[dict]:
+    """The special points of ``special_points.json`` (a file or the continuation folder).
+
+    Raises
+    ------
+    ValueError
+        If the file is missing, not JSON, or not a list of objects with ``type``, ``param`` and ``branch``.
+    """
+    path = _folder_file(path, SPECIAL_FILE)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+    except ValueError as exc:
+        raise ValueError(f"{str(path)!r} is not JSON: {exc}") from None
+    if not isinstance(data, list) or not all(isinstance(d, dict) and {"type", "param", "branch"} <= set(d)
+                                             for d in data):
+        raise ValueError(f"{str(path)!r} is not a rodopt special-point list (objects with type, param, branch)")
+    return data
+
+
+def write_continuation(path: str | os.PathLike, record: dict) -> None:
+    """Write ``continuation.json`` (the run's record; ``schema_version`` added), atomically."""
+    write_json(path, {"schema_version": CONTINUATION_VERSION, **record})
+
+
+def read_continuation(path: str | os.PathLike) -> dict:
+    """The record of ``continuation.json`` (a file or the continuation folder).
+
+    Raises
+    ------
+    ValueError
+        If the file is missing, not a JSON object, or of a newer layout than this rodopt reads.
+    """
+    path = _folder_file(path, CONTINUATION_FILE)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+    except ValueError as exc:
+        raise ValueError(f"{str(path)!r} is not JSON: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("schema_version"), int):
+        raise ValueError(f"{str(path)!r} is not a rodopt continuation record")
+    if data["schema_version"] > CONTINUATION_VERSION:
+        raise ValueError(f"{str(path)!r} has layout {data['schema_version']}; this rodopt reads "
+                         f"≤ {CONTINUATION_VERSION}")
+    return data
+
+
+def is_continuation_dir(path: str | os.PathLike) -> bool:
+    """Whether `path` is a folder holding a continuation's ``branches.csv``."""
+    path = Path(path)
+    return path.is_dir() and (path / BRANCHES_FILE).is_file()

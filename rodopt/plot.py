@@ -1,5 +1,5 @@
-"""Figures of a solution (the paper's Figure `fig:fg`, the contact force per atom, the rod in 3D)
-and of a sweep folder (x0(T), the energy, the atom map).
+"""Figures of a solution (the paper's Figure `fig:fg`, the contact force per atom, the rod in 3D),
+of a sweep folder (x0(T), the energy, the atom map) and of a continuation (the bifurcation diagram).
 
 Each figure is built by a ``figure_*`` function that returns a matplotlib
 :class:`~matplotlib.figure.Figure` (Agg canvas, no pyplot state), and written as
@@ -37,7 +37,8 @@ from .solution import Solution
 from .thickness import pair_load, zeta_at
 
 __all__ = ["atom_families", "figure_fg", "figure_forces", "figure_3d", "figures_sweep", "tube_surface",
-           "plot_fg", "plot_forces", "plot_3d", "plot_all", "plot_sweep"]
+           "plot_fg", "plot_forces", "plot_3d", "plot_all", "plot_sweep", "figure_bifurcation", "plot_bifurcation",
+           "BIFURCATION_MEASURES"]
 
 #: Colour and legend text of each family of atoms.
 FAMILY_STYLE = {
@@ -756,3 +757,140 @@ def plot_sweep(out_dir) -> list[Path]:
     for name, fig in figures_sweep(out).items():
         paths += _save(fig, out / name)
     return paths
+
+
+# ---------------------------------------------------------------------------
+# continuation: the bifurcation diagram
+# ---------------------------------------------------------------------------
+
+#: The measures of a point :func:`figure_bifurcation` can draw: branches.csv column → axis label.
+BIFURCATION_MEASURES = {
+    "energy": "F (energy)",
+    "u_max_abs": "max |u|",
+    "u_mid": "u at mid-domain, u(T/2)",
+    "contact_mass": "contact mass (sum of the window multipliers)",
+}
+
+#: AUTO's labels of special points, and their marker.
+SPECIAL_LABELS = {"fold": ("LP", "s"), "bifurcation": ("BP", "o"), "event": ("EV", "^")}
+
+#: Past this many contact events, events are marked but not labelled (a walk across the nodes
+#: makes one per node).
+MAX_EVENT_LABELS = 12
+
+
+def _rows_of_result(res) -> list[dict]:
+    """branches.csv's columns that the diagram reads, from a ContinuationResult (no contact analysis)."""
+    table = res.table()
+    pts = [p for b in res.branches for p in b.points]
+    mid = 0.5 * res.mesh.T
+    rows = [{k: v[i] for k, v in table.items()} for i in range(len(pts))]
+    for r, p in zip(rows, pts):
+        r["u_mid"] = float(np.interp(mid, res.mesh.x, p.u))
+    return rows
+
+
+def _bifurcation_data(source):
+    """(rows, special points, parameter label) of a continuation folder, a ContinuationRun or a ContinuationResult."""
+    from .io import read_branches, read_continuation, read_special_points
+    if isinstance(source, (str, Path)):
+        rows, sps = read_branches(source), read_special_points(source)
+        try:
+            key = read_continuation(source).get("key") or "parameter"
+        except ValueError:
+            key = "parameter"
+        return rows, sps, key
+    if hasattr(source, "rows") and hasattr(source, "special_points"):          # rodopt.api.ContinuationRun
+        return list(source.rows), list(source.special_points), source.key
+    if hasattr(source, "branches") and hasattr(source, "table"):               # ContinuationResult
+        return _rows_of_result(source), [s.to_dict() for s in source.special_points], "λ"
+    raise TypeError(f"figure_bifurcation: expected a continuation folder, a ContinuationRun or a "
+                    f"ContinuationResult, got {type(source).__name__}")
+
+
+def figure_bifurcation(source, measure: str = "energy", ax=None):
+    """The bifurcation diagram of a continuation in the AUTO convention.
+
+    The parameter on x and a measure of the solution on y; one colour per branch, stable
+    points joined by solid lines and unstable ones by dashed lines (a run of points of one
+    stability is drawn through the first point of the next run, so the curve has no gap);
+    special points marked and labelled ``LP`` (fold, limit point), ``BP`` (bifurcation
+    point) and ``EV`` (contact event; past :data:`MAX_EVENT_LABELS` events they are only
+    marked).  Each half of a branch is drawn outwards from its start (the point with s = 0).
+    Lines carry the gid ``'branch <id> stable'`` or ``'branch <id> unstable'``, special-point
+    markers and labels the gid ``'special'``.
+
+    Parameters
+    ----------
+    source : path, ContinuationRun or ContinuationResult
+        A folder written by ``rodopt continue`` (``branches.csv``, ``special_points.json``),
+        the return value of :func:`rodopt.api.continue_branch`, or of
+        :func:`rodopt.continuation.follow_branch`.
+    measure : str
+        The y axis: ``'energy'`` (default), ``'u_max_abs'`` (max ``|u|``), ``'u_mid'`` (u at
+        x = T/2) or ``'contact_mass'``.
+    ax : matplotlib Axes, optional
+        Draw into it (e.g. a pyplot subplot); default a new Figure on an Agg canvas.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.lines import Line2D
+    if measure not in BIFURCATION_MEASURES:
+        raise ValueError(f"figure_bifurcation: measure {measure!r}; valid: {', '.join(BIFURCATION_MEASURES)}")
+    rows, sps, key = _bifurcation_data(source)
+    if ax is None:
+        fig = _figure(figsize=(7, 4.5))
+        ax = fig.subplots()
+    fig = ax.figure
+    branches: dict = {}
+    for r in rows:
+        branches.setdefault(int(r["branch"]), []).append(r)
+    for bid, rs in sorted(branches.items()):
+        rs.sort(key=lambda r: int(r["point"]))
+        colour = f"C{bid % 10}"
+        # each half drawn outwards from the branch's start (s = 0): the halves ±u of a pitchfork
+        # then coincide dash for dash instead of filling each other's gaps
+        k0 = int(np.argmin([abs(_num(r["s"])) if r.get("s") is not None else math.inf for r in rs]))
+        for half in (rs[:k0 + 1][::-1], rs[k0:]):
+            if len(half) < 2:
+                continue
+            x = np.array([_num(r["param"]) for r in half])
+            y = np.array([_num(r[measure]) for r in half])
+            stable = np.array([bool(r["stable"]) for r in half])
+            cuts = np.flatnonzero(np.diff(stable.astype(int))) + 1
+            for i, j in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(half)]])):
+                idx = np.arange(i, min(j + 1, len(half)))      # through the next run's first point
+                st = bool(stable[i])
+                ax.plot(x[idx], y[idx], ls="-" if st else "--", color=colour, lw=1.6 if st else 1.2,
+                        gid=f"branch {bid} {'stable' if st else 'unstable'}")
+    by_point = {(int(r["branch"]), int(r["point"])): r for r in rows}
+    n_events = sum(s["type"] == "event" for s in sps)
+    for s in sps:
+        r = by_point.get((int(s["branch"]), int(s["point"]))) if s.get("point") is not None else None
+        if r is None:
+            continue
+        text, marker = SPECIAL_LABELS.get(s["type"], ("?", "x"))
+        px, py = _num(s["param"]), _num(r[measure])
+        ax.plot([px], [py], ls="", marker=marker, ms=6, mfc="white", mec="k", mew=1.0, zorder=5, gid="special")
+        if s["type"] != "event" or n_events <= MAX_EVENT_LABELS:
+            ax.annotate(text, (px, py), xytext=(4, 5), textcoords="offset points", fontsize=8, zorder=6, gid="special")
+    counts = ", ".join(f"{sum(s['type'] == t for s in sps)} {lab}" for t, (lab, _) in SPECIAL_LABELS.items()
+                       if any(s["type"] == t for s in sps))
+    ax.set_xlabel(key)
+    ax.set_ylabel(BIFURCATION_MEASURES[measure])
+    ax.set_title(f"{len(branches)} branch{'es' if len(branches) != 1 else ''}"
+                 + (f"; {counts}" if counts else "; no special points") + "; solid stable, dashed unstable",
+                 fontsize=9)
+    handles = [Line2D([], [], color=f"C{bid % 10}", lw=2.5, label=f"branch {bid}") for bid in sorted(branches)]
+    handles += [Line2D([], [], color="0.3", ls="-", label="stable"), Line2D([], [], color="0.3", ls="--",
+                                                                              label="unstable")]
+    ax.legend(handles=handles, fontsize=7, loc="best")
+    return fig
+
+
+def plot_bifurcation(out_dir, measure: str = "energy") -> list[Path]:
+    """Write ``bifurcation.png/pdf`` into a continuation folder: :func:`figure_bifurcation`."""
+    out = Path(out_dir)
+    return _save(figure_bifurcation(out, measure), out / "bifurcation")
