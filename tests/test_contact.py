@@ -8,7 +8,7 @@ import pytest
 from scipy.optimize import brentq
 
 from rodopt.exact import exact_simple
-from rodopt import Problem, make_mesh, make_model, solve
+from rodopt import Direct, Problem, make_mesh, make_model, solve
 from rodopt.analysis import compare_with_theorem
 from rodopt.api import analyze
 from rodopt.io import summary
@@ -19,8 +19,10 @@ SIMPLE = make_model("simple")
 
 
 def analysed(T, per_turn):
+    # IPOPT's interior point on purpose (the default cold path of this convex QP is the exact
+    # KKT point of FromCoarse): these tests are about the polish of interior-point multipliers
     p = Problem(SIMPLE, make_mesh(T, per_turn))
-    s = solve(p)
+    s = solve(p, Direct())
     assert s.success
     return p, s, analyze(s, p, unconstrained=False)
 
