@@ -1,0 +1,1440 @@
+"""Two-parameter continuation of a fold, a bifurcation point or a contact event, and the phase diagram.
+
+What.  A family ``problem_at2(λ, μ) -> Problem`` on one fixed mesh has, at each μ, special points
+along λ (:func:`rodopt.continuation.follow_branch`): folds, bifurcation points, contact events.
+:func:`trace_special_point` locates the special point of a given kind along λ at μ = μ₀, then
+follows it as μ runs over a range: the curve λ*(μ) in the (μ, λ) plane, an :class:`EventCurve`
+whose :meth:`EventCurve.table` has the columns named by the two parameters' keys.
+:func:`phase_diagram` labels the plane by the contact structure of the solutions (none, a
+single point, an interval with its P), for a figure with the curves drawn over it.
+
+How (``method='extended'``, the default where it applies).  On a piece of branch with a fixed
+set A of closed windows the KKT points are the zeros of
+
+    G(y, λ, μ) = [ ∂F_h/∂u at the free nodes − W_Aᵀ f ;  W_A u ],     y = (v, f_A),
+
+(as in :mod:`rodopt.continuation`), with K = ∂G/∂y the KKT matrix [[H_ff, −W_Aᵀ], [W_A, 0]].  A
+special point adds conditions to G = 0 that fix λ at each μ: with (λ, μ) both free the extended
+system has one unknown more than equations, and its solutions form a curve.
+
+- Fold: G = 0, K φ = 0, ⟨ℓ, φ⟩ = 1 in (y, φ, λ, μ) (the Moore–Spence system; ℓ is the
+  mass-weighted critical mode of the located fold).
+- Event: G = 0 and B_j(u) = 0 for the window j that closes (j ∉ A), or f_j = 0 for the window
+  that opens (j ∈ A), in (y, λ, μ).
+- Bifurcation: the fold system with y in Fix(S) and φ in Fix(−S), S the symmetry the critical
+  mode breaks (x → T − x, u → −u, or both), found by testing that G is S-equivariant, the point
+  S-even and the mode S-odd.  At a symmetry-breaking pitchfork the unrestricted system is
+  singular (the bifurcating branch makes the zero set of G a cross); restricted, it is regular
+  (Werner and Spence).
+
+Each system is solved by Newton's method (sparse LU; K exact from CasADi's Hessian; the
+derivatives in λ and μ by forward and the third derivative D³F_h[φ] by central differences,
+which affect the rate of Newton only, not the point it converges to), continued by pseudo-arclength
+in the (λ, μ) plane: the tangent is the null vector of the Jacobian bordered by the previous
+tangent, the predictor a step along it, and the corrector holds
+(Δλ/Λ) t_λ + (Δμ/M) t_μ = Δs, Λ and M the widths of the two ranges.  So the curve can turn back
+in μ (a cusp) and go on.  The step grows by :attr:`CurveOptions.grow` after a quick
+convergence, halves after a failure, a sharp turn or a point that is no KKT point of the
+problem.  Why this and not a re-location per μ: each curve point costs a few Newton
+iterations on a system twice the size of the point (fold) or one row larger (event), where a
+re-location costs a short branch (tens of corrector solves) and a secant search; and the point
+is a root of a smooth system, so its error is Newton's, not a bracket's.
+
+- The stated error of each point is the λ-component of the next Newton correction with μ held
+  at its recorded value (at quadratic convergence an estimate of the remaining distance from
+  the discrete λ*_h(μ)); a point is accepted when it is below :attr:`CurveOptions.locate_tol`.
+  The discrete λ*_h differs from the continuum's λ* by the discretization error (O(h²) for
+  the smooth special points of rodopt's P1 transcription).
+- Every accepted point is checked as a KKT point of the whole problem: every window outside A
+  open (B ≥ −tolerance), every multiplier of A non-negative.  For the onset a window other than
+  j that closes takes over (the onset curve is the envelope of the windows' crossing curves);
+  for the others the curve ends there ("the active set changes").
+
+``method='relocate'`` (and the fallback: a bifurcation without a symmetry it breaks, the
+structure events ``'interval'`` and ``'p-change'``): per μ, the special point is located
+again, seeded by the previous curve point — a secant predictor in μ for λ*, then a short
+:func:`~rodopt.continuation.follow_branch` window in λ around it (folds, bifurcations), or
+for a change of contact structure a bracket around the prediction bisected in λ (each trial
+an active-set Newton solve warm-started from the nearer end, classified by
+:func:`contact_structure`).  Its cost, in corrector points and solves per curve point, is
+:attr:`EventCurve.cost`; its error the location's (the λ bracket).
+
+Events by name: ``'onset'`` is the first contact event along λ at which the branch passes
+between no closed window and some (either way); ``'interval'`` where the contact structure
+changes between a single point and an interval, ``'p-change'`` where the P of an interval
+changes; an integer k is the k-th contact event met along λ from λ₀ (0-based).
+
+Scope: that of :mod:`rodopt.continuation` (Problem (A) with ``'>='`` or ``'='`` windows or
+none, on a fixed mesh: neither λ nor μ may be T).  Limitations:
+
+- a fold or bifurcation curve, and an event other than the onset, ends where its active set
+  changes (the special point meets a contact event: a codimension-two point that is not
+  continued through); the end is located to the smallest step;
+- a bifurcation that breaks no symmetry (or one of a face, with weakly active windows held,
+  whose symmetry is not one of the three tried) is re-located per μ, at the cost of a short
+  branch per point, and needs the corrector to find the branch again from the previous point;
+- the structure events ``'interval'`` and ``'p-change'`` of the discrete problem are where
+  :func:`contact_structure` changes its verdict (the atoms of the contact force a length
+  resolution of a few h apart): they converge to the continuum's at first order in h;
+- a curve with a point where its (λ, μ) tangent vanishes (the special point stays while
+  the state moves) stops there (the arclength is measured in the plane only).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from .analysis import measure
+from .continuation import (STRONG, ContinuationOptions, _check_problem, _Continuer, _Family, _settle, _solve,
+                           follow_branch)
+from .kkt import energy_derivatives
+from .mesh import primitive
+from .models import ModelError
+from .solution import Result, Solution
+from .solve import SolverOptions, solve_problem
+from .tolerances import Tolerances
+from .transcribe import Problem
+
+__all__ = ["CurveOptions", "EventCurve", "PhaseDiagram", "trace_special_point", "phase_diagram",
+           "contact_structure", "plot_phase_diagram", "KINDS", "EVENT_NAMES", "SEARCH_CHUNK"]
+
+#: The kinds of special point :func:`trace_special_point` follows.
+KINDS = ("fold", "bifurcation", "event")
+
+#: Named contact events (``kind='event', event=NAME``, or ``kind=NAME`` for short).
+EVENT_NAMES = ("onset", "interval", "p-change")
+
+#: A point counts as S-even when its S-odd part, less its component along the critical mode, is
+#: below SYMMETRY_TOL · max(1, ``‖y‖``) (∞-norms).
+SYMMETRY_TOL = 1e-7
+
+#: A critical mode counts as S-odd when its S-even part is below MODE_TOL of it (∞-norms).
+MODE_TOL = 1e-3
+
+
+@dataclass(frozen=True)
+class CurveOptions:
+    """Controls of :func:`trace_special_point`.
+
+    Parameters
+    ----------
+    ds, ds_min, ds_max : float
+        First, smallest and largest step in the (λ, μ) plane, measured in units of the two
+        ranges: Δs² = (Δλ/Λ)² + (Δμ/M)² with Λ, M the widths of `lam_range`, `mu_range`.
+    grow : float
+        Step factor after a corrector that converged in at most `fast` Newton iterations.
+    fast : int
+    max_newton : int
+        Newton iterations per corrector.
+    max_points : int
+        Curve points per direction.
+    min_cos : float
+        A step whose new tangent (in the scaled plane) turns by an angle of cosine below this
+        is retried with half the step.
+    newton_tol : float
+        Newton stops when every block of the residual is below this, relative to the size of
+        its terms.
+    locate_tol : float
+        The bound each point's stated error must meet (the tolerance of the output).
+    structure_tol : float
+        Bracket width in λ to which a change of contact structure is bisected.
+    fd_step : float
+        Relative step of the differences in λ, μ (forward) and of D³F_h[φ] (central).
+    relocate_window : float
+        Re-location: the first half-width of the λ window around the predicted λ*, as a
+        fraction of Λ (at least four times the last change of λ).
+    """
+
+    ds: float = 0.05
+    ds_min: float = 1e-5
+    ds_max: float = 0.1
+    grow: float = 1.5
+    fast: int = 3
+    max_newton: int = 15
+    max_points: int = 200
+    min_cos: float = 0.9
+    newton_tol: float = 1e-11
+    locate_tol: float = 1e-9
+    structure_tol: float = 1e-6
+    fd_step: float = 1e-6
+    relocate_window: float = 0.02
+
+
+@dataclass(frozen=True, eq=False)
+class EventCurve:
+    """The curve λ*(μ) of a special point in the (μ, λ) plane.
+
+    Attributes
+    ----------
+    kind : str
+        ``'fold'``, ``'bifurcation'``, ``'onset'``, ``'interval'``, ``'p-change'`` or
+        ``'event'`` (a contact event chosen by its index).
+    key, key2 : str
+        The names of λ and μ (the config keys of the two parameters).
+    mu, lam : ndarray
+        The points, in arclength order along the curve.
+    error : ndarray
+        Stated bound on ``|lam − λ*_h(mu)|`` of each point: the next Newton correction (extended
+        system) or the λ bracket (re-location).
+    energy : ndarray
+        F_h at each point.
+    tolerance : float
+        The bound the errors were required to meet.
+    method : str
+        ``'extended'`` or ``'relocate'``.
+    cost : ndarray of int
+        Per point: Newton iterations (extended) or corrector points and solves (re-location).
+    windows : ndarray of int
+        The window whose crossing defines each event point (−1 for folds and bifurcations).
+    u : ndarray (points, N)
+        The solution at each point.
+    start : int
+        Index of the point located first (at μ₀).
+    ends : tuple of (str, str)
+        Why the curve stops at its first and at its last point.
+    detail : str
+        The special point as located at μ₀, and the symmetry used.
+    seconds : float
+    """
+
+    kind: str
+    key: str
+    key2: str
+    mu: np.ndarray
+    lam: np.ndarray
+    error: np.ndarray
+    energy: np.ndarray
+    tolerance: float
+    method: str
+    cost: np.ndarray
+    windows: np.ndarray
+    u: np.ndarray = field(repr=False)
+    start: int = 0
+    ends: tuple = ("", "")
+    detail: str = ""
+    seconds: float = 0.0
+
+    def __len__(self) -> int:
+        return int(self.mu.size)
+
+    def table(self) -> dict:
+        """The columns of ``curve.csv``: μ and λ under their keys, then ``error`` and ``energy``."""
+        if self.key == self.key2 or {self.key, self.key2} & {"error", "energy"}:
+            raise ValueError(f"curve table: the keys {self.key!r} and {self.key2!r} must differ from each other "
+                             "and from 'error' and 'energy'")
+        return {self.key2: self.mu.copy(), self.key: self.lam.copy(), "error": self.error.copy(),
+                "energy": self.energy.copy()}
+
+    def lam_at(self, mu: float) -> float:
+        """λ* at `mu` by linear interpolation between the curve's points (the curve must be a graph over μ)."""
+        order = np.argsort(self.mu)
+        m, lam = self.mu[order], self.lam[order]
+        if not (m[0] <= mu <= m[-1]):
+            raise ValueError(f"μ = {mu!r} is outside the curve's range [{m[0]!r}, {m[-1]!r}]")
+        return float(np.interp(mu, m, lam))
+
+
+# ---- the plane of problems ------------------------------------------------------------
+
+class _Plane:
+    """problem_at2 with a cache, the mesh data of continuation's family, and G, K at (λ, μ)."""
+
+    def __init__(self, problem_at2, lam0: float, mu0: float, copt: ContinuationOptions):
+        self.at2, self.copt = problem_at2, copt
+        self.fam = _Family(lambda lam: problem_at2(lam, mu0), lam0, copt)
+        self.cache: dict = {}
+        self.families: dict = {}
+
+    def problem(self, lam: float, mu: float) -> Problem:
+        key = (float(lam), float(mu))
+        p = self.cache.get(key)
+        if p is None:
+            p = self.at2(*key)
+            _check_problem(p, self.fam.ref)
+            if len(self.cache) > 64:
+                self.cache.clear()
+            self.cache[key] = p
+        return p
+
+    def family(self, mu: float, lam: float) -> _Continuer:
+        """The one-parameter family at μ (for solves at fixed μ), built at a valid λ."""
+        key = float(mu)
+        c = self.families.get(key)
+        if c is None:
+            if len(self.families) > 16:
+                self.families.clear()
+            c = self.families[key] = _Continuer(_Family(lambda lam_, key=key: self.problem(lam_, key), lam,
+                                                        self.copt))
+        return c
+
+    def full_u(self, v, lam, mu) -> np.ndarray:
+        p = self.problem(lam, mu)
+        return np.concatenate([[p.u_left], v, [p.u_right]])
+
+    def eval(self, y, lam, mu, A):
+        """(G, F_h, ∇F_h, Hessian, u) at y = (v, f_A), λ, μ."""
+        n = self.fam.n
+        p = self.problem(lam, mu)
+        u = np.concatenate([[p.u_left], y[:n], [p.u_right]])
+        e, g, H = energy_derivatives(p, u)
+        WA, WfA, _ = self.fam.rows(A)
+        return np.concatenate([g[1:-1] - WfA.T @ y[n:], WA @ u]), e, g, H, u
+
+    def steps(self, lam, mu) -> tuple[float, float]:
+        d = self.copt.fd_step
+        return d * max(1.0, abs(lam)), d * max(1.0, abs(mu))
+
+    def tols(self, u) -> Tolerances:
+        x = self.fam.x
+        return Tolerances.for_solution(self.copt.tol, x, u, primitive(x, u), h=self.fam.mesh.h)
+
+    def violations(self, u, f_all, A, skip=()) -> tuple[np.ndarray, np.ndarray]:
+        """(windows of A with a negative multiplier, windows outside A with B < 0), `skip` excepted."""
+        fam = self.fam
+        if fam.kind != ">=" or fam.M == 0:
+            return np.zeros(0, int), np.zeros(0, int)
+        t = self.tols(u)
+        B = fam.W @ u
+        inA = np.zeros(fam.M, bool)
+        inA[A] = True
+        ok = np.ones(fam.M, bool)
+        ok[list(skip)] = False
+        drop = np.flatnonzero(inA & ok & (f_all < -t.multiplier_sign(float(np.abs(f_all).max()))))
+        enter = np.flatnonzero(~inA & ok & (B < -t.feasibility))
+        return drop, enter
+
+
+def _strong_weak(plane: _Plane, u, f, active) -> tuple[np.ndarray, np.ndarray]:
+    """The strongly and weakly active windows of a KKT point (the rule of continuation's stability)."""
+    fam = plane.fam
+    if fam.kind == "=":
+        return np.arange(fam.M), np.zeros(0, int)
+    if fam.M == 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    t = plane.tols(u)
+    fmax = float(np.abs(f).max())
+    eps_f = max(t.multiplier_sign(fmax), STRONG * fmax)
+    B = fam.W @ u
+    strong = active & (f > eps_f)
+    weak = ~strong & ((active & (np.abs(f) <= eps_f)) | (~active & (np.abs(B) <= t.feasibility)))
+    return np.flatnonzero(strong), np.flatnonzero(weak)
+
+
+# ---- symmetries -----------------------------------------------------------------------
+
+def _signed_permutation(plane: _Plane, A: np.ndarray, which: str):
+    """(perm, sign) of S on y = (v, f_A): ``(S y)_i = sign_i y_perm(i)``; None if S does not map A onto A."""
+    fam = plane.fam
+    n, m = fam.n, len(A)
+    perm = np.arange(n + m)
+    sign = np.ones(n + m)
+    if "mirror" in which:
+        if not fam.mesh.is_symmetric():
+            return None
+        perm[:n] = np.arange(n)[::-1]
+        pos = {int(w): k for k, w in enumerate(A)}
+        for k, w in enumerate(A):
+            img = int(fam.mirror[w])
+            if img < 0 or img not in pos:
+                return None
+            perm[n + k] = n + pos[img]
+    if "sign" in which:
+        sign[:] = -1.0
+    return perm, sign
+
+
+def _apply(S, y):
+    perm, sign = S
+    return sign * y[perm]
+
+
+def _fixed_bases(S, size: int) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """Orthonormal bases (columns) of Fix(S) and Fix(−S) for a signed permutation S with S² = I."""
+    perm, sign = S
+    even, odd = [], []
+    seen = np.zeros(size, bool)
+    r2 = 1 / math.sqrt(2)
+    for i in range(size):
+        if seen[i]:
+            continue
+        j = int(perm[i])
+        seen[i] = seen[j] = True
+        if j == i:
+            (even if sign[i] > 0 else odd).append(([i], [1.0]))
+        else:
+            even.append(([i, j], [r2, sign[i] * r2]))
+            odd.append(([i, j], [r2, -sign[i] * r2]))
+
+    def basis(cols):
+        rows = [r for c in cols for r in c[0]]
+        vals = [v for c in cols for v in c[1]]
+        idx = [k for k, c in enumerate(cols) for _ in c[0]]
+        return sp.csr_matrix((vals, (rows, idx)), shape=(size, len(cols)))
+    return basis(even), basis(odd)
+
+
+def _find_symmetry(plane: _Plane, y, phi, lam, mu, A):
+    """The symmetry S the mode φ breaks at the point y: G S-equivariant, y S-even, φ S-odd.
+
+    A located pitchfork is ill-conditioned along its mode: the corrector's point may have drifted
+    along φ by about √tol, so y counts as S-even when its S-odd part is along φ (to
+    SYMMETRY_TOL), and φ as S-odd when its S-even part is below MODE_TOL of it.  Returns
+    (name, S, the S-even projection of y) or None.
+    """
+    rng = np.random.default_rng(7)
+    n = plane.fam.n
+    scale = max(1.0, float(np.abs(y).max()))
+    spread = np.concatenate([np.full(n, 0.1 * max(1.0, float(np.abs(y[:n]).max()) if n else 1.0)),
+                             np.full(y.size - n, 0.1 * max(1.0, float(np.abs(y[n:]).max()) if y.size > n else 1.0))])
+    for which in ("mirror", "sign", "mirror+sign"):
+        S = _signed_permutation(plane, A, which)
+        if S is None:
+            continue
+        odd = 0.5 * (y - _apply(S, y))
+        off = odd - (odd @ phi) / (phi @ phi) * phi
+        if np.abs(off).max() > SYMMETRY_TOL * scale:
+            continue
+        if np.abs(phi + _apply(S, phi)).max() > MODE_TOL * float(np.abs(phi).max()):
+            continue
+        even = y - odd
+        ok = True
+        for dmu in (0.0, 1e-3 * max(1.0, abs(mu))):
+            for _ in range(2):
+                z = even + spread * rng.standard_normal(y.size)
+                try:
+                    r1 = plane.eval(z, lam, mu + dmu, A)[0]
+                    r2 = plane.eval(_apply(S, z), lam, mu + dmu, A)[0]
+                except (ModelError, RuntimeError, FloatingPointError):
+                    ok = False
+                    break
+                if not (np.all(np.isfinite(r1)) and
+                        np.abs(r2 - _apply(S, r1)).max() <= 1e-9 * max(1.0, float(np.abs(r1).max()))):
+                    ok = False
+                    break
+            if not ok:
+                break
+        if ok:
+            return which, S, even
+    return None
+
+
+# ---- the extended systems ---------------------------------------------------------------
+
+class _Critical:
+    """G = 0, K φ = 0, ⟨ℓ, φ⟩ = 1 with y = Q_s c ∈ Fix(S), φ = Q_a d ∈ Fix(−S) (Q = I for a fold).
+
+    X = [c, d, λ, μ]."""
+
+    window = -1
+
+    def set_window(self, j: int):
+        """(No event window: folds and bifurcations.)"""
+
+    def __init__(self, plane: _Plane, A, Qs, Qa, ell):
+        self.p, self.A = plane, np.asarray(A, int)
+        self.Qs, self.Qa = Qs.tocsr(), Qa.tocsr()
+        self.QsT, self.QaT = self.Qs.T.tocsr(), self.Qa.T.tocsr()
+        self.ns, self.na = Qs.shape[1], Qa.shape[1]
+        self.ell = np.asarray(ell, float)            # in d-coordinates
+        self.size = self.ns + self.na + 2
+
+    def pack(self, y, phi, lam, mu) -> np.ndarray:
+        return np.concatenate([self.QsT @ y, self.QaT @ phi, [lam, mu]])
+
+    def parts(self, X):
+        return self.Qs @ X[:self.ns], self.Qa @ X[self.ns:self.ns + self.na], float(X[-2]), float(X[-1])
+
+    def system(self, X):
+        p, A = self.p, self.A
+        fam = p.fam
+        n = fam.n
+        y, phi, lam, mu = self.parts(X)
+        r, e, g, H, u = p.eval(y, lam, mu, A)
+        K = fam.jacobian(H, A)
+        Kphi = K @ phi
+        dl, dm = p.steps(lam, mu)
+        cols_G, cols_K = [], []
+        for (a, step) in (((lam + dl, mu), dl), ((lam, mu + dm), dm)):     # forward differences
+            rp, _, _, Hp, _ = p.eval(y, *a, A)
+            cols_G.append((rp - r) / step)
+            cols_K.append((fam.jacobian(Hp, A) @ phi - Kphi) / step)
+        # D(Kφ)/Dy = [[D³F_h[φ_v], 0], [0, 0]]: the Hessian's directional derivative along φ_v
+        pv = phi[:n]
+        eps = p.copt.fd_step * 10 * max(1.0, float(np.abs(u).max())) / max(float(np.abs(pv).max()), 1e-300)
+        shift = np.concatenate([pv, np.zeros(len(A))])
+        Hp = p.eval(y + eps * shift, lam, mu, A)[3]
+        Hm = p.eval(y - eps * shift, lam, mu, A)[3]
+        T = ((Hp - Hm)[1:-1, 1:-1] / (2 * eps)).tocsr()
+        T = sp.bmat([[T, None], [None, sp.csr_matrix((len(A), len(A)))]], format="csr") if len(A) else T
+        R = np.concatenate([self.QsT @ r, self.QaT @ Kphi, [self.ell @ X[self.ns:self.ns + self.na] - 1.0]])
+        J = sp.bmat([
+            [self.QsT @ K @ self.Qs, sp.csr_matrix((self.ns, self.na)),
+             sp.csr_matrix((self.QsT @ cols_G[0])[:, None]), sp.csr_matrix((self.QsT @ cols_G[1])[:, None])],
+            [self.QaT @ T @ self.Qs, self.QaT @ K @ self.Qa,
+             sp.csr_matrix((self.QaT @ cols_K[0])[:, None]), sp.csr_matrix((self.QaT @ cols_K[1])[:, None])],
+            [sp.csr_matrix((1, self.ns)), sp.csr_matrix(self.ell[None, :]), sp.csr_matrix((1, 1)),
+             sp.csr_matrix((1, 1))]], format="csc")
+        gscale = max(1.0, float(np.abs(g).max()))
+        kscale = max(1.0, float(abs(H).max()) * max(float(np.abs(phi).max()), 1.0))
+        blocks = [(R[:self.ns], gscale), (R[self.ns:self.ns + self.na], kscale), (R[-1:], 1.0)]
+        return R, J, blocks, (e, u, y)
+
+    def state(self, X, info):
+        """(u, full multipliers, energy) of the point."""
+        e, u, y = info
+        f = np.zeros(self.p.fam.M)
+        f[self.A] = y[self.p.fam.n:]
+        return u, f, e
+
+
+class _Crossing:
+    """G = 0 on A and the crossing of window j: B_j(u) = 0 (j ∉ A) or f_j = 0 (j ∈ A).  X = [y, λ, μ]."""
+
+    def __init__(self, plane: _Plane, A, j: int):
+        self.p, self.A = plane, np.asarray(A, int)
+        self.set_window(j)
+
+    def set_window(self, j: int):
+        self.window = int(j)
+        pos = np.flatnonzero(self.A == j)
+        self.slot = int(pos[0]) if pos.size else -1           # j ∈ A: its multiplier's position
+        self.size = self.p.fam.n + len(self.A) + 2
+
+    def pack(self, y, lam, mu) -> np.ndarray:
+        return np.concatenate([y, [lam, mu]])
+
+    def event_value(self, y, lam, mu):
+        fam = self.p.fam
+        if self.slot >= 0:
+            return float(y[fam.n + self.slot])
+        return float((fam.W[self.window] @ self.p.full_u(y[:fam.n], lam, mu))[0])
+
+    def system(self, X):
+        p, A = self.p, self.A
+        fam = p.fam
+        n, m = fam.n, len(A)
+        y, lam, mu = X[:-2], float(X[-2]), float(X[-1])
+        r, e, g, H, u = p.eval(y, lam, mu, A)
+        K = fam.jacobian(H, A)
+        dl, dm = p.steps(lam, mu)
+        cols, ecol = [], []
+        E = self.event_value(y, lam, mu)
+        for (a, step) in (((lam + dl, mu), dl), ((lam, mu + dm), dm)):         # forward differences
+            cols.append((p.eval(y, *a, A)[0] - r) / step)
+            ecol.append((self.event_value(y, *a) - E) / step)
+        Ey = np.zeros(n + m)
+        if self.slot >= 0:
+            Ey[n + self.slot] = 1.0
+        else:
+            Ey[:n] = fam.Wf[self.window].toarray().ravel()
+        R = np.concatenate([r, [E]])
+        J = sp.bmat([[K, sp.csr_matrix(cols[0][:, None]), sp.csr_matrix(cols[1][:, None])],
+                     [sp.csr_matrix(Ey[None, :]), sp.csr_matrix([[ecol[0]]]), sp.csr_matrix([[ecol[1]]])]],
+                    format="csc")
+        gscale = max(1.0, float(np.abs(g).max()))
+        return R, J, [(R[:n + m], gscale), (R[-1:], max(1.0, float(np.abs(u).max())))], (e, u, y)
+
+    def state(self, X, info):
+        e, u, y = info
+        f = np.zeros(self.p.fam.M)
+        f[self.A] = y[self.p.fam.n:]
+        return u, f, e
+
+
+# ---- Newton and the curve -------------------------------------------------------------
+
+@dataclass
+class _Node:
+    X: np.ndarray
+    u: np.ndarray
+    f: np.ndarray
+    energy: float
+    error: float
+    its: int
+    window: int
+    t: np.ndarray | None = None
+    J: object = None                # the Jacobian of the system at X (for the tangent)
+
+
+def _row(sys_, kind: str, X0=None, t=None, ds=0.0, value=0.0, spans=(1.0, 1.0)):
+    """The closing row: ('arc', X0, t, ds), ('mu', value) or ('lam', value) as (vector, residual function)."""
+    r = np.zeros(sys_.size)
+    if kind == "arc":
+        L, M = spans
+        r[-2], r[-1] = t[-2] / L ** 2, t[-1] / M ** 2
+        return r, (lambda X: float(r @ (X - X0)) - ds)
+    r[-1 if kind == "mu" else -2] = 1.0
+    return r, (lambda X: float(X[-1 if kind == "mu" else -2]) - value)
+
+
+def _newton(sys_, X, row, opts: CurveOptions):
+    """Newton on [system; row] from X: a _Node (error: the next λ-correction at fixed μ) or None."""
+    rvec, rfun = row
+    rowm = sp.csr_matrix(rvec[None, :])
+    emu = np.zeros(sys_.size)
+    emu[-1] = 1.0
+    emu = sp.csr_matrix(emu[None, :])
+    X = X.copy()
+    for it in range(opts.max_newton + 1):
+        try:
+            R, J, blocks, info = sys_.system(X)
+        except (ModelError, RuntimeError, FloatingPointError):
+            return None
+        if not np.all(np.isfinite(R)):
+            return None
+        rr = rfun(X)
+        small = all(float(np.abs(b).max()) <= opts.newton_tol * s for b, s in blocks if b.size) and \
+            abs(rr) <= opts.newton_tol * max(1.0, float(np.abs(X[-2:]).max()))
+        if small:
+            # the next correction with μ held: its λ-component is the stated error
+            d = _solve(sp.vstack([J, emu]).tocsc(), -np.concatenate([R, [0.0]]))
+            if d is None:
+                return None
+            err = abs(float(d[-2]))
+            if err <= 0.01 * opts.locate_tol or (err <= opts.locate_tol and it == opts.max_newton):
+                u, f, e = sys_.state(X, info)
+                return _Node(X, u, f, e, err, it, sys_.window, J=J)
+        if it == opts.max_newton:
+            return None
+        d = _solve(sp.vstack([J, rowm]).tocsc(), -np.concatenate([R, [rr]]))
+        if d is None or not np.all(np.isfinite(d)):
+            return None
+        X = X + d
+    return None
+
+
+def _tangent(sys_, node: _Node, t_prev, spans):
+    """The unit tangent of the curve at the node (scaled plane norm of its (λ, μ) part 1), ⟨t_prev, t⟩ > 0."""
+    J = node.J if node.J is not None and node.window == sys_.window else sys_.system(node.X)[1]
+    rhs = np.zeros(sys_.size)
+    rhs[-1] = 1.0
+    t = _solve(sp.vstack([J, sp.csr_matrix(t_prev[None, :])]).tocsc(), rhs)
+    if t is None:
+        return None
+    L, M = spans
+    norm = math.hypot(t[-2] / L, t[-1] / M)
+    return t / norm if norm > 0 else None
+
+
+def _plane_cos(a, b, spans) -> float:
+    L, M = spans
+    va, vb = np.array([a[-2] / L, a[-1] / M]), np.array([b[-2] / L, b[-1] / M])
+    return float(va @ vb / (np.linalg.norm(va) * np.linalg.norm(vb)))
+
+
+def _accept(sys_, node: _Node, onset: bool, opts=None, row=None):
+    """Check node as a KKT point of the whole problem; for the onset switch to a window that closed.
+
+    Returns (node or None, reason)."""
+    p = sys_.p
+    for _ in range(8):
+        drop, enter = p.violations(node.u, node.f, sys_.A, skip=(sys_.window,) if sys_.window >= 0 else ())
+        if not drop.size and not enter.size:
+            return node, ""
+        if not onset or drop.size or not enter.size:
+            return None, "the active set changes"
+        B = p.fam.W @ node.u
+        j = int(enter[np.argmin(B[enter])])
+        sys_.set_window(j)
+        again = _newton(sys_, node.X, row, opts)
+        if again is None:
+            return None, f"the onset moves to window {j} and the corrector fails there"
+        node = again
+    return None, "the onset window keeps changing"
+
+
+def _follow_curve(sys_, start: _Node, sign: int, lam_range, mu_range, opts: CurveOptions, spans, onset):
+    """Follow from start towards sign·μ; (nodes after start, reason)."""
+    e_mu = np.zeros(sys_.size)
+    e_mu[-1] = float(sign)
+    t = _tangent(sys_, start, e_mu, spans)
+    if t is None:
+        return [], "the extended system is singular at the start"
+    if t[-1] * sign < 0:
+        t = -t
+    cur = replace(start, t=t)
+    out: list = []
+    ds = opts.ds
+    window0 = sys_.window
+    reason = f"{opts.max_points} points"
+    why = "the corrector failed"
+    while len(out) < opts.max_points:
+        if ds < opts.ds_min:
+            reason = f"the step fell below ds_min = {opts.ds_min:g} at μ = {cur.X[-1]:.10g} ({why})"
+            break
+        why = "the corrector failed"
+        sys_.set_window(cur.window)
+        row = _row(sys_, "arc", cur.X, cur.t, ds, spans=spans)
+        node = _newton(sys_, cur.X + ds * cur.t, row, opts)
+        if node is None:
+            ds *= 0.5
+            continue
+        mu, lam = float(node.X[-1]), float(node.X[-2])
+        end = None
+        if mu > mu_range[1] or mu < mu_range[0]:
+            end = ("mu", mu_range[1] if mu > mu_range[1] else mu_range[0])
+        elif lam > lam_range[1] or lam < lam_range[0]:
+            end = ("lam", lam_range[1] if lam > lam_range[1] else lam_range[0])
+        if end is not None:
+            k = -1 if end[0] == "mu" else -2
+            frac = (end[1] - cur.X[k]) / (node.X[k] - cur.X[k]) if node.X[k] != cur.X[k] else 0.0
+            row = _row(sys_, end[0], value=end[1])
+            last = _newton(sys_, cur.X + frac * (node.X - cur.X), row, opts)
+            if last is None:
+                ds *= 0.5
+                continue
+            last, why = _accept(sys_, last, onset, opts=opts, row=row)
+            if last is None:
+                ds *= 0.5
+                continue
+            out.append(last)
+            reason = f"reached {'μ' if end[0] == 'mu' else 'λ'} = {end[1]:g}"
+            break
+        node, why = _accept(sys_, node, onset, opts=opts, row=row)
+        if node is None:
+            if ds <= 4 * opts.ds_min:
+                reason = f"{why} at μ ≈ {cur.X[-1]:.8g}, λ ≈ {cur.X[-2]:.8g}"
+                break
+            ds *= 0.5
+            continue
+        t = _tangent(sys_, node, cur.t, spans)
+        if t is None or _plane_cos(t, cur.t, spans) < opts.min_cos:
+            why = "the tangent turned"
+            ds *= 0.5
+            continue
+        node.t = t
+        out.append(node)
+        cur = node
+        if node.its <= opts.fast:
+            ds = min(ds * opts.grow, opts.ds_max)
+    sys_.set_window(window0)
+    return out, reason
+
+
+# ---- the first location along λ ---------------------------------------------------------
+
+def _normalize_kind(kind: str, event) -> tuple[str, object]:
+    if kind in EVENT_NAMES:
+        return "event", kind
+    if kind not in KINDS:
+        raise ValueError(f"trace_special_point: kind {kind!r}; expected one of {KINDS + EVENT_NAMES}")
+    if kind == "event":
+        event = "onset" if event is None else event
+        if not (event in EVENT_NAMES or (isinstance(event, (int, np.integer)) and not isinstance(event, bool)
+                                         and event >= 0)):
+            raise ValueError(f"trace_special_point: event {event!r}; expected one of {EVENT_NAMES} or an index ≥ 0")
+    return kind, event
+
+
+def _is_onset(br, sp_) -> bool:
+    p = br.points[sp_.point]
+    changed = np.zeros_like(p.active)
+    changed[list(sp_.windows)] = True
+    after = p.active
+    before = (after & ~changed) | (changed & ~after)
+    return bool((not before.any() and after.any()) or (before.any() and not after.any()))
+
+
+def _structure_label(case: str, P) -> str:
+    return f"interval P={P}" if case == "interval" else case
+
+
+def contact_structure(problem: Problem, u: np.ndarray, force: np.ndarray, tol: float = 1e-10) -> tuple[str, int]:
+    """(case, P) of a KKT point: ``('none', 0)``, ``('point', 0)``, ``('interval', P)``, or ``('pieces', k)``.
+
+    The contact force is measured by :func:`rodopt.analysis.measure` from the exact multipliers
+    (no polish): its atoms grouped into the connected pieces of the contact set, each a single
+    point (an extent within the length resolution, a few h) or an interval with the P of the
+    theorem (an integer length counts as an interval).
+
+    Parameters
+    ----------
+    problem : Problem
+    u : ndarray (N,)
+    force : ndarray (M,)
+        Exact window multipliers (zero off the active set).
+    tol : float
+        The tolerance the point was solved to.
+
+    Returns
+    -------
+    (str, int)
+    """
+    x, pairs = problem.mesh.x, problem.windows
+    u = np.asarray(u, float)
+    if problem.window_constraint is None or pairs.shape[0] == 0 or problem.kind != ">=":
+        return ("none", 0)
+    zeta = primitive(x, u)
+    sol = Solution(x=x, u=u, zeta=zeta, window_start=x[pairs[:, 0]], window_end=x[pairs[:, 1]],
+                   B=zeta[pairs[:, 1]] - zeta[pairs[:, 0]], force=np.asarray(force, float), energy=0.0,
+                   result=Result.SUCCESS, status="", iterations=0, build_seconds=0.0, solve_seconds=0.0, tol=tol,
+                   per_turn=problem.mesh.per_turn, method="continuation")
+    an = measure(problem, sol, polish_multipliers=False)
+    if not an.pieces:
+        return ("none", 0)
+    if len(an.pieces) > 1:
+        return ("pieces", len(an.pieces))
+    pr = an.pieces[0].prediction
+    return ("point", 0) if pr.case == "point" else ("interval", int(pr.P))
+
+
+def _structure_change(name: str, a: tuple, b: tuple) -> bool:
+    if name == "interval":
+        return {a[0], b[0]} == {"point", "interval"}
+    return a[0] == b[0] == "interval" and a[1] != b[1]
+
+
+#: The first location follows the branch in windows of this fraction of the λ range (growing by
+#: half each time up to a quarter), so that it stops soon after the special point instead of
+#: following every contact event to the end of the range.
+SEARCH_CHUNK = 1 / 16
+
+
+def _search(plane: _Plane, kind, event, lam0, lam_range, mu0, start, direction, copt, solver):
+    """Follow the branch from λ₀ at μ₀ in windows of λ until the special point is met.
+
+    Returns (found, why): found is (branch, special point, the direction in λ it is approached
+    from, the branch point before it) — for a change of contact structure the two branch points
+    on its sides as ((λa, label, state), (λb, label, state)) — or None, with why the search
+    stopped.
+    """
+    lam_lo, lam_hi = lam_range
+    width = SEARCH_CHUNK * (lam_hi - lam_lo)
+    want = "event" if kind == "event" else kind
+    d, lam, seed = direction, float(lam0), start
+    seen_events = 0
+    prev = None
+    for _ in range(200):
+        far = min(lam_hi, lam + width) if d > 0 else max(lam_lo, lam - width)
+        if far == lam:
+            return None, f"the branch reaches the end of the range at λ = {lam:g}"
+        lo, hi = min(lam, far), max(lam, far)
+        res = follow_branch(lambda x: plane.problem(x, mu0), lam, lo, hi, seed, options=copt, direction=d,
+                            solver=solver)
+        br = res.branches[0]
+        pts = br.points if d > 0 else br.points[::-1]
+        specials = sorted((s for s in res.special_points if s.branch == 0), key=lambda s: abs(s.s))
+        if kind == "event" and event in ("interval", "p-change"):
+            for q in pts:
+                lab = contact_structure(plane.problem(q.param, mu0), q.u, q.force, plane.copt.tol)
+                cur = (q.param, lab, (q.u, q.force, q.energy))
+                if prev is not None and _structure_change(event, prev[1], lab):
+                    return (prev, cur), ""
+                prev = cur
+        else:
+            for s in specials:
+                if s.type != want:
+                    continue
+                if kind == "event" and event == "onset" and not _is_onset(br, s):
+                    continue
+                if kind == "event" and not isinstance(event, str):
+                    if seen_events < int(event):
+                        seen_events += 1
+                        continue
+                # the direction in λ the branch approaches the point from, and the point before it
+                at = next(i for i, q in enumerate(pts) if q is br.points[s.point])
+                before = pts[at - 1] if at > 0 else pts[at]
+                approach = int(np.sign(s.param - before.param)) or d
+                return (br, s, approach, before), ""
+        last = pts[-1]
+        reason = br.ends[1] if d > 0 else br.ends[0]
+        scale = max(10 * copt.locate_tol, 1e-12 * max(1.0, abs(far)))
+        if abs(last.param - far) <= scale:
+            lam = far
+        elif abs(last.param - lam) <= scale and len(pts) > 1:
+            d = -d                    # the branch turned back at a fold inside the window
+            lam = last.param
+        else:
+            return None, f"the branch ends: {reason}"
+        seed = last
+        width = min(1.5 * width, 0.25 * (lam_hi - lam_lo))
+    return None, "200 windows of λ"
+
+
+# ---- the driver -------------------------------------------------------------------------
+
+def trace_special_point(problem_at2: Callable[[float, float], Problem], kind: str, lam_range, mu_range,
+                        lam0: float | None = None, mu0: float | None = None, *, event=None, start=None,
+                        direction: int = +1, key: str = "lam", key2: str = "mu", method: str = "auto",
+                        options: CurveOptions | None = None, continuation: ContinuationOptions | None = None,
+                        solver: SolverOptions | None = None) -> EventCurve:
+    """Locate a special point along λ at μ₀, then follow it as μ runs over `mu_range`.
+
+    Parameters
+    ----------
+    problem_at2 : callable
+        (λ, μ) ↦ :class:`~rodopt.transcribe.Problem`, on one fixed mesh.
+    kind : str
+        ``'fold'``, ``'bifurcation'``, ``'event'``, or an event's name (``'onset'``,
+        ``'interval'``, ``'p-change'``) for ``kind='event'`` with that `event`.
+    lam_range, mu_range : (float, float)
+        The box of the (λ, μ) plane: the first location runs over `lam_range` at μ₀, the curve
+        stops where it leaves the box (its last point on the boundary).
+    lam0 : float, optional
+        Where the search along λ starts (default: the end of `lam_range` it runs away from).
+    mu0 : float, optional
+        The μ of the first location (default ``mu_range[0]``); the curve is followed from
+        there both ways within `mu_range`.
+    event : str or int, optional
+        For ``kind='event'``: ``'onset'`` (default), ``'interval'``, ``'p-change'``, or the
+        index (from 0) of the contact event met along λ from λ₀.
+    start : Solution, ndarray or None
+        The point at (λ₀, μ₀) to start from (:func:`~rodopt.continuation.follow_branch`).
+    direction : int
+        +1: search towards increasing λ from λ₀, −1 decreasing.  The first special point of
+        the kind met is the one followed.
+    key, key2 : str
+        The names of λ and μ in :meth:`EventCurve.table`.
+    method : {'auto', 'extended', 'relocate'}
+        ``'auto'``: the extended system where it applies (folds, window events, bifurcations
+        breaking a symmetry), re-location otherwise.
+    options : CurveOptions, optional
+    continuation : ContinuationOptions, optional
+        For the location along λ (and the re-location's branches).
+    solver : SolverOptions, optional
+        IPOPT's options for a start from None.
+
+    Returns
+    -------
+    EventCurve
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind, empty ranges, or a λ₀ or μ₀ outside them.
+    RuntimeError
+        If no special point of the kind is found along λ at μ₀, or the extended system does
+        not converge at the located point.
+
+    Notes
+    -----
+    The search along λ follows the branch in windows of λ (:data:`SEARCH_CHUNK` of the range,
+    growing) and stops at the window holding the first special point of the kind, so that it
+    does not walk every later contact event to the end of the range.
+
+    Every new :class:`~rodopt.models.Model` costs a CasADi build (about a millisecond at tens
+    of cells): a `problem_at2` whose λ only moves the end values should reuse one Model per μ
+    (for instance through :func:`functools.lru_cache`).
+
+    For ``rodopt continue CONFIG --event NAME --param KEY --param2 KEY2 --from2 A --to2 B``:
+    ``problem_at2(λ, μ)`` is the config with KEY = λ and KEY2 = μ, `kind` is NAME, `mu_range`
+    is (A, B), `lam0` and `mu0` the config's values, `key`, `key2` are KEY and KEY2, and
+    :meth:`EventCurve.table` gives ``curve.csv``'s columns.
+
+    Examples
+    --------
+    The Bratu fold of −u'' = λ e^{μu} (u = 0 at the ends) lies at λ*(1)/μ (v = μu scales μ
+    out); its curve over μ ∈ [0.5, 2]:
+
+    >>> from rodopt import Problem, make_mesh, make_model
+    >>> mesh = make_mesh(1.0, 20, window=0.5)
+    >>> at2 = lambda lam, mu: Problem(make_model("custom", {"lam": lam, "mu": mu}, a="1",
+    ...                                          b="-2*lam*exp(mu*u)/mu"), mesh, 0.0, 0.0)
+    >>> curve = trace_special_point(at2, "fold", (0.5, 8.0), (0.5, 2.0), lam0=0.5, mu0=1.0,
+    ...                             start=np.zeros(mesh.n))
+    >>> bool(np.allclose(curve.lam * curve.mu, curve.lam[curve.start], rtol=1e-8))
+    True
+    """
+    t_start = time.perf_counter()
+    opts = options or CurveOptions()
+    copt = continuation or ContinuationOptions(locate_tol=opts.locate_tol)
+    kind, event = _normalize_kind(kind, event)
+    lam_lo, lam_hi = map(float, lam_range)
+    mu_lo, mu_hi = map(float, mu_range)
+    if not (lam_lo < lam_hi and mu_lo < mu_hi):
+        raise ValueError(f"trace_special_point: empty range λ ∈ {lam_range!r} or μ ∈ {mu_range!r}")
+    if method not in ("auto", "extended", "relocate"):
+        raise ValueError(f"trace_special_point: method {method!r}; expected 'auto', 'extended' or 'relocate'")
+    direction = 1 if direction >= 0 else -1
+    lam0 = (lam_lo if direction > 0 else lam_hi) if lam0 is None else float(lam0)
+    mu0 = mu_lo if mu0 is None else float(mu0)
+    if not (lam_lo <= lam0 <= lam_hi and mu_lo <= mu0 <= mu_hi):
+        raise ValueError(f"trace_special_point: (λ₀, μ₀) = ({lam0!r}, {mu0!r}) is outside the ranges")
+    plane = _Plane(problem_at2, lam0, mu0, copt)
+    spans = (lam_hi - lam_lo, mu_hi - mu_lo)
+    structure = kind == "event" and event in ("interval", "p-change")
+    found, why = _search(plane, kind, event, lam0, (lam_lo, lam_hi), mu0, start, direction, copt, solver)
+    name = event if kind == "event" and isinstance(event, str) else kind
+    if found is None:
+        what = f"event {event}" if kind == "event" and not isinstance(event, str) else name
+        raise RuntimeError(f"trace_special_point: no {what} along λ ∈ [{lam_lo:g}, {lam_hi:g}] from λ₀ = {lam0:g} "
+                           f"at μ₀ = {mu0:g} ({why})")
+    if structure:
+        return _trace_structure(plane, found, event, lam_range, mu_range, mu0, key, key2, opts, t_start)
+    if name not in ("onset",) and kind == "event":
+        name = "event"
+    br, sp0, direction, before = found
+    point = br.points[sp0.point]
+    detail = f"{sp0.type} at λ = {sp0.param:.10g} (μ₀ = {mu0:g}): {sp0.detail}"
+    if kind == "event":
+        windows = list(sp0.windows)
+        if name == "onset":
+            # on the side without contact: no window closed, the event is B_j = 0 for the window
+            # of the event with the least B (mirror images cross together)
+            A = np.zeros(0, int)
+            j = int(min(windows, key=lambda w: point.B[w]))
+        else:
+            A = np.flatnonzero(point.active)
+            j = int(windows[0])
+        sys_ = _Crossing(plane, A, j)
+        y0 = np.concatenate([point.u[1:-1], point.force[A]])
+        X0 = sys_.pack(y0, sp0.param, mu0)
+        ext = True
+    else:
+        if kind == "fold":
+            A = np.flatnonzero(point.active)
+        else:
+            strong, weak = _strong_weak(plane, point.u, point.force, point.active)
+            A = strong if sp0.space == "P" else np.union1d(strong, weak).astype(int)
+        y0 = np.concatenate([point.u[1:-1], point.force[A]])
+        phi, ell = _null_vector(plane, y0, sp0, A, mu0)
+        size = y0.size
+        ident = sp.identity(size, format="csr")
+        Qs, Qa = ident, ident
+        ext = method != "relocate"
+        if kind == "bifurcation" and ext:
+            symm = _find_symmetry(plane, y0, phi, sp0.param, mu0, A)
+            if symm is None:
+                if method == "extended":
+                    raise RuntimeError("trace_special_point: the bifurcation breaks no symmetry of the problem "
+                                       "(x → T − x, u → −u): the extended system is singular there; use "
+                                       "method='relocate'")
+                ext = False
+            else:
+                sym, S, y0 = symm
+                Qs, Qa = _fixed_bases(S, size)
+                detail += f"; extended system on Fix(S) × Fix(−S), S: {sym.replace('+', ' and ')}"
+        if ext:
+            sys_ = _Critical(plane, A, Qs, Qa, Qa.T @ ell)
+            X0 = sys_.pack(y0, phi, sp0.param, mu0)
+    if method == "relocate" or not ext:
+        return _trace_relocate(plane, br, sp0, before, kind, event, lam_range, mu_range, mu0, direction, key, key2,
+                               opts, copt, detail, t_start)
+    first = _newton(sys_, X0, _row(sys_, "mu", value=mu0), opts)
+    if first is None:
+        raise RuntimeError(f"trace_special_point: the extended system did not converge at μ₀ = {mu0:g} from the "
+                           f"located {name} at λ = {sp0.param:.10g}")
+    onset = kind == "event" and name == "onset"
+    halves = {}
+    for sign in (-1, +1):
+        if (sign < 0 and mu0 <= mu_lo) or (sign > 0 and mu0 >= mu_hi):
+            halves[sign] = ([], "μ₀ is the end of the range")
+            continue
+        halves[sign] = _follow_curve(sys_, first, sign, (lam_lo, lam_hi), (mu_lo, mu_hi), opts, spans, onset)
+    nodes = list(reversed(halves[-1][0])) + [first] + halves[+1][0]
+    return EventCurve(
+        kind=name, key=key, key2=key2, mu=np.array([float(n.X[-1]) for n in nodes]),
+        lam=np.array([float(n.X[-2]) for n in nodes]), error=np.array([n.error for n in nodes]),
+        energy=np.array([n.energy for n in nodes]), tolerance=opts.locate_tol, method="extended",
+        cost=np.array([n.its for n in nodes], int), windows=np.array([n.window for n in nodes], int),
+        u=np.stack([n.u for n in nodes]), start=len(halves[-1][0]), ends=(halves[-1][1], halves[+1][1]),
+        detail=detail, seconds=time.perf_counter() - t_start)
+
+
+def _null_vector(plane: _Plane, y0, sp0, A, mu0):
+    """(φ, ℓ): the null vector of K at the located point (bordered by the mode) and ℓ = the mass-weighted mode."""
+    fam = plane.fam
+    n = fam.n
+    if sp0.mode is None:
+        raise RuntimeError(f"trace_special_point: the located {sp0.type} has no critical mode")
+    mode = np.asarray(sp0.mode, float)[1:-1]
+    ell = np.concatenate([fam.mf * mode, np.zeros(len(A))])
+    ell /= float(ell[:n] @ mode)
+    _, _, _, H, _ = plane.eval(y0, sp0.param, mu0, A)
+    K = fam.jacobian(H, A)
+    J = sp.bmat([[K, sp.csr_matrix(ell[:, None])], [sp.csr_matrix(ell[None, :]), None]], format="csc")
+    rhs = np.zeros(y0.size + 1)
+    rhs[-1] = 1.0
+    w = _solve(J, rhs)
+    if w is None:
+        phi = np.concatenate([mode, np.zeros(len(A))])
+    else:
+        phi = w[:-1]
+    phi = phi / float(ell @ phi)
+    return phi, ell
+
+
+# ---- re-location per μ ------------------------------------------------------------------
+
+def _trace_relocate(plane, br, sp0, pre, kind, event, lam_range, mu_range, mu0, direction, key, key2, opts, copt,
+                    detail, t_start):
+    """Re-locate the special point at each μ from the previous one (folds, bifurcations, window events)."""
+    lam_lo, lam_hi = lam_range
+    want = "event" if kind == "event" else kind
+    k0 = sp0.point
+
+    def locate(mu, lam_pred, width, seed):
+        """Follow a branch from below the predicted λ* at μ: (λ*, error, point, seed for next, points)."""
+        lo, hi = max(lam_lo, lam_pred - width), min(lam_hi, lam_pred + width)
+        lam_s = lo if direction > 0 else hi
+        try:
+            r = follow_branch(lambda lam: plane.problem(lam, mu), lam_s, lo, hi, seed, options=copt,
+                              direction=direction)
+        except (RuntimeError, ValueError):
+            return None
+        b = r.branches[0]
+        cand = sorted((s for s in r.special_points if s.type == want and s.branch == 0), key=lambda s: abs(s.s))
+        if kind == "event" and event == "onset":
+            cand = [s for s in cand if _is_onset(b, s)]
+        if not cand:
+            return None
+        s = cand[0]
+        return s.param, s.error, b.points[s.point], b.points[0], len(b.points)
+
+    first = (mu0, sp0.param, sp0.error, br.points[k0], 0)
+    halves = {}
+    M = mu_range[1] - mu_range[0]
+    for sign in (-1, +1):
+        pts = [(mu0, sp0.param)]
+        seed = pre
+        out, reason = [], f"{opts.max_points} points"
+        dmu = opts.ds * M
+        if (sign < 0 and mu0 <= mu_range[0]) or (sign > 0 and mu0 >= mu_range[1]):
+            halves[sign] = ([], "μ₀ is the end of the range")
+            continue
+        while len(out) < opts.max_points:
+            if dmu < opts.ds_min * M:
+                reason = f"re-location failed near μ = {pts[-1][0]:.8g}"
+                break
+            mu = pts[-1][0] + sign * dmu
+            mu = min(max(mu, mu_range[0]), mu_range[1])
+            if len(pts) >= 2:
+                (m1, l1), (m2, l2) = pts[-2], pts[-1]
+                lam_pred = l2 + (l2 - l1) / (m2 - m1) * (mu - m2)
+            else:
+                lam_pred = pts[-1][1]
+            width = max(opts.relocate_window * (lam_hi - lam_lo),
+                        4 * abs(lam_pred - pts[-1][1]))
+            got = None
+            for _ in range(3):
+                got = locate(mu, lam_pred, width, seed)
+                if got is not None:
+                    break
+                width *= 2
+            if got is None:
+                dmu *= 0.5
+                continue
+            lam, err, point, seed, cost = got
+            out.append((mu, lam, err, point, cost))
+            pts.append((mu, lam))
+            if mu in mu_range:
+                reason = f"reached μ = {mu:g}"
+                break
+            dmu = min(dmu * opts.grow, opts.ds_max * M)
+        halves[sign] = (out, reason)
+    rows = list(reversed(halves[-1][0])) + [first] + halves[+1][0]
+    return EventCurve(
+        kind=(event if kind == "event" and event == "onset" else kind), key=key, key2=key2,
+        mu=np.array([r[0] for r in rows]), lam=np.array([r[1] for r in rows]), error=np.array([r[2] for r in rows]),
+        energy=np.array([r[3].energy for r in rows]), tolerance=copt.locate_tol, method="relocate",
+        cost=np.array([r[4] for r in rows], int), windows=np.full(len(rows), -1),
+        u=np.stack([r[3].u for r in rows]), start=len(halves[-1][0]), ends=(halves[-1][1], halves[+1][1]),
+        detail=detail + "; re-located per μ", seconds=time.perf_counter() - t_start)
+
+
+def _kkt(plane: _Plane, lam, mu, guess, solver=None):
+    """The exact KKT point at (λ, μ) by the active-set Newton from guess (u, f); IPOPT if that fails."""
+    c = plane.family(mu, lam)
+    try:
+        p = _settle(c, float(lam), np.asarray(guess[0], float).copy(), np.asarray(guess[1], float))
+        return p.u, p.f_all(plane.fam.M), float(p.e)
+    except RuntimeError:
+        pass
+    sol = solve_problem(plane.problem(lam, mu), solver or SolverOptions(tol=plane.copt.tol))
+    if not sol.success:
+        raise RuntimeError(f"no KKT point at λ = {lam:g}, μ = {mu:g} ({sol.status})")
+    p = _settle(c, float(lam), sol.u.copy(), sol.force)
+    return p.u, p.f_all(plane.fam.M), float(p.e)
+
+
+def _trace_structure(plane, found, name, lam_range, mu_range, mu0, key, key2, opts, t_start):
+    """A change of contact structure along λ, bisected per μ from a bracket around the secant prediction."""
+    lam_lo, lam_hi = lam_range
+    tol = opts.structure_tol
+    cost = [0]
+
+    def label(lam, mu, guess):
+        cost[0] += 1
+        u, f, e = _kkt(plane, lam, mu, guess)
+        return contact_structure(plane.problem(lam, mu), u, f, plane.copt.tol), (u, f, e)
+
+    def bisect(mu, a, b):
+        """a, b: (λ, label, state) on two sides of a change; bisect to tol."""
+        while abs(b[0] - a[0]) > tol:
+            m = 0.5 * (a[0] + b[0])
+            lab, st = label(m, mu, a[2] if abs(m - a[0]) <= abs(m - b[0]) else b[2])
+            if _structure_change(name, a[1], lab):
+                b = (m, lab, st)
+            elif _structure_change(name, lab, b[1]) or lab == a[1]:
+                a = (m, lab, st)
+            else:
+                raise RuntimeError(f"the contact structure at λ = {m:g}, μ = {mu:g} is {lab}, "
+                                   f"neither side of the bracket ({a[1]}, {b[1]})")
+        return a, b
+
+    a, b = bisect(mu0, *found)
+    detail = f"contact structure {_structure_label(*a[1])} → {_structure_label(*b[1])} at λ = {0.5 * (a[0] + b[0]):.8g}"
+
+    def record(mu, a, b, c):
+        return (mu, 0.5 * (a[0] + b[0]), 0.5 * abs(b[0] - a[0]), a[2], c, (a, b))
+
+    first = record(mu0, a, b, cost[0])
+    M = mu_range[1] - mu_range[0]
+    halves = {}
+    for sign in (-1, +1):
+        if (sign < 0 and mu0 <= mu_range[0]) or (sign > 0 and mu0 >= mu_range[1]):
+            halves[sign] = ([], "μ₀ is the end of the range")
+            continue
+        out, hist = [], [first]
+        dmu = opts.ds * M
+        reason = f"{opts.max_points} points"
+        while len(out) < opts.max_points:
+            if dmu < opts.ds_min * M:
+                reason = f"the change of structure was not bracketed near μ = {hist[-1][0]:.8g}"
+                break
+            last = hist[-1]
+            mu = min(max(last[0] + sign * dmu, mu_range[0]), mu_range[1])
+            if len(hist) >= 2:
+                m1, l1, m2, l2 = hist[-2][0], hist[-2][1], last[0], last[1]
+                pred = l2 + (l2 - l1) / (m2 - m1) * (mu - m2)
+            else:
+                pred = last[1]
+            width = max(4 * abs(pred - last[1]), opts.relocate_window * (lam_hi - lam_lo), 4 * tol)
+            (pa, pb) = last[5]
+            side = 1.0 if pb[0] > pa[0] else -1.0          # where pb's structure lies from pa's
+            c0 = cost[0]
+            ok = None
+            wa = wb = width
+            a_ = b_ = None
+            try:
+                # each end moves out while it shows the other side's structure, in while it shows a third
+                for _ in range(8):
+                    xa = min(max(pred - side * wa, lam_lo), lam_hi)
+                    xb = min(max(pred + side * wb, lam_lo), lam_hi)
+                    if a_ is None or a_[0] != xa:
+                        a_ = (xa, *label(xa, mu, pa[2]))
+                    if b_ is None or b_[0] != xb:
+                        b_ = (xb, *label(xb, mu, pb[2]))
+                    if a_[1] == pa[1] and b_[1] == pb[1]:
+                        ok = bisect(mu, a_, b_)
+                        break
+                    if a_[1] != pa[1]:
+                        wa = wa * 2 if a_[1] == pb[1] else wa * 0.5
+                    if b_[1] != pb[1]:
+                        wb = wb * 2 if b_[1] == pa[1] else wb * 0.5
+            except RuntimeError:
+                ok = None
+            if ok is None:
+                dmu *= 0.5
+                continue
+            rec = record(mu, ok[0], ok[1], cost[0] - c0)
+            out.append(rec)
+            hist.append(rec)
+            if mu in mu_range:
+                reason = f"reached μ = {mu:g}"
+                break
+            dmu = min(dmu * opts.grow, opts.ds_max * M)
+        halves[sign] = (out, reason)
+    rows = list(reversed(halves[-1][0])) + [first] + halves[+1][0]
+    return EventCurve(
+        kind=name, key=key, key2=key2, mu=np.array([r[0] for r in rows]), lam=np.array([r[1] for r in rows]),
+        error=np.array([r[2] for r in rows]), energy=np.array([r[3][2] for r in rows]), tolerance=tol,
+        method="relocate", cost=np.array([r[4] for r in rows], int), windows=np.full(len(rows), -1),
+        u=np.stack([r[3][0] for r in rows]), start=len(halves[-1][0]), ends=(halves[-1][1], halves[+1][1]),
+        detail=detail + "; bisected per μ", seconds=time.perf_counter() - t_start)
+
+
+# ---- the phase diagram --------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class PhaseDiagram:
+    """The (μ, λ) plane sampled on a grid and labelled by the contact structure of its solutions.
+
+    Attributes
+    ----------
+    key, key2 : str
+        The names of λ and μ.
+    mu, lam : ndarray
+        The grid's coordinates (``len(mu)`` columns, ``len(lam)`` rows).
+    labels : ndarray of str, shape (len(lam), len(mu))
+        ``'none'``, ``'point'``, ``'interval P=k'``, ``'pieces (k)'``, or ``'failed'``.
+    case : ndarray of str
+        ``'none'``, ``'point'``, ``'interval'``, ``'pieces'`` or ``'failed'``.
+    P : ndarray of int
+        P of an interval (0 otherwise; the number of pieces for ``'pieces'``).
+    energy : ndarray
+        F_h of each grid point (NaN where the solve failed).
+    curves : tuple of EventCurve
+        The curves drawn over it.
+    solves : int
+        KKT solves spent (active-set Newton; IPOPT where that did not converge).
+    seconds : float
+    """
+
+    key: str
+    key2: str
+    mu: np.ndarray
+    lam: np.ndarray
+    labels: np.ndarray
+    case: np.ndarray
+    P: np.ndarray
+    energy: np.ndarray
+    curves: tuple = ()
+    solves: int = 0
+    seconds: float = 0.0
+
+    @property
+    def regions(self) -> list:
+        """The labels that occur, in order of first appearance (by column, from low λ)."""
+        out = []
+        for lab in self.labels.T.ravel():
+            if lab not in out:
+                out.append(str(lab))
+        return out
+
+    def table(self) -> dict:
+        """One row per grid point: μ and λ under their keys, ``label``, ``case``, ``P``, ``energy``."""
+        mm, ll = np.meshgrid(self.mu, self.lam)
+        return {self.key2: mm.ravel(), self.key: ll.ravel(), "label": self.labels.ravel(),
+                "case": self.case.ravel(), "P": self.P.ravel(), "energy": self.energy.ravel()}
+
+
+def phase_diagram(curves, problem_at2: Callable[[float, float], Problem], lam_range=None, mu_range=None, *,
+                  n_lam: int = 13, n_mu: int = 9, start=None, cold: bool = False, key: str | None = None,
+                  key2: str | None = None, continuation: ContinuationOptions | None = None,
+                  solver: SolverOptions | None = None) -> PhaseDiagram:
+    """Label the (μ, λ) plane by contact structure on a grid, for a figure with `curves` over it.
+
+    Each column (fixed μ) is solved from its lowest λ up: the first point by IPOPT (or from
+    `start`, then from the previous column's first point), the others by the active-set Newton
+    of :mod:`rodopt.continuation` warm-started from their neighbour (IPOPT where it does not
+    converge), each made an exact KKT point and classified by :func:`contact_structure`.  For a
+    convex problem these are the minimizers; otherwise the KKT points reached from the
+    neighbours (``cold=True``: IPOPT from scratch at every point).  The labels change across the
+    event curves of the contact structure (the onset between ``'none'`` and ``'point'``, the
+    ``'interval'`` curve between ``'point'`` and ``'interval P=1'``, …), which is the consistency a
+    figure shows.
+
+    Parameters
+    ----------
+    curves : sequence of EventCurve
+        Drawn over the diagram; their keys and extent give the defaults of `key`, `key2` and
+        the ranges.
+    problem_at2 : callable
+        (λ, μ) ↦ Problem on one fixed mesh.
+    lam_range, mu_range : (float, float), optional
+        The plane's box (default: the curves' extent, widened by a fifth).
+    n_lam, n_mu : int
+        Grid points per axis.
+    start : Solution or ndarray, optional
+        A start for the first column's first point (nodal values or a solution).
+    cold : bool
+        IPOPT from scratch at every grid point.
+    key, key2 : str, optional
+    continuation : ContinuationOptions, optional
+        ``tol`` of the exact KKT points.
+    solver : SolverOptions, optional
+
+    Returns
+    -------
+    PhaseDiagram
+    """
+    t0 = time.perf_counter()
+    curves = tuple(curves)
+    if (lam_range is None or mu_range is None) and not curves:
+        raise ValueError("phase_diagram: give lam_range and mu_range, or curves to take them from")
+
+    def extent(vals, rng):
+        if rng is not None:
+            return tuple(map(float, rng))
+        lo, hi = float(min(v.min() for v in vals)), float(max(v.max() for v in vals))
+        pad = 0.2 * max(hi - lo, 1e-3 * max(1.0, abs(hi)))
+        return lo - pad, hi + pad
+    lam_lo, lam_hi = extent([c.lam for c in curves], lam_range)
+    mu_lo, mu_hi = extent([c.mu for c in curves], mu_range)
+    key = key or (curves[0].key if curves else "lam")
+    key2 = key2 or (curves[0].key2 if curves else "mu")
+    copt = continuation or ContinuationOptions()
+    lam = np.linspace(lam_lo, lam_hi, int(n_lam))
+    mu = np.linspace(mu_lo, mu_hi, int(n_mu))
+    plane = _Plane(problem_at2, lam[0], mu[0], copt)
+    shape = (lam.size, mu.size)
+    labels = np.full(shape, "failed", dtype=object)
+    case = np.full(shape, "failed", dtype=object)
+    P = np.zeros(shape, int)
+    energy = np.full(shape, np.nan)
+    solves = 0
+    column_start = None
+    if start is not None:
+        u0 = np.asarray(start.u if hasattr(start, "u") else start, float)
+        f0 = np.asarray(start.force, float) if hasattr(start, "force") else np.zeros(plane.fam.M)
+        column_start = (u0, f0)
+    for jm, m in enumerate(mu):
+        guess = None if cold else column_start
+        for il, l in enumerate(lam):
+            solves += 1
+            try:
+                if guess is None:
+                    sol = solve_problem(plane.problem(l, m), solver or SolverOptions(tol=copt.tol))
+                    if not sol.success:
+                        raise RuntimeError(sol.status)
+                    guess = (sol.u, sol.force)
+                u, f, e = _kkt(plane, l, m, guess, solver)
+            except (RuntimeError, ModelError, ValueError):
+                guess = None
+                continue
+            guess = None if cold else (u, f)
+            if il == 0:
+                column_start = (u, f)
+            c, k = contact_structure(plane.problem(l, m), u, f, copt.tol)
+            case[il, jm], P[il, jm], energy[il, jm] = c, k, e
+            labels[il, jm] = _structure_label(c, k) if c != "pieces" else f"pieces ({k})"
+    return PhaseDiagram(key=key, key2=key2, mu=mu, lam=lam, labels=labels, case=case, P=P, energy=energy,
+                        curves=curves, solves=solves, seconds=time.perf_counter() - t0)
+
+
+def plot_phase_diagram(diagram: PhaseDiagram, ax=None):
+    """Draw a :class:`PhaseDiagram`: the grid's cells coloured by label, the curves over them.
+
+    matplotlib is imported here, not with the module.
+
+    Parameters
+    ----------
+    diagram : PhaseDiagram
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 4.5))
+    regions = diagram.regions
+    index = np.vectorize(lambda s: regions.index(str(s)))(diagram.labels).astype(float)
+    colours = plt.get_cmap("Pastel1").colors
+    cmap = ListedColormap([colours[k % len(colours)] for k in range(len(regions))])
+
+    def edges(c):
+        mid = 0.5 * (c[1:] + c[:-1])
+        return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]]) if c.size > 1 else \
+            np.array([c[0] - 0.5, c[0] + 0.5])
+    ax.pcolormesh(edges(diagram.mu), edges(diagram.lam), index, cmap=cmap, vmin=-0.5, vmax=len(regions) - 0.5,
+                  shading="flat")
+    handles = [Patch(color=cmap(k), label=r) for k, r in enumerate(regions)]
+    for c in diagram.curves:
+        (line,) = ax.plot(c.mu, c.lam, lw=1.5, label=c.kind)
+        handles.append(line)
+    ax.set_xlabel(diagram.key2)
+    ax.set_ylabel(diagram.key)
+    ax.legend(handles=handles, fontsize="small", loc="best")
+    return ax
