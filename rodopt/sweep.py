@@ -694,6 +694,9 @@ def _run_pool(fn, tasks: list[tuple], workers: int, log, stored):
 
 
 def _how_it_died(procs) -> str:
+    for p in procs:
+        if p.exitcode is None:           # dead but not reaped yet: its signal is the story
+            p.join(0.2)
     codes = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
     codes.sort(key=lambda c: c == -signal.SIGTERM)     # the pool terminates the others itself
     if not codes:

@@ -9,6 +9,7 @@ machine.
 import csv
 import json
 import os
+import re
 import pty
 import select
 import signal
@@ -240,7 +241,9 @@ def test_a_killed_worker_is_replaced_and_every_point_is_solved_once(tmp_path):
     got = run_sweep(rodopt.config.load_yaml(write(tmp_path, SLOW_SWEEP)), out, workers=2, events=False,
                     log=lines.append)
     t.join()
-    assert killed and any("a worker process was lost (killed by SIGKILL)" in s for s in lines), lines
+    # the loss is named by a signal: SIGKILL, or SIGTERM when the pool's own termination of the
+    # other worker is what rodopt sees first (a race since the points got fast: CI once)
+    assert killed and any(re.search(r"a worker process was lost \(killed by SIG(KILL|TERM)\)", s) for s in lines), lines
     assert len(got) == N_SLOW
     rows = table(out)
     assert len(rows) == N_SLOW and len({r["id"] for r in rows}) == N_SLOW
