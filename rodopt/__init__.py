@@ -23,7 +23,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from ._version import __version__  # noqa: E402
 
 from .analysis import Analysis, Check, Diagnostics  # noqa: E402
-from .api import analyze, check, continue_branch, crosscheck, run, solve, verify  # noqa: E402
+from .api import analyze, check, continue_branch, crosscheck, run, solve, trace_event, verify  # noqa: E402
 from .build import Setup, build, build_problem  # noqa: E402
 from .config import Config, ConfigError  # noqa: E402
 from .constraints import Constraint, Length, Shortening, Windows  # noqa: E402
@@ -55,4 +55,5 @@ __all__ = ["solve", "run", "analyze", "check", "crosscheck", "verify", "load", "
            "SolverOptions",
            "Solution", "Result", "HomotopyPath", "Minimum", "MultistartRecord",
            "Analysis", "Check", "Diagnostics", "KKTPoint", "Prediction", "Tolerances", "__version__",
-           "ContinuationResult", "follow_branch", "parameter_family", "stability", "continue_branch"]
+           "ContinuationResult", "follow_branch", "parameter_family", "stability", "continue_branch",
+           "trace_event"]

@@ -6,7 +6,9 @@
 - :func:`crosscheck` — solve the structured BVP from a solution and compare (``rodopt verify``);
 - :func:`run` — a configuration → solve, analyze, write ``solution.nc`` and ``summary.json``;
 - :func:`continue_branch` — a configuration continued in one of its keys → branches, special
-  points, stability (``rodopt continue``; ``branches.csv``, ``special_points.json``, …).
+  points, stability (``rodopt continue``; ``branches.csv``, ``special_points.json``, …);
+- :func:`trace_event` — where an event (onset, fold, …) happens in the plane of two keys
+  (``rodopt continue --event``; ``curve.csv``, ``curve.json``).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from .thickness import THIN_THEOREM_NOT_APPLICABLE, ThicknessContinuation, analy
 from .transcribe import Problem
 
 __all__ = ["solve", "analyze", "crosscheck", "run", "check", "verify", "as_config", "continue_branch",
-           "ContinuationRun", "ContinuationStartError"]
+           "ContinuationRun", "ContinuationStartError", "trace_event", "TraceRun", "TraceError", "TRACE_EVENTS"]
 
 
 def as_config(obj) -> Config:
@@ -579,6 +581,9 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
         out = check_output_dir(out, "--out")
         if (out / "sweep.csv").exists():
             raise UsageError(f"--out {str(out)!r} is a sweep folder (sweep.csv); give a folder of its own")
+        if (out / "curve.json").exists():
+            raise UsageError(f"--out {str(out)!r} is a two-parameter curve folder (curve.json); give a folder of "
+                             f"its own")
         other = _other_run(out, record["run_key"])
         if other is not None:
             raise UsageError(f"--out {str(out)!r} holds the finished continuation of another run ({other.get('key')} "
@@ -652,3 +657,272 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
         if log is not None:
             log(f"  wrote {out / 'branches.csv'}, {out / 'special_points.json'}, {out / 'continuation.json'}")
     return ContinuationRun(key, (a, b), rows, specials, record, res, out, True)
+
+
+# ---------------------------------------------------------------------------
+# two-parameter continuation of an event (``rodopt continue --event``)
+# ---------------------------------------------------------------------------
+
+#: The events ``rodopt continue --event`` traces (:func:`rodopt.twoparam.trace_special_point`'s kinds).
+TRACE_EVENTS = ("onset", "interval", "p-change", "fold", "bifurcation")
+
+
+class TraceError(RuntimeError):
+    """A two-parameter continuation failed: the start solve, or no event of the kind along KEY
+    in its range (nothing is written)."""
+
+
+@dataclass(frozen=True)
+class TraceRun:
+    """What :func:`trace_event` computed, or found finished in its folder.
+
+    Attributes
+    ----------
+    curve : EventCurve
+        The curve in the (KEY2, KEY) plane (:class:`rodopt.twoparam.EventCurve`; read back from
+        ``curve.csv`` and ``curve.json`` when a finished run was reused: then ``u`` has no columns).
+    table : dict
+        The columns of ``curve.csv``: KEY2, KEY, ``error``, ``energy``.
+    record : dict
+        ``curve.json``: the configuration at the start, event, keys, ranges, method, options,
+        versions, run key and summary (cost, tolerance, ends).
+    out : Path or None
+        The folder written (None: nothing written).
+    solved : bool
+        False when a finished run with the same run key was found in `out` (nothing solved).
+    problem_at2 : callable or None
+        (λ, μ) ↦ Problem of the two keys (:func:`rodopt.build.continuation_family2`), for a
+        phase diagram.
+    """
+
+    curve: object
+    table: dict
+    record: dict
+    out: Path | None = None
+    solved: bool = True
+    problem_at2: object = None
+
+
+def _curve_run_key(record: dict) -> str:
+    import hashlib
+    import json
+    from ._version import __version__
+    canon = json.dumps({k: record[k] for k in ("config", "event", "key", "key2", "range", "range2", "start",
+                                               "start2", "method", "options")} | {"rodopt": __version__},
+                       sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canon.encode()).hexdigest()[:16]
+
+
+def _curve_finished(out: Path, run_key: str):
+    from .io import read_curve, read_curve_record
+    try:
+        rec = read_curve_record(out)
+        if rec.get("run_key") != run_key or not rec.get("complete"):
+            return None
+        curve = read_curve(out)
+    except ValueError:
+        return None
+    return (rec, curve) if len(curve) == rec.get("summary", {}).get("points") else None
+
+
+def trace_event(config, event: str, key: str, key2: str, range2, range=None, out=None, *, method: str = "auto",
+                options=None, log=None, lock=None) -> TraceRun:
+    """Trace where `event` happens in the (KEY2, KEY) plane as `key2` runs over `range2` (``rodopt continue --event``).
+
+    The configuration is solved at KEY = ``range[0]`` (its own method: ``solver.method``,
+    ``solver.initial_guess``) with KEY2 at its configured value μ₀; from there the branch is
+    followed along KEY towards ``range[1]`` until the first `event` is met and located
+    (:func:`rodopt.twoparam.trace_special_point`), and the event is then followed while KEY2
+    runs over `range2` both ways from μ₀: the curve KEY*(KEY2).
+
+    Parameters
+    ----------
+    config : Config, dict or path
+    event : str
+        ``'onset'`` (contact sets in), ``'interval'`` (a point of contact becomes an interval),
+        ``'p-change'`` (the P of an interval changes), ``'fold'`` or ``'bifurcation'``.
+    key, key2 : str
+        The continuation keys (:func:`rodopt.build.continuation_keys`): KEY along which the
+        event is located, KEY2 along which it is followed; different, neither one that changes
+        the mesh (:func:`rodopt.build.check_continuation_keys2`).
+    range2 : (float, float)
+        ``(--from2, --to2)``: the range of KEY2; the configured value of KEY2 must lie in it.
+    range : (float, float), optional
+        ``(--from, --to)``: the search starts at KEY = ``range[0]`` and runs towards ``range[1]``;
+        the curve stops where it leaves [min, max] of it.  Default: none — ``range[1]`` must be
+        given (there is no sensible default for where an event lies); ``range[0]`` defaults
+        to the configured value of KEY (as ``range=(None, B)``).
+    out : path, optional
+        Write ``curve.csv`` and ``curve.json`` there (:doc:`/user_guide/outputs`).  A folder
+        holding the finished run of the same run key (the hash of the configuration, the event,
+        keys, ranges, method, options and the rodopt version) is read back and nothing is solved;
+        a folder holding another run (a sweep, a one-parameter continuation, another curve) is
+        refused.
+    method : {'auto', 'extended', 'relocate'}
+        ``'auto'``: the extended system where it applies, re-location otherwise.
+    options : CurveOptions, optional
+        Default: the library's (:class:`rodopt.twoparam.CurveOptions`).
+    log : callable, optional
+        Called with progress lines (``print`` for the command line); None is silent.
+    lock : callable, optional
+        ``lock(folder)`` → a context manager held while `out` is read and written.
+
+    Returns
+    -------
+    TraceRun
+
+    Raises
+    ------
+    ConfigError
+        A bad configuration, event, key, range or option, before anything is solved or written.
+    TraceError
+        The start solve failed, or no `event` lies along KEY in `range` (nothing is written).
+
+    Examples
+    --------
+    The contact onset of a = 1/2, b = k(u + 1)²/2 on T = 3 in the end value, as k varies:
+
+    >>> cfg = {"model": {"name": "custom", "params": {"k": 1}, "a": "1/2", "b": "k*(u+1)^2/2"},
+    ...        "domain": {"T": 3}, "mesh": {"per_turn": 10}}
+    >>> run = trace_event(cfg, "onset", "domain.ends", "model.params.k", (0.5, 2), range=(4, 0))
+    >>> list(run.table), run.curve.method
+    (['model.params.k', 'domain.ends', 'error', 'energy'], 'extended')
+    >>> round(run.curve.lam_at(1.0), 3)          # the continuum's 1.25718, less C h²
+    1.256
+    """
+    import time
+    from contextlib import nullcontext
+    from dataclasses import asdict
+    from .build import check_continuation_keys2, config_value, continuation_family2, with_value
+    from .config import UsageError, check_output_dir
+    from .twoparam import CurveOptions, trace_special_point
+    t0 = time.perf_counter()
+    cfg = as_config(config)
+    if event not in TRACE_EVENTS:
+        raise ConfigError(f"--event {event}: unknown event; expected one of {', '.join(TRACE_EVENTS)}")
+    if method not in ("auto", "extended", "relocate"):
+        raise ConfigError(f"--method {method}: expected auto, extended or relocate")
+    check_continuation_keys2(cfg, key, key2)
+    try:
+        lo2, hi2 = range2
+    except (TypeError, ValueError):
+        raise ConfigError(f"--from2/--to2: expected two numbers, got {range2!r}") from None
+    lo2, hi2 = _finite("--from2", lo2), _finite("--to2", hi2)
+    if lo2 == hi2:
+        raise ConfigError(f"--from2/--to2: the range [{lo2:g}, {hi2:g}] of {key2} is empty; give two different values")
+    lo2, hi2 = min(lo2, hi2), max(lo2, hi2)
+    a, b = (None, None) if range is None else range
+    if b is None:
+        raise ConfigError(f"--to: give the other end of the search along {key} (the event is located from --from "
+                          f"towards --to)")
+    a = config_value(cfg, key) if a is None else _finite("--from", a)
+    b = _finite("--to", b)
+    if a == b:
+        raise ConfigError(f"--from/--to: the range [{a:g}, {b:g}] of {key} is empty; give two different values")
+    mu0 = config_value(cfg, key2)
+    if not lo2 <= mu0 <= hi2:
+        raise ConfigError(f"--param2 {key2}: the configured value {mu0:g} lies outside [--from2, --to2] = "
+                          f"[{lo2:g}, {hi2:g}]; set it inside with --set {key2}=VALUE")
+    opts = options if options is not None else CurveOptions()
+    cfg_a = with_value(cfg, key, a)
+    for k, v, name in ((key, b, "--to"), (key2, lo2, "--from2"), (key2, hi2, "--to2")):
+        try:
+            with_value(cfg_a, k, v)
+        except ConfigError as exc:
+            raise ConfigError(f"{exc} (at {name} {v:g}, the end of the range of {k})") from None
+    problem_at2 = continuation_family2(cfg_a, key, key2)
+    setup = build(cfg_a)
+    data = cfg_a.to_dict()
+    data["output"]["dir"] = None
+    record = {"config": data, "event": event, "key": key, "key2": key2, "range": [a, b], "range2": [lo2, hi2],
+              "start": a, "start2": mu0, "method": method, "options": asdict(opts)}
+    record["run_key"] = _curve_run_key(record)
+    if out is not None:
+        out = check_output_dir(out, "--out")
+        for f, what in (("sweep.csv", "a sweep folder"), ("branches.csv", "a continuation folder")):
+            if (out / f).exists():
+                raise UsageError(f"--out {str(out)!r} is {what} ({f}); give a folder of its own")
+        other = _curve_other(out, record["run_key"])
+        if other is not None:
+            raise UsageError(f"--out {str(out)!r} holds the finished curve of another run ({other.get('event')} in "
+                             f"{other.get('key')} over {other.get('key2')} ∈ {other.get('range2')}, run key "
+                             f"{other.get('run_key')}); give another folder or remove it")
+    created = out is not None and not out.exists()
+    try:
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+        with (lock(out) if (lock is not None and out is not None) else nullcontext()):
+            if out is not None:
+                if lock is not None:
+                    _clean_continuation_temporaries(out)
+                done = _curve_finished(out, record["run_key"])
+                if done is not None:
+                    rec, curve = done
+                    if log is not None:
+                        log(f"continue: {out} holds this finished curve (run key {rec['run_key']}): "
+                            f"{len(curve)} points; nothing solved")
+                    return TraceRun(curve, curve.table(), rec, out, False, problem_at2)
+                if _curve_other(out, record["run_key"]) is not None:
+                    raise UsageError(f"--out {str(out)!r}: another finished curve appeared there")
+            if log is not None:
+                log(f"continue: solving the start, {key} = {a:g}, {key2} = {mu0:g} (T = {cfg_a.domain.T:g}, "
+                    f"model {cfg_a.model.name}, {cfg_a.mesh.per_turn} per turn)")
+            sol = _solve(cfg_a, setup.problem, setup.method, setup.options)
+            if not sol.success:
+                raise TraceError(f"the start solve at {key} = {a:g}, {key2} = {mu0:g} failed: {sol.status} after "
+                                 f"{sol.iterations} iterations; {sol.message}")
+            if log is not None:
+                log(f"  start solved: {sol.status}, energy {sol.energy:.10g}; locating the {event} along {key} "
+                    f"towards {b:g}, then following it over {key2} ∈ [{lo2:g}, {hi2:g}]")
+            from .continuation import ContinuationOptions
+            try:
+                curve = trace_special_point(problem_at2, event, (min(a, b), max(a, b)), (lo2, hi2), lam0=a, mu0=mu0,
+                                            start=sol, direction=1 if b > a else -1, key=key, key2=key2,
+                                            method=method, options=opts,
+                                            continuation=ContinuationOptions(locate_tol=opts.locate_tol,
+                                                                             tol=cfg.solver.tol))
+            except (RuntimeError, ValueError) as exc:
+                raise TraceError(str(exc).replace("λ₀", key).replace("λ", key).replace("μ₀", key2)
+                                 .replace("μ", key2)) from None
+            table = curve.table()
+            summary = {"kind": curve.kind, "method": curve.method, "points": len(curve),
+                       "tolerance": curve.tolerance, "max_error": float(np.max(curve.error)),
+                       "cost": curve.cost.tolist(), "cost_total": int(curve.cost.sum()),
+                       "cost_unit": ("Newton iterations" if curve.method == "extended" else
+                                     "corrector points and solves"),
+                       "windows": curve.windows.tolist(), "start": curve.start,
+                       "ends": [e.replace("μ", key2).replace("λ", key) for e in curve.ends],
+                       "detail": curve.detail.replace("μ₀", key2).replace("λ", key), "start_solve": {"status": sol.status, "method": sol.method,
+                                                               "iterations": sol.iterations, "energy": sol.energy},
+                       "curve_seconds": curve.seconds, "seconds": time.perf_counter() - t0}
+            record = {**record, "complete": True, "versions": versions(), "summary": summary}
+            if log is not None:
+                log(f"continue: {curve.kind} curve of {len(curve)} points ({curve.method}), {key2} over "
+                    f"[{curve.mu.min():.6g}, {curve.mu.max():.6g}], {key} over [{curve.lam.min():.6g}, "
+                    f"{curve.lam.max():.6g}]; stated error ≤ {summary['max_error']:.1e} (tolerance "
+                    f"{curve.tolerance:.0e}); cost {summary['cost_total']} {summary['cost_unit']}; "
+                    f"{curve.seconds:.1f} s")
+                log(f"  {summary['detail']}")
+                log(f"  ends: {summary['ends'][0]} / {summary['ends'][1]}")
+            if out is not None:
+                from .io import write_curve_record, write_curve_table
+                write_curve_table(out / "curve.csv", table)
+                write_curve_record(out / "curve.json", record)
+                if log is not None:
+                    log(f"  wrote {out / 'curve.csv'}, {out / 'curve.json'}")
+            created = False
+            return TraceRun(curve, table, record, out, True, problem_at2)
+    finally:
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+
+
+def _curve_other(out: Path, run_key: str) -> dict | None:
+    from .io import read_curve_record
+    if not (out / "curve.json").is_file():
+        return None
+    try:
+        rec = read_curve_record(out)
+    except ValueError:
+        return None
+    return rec if rec.get("complete") and rec.get("run_key") != run_key else None

@@ -28,7 +28,7 @@ from .transcribe import Problem
 
 __all__ = ["Setup", "build", "build_problem", "InfeasibleError", "check_memory", "STARTS", "CHECK_MARGIN",
            "continuation_family", "continuation_keys", "check_continuation_key", "with_value", "MESH_KEYS",
-           "ENDS_KEY"]
+           "ENDS_KEY", "continuation_family2", "check_continuation_keys2", "config_value"]
 
 #: Named starts of ``solver.initial_guess`` (besides a solution.nc path).
 STARTS = ("constant", "simple", "homotopy")
@@ -230,7 +230,7 @@ def continuation_keys(cfg: Config) -> list[str]:
     return [f"model.params.{n}" for n in _param_names(cfg)] + ["domain.u_left", "domain.u_right", ENDS_KEY]
 
 
-def check_continuation_key(cfg: Config, key: str) -> None:
+def check_continuation_key(cfg: Config, key: str, option: str = "--param") -> None:
     """Refuse a key (or a configuration) continuation cannot follow, with a message naming the key.
 
     Supported: ``model.params.NAME`` (a preset's parameter or one of a custom model's
@@ -248,19 +248,19 @@ def check_continuation_key(cfg: Config, key: str) -> None:
     valid = continuation_keys(cfg)
     listed = ", ".join(valid)
     if not isinstance(key, str) or not key:
-        raise ConfigError(f"--param: expected a configuration key such as {valid[0]}, got {key!r}")
+        raise ConfigError(f"{option}: expected a configuration key such as {valid[0]}, got {key!r}")
     if key in MESH_KEYS or (key.startswith("mesh.") and key in _config_keys()):
         how = {"domain.T": "a sweep section with T: {start, stop, step}",
                "mesh.per_turn": "a sweep section with per_turn: [values]"}.get(
             key, f"or solve each value with `rodopt solve CONFIG --set {key}=VALUE`")
-        raise ConfigError(f"--param {key}: continuation in {key} is not supported: it changes the mesh, and "
+        raise ConfigError(f"{option} {key}: continuation in {key} is not supported: it changes the mesh, and "
                           f"continuation runs on one fixed mesh; use `rodopt sweep` ({how}), or continue in one "
                           f"of {listed}")
     if key.startswith("model.params."):
         name = key.split(".", 2)[2]
         if name not in _param_names(cfg):
             names = _param_names(cfg)
-            raise ConfigError(f"--param {key}: model {cfg.model.name!r} has no parameter {name!r}; "
+            raise ConfigError(f"{option} {key}: model {cfg.model.name!r} has no parameter {name!r}; "
                               + (f"valid: {', '.join('model.params.' + n for n in names)}" if names else
                                  "it takes none (continue in domain.u_left, domain.u_right or domain.ends)"))
     elif key not in valid:
@@ -269,12 +269,12 @@ def check_continuation_key(cfg: Config, key: str) -> None:
             why = ("continuation handles the window constraint only (no length, shortening or thickness)"
                    if key.startswith("constraint.") else
                    "it is a control of the solver, not a parameter of the problem")
-            raise ConfigError(f"--param {key}: continuation in {key} is not supported: {why}; valid keys: {listed}")
+            raise ConfigError(f"{option} {key}: continuation in {key} is not supported: {why}; valid keys: {listed}")
         if key in known or key in ("model", "domain", "constraint", "mesh", "solver", "output", "model.params"):
-            raise ConfigError(f"--param {key}: not a scalar number, so not a continuation parameter; valid keys: "
+            raise ConfigError(f"{option} {key}: not a scalar number, so not a continuation parameter; valid keys: "
                               f"{listed}")
         close = difflib.get_close_matches(key, valid + [k for k in known if known[k]], n=1)
-        raise ConfigError(f"--param {key}: unknown key" + (f"; did you mean {close[0]!r}?" if close else "")
+        raise ConfigError(f"{option} {key}: unknown key" + (f"; did you mean {close[0]!r}?" if close else "")
                           + f" (valid keys: {listed})")
     c, s = cfg.constraint, cfg.solver
     for name, value in (("constraint.length", c.length), ("constraint.shortening", c.shortening),
@@ -348,3 +348,99 @@ def continuation_family(cfg: Config, key: str):
         return replace(problem, model=make_model("custom", {**params, name: float(lam)}, m.a, m.b))
 
     return problem_at
+
+
+def config_value(cfg: Config, key: str) -> float:
+    """The value of the continuation key `key` in `cfg` (for ``domain.ends`` the common end value).
+
+    Raises
+    ------
+    ConfigError
+        For ``domain.ends`` when the two end values differ.
+    """
+    d = cfg.domain
+    if key == ENDS_KEY:
+        if d.u_left != d.u_right:
+            raise ConfigError(f"{key}: the configuration's end values differ (u_left = {d.u_left:g}, u_right = "
+                              f"{d.u_right:g}); give the start value of {key} explicitly")
+        return float(d.u_left)
+    if key in ("domain.u_left", "domain.u_right"):
+        return float(getattr(d, key.split(".", 1)[1]))
+    name = key.split(".", 2)[2]
+    if name in cfg.model.params:
+        return float(cfg.model.params[name])
+    return float(build_problem(cfg).model.params[name])
+
+
+def check_continuation_keys2(cfg: Config, key: str, key2: str) -> None:
+    """Refuse a pair of keys a two-parameter continuation cannot follow (``--param KEY --param2 KEY2``).
+
+    Each is checked by :func:`check_continuation_key` (the message names ``--param`` or
+    ``--param2`` and the key: a key that changes the mesh, such as ``domain.T``, is refused for
+    either); the two must differ and must not set the same value (``domain.ends`` with
+    ``domain.u_left`` or ``domain.u_right``).
+
+    Raises
+    ------
+    ConfigError
+    """
+    check_continuation_key(cfg, key, "--param")
+    check_continuation_key(cfg, key2, "--param2")
+    if key == key2:
+        raise ConfigError(f"--param2 {key2}: the same key as --param; a two-parameter continuation needs two "
+                          f"different keys (valid: {', '.join(continuation_keys(cfg))})")
+    if ENDS_KEY in (key, key2) and {key, key2} & {"domain.u_left", "domain.u_right"}:
+        other = key if key != ENDS_KEY else key2
+        raise ConfigError(f"--param2 {key2}: {ENDS_KEY} sets {other} too (both end values); continue in "
+                          f"domain.u_left and domain.u_right instead")
+
+
+def continuation_family2(cfg: Config, key: str, key2: str):
+    """``problem_at2(λ, μ)`` for the configuration keys `key` (λ) and `key2` (μ), on the mesh of `cfg`.
+
+    The two-parameter version of :func:`continuation_family`: the keys are checked once
+    (:func:`check_continuation_keys2`), the problem of `cfg` is built once, and
+    ``problem_at2`` replaces the model (rebuilt with the parameters at λ, μ, one Model per
+    distinct value kept in a bounded cache) and the end values; every problem has the same mesh
+    and windows.
+
+    Raises
+    ------
+    ConfigError
+
+    Examples
+    --------
+    >>> cfg = Config.from_dict({"model": {"name": "custom", "params": {"k": 1}, "a": "1/2",
+    ...                                   "b": "k*(u+1)^2/2"}, "domain": {"T": 3}, "mesh": {"per_turn": 10}})
+    >>> at2 = continuation_family2(cfg, "domain.ends", "model.params.k")
+    >>> p = at2(2.0, 0.5)
+    >>> (p.u_left, p.u_right, p.model.params)
+    (2.0, 2.0, {'k': 0.5})
+    """
+    import functools
+    from dataclasses import replace
+    check_continuation_keys2(cfg, key, key2)
+    problem = build_problem(cfg)
+    m = cfg.model
+    base = dict(m.params) if m.name == "custom" else dict(problem.model.params)
+    names = [k.split(".", 2)[2] if k.startswith("model.params.") else None for k in (key, key2)]
+
+    @functools.lru_cache(maxsize=1024)
+    def model_at(values: tuple):
+        params = {**base, **dict(values)}
+        return make_model("custom", params, m.a, m.b) if m.name == "custom" else make_model(m.name, params)
+
+    def problem_at2(lam: float, mu: float) -> Problem:
+        vals = (float(lam), float(mu))
+        changes = {}
+        given = tuple((n, v) for n, v in zip(names, vals) if n is not None)
+        if given:
+            changes["model"] = model_at(given)
+        for k, v in zip((key, key2), vals):
+            if k == ENDS_KEY:
+                changes["u_left"] = changes["u_right"] = v
+            elif k in ("domain.u_left", "domain.u_right"):
+                changes[k.split(".", 1)[1]] = v
+        return replace(problem, **changes)
+
+    return problem_at2

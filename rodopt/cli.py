@@ -7,7 +7,8 @@ error (one line on stderr, the traceback in ``rodopt-error.log`` in the output f
 2 bad configuration or usage (nothing written); 3 constraints infeasible before
 solving; 4 (``rodopt check``) a theory check failed; 130 interrupted (Ctrl-C) and 143
 terminated (SIGTERM), with nothing half-written.  ``rodopt continue`` also exits 1 when its
-start solve fails (one line naming the key and the value; nothing written).
+start solve fails (one line naming the key and the value; nothing written), and with
+``--event`` when no such event lies along KEY in [--from, --to].
 
 A closed stdout or stderr (``rodopt sweep … | head``) never stops a run: output to it
 is dropped from then on.
@@ -123,11 +124,22 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("config", help="YAML configuration file")
     k.add_argument("--param", required=True, metavar="KEY",
                    help="the key continued in: model.params.NAME, domain.u_left, domain.u_right or domain.ends")
-    k.add_argument("--from", dest="start", required=True, type=float, metavar="A",
-                   help="start value of KEY (the configuration is solved there)")
-    k.add_argument("--to", dest="stop", required=True, type=float, metavar="B",
-                   help="the other end of the range [A, B] of KEY")
-    k.add_argument("--out", help="output folder (default: results/<config name>-continue-<KEY>)")
+    k.add_argument("--from", dest="start", type=float, metavar="A",
+                   help="start value of KEY (the configuration is solved there); required without --event, "
+                        "with --event default: the configured value of KEY")
+    k.add_argument("--to", dest="stop", type=float, metavar="B",
+                   help="the other end of the range [A, B] of KEY (required; with --event the event is searched "
+                        "from A towards B)")
+    k.add_argument("--event", metavar="NAME",
+                   help="two-parameter continuation: trace where NAME (onset, interval, p-change, fold, bifurcation) "
+                        "happens as --param2 varies; writes curve.csv and curve.json")
+    k.add_argument("--param2", metavar="KEY2", help="with --event: the second key, followed over [--from2, --to2]")
+    k.add_argument("--from2", type=float, metavar="A2", help="with --event: one end of the range of KEY2")
+    k.add_argument("--to2", type=float, metavar="B2", help="with --event: the other end of the range of KEY2")
+    k.add_argument("--method", default="auto", choices=("auto", "extended", "relocate"),
+                   help="with --event: extended systems where they apply (auto, default), or re-location per KEY2")
+    k.add_argument("--out", help="output folder (default: results/<config name>-continue-<KEY> or, with --event, "
+                   "results/<config name>-<NAME>-<KEY>-<KEY2>)")
     k.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key of the configuration (repeatable)")
     k.add_argument("--max-branches", type=int, default=None, metavar="N",
@@ -142,9 +154,10 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("dir", help="folder with solution.nc, or a solution file")
     q = sub.add_parser("plot", help="draw g, f, u (Figure fig:fg) and the contact forces, PNG and PDF; "
                        "on a sweep folder, x0(T), F(T) and the atom map; on a continuation folder, the "
-                       "bifurcation diagram")
-    q.add_argument("dir", help="folder with solution.nc, a solution file, a sweep folder (sweep.csv) or a "
-                   "continuation folder (branches.csv: bifurcation.png/pdf)")
+                       "bifurcation diagram; on a curve folder, the curve")
+    q.add_argument("dir", help="folder with solution.nc, a solution file, a sweep folder (sweep.csv), a "
+                   "continuation folder (branches.csv: bifurcation.png/pdf) or a curve folder (curve.csv: "
+                   "curve.png/pdf)")
     q.add_argument("--3d", dest="three_d", action="store_true",
                    help="also the centre line on its cylinder (front, back) with the forces per turn: rod3d.png/pdf")
     return p
@@ -266,6 +279,9 @@ def _load_dir(d: str):
     if path.is_dir() and not (path / "solution.nc").exists() and (path / "branches.csv").exists():
         raise ConfigError(f"{d!r} is a continuation folder (branches.csv): `rodopt plot {d}` draws the "
                           f"bifurcation diagram; check or verify one point with its file, e.g. {d}/points/0_0.nc")
+    if path.is_dir() and not (path / "solution.nc").exists() and (path / "curve.csv").exists():
+        raise ConfigError(f"{d!r} is a two-parameter curve folder (curve.csv): `rodopt plot {d}` draws the curve; "
+                          f"it holds no solution to check or verify")
     try:
         return load(path if path.is_file() else path / "solution.nc")
     except ValueError as exc:
@@ -279,7 +295,17 @@ def _check_or_plot(args) -> int:
         for path in plot_sweep(args.dir):
             print(f"wrote {path}")
         return EXIT_OK
-    from .io import is_continuation_dir
+    from .io import is_continuation_dir, is_curve_dir
+    if args.command == "plot" and is_curve_dir(args.dir) and not (Path(args.dir) / "solution.nc").exists():
+        from .config import UsageError
+        from .plot import plot_curve
+        try:
+            paths = plot_curve(args.dir)
+        except ValueError as exc:           # an unreadable or foreign curve.csv / curve.json
+            raise UsageError(str(exc)) from None
+        for path in paths:
+            print(f"wrote {path}")
+        return EXIT_OK
     if args.command == "plot" and is_continuation_dir(args.dir) and not (Path(args.dir) / "solution.nc").exists():
         from .config import UsageError
         from .plot import plot_bifurcation
@@ -336,10 +362,29 @@ def _sweep(args) -> int:
 def _continue(args) -> int:
     from contextlib import ExitStack, contextmanager
     from .api import DEFAULT_MAX_BRANCHES, continue_branch
-    from .config import Config, check_output_dir
+    from .config import Config, UsageError, check_output_dir
     from .sweep import FolderBusy, _folder_lock
+    two = [f"--{n}" for n in ("param2", "from2", "to2") if getattr(args, n) is not None]
+    if args.event is None:
+        if two:
+            raise UsageError(f"continue: {two[0]} needs --event NAME (a two-parameter continuation)")
+        missing = [n for n, v in (("--from", args.start), ("--to", args.stop)) if v is None]
+        if missing:
+            raise UsageError(f"continue: the following arguments are required: {', '.join(missing)}")
+    else:
+        missing = [n for n, v in (("--param2", args.param2), ("--from2", args.from2), ("--to2", args.to2),
+                                  ("--to", args.stop)) if v is None]
+        if missing:
+            raise UsageError(f"continue --event: the following arguments are required: {', '.join(missing)}")
+        ignored = [n for n, v in (("--max-branches", args.max_branches), ("--ds", args.ds),
+                                  ("--max-points", args.max_points)) if v is not None]
+        if ignored:
+            raise UsageError(f"continue --event: {ignored[0]} applies to the one-parameter continuation only")
     cfg = Config.from_yaml(args.config, args.sets)
-    out = Path(args.out or cfg.output.dir or Path("results") / f"{Path(args.config).stem}-continue-{args.param}")
+    stem = Path(args.config).stem
+    default = (f"{stem}-continue-{args.param}" if args.event is None else
+               f"{stem}-{args.event}-{args.param}-{args.param2}")
+    out = Path(args.out or cfg.output.dir or Path("results") / default)
     check_output_dir(out, "--out" if args.out else "output.dir" if cfg.output.dir else "output folder")
 
     @contextmanager
@@ -353,6 +398,12 @@ def _continue(args) -> int:
             yield
 
     args.log_dir = out
+    if args.event is not None:
+        from .api import trace_event
+        trace_event(cfg, args.event, args.param, args.param2, (args.from2, args.to2), (args.start, args.stop), out,
+                    method=args.method, log=print, lock=lock)
+        print(f"  rodopt plot {out} draws the curve (curve.png)")
+        return EXIT_OK
     run = continue_branch(cfg, args.param, args.start, args.stop, out,
                           max_branches=DEFAULT_MAX_BRANCHES if args.max_branches is None else args.max_branches,
                           ds=args.ds, max_points=args.max_points, log=print, lock=lock)
@@ -482,9 +533,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rodopt: config error: {_bounded(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except Exception as exc:
-        from .api import ContinuationStartError
+        from .api import ContinuationStartError, TraceError
         from .sweep import WorkersLost
-        if isinstance(exc, ContinuationStartError):
+        if isinstance(exc, (ContinuationStartError, TraceError)):
             print(f"rodopt: continue: {_bounded(exc)}", file=sys.stderr)
             return EXIT_FAILED
         if isinstance(exc, WorkersLost):

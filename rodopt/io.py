@@ -1,5 +1,6 @@
 """Every file rodopt writes, and its reader: solution.nc, summary.json, sweep.csv, events.json, and a
-continuation's branches.csv, special_points.json and continuation.json.
+continuation's branches.csv, special_points.json and continuation.json, and a two-parameter
+continuation's curve.csv and curve.json.
 
 One module owns the formats, so a key, a column or a variable has one writer and one
 reader.  They keep their names from version to version (fields are added, never
@@ -34,7 +35,9 @@ __all__ = ["atomic_path", "write_json", "jsonable", "FORMAT_VERSION", "SUMMARY_V
            "SWEEP_COLUMNS", "write_sweep_table", "read_sweep_table", "write_events", "read_events",
            "CONTINUATION_VERSION", "BRANCH_COLUMNS", "point_file", "write_branches", "read_branches",
            "write_special_points", "read_special_points", "write_continuation", "read_continuation",
-           "is_continuation_dir"]
+           "is_continuation_dir", "CURVE_VERSION", "CURVE_FILE", "CURVE_RECORD_FILE", "CURVE_VALUE_COLUMNS",
+           "write_curve_table", "read_curve_table", "write_curve_record", "read_curve_record", "read_curve",
+           "is_curve_dir"]
 
 
 @contextmanager
@@ -703,3 +706,128 @@ def is_continuation_dir(path: str | os.PathLike) -> bool:
     """Whether `path` is a folder holding a continuation's ``branches.csv``."""
     path = Path(path)
     return path.is_dir() and (path / BRANCHES_FILE).is_file()
+
+
+# ---------------------------------------------------------------------------
+# two-parameter continuation: curve.csv, curve.json
+# ---------------------------------------------------------------------------
+
+#: Version of the curve folder's layout (``schema_version`` of curve.json).
+CURVE_VERSION = 1
+
+#: The files of a curve folder (``rodopt continue --event``).
+CURVE_FILE, CURVE_RECORD_FILE = "curve.csv", "curve.json"
+
+#: curve.csv's columns after the two keys' (KEY2, then KEY).
+CURVE_VALUE_COLUMNS = ("error", "energy")
+
+
+def write_curve_table(path: str | os.PathLike, table: dict) -> None:
+    """Write ``curve.csv``: the columns of :meth:`rodopt.twoparam.EventCurve.table` in its order
+    (KEY2, KEY, ``error``, ``energy``), one row per curve point in arclength order; floats to
+    full precision, non-finite as empty; atomically."""
+    import csv
+    cols = list(table)
+    if len(cols) != 4 or tuple(cols[2:]) != CURVE_VALUE_COLUMNS:
+        raise ValueError(f"curve table: expected the columns KEY2, KEY, error, energy, got {cols}")
+    n = {len(np.asarray(v)) for v in table.values()}
+    if len(n) != 1:
+        raise ValueError("curve table: the columns differ in length")
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            for row in zip(*(np.asarray(table[c], float) for c in cols)):
+                w.writerow([_csv_cell(v) for v in row])
+
+
+def read_curve_table(path: str | os.PathLike) -> dict:
+    """``curve.csv`` (a file or the curve folder) as columns: {KEY2: array, KEY: array, ``'error'``, ``'energy'``}.
+
+    Raises
+    ------
+    ValueError
+        If the file is missing or not a curve table (four columns ending in ``error``, ``energy``).
+    """
+    import csv
+    path = _folder_file(path, CURVE_FILE)
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+    if not rows or len(rows[0]) != 4 or tuple(rows[0][2:]) != CURVE_VALUE_COLUMNS or rows[0][0] == rows[0][1]:
+        raise ValueError(f"{str(path)!r} is not a rodopt curve table (columns KEY2, KEY, error, energy)")
+    try:
+        data = np.array([[float(v) if v != "" else np.nan for v in r] for r in rows[1:]], float).reshape(-1, 4)
+    except ValueError as exc:
+        raise ValueError(f"{str(path)!r}: not a number in the curve table ({exc})") from None
+    return {c: data[:, i].copy() for i, c in enumerate(rows[0])}
+
+
+def write_curve_record(path: str | os.PathLike, record: dict) -> None:
+    """Write ``curve.json`` (the run's record; ``schema_version`` added), atomically."""
+    write_json(path, {"schema_version": CURVE_VERSION, **record})
+
+
+def read_curve_record(path: str | os.PathLike) -> dict:
+    """The record of ``curve.json`` (a file or the curve folder).
+
+    Raises
+    ------
+    ValueError
+        If the file is missing, not a JSON object, or of a newer layout than this rodopt reads.
+    """
+    path = _folder_file(path, CURVE_RECORD_FILE)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+    except ValueError as exc:
+        raise ValueError(f"{str(path)!r} is not JSON: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("schema_version"), int) or "key2" not in data:
+        raise ValueError(f"{str(path)!r} is not a rodopt curve record")
+    if data["schema_version"] > CURVE_VERSION:
+        raise ValueError(f"{str(path)!r} has layout {data['schema_version']}; this rodopt reads ≤ {CURVE_VERSION}")
+    return data
+
+
+def read_curve(path: str | os.PathLike):
+    """The curve of a folder written by ``rodopt continue --event`` as an
+    :class:`~rodopt.twoparam.EventCurve` (``curve.csv`` and ``curve.json``; the solutions are
+    not stored: ``u`` has no columns).
+
+    Raises
+    ------
+    ValueError
+        If a file is missing or unreadable, or the table's columns do not match the record's keys.
+    """
+    from .twoparam import EventCurve
+    path = Path(path)
+    folder = path if path.is_dir() else path.parent
+    table = read_curve_table(folder)
+    rec = read_curve_record(folder)
+    key, key2 = rec.get("key"), rec.get("key2")
+    if list(table)[:2] != [key2, key]:
+        raise ValueError(f"{str(folder / CURVE_FILE)!r}: columns {list(table)[:2]} do not match curve.json's keys "
+                         f"[{key2!r}, {key!r}]")
+    s = rec.get("summary", {})
+    n = table[key].size
+    cost = np.asarray(s.get("cost", [0] * n), int)
+    windows = np.asarray(s.get("windows", [-1] * n), int)
+    if cost.size != n:
+        cost = np.zeros(n, int)
+    if windows.size != n:
+        windows = np.full(n, -1, int)
+    return EventCurve(kind=str(s.get("kind", rec.get("event", ""))), key=key, key2=key2, mu=table[key2],
+                      lam=table[key], error=table["error"], energy=table["energy"],
+                      tolerance=float(s.get("tolerance", np.nan)), method=str(s.get("method", "")), cost=cost,
+                      windows=windows, u=np.zeros((n, 0)), start=int(s.get("start", 0)),
+                      ends=tuple(s.get("ends", ("", ""))), detail=str(s.get("detail", "")),
+                      seconds=float(s.get("curve_seconds", 0.0)))
+
+
+def is_curve_dir(path: str | os.PathLike) -> bool:
+    """Whether `path` is a folder holding a two-parameter continuation's ``curve.csv``."""
+    path = Path(path)
+    return path.is_dir() and (path / CURVE_FILE).is_file()

@@ -38,7 +38,7 @@ from .thickness import pair_load, zeta_at
 
 __all__ = ["atom_families", "figure_fg", "figure_forces", "figure_3d", "figures_sweep", "tube_surface",
            "plot_fg", "plot_forces", "plot_3d", "plot_all", "plot_sweep", "figure_bifurcation", "plot_bifurcation",
-           "BIFURCATION_MEASURES"]
+           "BIFURCATION_MEASURES", "figure_curve", "plot_curve", "figure_phase"]
 
 #: Colour and legend text of each family of atoms.
 FAMILY_STYLE = {
@@ -894,3 +894,150 @@ def plot_bifurcation(out_dir, measure: str = "energy") -> list[Path]:
     """Write ``bifurcation.png/pdf`` into a continuation folder: :func:`figure_bifurcation`."""
     out = Path(out_dir)
     return _save(figure_bifurcation(out, measure), out / "bifurcation")
+
+
+# ---------------------------------------------------------------------------
+# two-parameter continuation: the curve and the phase diagram
+# ---------------------------------------------------------------------------
+
+#: The error band of :func:`figure_curve` is drawn when the largest stated error exceeds this
+#: fraction of the curve's extent in KEY (below it the band is thinner than the line).
+ERROR_BAND_VISIBLE = 1e-3
+
+
+def _as_curve(source):
+    """An EventCurve from a curve folder (or its curve.csv), a TraceRun or an EventCurve."""
+    from .io import read_curve
+    from .twoparam import EventCurve
+    if isinstance(source, EventCurve):
+        return source
+    if isinstance(source, (str, Path)):
+        return read_curve(source)
+    if isinstance(getattr(source, "curve", None), EventCurve):                 # rodopt.api.TraceRun
+        return source.curve
+    raise TypeError(f"expected a curve folder, a TraceRun or an EventCurve, got {type(source).__name__}")
+
+
+def figure_curve(source, ax=None):
+    """The curve of a two-parameter continuation: KEY2 on x, KEY on y.
+
+    The points joined in arclength order (gid ``'curve'``), the point located first marked
+    (gid ``'start'``), and the stated error as a band ``lam ± error`` (gid ``'error band'``) when
+    it is visible: larger than :data:`ERROR_BAND_VISIBLE` of the curve's extent in KEY.  The
+    title gives the event, the method, the number of points, the largest stated error and why
+    the curve ends.
+
+    Parameters
+    ----------
+    source : path, TraceRun or EventCurve
+        A folder written by ``rodopt continue --event`` (``curve.csv``, ``curve.json``), the
+        return value of :func:`rodopt.api.trace_event`, or of
+        :func:`rodopt.twoparam.trace_special_point`.
+    ax : matplotlib Axes, optional
+        Draw into it; default a new Figure on an Agg canvas.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    c = _as_curve(source)
+    if ax is None:
+        fig = _figure(figsize=(6.5, 4.5))
+        ax = fig.subplots()
+    fig = ax.figure
+    err = np.nan_to_num(np.asarray(c.error, float))
+    extent = float(np.ptp(c.lam)) if len(c) > 1 else max(1.0, abs(float(c.lam[0])) if len(c) else 1.0)
+    if len(c) and err.max(initial=0.0) > ERROR_BAND_VISIBLE * max(extent, 1e-300):
+        ax.fill_between(c.mu, c.lam - err, c.lam + err, color="C0", alpha=0.25, lw=0, gid="error band",
+                        label="stated error")
+    ax.plot(c.mu, c.lam, "-", color="C0", lw=1.6, marker="o" if len(c) <= 40 else None, ms=3, gid="curve",
+            label=f"{c.kind} curve")
+    if len(c):
+        ax.plot([c.mu[c.start]], [c.lam[c.start]], ls="", marker="s", ms=6, mfc="white", mec="k", zorder=5,
+                gid="start", label="located first")
+    ax.set_xlabel(c.key2)
+    ax.set_ylabel(c.key)
+    ends = " / ".join(e for e in c.ends if e)
+    ax.set_title(f"{c.kind} ({c.method}): {len(c)} points, stated error ≤ {err.max(initial=0.0):.0e}"
+                 + (f"\nends: {ends}" if ends else ""), fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    return fig
+
+
+def plot_curve(out_dir) -> list[Path]:
+    """Write ``curve.png/pdf`` into a curve folder: :func:`figure_curve`."""
+    out = Path(out_dir)
+    return _save(figure_curve(out), out / "curve")
+
+
+def _problem_at2_of(source):
+    """problem_at2 of a TraceRun or of a curve folder's recorded configuration, else None."""
+    if getattr(source, "problem_at2", None) is not None:
+        return source.problem_at2
+    if isinstance(source, (str, Path)):
+        from .build import continuation_family2
+        from .config import Config
+        from .io import read_curve_record
+        rec = read_curve_record(source)
+        return continuation_family2(Config.from_dict(rec["config"]), rec["key"], rec["key2"])
+    return None
+
+
+def figure_phase(source, problem_at2=None, *, lam_range=None, mu_range=None, n_lam: int = 13, n_mu: int = 9,
+                 ax=None, **kw):
+    """A phase diagram of the (KEY2, KEY) plane labelled by contact structure, with the curves over it.
+
+    Parameters
+    ----------
+    source : PhaseDiagram, or a sequence of curve folders, TraceRuns or EventCurves
+        A diagram (:func:`rodopt.twoparam.phase_diagram`) is drawn as it is.  From curves the
+        diagram is computed first on an `n_lam` × `n_mu` grid of `lam_range` × `mu_range`
+        (default: the curves' extent, widened by a fifth), with `problem_at2` (default: that of
+        the first TraceRun, or the one built from the first curve folder's configuration by
+        :func:`rodopt.build.continuation_family2`); `kw` goes to ``phase_diagram``.
+    ax : matplotlib Axes, optional
+        Draw into it; default a new Figure on an Agg canvas.
+
+    The grid's cells are coloured by label (``'none'``, ``'point'``, ``'interval P=k'``,
+    ``'pieces (k)'``, ``'failed'``), each region labelled with its name at its central cell (text
+    gid ``'region'``), the curves drawn over it (gid ``'curve'``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        With the diagram as ``fig.phase_diagram``.
+    """
+    from .twoparam import PhaseDiagram, phase_diagram, plot_phase_diagram
+    if isinstance(source, PhaseDiagram):
+        diagram = source
+    else:
+        items = list(source)
+        if not items:
+            raise ValueError("figure_phase: no curves")
+        curves = [_as_curve(s) for s in items]
+        if problem_at2 is None:
+            problem_at2 = next((p for p in map(_problem_at2_of, items) if p is not None), None)
+        if problem_at2 is None:
+            raise ValueError("figure_phase: give problem_at2 (the curves carry no configuration)")
+        diagram = phase_diagram(curves, problem_at2, lam_range, mu_range, n_lam=n_lam, n_mu=n_mu,
+                                key=curves[0].key, key2=curves[0].key2, **kw)
+    if ax is None:
+        fig = _figure(figsize=(6.5, 4.8))
+        ax = fig.subplots()
+    fig = ax.figure
+    before = len(ax.lines)
+    plot_phase_diagram(diagram, ax=ax)
+    for line in ax.lines[before:]:
+        line.set_gid("curve")
+    mm, ll = np.meshgrid(diagram.mu, diagram.lam)
+    for lab in diagram.regions:
+        mask = diagram.labels == lab
+        cm, cl = mm[mask].mean(), ll[mask].mean()
+        i = int(np.argmin(np.where(mask, (mm - cm) ** 2 / max(np.ptp(diagram.mu), 1e-300) ** 2
+                                   + (ll - cl) ** 2 / max(np.ptp(diagram.lam), 1e-300) ** 2, np.inf)))
+        ax.text(mm.flat[i], ll.flat[i], lab, ha="center", va="center", fontsize=8, gid="region",
+                bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.7})
+    ax.set_title(f"contact structure on a {diagram.lam.size} × {diagram.mu.size} grid ({diagram.solves} solves)",
+                 fontsize=9)
+    fig.phase_diagram = diagram
+    return fig
