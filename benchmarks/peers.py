@@ -300,6 +300,8 @@ QUICK = [(s, 6.0, 20) for s in SOLVERS] + [(s, 20.0, 50) for s in ("rodopt", "ro
 FULL = QUICK + [(s, 20.0, n) for n in (200, 400) for s in ("rodopt", "rodopt+polish", "rodopt-coarse", "clarabel",
                                                              "piqp", "osqp", "bvp")] + \
     [("casadi-dense", 20.0, 100)]
+#: 5·10⁴ and 10⁵ nodes: rodopt's default path (IPOPT there), its coarse path and PIQP
+LARGE = [(s, T, 100) for T in (500.0, 1000.0) for s in ("rodopt", "rodopt-coarse", "piqp")]
 #: the sizes of the single-solve goal, every fast peer
 GOAL = [(s, T, n) for T, n in ((20.0, 100), (20.0, 400), (100.0, 100))
         for s in ("rodopt", "rodopt-ipopt", "piqp", "piqp-1e-10", "clarabel", "osqp")]
@@ -309,6 +311,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--goal", action="store_true", help="T = 20 at 100 and 400 per turn, T = 100 at 100 per turn")
+    ap.add_argument("--large", action="store_true", help="T = 500 and 1000 at 100 per turn (10⁵ nodes)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--cap", type=float, default=60.0, help="seconds allowed per scipy/CasADi-dense run")
     ap.add_argument("--out", required=True)
@@ -321,7 +324,7 @@ def main(argv=None):
     exact = {}
     print(f"{'solver':<14} {'T':>5} {'n/turn':>6} {'nodes':>6} {'seconds':>9} {'iters':>6} "
           f"{'energy err':>11} {'atom err':>9}  status", flush=True)
-    runs_list = GOAL if a.goal else QUICK if a.quick else FULL
+    runs_list = GOAL if a.goal else LARGE if a.large else QUICK if a.quick else FULL
     if a.per_turn:
         runs_list = [(s, 20.0, a.per_turn) for s in SOLVERS]
     if a.only:
