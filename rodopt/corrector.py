@@ -522,17 +522,33 @@ def _newton(problem: Problem, energy: _Energy, u: np.ndarray, active: np.ndarray
     return u, f, solves, False, e, g
 
 
-def _most_violated(starts: np.ndarray, B: np.ndarray, violated: np.ndarray, h: float) -> np.ndarray:
-    """The most violated window of each run of violated windows (runs split at gaps > 1.5 h).
+def _most_violated(starts: np.ndarray, B: np.ndarray, violated: np.ndarray, h: float,
+                   active: np.ndarray | None = None) -> np.ndarray:
+    """One window of each run of violated windows (runs split at gaps > 1.5 h).
 
+    The end of the run next to an active window when there is one (the atom there needs
+    one more window: just after a change of P an atom sits on three, and the most violated
+    window lies between the atoms, where closing it forces negative multipliers — T = 20.75
+    → 20.7 at 100 per turn cycled for 30 rounds that way), else the most violated window.
     Never whole runs: closing every violated window of a contact interval excites the
     alternating multiplier mode that only the ends of the interval control (rodopt.kkt).
     """
     idx = np.flatnonzero(violated)
     out = np.zeros_like(violated)
+    M = violated.size
     if idx.size:
         for run in np.split(idx, np.flatnonzero(np.diff(starts[idx]) > 1.5 * h) + 1):
-            out[run[np.argmin(B[run])]] = True
+            a, b = run[0], run[-1]
+            beside = []
+            if active is not None:
+                if a > 0 and active[a - 1] and starts[a] - starts[a - 1] <= 1.5 * h:
+                    beside.append(a)
+                if b < M - 1 and active[b + 1] and starts[b + 1] - starts[b] <= 1.5 * h:
+                    beside.append(b)
+            if beside:
+                out[min(beside, key=lambda j: B[j])] = True
+            else:
+                out[run[np.argmin(B[run])]] = True
     return out
 
 
@@ -723,7 +739,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         else:
             drop, moved = active & (f_all < -eps_f), np.zeros_like(active)
         violated = ~active & ~moved & (B < -t.polish_violation) & (not drop.any())
-        add = _most_violated(starts, B, violated, mesh.h)
+        add = _most_violated(starts, B, violated, mesh.h, active)
         if add.any():
             add |= _images(add, active, B, starts, mesh.window, mesh.h)
         add |= moved

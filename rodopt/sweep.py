@@ -251,7 +251,9 @@ def _run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True, on_poi
         problem, sol, used_warm, solves = _solve_point(pt.cfg, prev, warm)
         solved += 1
         # a convex model's KKT point is its global minimizer: no second-order check per point
-        an = analyze(sol, problem, diagnostics=not problem.convex) if sol.success else None
+        # (unless the config asks for the refinement check, which diagnose runs)
+        diag = not problem.convex or bool(pt.cfg.solver.refine_check)
+        an = analyze(sol, problem, diagnostics=diag) if sol.success else None
         row = _row(pt, sol, an, time.perf_counter() - t0, used_warm, solves)
         write_solution(path, sol, an, extra_info={"sweep_row": row})
         rows.append(row)

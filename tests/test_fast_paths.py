@@ -55,6 +55,13 @@ def test_the_fast_writer_writes_the_dataset_xarray_writes(tmp_path):
         assert all(a[k].encoding.get("_FillValue") is not None and np.isnan(b[k].encoding["_FillValue"])
                    for k in a.variables)
     assert load(tmp_path / "new.nc").energy == s.energy
+    # and the same HDF5 layout: datasets, dtypes, attribute names (the netCDF-4 conventions)
+    import h5py
+
+    def layout(path):
+        with h5py.File(path) as f:
+            return sorted(f.attrs), {n: (str(f[n].dtype), sorted(f[n].attrs)) for n in f}
+    assert layout(tmp_path / "ref.nc") == layout(tmp_path / "new.nc")
 
 
 def test_a_corrector_point_is_its_own_polished_measure():

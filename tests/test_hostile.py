@@ -32,7 +32,10 @@ SMALL = "model: {name: simple}\ndomain: {T: 4.91635}\nmesh: {per_turn: 20}\n"
 #: about 30 s of IPOPT (664 iterations): long enough to be interrupted mid-solve
 LONG = "model: {name: rod, params: {r: 2, alpha: 0.5}}\ndomain: {T: 12}\nmesh: {per_turn: 200}\n"
 #: 10 points at 80 per turn, 0.1-0.3 s each (cut into 8 segments on 2 workers: the model is convex)
-SLOW_SWEEP = "domain: {T: 3}\nmesh: {per_turn: 80}\nsweep: {T: {start: 3.0, stop: 7.5, step: 0.5}}\n"
+# each point diagnosed with a 2x refined solve: slow enough that a signal or a kill lands while
+# points remain (without it the simple model's points take ~30 ms since the corrector)
+SLOW_SWEEP = ("domain: {T: 3}\nmesh: {per_turn: 80}\nsolver: {refine_check: true}\n"
+              "sweep: {T: {start: 3.0, stop: 7.5, step: 0.5}}\n")
 N_SLOW = 10
 
 
