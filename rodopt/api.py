@@ -336,12 +336,18 @@ def _count(name: str, value, low: int = 1) -> int:
     return int(value)
 
 
-def _run_key(record: dict) -> str:
+#: The fields of a run record that make its run key (with the rodopt version).
+_RUN_KEY_FIELDS = ("config", "key", "range", "options")
+_CURVE_KEY_FIELDS = ("config", "event", "key", "key2", "range", "range2", "start", "start2", "method", "options")
+
+
+def _run_key(record: dict, fields: tuple = _RUN_KEY_FIELDS) -> str:
+    """A hash of the record's `fields` and the rodopt version: the same run is the same key."""
     import hashlib
     import json
     from ._version import __version__
-    canon = json.dumps({k: record[k] for k in ("config", "key", "range", "options")} | {"rodopt": __version__},
-                       sort_keys=True, separators=(",", ":"))
+    canon = json.dumps({k: record[k] for k in fields} | {"rodopt": __version__}, sort_keys=True,
+                       separators=(",", ":"))
     return hashlib.sha256(canon.encode()).hexdigest()[:16]
 
 
@@ -361,13 +367,14 @@ def _finished(out: Path, run_key: str):
     return rec, rows, sps
 
 
-def _other_run(out: Path, run_key: str) -> dict | None:
-    """The record of a finished run with another key in `out` (which a new run must not overwrite)."""
+def _other_run(out: Path, run_key: str, name: str = "continuation.json", read=None) -> dict | None:
+    """The record (file `name`, read by `read`) of a finished run with another key in `out`, which a
+    new run must not overwrite."""
     from .io import read_continuation
-    if not (out / "continuation.json").is_file():
+    if not (out / name).is_file():
         return None
     try:
-        rec = read_continuation(out)
+        rec = (read or read_continuation)(out)
     except ValueError:
         return None
     return rec if rec.get("complete") and rec.get("run_key") != run_key else None
@@ -703,14 +710,10 @@ class TraceRun:
     problem_at2: object = None
 
 
-def _curve_run_key(record: dict) -> str:
-    import hashlib
-    import json
-    from ._version import __version__
-    canon = json.dumps({k: record[k] for k in ("config", "event", "key", "key2", "range", "range2", "start",
-                                               "start2", "method", "options")} | {"rodopt": __version__},
-                       sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(canon.encode()).hexdigest()[:16]
+def _curve_other(out: Path, run_key: str) -> dict | None:
+    """:func:`_other_run` for a two-parameter curve folder (``curve.json``)."""
+    from .io import read_curve_record
+    return _other_run(out, run_key, "curve.json", read_curve_record)
 
 
 def _curve_finished(out: Path, run_key: str):
@@ -836,7 +839,7 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
     data["output"]["dir"] = None
     record = {"config": data, "event": event, "key": key, "key2": key2, "range": [a, b], "range2": [lo2, hi2],
               "start": a, "start2": mu0, "method": method, "options": asdict(opts)}
-    record["run_key"] = _curve_run_key(record)
+    record["run_key"] = _run_key(record, _CURVE_KEY_FIELDS)
     if out is not None:
         out = check_output_dir(out, "--out")
         for f, what in (("sweep.csv", "a sweep folder"), ("branches.csv", "a continuation folder")):
@@ -915,14 +918,3 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
     finally:
         if created and out.is_dir() and not any(out.iterdir()):
             out.rmdir()
-
-
-def _curve_other(out: Path, run_key: str) -> dict | None:
-    from .io import read_curve_record
-    if not (out / "curve.json").is_file():
-        return None
-    try:
-        rec = read_curve_record(out)
-    except ValueError:
-        return None
-    return rec if rec.get("complete") and rec.get("run_key") != run_key else None

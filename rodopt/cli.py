@@ -296,26 +296,20 @@ def _check_or_plot(args) -> int:
             print(f"wrote {path}")
         return EXIT_OK
     from .io import is_continuation_dir, is_curve_dir
-    if args.command == "plot" and is_curve_dir(args.dir) and not (Path(args.dir) / "solution.nc").exists():
+    if args.command == "plot" and not (Path(args.dir) / "solution.nc").exists():
         from .config import UsageError
-        from .plot import plot_curve
-        try:
-            paths = plot_curve(args.dir)
-        except ValueError as exc:           # an unreadable or foreign curve.csv / curve.json
-            raise UsageError(str(exc)) from None
-        for path in paths:
-            print(f"wrote {path}")
-        return EXIT_OK
-    if args.command == "plot" and is_continuation_dir(args.dir) and not (Path(args.dir) / "solution.nc").exists():
-        from .config import UsageError
-        from .plot import plot_bifurcation
-        try:
-            paths = plot_bifurcation(args.dir)
-        except ValueError as exc:           # an unreadable or foreign branches.csv / special_points.json
-            raise UsageError(str(exc)) from None
-        for path in paths:
-            print(f"wrote {path}")
-        return EXIT_OK
+        from .plot import plot_bifurcation, plot_curve
+        # a two-parameter curve folder, then a continuation folder (an unreadable or foreign
+        # curve.csv / curve.json or branches.csv / special_points.json is a usage error)
+        for is_kind, draw in ((is_curve_dir, plot_curve), (is_continuation_dir, plot_bifurcation)):
+            if is_kind(args.dir):
+                try:
+                    paths = draw(args.dir)
+                except ValueError as exc:
+                    raise UsageError(str(exc)) from None
+                for path in paths:
+                    print(f"wrote {path}")
+                return EXIT_OK
     args.log_dir = _results_dir(args.dir)
     sol = _load_dir(args.dir)
     an = analyze(sol)

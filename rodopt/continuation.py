@@ -84,7 +84,7 @@ import scipy.sparse.linalg as spla
 
 from .corrector import previous_active
 from .diagnostics import escape_threshold
-from .kkt import energy_derivatives, kkt_residual, polish
+from .kkt import energy_derivatives, kkt_residual, nullspace_smallest, polish
 from .mesh import Mesh, primitive, window_matrix
 from .models import PRESETS, ModelError, make_model
 from .solution import Result, Solution
@@ -913,27 +913,8 @@ def _spectrum(Hd: np.ndarray, m: np.ndarray, C: np.ndarray, vectors: bool = Fals
 
 
 def _sparse_smallest(H: sp.csc_matrix, m: np.ndarray, C: sp.csr_matrix, k: int):
-    """The k smallest eigenpairs of the pencil (H, diag m) on {C v = 0} by shift-invert Lanczos."""
-    n = H.shape[0]
-    Hs = (sp.diags(1 / np.sqrt(m)) @ H @ sp.diags(1 / np.sqrt(m))).tocsr()
-    diag = Hs.diagonal()
-    radius = np.asarray(abs(Hs).sum(axis=1)).ravel() - np.abs(diag)
-    sigma = float((diag - radius).min()) - 1.0
-    K = (H - sigma * sp.diags(m)).tocsc()
-    c = C.shape[0]
-    if c:
-        K = sp.bmat([[K, C.T], [C, None]], format="csc")
-    lu = spla.splu(K)
-
-    def solve(w):
-        return lu.solve(np.concatenate([w, np.zeros(c)]))[:n]
-
-    op = spla.LinearOperator((n, n), matvec=solve, dtype=float)
-    k = min(k, n - c - 1)
-    mu, V = spla.eigsh(H, k=k, M=sp.diags(m).tocsc(), sigma=sigma, which="LM", OPinv=op, tol=1e-10,
-                       maxiter=20 * n, v0=solve(m))
-    order = np.argsort(mu)
-    return mu[order], V[:, order]
+    """The k smallest eigenpairs of the pencil (H, diag m) on {C v = 0} (:func:`rodopt.kkt.nullspace_smallest`)."""
+    return nullspace_smallest(H, m, C, min(k, H.shape[0] - C.shape[0] - 1), vectors=True)
 
 
 def _cone(muP, muL, VP, Hd, mf, Wf, S, Wk, o: ContinuationOptions, tol: float) -> tuple[float, bool]:

@@ -682,6 +682,27 @@ def write_special_points(path: str | os.PathLike, points: list[dict]) -> None:
                        encoding="utf-8")
 
 
+def _read_json(path: Path):
+    """The JSON value of a file; ValueError naming it if it is unreadable or not JSON."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+    except ValueError as exc:
+        raise ValueError(f"{str(path)!r} is not JSON: {exc}") from None
+
+
+def _read_record(path: Path, version: int, what: str, required: tuple = ()) -> dict:
+    """A versioned run record (``schema_version`` ≤ `version`, the `required` keys present)."""
+    data = _read_json(path)
+    if not isinstance(data, dict) or not isinstance(data.get("schema_version"), int) or \
+            not set(required) <= set(data):
+        raise ValueError(f"{str(path)!r} is not a rodopt {what}")
+    if data["schema_version"] > version:
+        raise ValueError(f"{str(path)!r} has layout {data['schema_version']}; this rodopt reads ≤ {version}")
+    return data
+
+
 def read_special_points(path: str | os.PathLike) -> list[dict]:
     """The special points of ``special_points.json`` (a file or the continuation folder).
 
@@ -691,12 +712,7 @@ def read_special_points(path: str | os.PathLike) -> list[dict]:
         If the file is missing, not JSON, or not a list of objects with ``type``, ``param`` and ``branch``.
     """
     path = _folder_file(path, SPECIAL_FILE)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
-    except ValueError as exc:
-        raise ValueError(f"{str(path)!r} is not JSON: {exc}") from None
+    data = _read_json(path)
     if not isinstance(data, list) or not all(isinstance(d, dict) and {"type", "param", "branch"} <= set(d)
                                              for d in data):
         raise ValueError(f"{str(path)!r} is not a rodopt special-point list (objects with type, param, branch)")
@@ -716,19 +732,7 @@ def read_continuation(path: str | os.PathLike) -> dict:
     ValueError
         If the file is missing, not a JSON object, or of a newer layout than this rodopt reads.
     """
-    path = _folder_file(path, CONTINUATION_FILE)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
-    except ValueError as exc:
-        raise ValueError(f"{str(path)!r} is not JSON: {exc}") from None
-    if not isinstance(data, dict) or not isinstance(data.get("schema_version"), int):
-        raise ValueError(f"{str(path)!r} is not a rodopt continuation record")
-    if data["schema_version"] > CONTINUATION_VERSION:
-        raise ValueError(f"{str(path)!r} has layout {data['schema_version']}; this rodopt reads "
-                         f"≤ {CONTINUATION_VERSION}")
-    return data
+    return _read_record(_folder_file(path, CONTINUATION_FILE), CONTINUATION_VERSION, "continuation record")
 
 
 def is_continuation_dir(path: str | os.PathLike) -> bool:
@@ -807,18 +811,7 @@ def read_curve_record(path: str | os.PathLike) -> dict:
     ValueError
         If the file is missing, not a JSON object, or of a newer layout than this rodopt reads.
     """
-    path = _folder_file(path, CURVE_RECORD_FILE)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
-    except ValueError as exc:
-        raise ValueError(f"{str(path)!r} is not JSON: {exc}") from None
-    if not isinstance(data, dict) or not isinstance(data.get("schema_version"), int) or "key2" not in data:
-        raise ValueError(f"{str(path)!r} is not a rodopt curve record")
-    if data["schema_version"] > CURVE_VERSION:
-        raise ValueError(f"{str(path)!r} has layout {data['schema_version']}; this rodopt reads ≤ {CURVE_VERSION}")
-    return data
+    return _read_record(_folder_file(path, CURVE_RECORD_FILE), CURVE_VERSION, "curve record", ("key2",))
 
 
 def read_curve(path: str | os.PathLike):

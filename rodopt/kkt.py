@@ -48,7 +48,8 @@ from .mesh import window_integrals, window_matrix
 from .tolerances import Tolerances
 from .transcribe import Problem, Transcription, cell_derivatives, transcribe
 
-__all__ = ["KKTPoint", "SecondOrder", "energy_derivatives", "kkt_residual", "polish", "second_order"]
+__all__ = ["KKTPoint", "SecondOrder", "energy_derivatives", "kkt_residual", "nullspace_smallest", "polish",
+           "second_order"]
 
 
 @dataclass(frozen=True)
@@ -690,6 +691,48 @@ def _near_atom(starts: np.ndarray, atoms: np.ndarray, e: int) -> float:
 # Eigenvalues are those of the pencil (H, M) with M the lumped mass (cell lengths),
 # so they approximate the second variation's spectrum and do not scale with h.
 
+def nullspace_smallest(H: sp.spmatrix, m: np.ndarray, C: sp.spmatrix, k: int = 1, vectors: bool = False):
+    """The `k` smallest eigenvalues (and vectors) of the pencil (H, diag m) on {C v = 0}, sparse.
+
+    Shift-invert Lanczos (ARPACK mode 3) on (H − σM)^{-1} M in the M inner product, each
+    application a solve of the saddle system [[H − σM, Cᵀ], [C, 0]], so that every Krylov
+    vector stays in the null space and no basis is formed; σ lies below the spectrum (a
+    Gershgorin bound of M^{-1/2} H M^{-1/2}), so the eigenvalues nearest σ are the smallest.
+
+    Returns
+    -------
+    (ndarray, ndarray or None)
+        The eigenvalues in increasing order, and the eigenvectors as columns if `vectors`.
+
+    Raises
+    ------
+    RuntimeError
+        The saddle system is singular (dependent rows of C).
+    scipy.sparse.linalg.ArpackNoConvergence
+    """
+    n, c = H.shape[0], C.shape[0]
+    Hs = (sp.diags(1 / np.sqrt(m)) @ H @ sp.diags(1 / np.sqrt(m))).tocsr()
+    diag = Hs.diagonal()
+    radius = np.asarray(abs(Hs).sum(axis=1)).ravel() - np.abs(diag)
+    sigma = float((diag - radius).min()) - 1.0
+    K = (H - sigma * sp.diags(m)).tocsc()
+    if c:
+        K = sp.bmat([[K, C.T], [C, None]], format="csc")
+    lu = spla.splu(K)
+
+    def solve(w):
+        return lu.solve(np.concatenate([w, np.zeros(c)]))[:n]
+
+    op = spla.LinearOperator((n, n), matvec=solve, dtype=float)
+    out = spla.eigsh(H, k=k, M=sp.diags(m).tocsc(), sigma=sigma, which="LM", OPinv=op, tol=1e-10,
+                     maxiter=20 * n, v0=solve(m), return_eigenvectors=vectors)
+    if not vectors:
+        return np.sort(out), None
+    mu, V = out
+    order = np.argsort(mu)
+    return mu[order], V[:, order]
+
+
 @dataclass(frozen=True)
 class SecondOrder:
     """Result of :func:`second_order`.
@@ -773,29 +816,8 @@ def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: flo
         lam = float(sla.eigh(Z.T @ (H @ Z), Z.T @ (m[:, None] * Z), eigvals_only=True,
                              subset_by_index=[0, 0])[0])
         return SecondOrder(lam, bool(lam > threshold), int(rows.size), n)
-    k = C.shape[0]
-    Hs = (sp.diags(1 / np.sqrt(m)) @ H @ sp.diags(1 / np.sqrt(m))).tocsr()
-    diag = Hs.diagonal()
-    radius = np.asarray(abs(Hs).sum(axis=1)).ravel() - np.abs(diag)
-    sigma = float((diag - radius).min()) - 1.0
-    K = (H - sigma * sp.diags(m)).tocsc()
-    if k:
-        K = sp.bmat([[K, C.T], [C, None]], format="csc")
     try:
-        lu = spla.splu(K)
-    except RuntimeError:                   # dependent active rows: no certificate
-        return SecondOrder(float("nan"), False, int(rows.size), n)
-
-    def solve_saddle(w):
-        return lu.solve(np.concatenate([w, np.zeros(k)]))[:n]
-
-    # ARPACK mode 3: Lanczos on (H − σM)^{-1} M in the M inner product; the constrained
-    # solve keeps every Krylov vector in the null space.  σ is below the spectrum, so the
-    # eigenvalue nearest σ is the smallest.
-    Minv = spla.LinearOperator((n, n), matvec=solve_saddle, dtype=float)
-    try:
-        lam = float(spla.eigsh(H, k=1, M=sp.diags(m).tocsc(), sigma=sigma, which="LM", OPinv=Minv,
-                               tol=1e-10, maxiter=20 * n, v0=solve_saddle(m), return_eigenvectors=False)[0])
-    except spla.ArpackNoConvergence:
+        lam = float(nullspace_smallest(H, m, C, 1)[0][0])
+    except (RuntimeError, spla.ArpackNoConvergence):     # dependent active rows, or no convergence
         return SecondOrder(float("nan"), False, int(rows.size), n)
     return SecondOrder(lam, bool(lam > threshold), int(rows.size), n)
