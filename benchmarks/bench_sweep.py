@@ -177,18 +177,25 @@ def end_to_end(Ts, per_turn: int, model: dict | None = None) -> None:
 
     import yaml
 
-    from rodopt import solve
+    from rodopt import Config, Direct, solve
+    from rodopt.build import build
+    from rodopt.corrector import default_method
     from rodopt.io import read_sweep_table
     model = model or {"name": "simple"}
     d = Path(tempfile.mkdtemp())
     try:
         cfg = {"model": model, "mesh": {"per_turn": per_turn}, "sweep": {"T": [float(T) for T in Ts]}}
         (d / "sweep.yaml").write_text(yaml.safe_dump(cfg))
+        point = lambda T: {"model": model, "domain": {"T": float(T)}, "mesh": {"per_turn": per_turn}}  # noqa: E731
         t0 = time.perf_counter()
-        cold = [solve({"model": model, "domain": {"T": float(T)}, "mesh": {"per_turn": per_turn}}) for T in Ts]
+        cold = [solve(point(T), Direct()) for T in Ts]                 # IPOPT, the goal's reference
         t_cold = time.perf_counter() - t0
         t_plain = _cli_sweep(str(d / "sweep.yaml"), str(d / "plain"), "--no-events")
         t_events = _cli_sweep(str(d / "sweep.yaml"), str(d / "events"))
+        t0 = time.perf_counter()
+        for T in Ts:                                                   # rodopt's own cold path
+            solve(point(T))
+        t_default = time.perf_counter() - t0
         rows = read_sweep_table(d / "events")
         ev = json.loads((d / "events" / "events.json").read_text())["events"]
         trials = len(list((d / "events" / "trials").glob("*.nc")))
@@ -198,8 +205,11 @@ def end_to_end(Ts, per_turn: int, model: dict | None = None) -> None:
         print(f"{model['name']} model, {len(Ts)} points T = {Ts[0]:g} … {Ts[-1]:g}, {per_turn} per turn, one worker")
         print(f"{'run':<44} {'wall s':>8} {'/ cold':>7}")
         print(f"{'cold IPOPT solves, one process (no analysis)':<44} {t_cold:>8.2f} {1:>7.3f}")
+        print(f"{'cold default solves (' + type(default_method(build(Config.from_dict(point(Ts[0]))).problem)).__name__ + '), one process':<44} "
+              f"{t_default:>8.2f} {t_default / t_cold:>7.3f}")
         print(f"{'rodopt sweep --no-events (fresh process)':<44} {t_plain:>8.2f} {t_plain / t_cold:>7.3f}")
         print(f"{'rodopt sweep (events located)':<44} {t_events:>8.2f} {t_events / t_cold:>7.3f}")
+        print(f"against the default cold path: without events {t_plain / t_default:.3f}, with {t_events / t_default:.3f}")
         print(f"events: {len(ev)}, trial solves {trials} ({trials / max(1, len(ev)):.2f} per event)")
         print(f"paths: {paths}; corrector linear solves per point: {_dist(np.asarray(solves, int))}")
         print(f"max |F_sweep − F_cold| / |F_cold| = {dE:.2e}")

@@ -145,6 +145,12 @@ def map_guess(previous: Solution, x: np.ndarray, T: float) -> np.ndarray:
     return np.where(x <= 0.5 * T, left, right)
 
 
+def _exact_multipliers(sol: Solution) -> bool:
+    """Whether `sol`'s window multipliers are an exact KKT point's (zero off the active set)."""
+    f = np.asarray(sol.force, float)
+    return bool(f.size and np.mean(f == 0.0) > 0.5)
+
+
 def previous_active(previous: Solution) -> np.ndarray:
     """The windows of `previous` that carry its contact force (bool, one per window).
 
@@ -158,7 +164,7 @@ def previous_active(previous: Solution) -> np.ndarray:
     if f.size == 0 or not np.any(f > 0):
         return np.zeros(f.size, bool)
     fmax = float(f.max())
-    if np.mean(f == 0.0) > 0.5:
+    if _exact_multipliers(previous):
         return f > 1e-6 * fmax
     return (f >= START_FRACTION * fmax) & (previous.B <= previous.tolerances.contact)
 
@@ -229,42 +235,61 @@ def atoms_of(sol: Solution, active: np.ndarray) -> Atoms:
     return Atoms(list(groups), pos, anchor, piece)
 
 
-def _moved(at: Atoms, sol: Solution, dT: float, w: float, h: float) -> list[tuple[np.ndarray, float]]:
+def _moved(at: Atoms, sol: Solution, dT: float, w: float, h: float,
+           exact: bool = False) -> list[tuple[np.ndarray, float]]:
     """(window starts, position) of each atom at T + dT: moved with its anchor, each interval's trains extended or cut.
 
     On an interval [x0, x1] the X train is x0 + i w and the Y train x1 − i w, each as far
     as the other end (the structure theorem); when x1 − x0 grows past a multiple of w
     (P grows) each train gains an atom one window beyond its last, with that atom's
     windows shifted by w (on the shift-closed mesh x + w is a node of the same family),
-    and when it shrinks the atoms past the other end are dropped.
+    and when it shrinks the atoms past the other end are dropped.  With `exact`
+    multipliers (the source is an exact KKT point), an atom within 2.5 h of a position of
+    both trains is an X and a Y atom closer than the mesh separates (just after a change
+    of P they share one run of windows): it moves both ways, its windows kept as they
+    are and shifted by dT.  Why: one anchor moved half of the pair to the wrong place, and
+    the corrector did not settle in 30 rounds from a point just past a change of P to the
+    same point one turn later (T = 20.64022 → 21.64022 at 100 per turn); with both, 11
+    linear solves.  Not from an interior-point solution: its thresholded windows of such a
+    pair are not the pair's (T = 38.625 from IPOPT's point: the corrector settled from the
+    trains' windows, not from those).
     """
     s = sol.window_start
     out = []
+    gap = _ATOM_GAP * h
     for k in np.unique(at.piece):
         sel = np.flatnonzero(at.piece == k)
-        starts = [s[at.windows[i]] + at.anchor[i] * dT for i in sel]
-        z = at.position[sel] + at.anchor[sel] * dT
         if sel.size == 1:
-            out.append((starts[0], float(z[0])))
+            i = sel[0]
+            out.append((s[at.windows[i]] + at.anchor[i] * dT, float(at.position[i] + at.anchor[i] * dT)))
             continue
-        X = [j for j in range(sel.size) if at.anchor[sel[j]] == 0.0]
-        Y = [j for j in range(sel.size) if at.anchor[sel[j]] == 1.0]
+        z0 = at.position[sel]
+        dx = np.abs((z0 - z0[0]) / w - np.rint((z0 - z0[0]) / w)) * w
+        dy = np.abs((z0[-1] - z0) / w - np.rint((z0[-1] - z0) / w)) * w
+        both = (dx <= gap) & (dy <= gap) & exact
+        is_x = (at.anchor[sel] == 0.0) | both
+        is_y = (at.anchor[sel] == 1.0) | both
+        # (windows, position, anchor) of every moved copy
+        items = [(s[at.windows[i]] + a * dT, float(z0[j] + a * dT), a)
+                 for j, i in enumerate(sel) for a, on in ((0.0, is_x[j]), (1.0, is_y[j])) if on]
+        X = [it for it in items if it[2] == 0.0]
+        Y = [it for it in items if it[2] == 1.0]
         # the ends: the first X atom and the last Y atom (a Y atom can pass x0 when T shrinks)
-        x0 = float(min(z[X])) if X else float(z.min())
-        x1 = float(max(z[Y])) if Y else float(z.max())
-        out += [(starts[j], float(z[j])) for j in range(sel.size)
-                if not (j in X and z[j] > x1 + _ATOM_GAP * h) and not (j in Y and z[j] < x0 - _ATOM_GAP * h)]
+        x0 = min(it[1] for it in X) if X else min(it[1] for it in items)
+        x1 = max(it[1] for it in Y) if Y else max(it[1] for it in items)
+        out += [(st, z) for st, z, a in items
+                if not (a == 0.0 and z > x1 + gap) and not (a == 1.0 and z < x0 - gap)]
         if X:
-            j = max(X, key=lambda j: z[j])
+            st, z, _ = max(X, key=lambda it: it[1])
             n = 1
-            while z[j] + n * w < x1 - _ATOM_GAP * h:
-                out.append((starts[j] + n * w, float(z[j] + n * w)))
+            while z + n * w < x1 - gap:
+                out.append((st + n * w, z + n * w))
                 n += 1
         if Y:
-            j = min(Y, key=lambda j: z[j])
+            st, z, _ = min(Y, key=lambda it: it[1])
             n = 1
-            while z[j] - n * w > x0 + _ATOM_GAP * h:
-                out.append((starts[j] - n * w, float(z[j] - n * w)))
+            while z - n * w > x0 + gap:
+                out.append((st - n * w, z - n * w))
                 n += 1
     return out
 
@@ -288,7 +313,7 @@ def map_active(previous: Solution, problem: Problem, before: Solution | None = N
     if not at.windows or M == 0:
         return out
     T, Tp = mesh.T, _T(previous)
-    moved = _moved(at, previous, T - Tp, mesh.window, mesh.h)
+    moved = _moved(at, previous, T - Tp, mesh.window, mesh.h, exact=_exact_multipliers(previous))
     if before is not None and _T(before) != Tp and len(moved) == len(at.windows):
         bt = atoms_of(before, previous_active(before))
         if len(bt.windows) == len(at.windows):

@@ -348,6 +348,55 @@ def _records(info: dict) -> dict:
     return out
 
 
+class _Variable:
+    """What :func:`load_point` reads of a variable: its values and dimension names."""
+
+    def __init__(self, values: np.ndarray, dims: tuple):
+        self.values, self.dims = values, dims
+
+
+class _H5Dataset(dict):
+    """The variables of a netCDF-4 file read with h5py, with the file's global ``attrs``."""
+
+    attrs: dict
+
+
+def _attr(v):
+    """An HDF5 attribute as xarray reads it from netCDF-4: one-element arrays as scalars, bytes as text."""
+    if isinstance(v, bytes):
+        return v.decode("utf-8")
+    if isinstance(v, np.ndarray) and v.size == 1 and v.ndim == 1:
+        return v[0].item() if hasattr(v[0], "item") else v[0]
+    return v.item() if isinstance(v, np.generic) else v
+
+
+def _read_h5(path: Path) -> "_H5Dataset | None":
+    """The solution variables and attributes of `path` read with h5py, or None to read it with xarray.
+
+    Why: opening a point file with xarray costs about 60 ms (most of it building the lazy
+    variables), h5py reads the seven arrays in about 2 ms; a sweep's event location reads a
+    stored point or trial per step.  Only files in the layout :func:`write_solution` writes
+    (every variable one-dimensional on a named dimension scale) are read here; anything
+    else, or any error, goes to xarray, which also words the error for a corrupt file.
+    """
+    try:
+        import h5py
+        with h5py.File(path, "r") as f:
+            ds = _H5Dataset()
+            ds.attrs = {k: _attr(v) for k, v in f.attrs.items() if not k.startswith("_")}
+            for name in _ARRAYS:
+                if name not in f:
+                    continue
+                v = f[name]
+                if v.ndim != 1 or len(v.dims[0]) != 1:
+                    return None
+                dim = v.dims[0][0].name.lstrip("/")
+                ds[name] = _Variable(np.asarray(v[()]), (dim,))
+            return ds
+    except Exception:  # not HDF5, or not our layout: xarray decides
+        return None
+
+
 def load_point(path: str | os.PathLike) -> tuple[Solution, dict]:
     """A :class:`Solution` from a ``solution.nc`` and the extra records of its ``info`` (e.g. a sweep row).
 
@@ -356,15 +405,17 @@ def load_point(path: str | os.PathLike) -> tuple[Solution, dict]:
     ValueError
         If the file is missing, unreadable, not a rodopt solution, or of a newer format.
     """
-    import xarray as xr
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"no solution file at {str(path)!r}")
-    try:
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            ds.load()
-    except Exception as exc:  # corrupt or foreign file
-        raise ValueError(f"cannot read {str(path)!r} as netCDF: {exc}") from None
+    ds = _read_h5(path)
+    if ds is None:
+        import xarray as xr
+        try:
+            with xr.open_dataset(path, engine="h5netcdf") as ds:
+                ds.load()
+        except Exception as exc:  # corrupt or foreign file
+            raise ValueError(f"cannot read {str(path)!r} as netCDF: {exc}") from None
     version = ds.attrs.get("rodopt_format_version")
     if version is None or any(k not in ds for k in _ARRAYS):
         raise ValueError(f"{str(path)!r} is not a rodopt solution file")
@@ -438,8 +489,9 @@ def _layout_problem(ds, kw: dict, config: dict) -> str | None:
     if x[0] != 0 or (isinstance(T, (int, float)) and abs(x[-1] - T) > scale):
         return f"the nodes run from {x[0]:g} to {x[-1]:g}, not from 0 to domain.T = {T}"
     if a.size:
-        if not (np.all(np.isin(a, x)) and np.all(np.isin(b, x))):
-            k = int(np.flatnonzero(~(np.isin(a, x) & np.isin(b, x)))[0])
+        on = _on_nodes(a, x) & _on_nodes(b, x)
+        if not np.all(on):
+            k = int(np.flatnonzero(~on)[0])
             return f"window {k} [{a[k]:.17g}, {b[k]:.17g}] does not start and end on nodes"
         c = config.get("constraint", {})
         w = c.get("window", 1.0) if isinstance(c, dict) and config else float(np.median(b - a))
@@ -448,6 +500,12 @@ def _layout_problem(ds, kw: dict, config: dict) -> str | None:
             k = int(bad[0])
             return f"window {k} [{a[k]:.17g}, {b[k]:.17g}] has length {b[k] - a[k]:.17g}, not the window {w}"
     return _mesh_problem(x, a, config, scale)
+
+
+def _on_nodes(v: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Whether each value of `v` is one of the increasing nodes `x` exactly (np.isin without its sort)."""
+    j = np.clip(np.searchsorted(x, v), 0, x.size - 1)
+    return x[j] == v
 
 
 def _mesh_problem(x: np.ndarray, a: np.ndarray, config: dict, scale: float) -> str | None:

@@ -175,21 +175,23 @@ def expand(data: dict) -> list[SweepPoint]:
     return points
 
 
-def _solve_point(cfg: Config, prev, warm: bool):
+def _solve_point(cfg: Config, prev, warm: bool, max_rounds: int | None = None):
     """Solve one point: warm from `prev` (a Solution on another T) when possible, else cold.
 
     Warm means the active-set corrector from `prev` (:class:`~rodopt.corrector.Corrector`:
     Newton on the discrete KKT system with the mapped active set, accepted only with a
     certificate), with IPOPT from the mapped previous point as its fallback and the
-    configured method as the fallback's.  Returns (problem, solution, warm_used, linear
-    solves of the corrector or None).
+    configured method as the fallback's; `max_rounds` bounds the corrector's active-set
+    rounds (default :data:`rodopt.corrector.MAX_ROUNDS`).  Returns (problem, solution,
+    warm_used, linear solves of the corrector or None).
     """
     from ._version import versions
     setup = build(cfg)
     problem, options = setup.problem, setup.options
     if warm and prev is not None and prev.success and cfg.solver.method == "direct" and \
             cfg.constraint.thickness is None:
-        sol, st = Corrector(prev, cold=setup.method).solve_with_stats(problem, options)
+        rounds = {} if max_rounds is None else {"max_rounds": max_rounds}
+        sol, st = Corrector(prev, cold=setup.method, **rounds).solve_with_stats(problem, options)
         return problem, replace(sol, config=cfg.to_dict(), versions=versions()), \
             sol.method != "corrector→cold", st.linear_solves
     sol = setup.method.solve(problem, options)
@@ -330,6 +332,7 @@ def _brackets(rows: list[dict], points: list[SweepPoint]) -> list[dict]:
             if _key(a) != _key(b):
                 # the chain's points beside the bracket extrapolate the event's indicator
                 out.append({"kind": "structure", "a": a, "b": b, "config": by_id[a["id"]].config,
+                            "chain": chain_of[a["id"]],
                             "outer": [r["id"] for r in ch[max(k - 1, 0):k] + ch[k + 2:k + 3]],
                             "convex": _convex(by_id[a["id"]])})
         ok = [r for r in ch if r["success"]]
@@ -367,6 +370,17 @@ def locate_event(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
     return _locate(br, out_dir, warm, tol)[0]
 
 
+#: The corrector's active-set rounds for a trial solve.  A trial lies next to an event, on a
+#: mesh whose two node families interleave unlike the chain's (T off the lattice of h): its
+#: atoms spread over 3–5 windows with weak satellites, and the corrector took 33–82 rounds
+#: there (simple model, 100 per turn, from the chain's points), a round 3–4 ms against the
+#: 0.4–0.6 s of the IPOPT fallback that 30 rounds left to 43 of 124 trials.
+TRIAL_ROUNDS = 120
+
+#: With a predicted event (:func:`_hint`) the first two trials go this many tolerances on
+#: each side of it: the bracket they make is 0.9 tol wide.
+HINT_OFFSET = 0.45
+
 #: What a stored trial keeps of its contact analysis (all a bisection step reads).
 _TRIAL_FIELDS = ("case", "P", "p", "x0", "x1", "G", "polished_mass")
 
@@ -383,7 +397,7 @@ def _trial(cfg: Config, prev, prev_id: str, warm: bool, out_dir: str):
                 return sol, rec["contact"], tid, False
         except (ValueError, OSError, KeyError):
             pass                                    # unreadable or foreign: solve again
-    problem, sol = _solve_point(cfg, prev, warm)[:2]
+    problem, sol = _solve_point(cfg, prev, warm, TRIAL_ROUNDS)[:2]
     # the contact structure only: no unconstrained solve, no diagnostics
     c = analysis_summary(measure_contact(problem.effective(sol.constraints), sol))["contact"] if sol.success else {}
     c = {k: c.get(k) for k in _TRIAL_FIELDS}
@@ -456,8 +470,87 @@ def _root(samples: list[tuple[float, float, bool]], lo: float, hi: float) -> flo
 NARROW = 0.05
 
 
-def _locate(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_TOL) -> tuple[dict | None, int]:
-    """:func:`locate_event` and the number of trials it solved (the others were stored).
+def _p_change(br: dict) -> tuple[int, int] | None:
+    """(P before, P after) when the bracket is a change of P of a contact interval, else None."""
+    klo, khi = _key(br["a"]), _key(br["b"])
+    if br["kind"] == "structure" and klo[0] == khi[0] == "interval" and None not in (klo[1], khi[1]):
+        return int(klo[1]), int(khi[1])
+    return None
+
+
+def _hint(br: dict, located: list[tuple[tuple[int, int], float]], ends: dict | None, window: float) -> dict | None:
+    """The predicted T of a change of P from the changes located before it in the same chain.
+
+    The structure theorem puts the changes of P of a contact interval one window apart
+    (x0 is fixed from the left end, x1 = T − x0 from the right: P changes where
+    T − 2 x0 passes an integer number of windows); on the discrete problem the spacing
+    tends to the window as x0 settles (simple model, 100 per turn: 0.99702, 0.99905,
+    0.99953, then within 2·10⁻⁵ of 1).  One change before: the window; two: the last
+    spacing; three or more: the spacing's last difference from the window shrunk by its
+    last ratio when it shrinks, else the last spacing.  A convex model's trials then start
+    from the trials that ended the last bracket (one turn off, the same interleaving of the
+    mesh: the corrector settles in 1–11 linear solves there, against 30–80 rounds from the
+    chain's points).  None when the bracket is no change of P by one or follows none.
+    """
+    pc = _p_change(br)
+    if pc is None or abs(pc[1] - pc[0]) != 1 or not located:
+        return None
+    (p0, p1), T_last = located[-1]
+    if p1 != pc[0] or p1 - p0 != pc[1] - pc[0]:
+        return None
+    step = window
+    Ts = [T for _, T in located]
+    if len(Ts) >= 2:
+        s = np.diff(Ts)
+        step = float(abs(s[-1]))
+        if len(s) >= 2:
+            d1, d2 = abs(s[-2]) - window, abs(s[-1]) - window
+            if d1 * d2 > 0 and abs(d2) < abs(d1):
+                step = window + d2 * (d2 / d1)
+    T = T_last + step                     # the brackets come in increasing T
+    out = {"T": float(T)}
+    if ends and br.get("convex"):
+        out.update({k: v for k, v in ends.items() if v is not None})
+    return out
+
+
+def _locate_chain(brackets: list[dict], out_dir: str, warm: bool = True,
+                  tol: float = EVENT_TOL) -> list[tuple[dict | None, int]]:
+    """:func:`_locate` for the brackets of one chain in order of T, each change of P predicted from those before.
+
+    See :func:`_hint`.  Returns one (event, trials solved) per bracket.
+    """
+    out, located, ends = [], [], None
+    for br in sorted(brackets, key=lambda b: b["a"]["T"]):
+        window = float(br["config"].get("constraint", {}).get("window", 1.0))
+        hint = _hint(br, located, ends, window)
+        ev, n, new_ends = _locate_from(br, out_dir, warm, tol, hint)
+        out.append((ev, n))
+        pc = _p_change(br)
+        if ev is None or pc is None:
+            continue
+        if located and located[-1][0][1] != pc[0]:
+            located = []                  # not the next change of the same interval: start again
+        located.append((pc, float(ev["T"])))
+        ends = new_ends
+    return out
+
+
+def _locate(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_TOL,
+            hint: dict | None = None) -> tuple[dict | None, int]:
+    """:func:`locate_event` and the number of trials it solved (the others were stored)."""
+    return _locate_from(br, out_dir, warm, tol, hint)[:2]
+
+
+def _locate_from(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_TOL,
+                 hint: dict | None = None) -> tuple[dict | None, int, dict]:
+    """:func:`_locate` with a `hint` from the event before it, and the two trials that end the bracket.
+
+    `hint` (:func:`_hint`): ``T``, the predicted event, and ``left``/``right``, optional
+    (solution, id) starts for the trials on each side.  With it the first two trials go to
+    ``T ∓ 0.45 tol``, each started from its side's start; when they land on the two sides
+    the event is bracketed in two trials, else the search goes on as without it.  Returns
+    (event, trials solved, ``{"left": (solution, id), "right": (solution, id)}``).
 
     A structure event is located from the branch: a smooth indicator of the change
     (:func:`_indicator`) is extrapolated from the points on each side (:func:`_root`), the
@@ -499,24 +592,34 @@ def _locate(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_TOL) -
     # a convex model has one branch: a trial may continue from the nearer side
     convex_model = br.get("convex", False)
 
-    def trial(T, side=None):
+    def trial(T, side=None, given=None):
         # a convex model's trial continues from the nearer solved point (measured: starting on
         # the side the trial is expected on made more corrector failures, 73 of 125 against 57)
         nonlocal solved
         start, start_id = prev, prev_id
-        if convex_model and nearest_right is not None and hi - T < T - lo:
+        if given is not None:
+            start, start_id = given
+        elif convex_model and nearest_right is not None and hi - T < T - lo:
             start, start_id = nearest_right
         sol, c, tid, new = _trial(Config.from_dict({**base, "domain": {**base["domain"], "T": T}}), start,
                                   start_id, warm, out_dir)
         solved += new
         return sol, c, tid
 
+    planned = []
+    if hint is not None and br["kind"] == "structure" and lo < hint["T"] - HINT_OFFSET * tol and \
+            hint["T"] + HINT_OFFSET * tol < hi:
+        planned = [(hint["T"] - HINT_OFFSET * tol, hint.get("left")), (hint["T"] + HINT_OFFSET * tol, hint.get("right"))]
     step = 0
     while hi - lo > tol:
         step += 1
-        mid, side = 0.5 * (lo + hi), None
+        mid, side, given = 0.5 * (lo + hi), None, None
         guess = _root(samples, lo, hi) if br["kind"] == "structure" else None
-        if guess is not None and lo < guess < hi:
+        if planned and lo < planned[0][0] < hi:
+            # the predicted pair: the second only while the first landed on the left
+            (mid, given), planned = planned[0], planned[1:]
+        elif guess is not None and lo < guess < hi:
+            planned = []
             # beside a trial that came close, the next one goes just past the estimate, so that
             # the two bracket the event within tol
             if guess - lo < 0.5 * tol and step > 1:
@@ -525,7 +628,9 @@ def _locate(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_TOL) -
                 mid, side = max(hi - 0.95 * tol, 0.5 * (lo + hi)), "left"
             else:
                 mid = min(max(guess, lo + 0.25 * tol), hi - 0.25 * tol)
-        sol, c, tid = trial(mid, side)
+        else:
+            planned = []
+        sol, c, tid = trial(mid, side, given)
         if not sol.success and "failed" not in (klo[0], khi[0]):
             # an isolated failed trial (IPOPT stopping at its acceptable level at one T)
             # must not hide the change being bisected: note it, try a nearby T once
@@ -547,10 +652,11 @@ def _locate(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_TOL) -
         else:
             hi, khi, v_hi = mid, km, v
             nearest_right = (sol, tid) if sol.success else nearest_right
+            planned = []
     if q:
         jump = b[q] - _extrapolate(br["left"], b["T"])     # what the candidate looked like
         if v_lo is None or v_hi is None or abs(v_hi - v_lo) < 0.5 * abs(jump):
-            return None, solved      # the difference shrank with the bracket: a kink, not a jump
+            return None, solved, {}  # the difference shrank with the bracket: a kink, not a jump
     T_event = 0.5 * (lo + hi)
     if br["kind"] == "structure":
         kind = _EVENT_NAMES.get((klo[0], khi[0]))
@@ -563,9 +669,10 @@ def _locate(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_TOL) -
             T_event = root                    # the indicator's zero inside the final bracket
     else:
         kind, before, after = f"jump in {q} (branch switch)", a[q], b[q]
+    ends = {"left": (prev, prev_id), "right": nearest_right}
     return {"event": kind, "T_low": lo, "T_high": hi, "T": T_event, "before": before,
             "after": after, "params": a["params"], "per_turn": a["per_turn"], "failed_trials": failures,
-            "trials": step}, solved
+            "trials": step}, solved, ends
 
 
 class _Progress:
@@ -1070,6 +1177,25 @@ def _stopped(exc: BaseException, points: list[SweepPoint], out: Path, log) -> No
         pass
 
 
+def _event_groups(brackets: list[dict], workers: int) -> list[list[dict]]:
+    """The brackets as tasks: those of one chain together, in order of T (:func:`_locate_chain`).
+
+    A chain's changes of P are predicted from the ones before (:func:`_hint`), so a chain is
+    one task; with fewer chains than workers each chain is cut into contiguous pieces, one
+    per worker (each piece's first change of P is located without a prediction).
+    """
+    chains: dict[str, list[dict]] = {}
+    for br in brackets:
+        chains.setdefault(br["a"]["id"] if br["kind"] != "structure" else br.get("chain", ""), []).append(br)
+    groups = []
+    pieces = max(1, -(-max(1, workers) // max(1, len(chains))))
+    for brs in chains.values():
+        brs.sort(key=lambda b: b["a"]["T"])
+        n = min(pieces, len(brs))
+        groups += [g for g in (brs[i * len(brs) // n:(i + 1) * len(brs) // n] for i in range(n)) if g]
+    return groups
+
+
 def _events(rows: list[dict], points: list[SweepPoint], out: Path, warm: bool, workers: int, scheduler, log) -> int:
     """Locate the events (or reuse ``events.json``); return the number of trials solved."""
     key = _events_key(rows, warm, EVENT_TOL)
@@ -1079,15 +1205,17 @@ def _events(rows: list[dict], points: list[SweepPoint], out: Path, warm: bool, w
     brackets = _brackets(rows, points)
     if brackets:
         log(f"locating {len(brackets)} event(s) by bisection in T (to {EVENT_TOL:g})")
-    evs, solved = [], 0
-    tasks = [(br, str(out), warm) for br in brackets]
-    with closing(_run_tasks(_locate, tasks, workers, scheduler, log, lambda: _stored_count(out))) as results:
-        for k, (e, n) in enumerate(results, 1):
-            solved += n
-            if e is not None:
-                evs.append(e)
-                log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.4f} "
-                    f"(between {e['T_low']:.4f} and {e['T_high']:.4f})")
+    evs, solved, k = [], 0, 0
+    tasks = [(grp, str(out), warm) for grp in _event_groups(brackets, workers)]
+    with closing(_run_tasks(_locate_chain, tasks, workers, scheduler, log, lambda: _stored_count(out))) as results:
+        for group in results:
+            for e, n in group:
+                k += 1
+                solved += n
+                if e is not None:
+                    evs.append(e)
+                    log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.4f} "
+                        f"(between {e['T_low']:.4f} and {e['T_high']:.4f})")
     evs.sort(key=lambda e: (e["params"], e["per_turn"], e["T"]))
     write_events(out / "events.json", EVENT_TOL, evs)
     digest = hashlib.sha256((out / "events.json").read_bytes()).hexdigest()

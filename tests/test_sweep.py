@@ -204,3 +204,39 @@ def test_a_change_of_P_is_located_from_the_branch_in_a_few_trials(tmp_path):
     # the discrete event sits O(h) after the exact one (h = 0.02)
     exact = p_change_thresholds(1)[0]                        # T_c + 1 = 4.63392
     assert 0 <= e["T"] - exact <= 2 * 0.02
+
+
+def test_the_next_change_of_P_is_predicted_from_the_ones_before():
+    from rodopt.sweep import _hint
+    br = lambda p, T: {"kind": "structure", "a": {"T": T, "case": "interval", "P": p, "success": True},  # noqa: E731
+                       "b": {"T": T + 0.5, "case": "interval", "P": p + 1, "success": True}, "convex": True}
+    # one change before: one window on; two: the last spacing; three: the spacing's
+    # difference from the window shrunk by its last ratio (0.003, 0.001 -> 0.000333)
+    assert _hint(br(2, 5.5), [((1, 2), 4.64)], None, 1.0)["T"] == pytest.approx(5.64)
+    assert _hint(br(3, 6.5), [((1, 2), 4.64), ((2, 3), 5.637)], None, 1.0)["T"] == pytest.approx(6.634)
+    h = _hint(br(4, 7.5), [((1, 2), 4.64), ((2, 3), 5.637), ((3, 4), 6.636)], {"left": (0, "a"), "right": None}, 1.0)
+    assert h["T"] == pytest.approx(6.636 + 1 - 0.001 / 3)
+    assert h["left"] == (0, "a") and "right" not in h            # a start only where there is one
+    # the window sets the spacing
+    assert _hint(br(2, 3.2), [((1, 2), 2.3)], None, 0.5)["T"] == pytest.approx(2.8)
+    # no prediction: the first change, a change that does not follow (P 5 -> 6 after 2 -> 3)
+    assert _hint(br(2, 5.5), [], None, 1.0) is None
+    assert _hint(br(5, 7.5), [((2, 3), 5.64)], None, 1.0) is None
+    assert _hint({**br(2, 5.5), "kind": "jump"}, [((1, 2), 4.64)], None, 1.0) is None
+
+
+def test_the_changes_of_P_of_a_chain_take_two_trials_each_once_predicted(tmp_path):
+    import json
+    from rodopt.io import load_point
+    Ts = [4.0 + 0.5 * k for k in range(15)]                       # P 1 -> 2 ... P 7 -> 8
+    run_sweep({"mesh": {"per_turn": 50}, "sweep": {"T": Ts}}, tmp_path / "p", log=lambda s: None)
+    ev = json.loads((tmp_path / "p" / "events.json").read_text())["events"]
+    assert [e["event"] for e in ev] == [f"P {p} → {p + 1}" for p in range(1, 8)]
+    assert all(e["T_high"] - e["T_low"] <= 1e-3 and e["T_low"] <= e["T"] <= e["T_high"] for e in ev)
+    # the structure theorem: one window apart, to O(h) (h = 0.02)
+    assert np.allclose(np.diff([e["T"] for e in ev]), 1.0, atol=0.02)
+    trials = [e["trials"] for e in ev]
+    assert sum(trials) == len(list((tmp_path / "p" / "trials").glob("*.nc")))
+    assert all(n == 2 for n in trials[3:]), trials
+    # no trial fell back to IPOPT (the corrector's rounds for trials: TRIAL_ROUNDS)
+    assert {load_point(f)[0].method for f in (tmp_path / "p" / "trials").glob("*.nc")} == {"corrector"}
