@@ -490,7 +490,9 @@ def _hint(br: dict, located: list[tuple[tuple[int, int], float]], ends: dict | N
     last ratio when it shrinks, else the last spacing.  A convex model's trials then start
     from the trials that ended the last bracket (one turn off, the same interleaving of the
     mesh: the corrector settles in 1–11 linear solves there, against 30–80 rounds from the
-    chain's points).  None when the bracket is no change of P by one or follows none.
+    chain's points).  ``slope``: the indicator's slope across the last bracket, with which
+    a trial that misses the predicted pair places the next (:func:`_locate_from`).  None
+    when the bracket is no change of P by one or follows none.
     """
     pc = _p_change(br)
     if pc is None or abs(pc[1] - pc[0]) != 1 or not located:
@@ -509,8 +511,10 @@ def _hint(br: dict, located: list[tuple[tuple[int, int], float]], ends: dict | N
                 step = window + d2 * (d2 / d1)
     T = T_last + step                     # the brackets come in increasing T
     out = {"T": float(T)}
+    if ends and ends.get("slope"):
+        out["slope"] = float(ends["slope"])
     if ends and br.get("convex"):
-        out.update({k: v for k, v in ends.items() if v is not None})
+        out.update({k: ends[k] for k in ("left", "right") if ends.get(k) is not None})
     return out
 
 
@@ -606,7 +610,8 @@ def _locate_from(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
         solved += new
         return sol, c, tid
 
-    planned = []
+    planned, replans = [], 0
+    slope = hint.get("slope") if hint is not None else None
     if hint is not None and br["kind"] == "structure" and lo < hint["T"] - HINT_OFFSET * tol and \
             hint["T"] + HINT_OFFSET * tol < hi:
         planned = [(hint["T"] - HINT_OFFSET * tol, hint.get("left")), (hint["T"] + HINT_OFFSET * tol, hint.get("right"))]
@@ -615,6 +620,21 @@ def _locate_from(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
         step += 1
         mid, side, given = 0.5 * (lo + hi), None, None
         guess = _root(samples, lo, hi) if br["kind"] == "structure" else None
+        r = None
+        if slope and replans < 1 and step > 1 and samples[-1][1] is not None and samples[-1][0] in (lo, hi):
+            T_l = samples[-1][0]
+            r = T_l - samples[-1][1] / slope
+            if planned and min(T_l, planned[0][0]) < r < max(T_l, planned[0][0]):
+                r = None                      # the planned trial brackets it: go on as planned
+        if r is not None:
+            # a predicted pair misses: the last trial's indicator and the last event's slope
+            # put the event at r; one trial closes the bracket if r is near, else a new pair
+            replans += 1
+            planned = []
+            if lo < r < hi and abs(r - T_l) <= 0.5 * tol:
+                planned = [(T_l + (0.9 if T_l == lo else -0.9) * tol, None)]
+            elif lo < r < hi:
+                planned = [(r - HINT_OFFSET * tol, hint.get("left")), (r + HINT_OFFSET * tol, hint.get("right"))]
         if planned and lo < planned[0][0] < hi:
             # the predicted pair: the second only while the first landed on the left
             (mid, given), planned = planned[0], planned[1:]
@@ -670,6 +690,10 @@ def _locate_from(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
     else:
         kind, before, after = f"jump in {q} (branch switch)", a[q], b[q]
     ends = {"left": (prev, prev_id), "right": nearest_right}
+    at = {t: v for t, v, _ in samples if t in (lo, hi) and v is not None}
+    if len(at) == 2 and br["kind"] == "structure":
+        # the indicator's slope across the final bracket: the next change's (see _hint)
+        ends["slope"] = (at[hi] - at[lo]) / (hi - lo)
     return {"event": kind, "T_low": lo, "T_high": hi, "T": T_event, "before": before,
             "after": after, "params": a["params"], "per_turn": a["per_turn"], "failed_trials": failures,
             "trials": step}, solved, ends
