@@ -78,8 +78,14 @@ class Model:
 
     @cached_property
     def quadratic(self) -> bool:
-        """a constant and b quadratic (found symbolically): the discrete energy is a quadratic form."""
+        """a constant and b quadratic (found symbolically): the discrete energy is a quadratic form.
+
+        A kink (``abs``, ``sign``, …) is not quadratic: b = u² − 3|u| has b'' = 2 wherever it
+        exists, and CasADi's b'' of it is that constant.
+        """
         u, ex = self._symbolic
+        if any(_has_kink(self._functions[k]) for k in ("a", "b")):
+            return False
         return not (ca.depends_on(ex["a"], u) or ca.depends_on(ex["ddb"], u))
 
     @cached_property

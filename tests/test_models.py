@@ -115,6 +115,16 @@ def test_convexity_is_decided_symbolically(name, params, a, b, convex):
     assert make_model(name, params, a, b).convex is convex
 
 
+@pytest.mark.parametrize("a, b, quadratic", [
+    ("1/2", "(u+1)^2/2", True), (1, "u", True), ("1/2", "-u^2", True), ("1/2", "u^4", False),
+    ("1 + u^2", "u^2", False),
+    ("1/2", "u^2 - 3*abs(u)", False),                     # b'' = 2 wherever it exists: still not quadratic
+    ("1/2", "(u+1)^2/2 + abs(u - 0.5)", False),
+])
+def test_a_quadratic_energy_is_found_symbolically_and_a_kink_is_not_one(a, b, quadratic):
+    assert make_model("custom", {}, a, b).quadratic is quadratic
+
+
 def test_blend_convexity_follows_the_blended_expressions():
     s, r = make_model("simple"), make_model("rod", {"r": 2.0, "alpha": 0.5})
     stiff = make_model("custom", {}, a=1, b="2*u^2")
