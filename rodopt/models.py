@@ -80,7 +80,7 @@ class Model:
     def quadratic(self) -> bool:
         """a constant and b quadratic (found symbolically): the discrete energy is a quadratic form.
 
-        A kink (``abs``, ``sign``, …) is not quadratic: b = u² − 3|u| has b'' = 2 wherever it
+        A kink (``abs``, ``sign``, …) is not quadratic: b = u² − 3 abs(u) has b'' = 2 wherever it
         exists, and CasADi's b'' of it is that constant.
         """
         u, ex = self._symbolic
