@@ -323,8 +323,9 @@ def _pieces(problem: Problem, x: np.ndarray, g: np.ndarray, atoms: np.ndarray, r
     return result
 
 
-#: Methods whose window multipliers are the discrete problem's exact ones (no polish needed).
-EXACT_MULTIPLIERS = ("corrector",)
+#: Methods whose window multipliers are the discrete problem's exact ones (no polish needed):
+#: the active-set corrector's certified points, from a chain or from a coarse mesh.
+EXACT_MULTIPLIERS = ("corrector", "coarse→corrector")
 
 
 def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True, kkt: KKTPoint | None = None) -> Analysis:
