@@ -334,7 +334,7 @@ def test_a_dask_cluster_without_workers_gives_a_clear_error_and_a_resumable_fold
 
     cluster = type("Cluster", (_EmptyCluster,), {"error": KilledWorker("task lost 3 times") if error else None})
     monkeypatch.setattr(distributed, "Client", cluster)
-    monkeypatch.setattr(sweep, "DASK_NO_WORKERS_SECONDS", 0.5)
+    monkeypatch.setattr(rodopt.workers, "DASK_NO_WORKERS_SECONDS", 0.5)
     spec = {"domain": {"T": 3}, "mesh": {"per_turn": 20}, "sweep": {"T": [3.0, 3.5]}}
     out = tmp_path / "d"
     lines = []
