@@ -34,6 +34,8 @@ from .solution import Solution
 from .solve import SolverOptions, solve_problem
 from .thickness import THIN_THEOREM_NOT_APPLICABLE, ThicknessContinuation, analyze_thickness
 from .transcribe import Problem
+from .workers import Words
+from .workers import run_tasks as run_tasks_on_workers
 
 __all__ = ["solve", "analyze", "crosscheck", "run", "check", "verify", "as_config", "continue_branch",
            "ContinuationRun", "ContinuationStartError", "trace_event", "TraceRun", "TraceError", "TRACE_EVENTS"]
@@ -387,13 +389,12 @@ def _point_rows(res, problem_at, kind: str, files: bool) -> list[dict]:
     from .io import analysis_summary, point_file
     table = res.table()
     pts = [p for b in res.branches for p in b.points]
-    x = res.mesh.x
-    mid = 0.5 * res.mesh.T
     rows = []
     for i, p in enumerate(pts):
+        mesh = p.mesh if p.mesh is not None else res.mesh        # in domain.T each point has its own
         row = {k: (v[i].item() if hasattr(v[i], "item") else v[i]) for k, v in table.items()}
         row.update(cone_exact=bool(p.stability.cone_exact), morse_exact=bool(p.stability.morse_exact),
-                   u_mid=float(np.interp(mid, x, p.u)), dparam_ds=float(p.dparam_ds), special=p.special,
+                   u_mid=float(np.interp(0.5 * mesh.T, mesh.x, p.u)), dparam_ds=float(p.dparam_ds), special=p.special,
                    newton_iterations=int(p.newton_iterations),
                    file=point_file(row["branch"], row["point"]) if files else None)
         if kind == ">=":
@@ -422,16 +423,15 @@ def _special_records(res, files: bool) -> list[dict]:
     return out
 
 
-def _summary(res, rows: list[dict], start_sol, seconds: float) -> dict:
+def _summary(res, rows: list[dict], start_solve: dict, seconds: float) -> dict:
     types = {t: sum(s.type == t for s in res.special_points) for t in ("fold", "bifurcation", "event")}
     return {"branches": len(res.branches), "points": len(rows), "special_points": types,
             "uncertified_points": sum(not r["certified"] for r in rows),
             "branch_ends": [{"branch": b.id, "parent": b.parent, "origin": b.origin, "points": len(b.points),
                              "param_min": float(b.param.min()), "param_max": float(b.param.max()),
                              "ends": list(b.ends)} for b in res.branches],
-            "start_solve": {"status": start_sol.status, "method": start_sol.method, "iterations": start_sol.iterations,
-                            "energy": start_sol.energy},
-            "continuation_seconds": res.seconds, "seconds": seconds}
+            "start_solve": dict(start_solve), "continuation_seconds": res.seconds, "seconds": seconds,
+            "resumed_points": int(res.resumed)}
 
 
 class _ContinuationProgress:
@@ -480,7 +480,10 @@ def _write_run(out: Path, cfg: Config, key: str, res, rows: list[dict], specials
 
 
 def _clean_continuation_temporaries(out: Path) -> None:
-    for folder in (out, out / "points"):
+    from .io import PROGRESS_DIR
+    progress = out / PROGRESS_DIR
+    halves = [d for d in progress.iterdir() if d.is_dir()] if progress.is_dir() else []
+    for folder in (out, out / "points", progress, *halves):
         if folder.is_dir():
             for f in folder.glob(".*.tmp"):
                 try:
@@ -491,13 +494,15 @@ def _clean_continuation_temporaries(out: Path) -> None:
 
 def continue_branch(config, key: str, start: float, stop: float, out=None, *, max_branches: int = DEFAULT_MAX_BRANCHES,
                     ds: float | None = None, max_points: int | None = None, options=None, log=None,
-                    lock=None) -> ContinuationRun:
+                    lock=None, workers: int = 1, scheduler: str | None = None, runner=None) -> ContinuationRun:
     """Continue the solution of a configuration in one of its keys, from KEY = `start` to `stop` (``rodopt continue``).
 
     The configuration is solved at KEY = `start` with its own method (``solver.method``,
     ``solver.initial_guess``: a solution file continues from it); from that solution
     :func:`rodopt.continuation.follow_branch` follows the branch of discrete KKT points with
-    exact windows, on the configuration's fixed mesh, while KEY stays in [`start`, `stop`]
+    exact windows, on the configuration's fixed mesh (in ``domain.T`` on the shift-closed mesh
+    of each T: cell by cell of the mesh, each point carried over the boundaries between cells,
+    :doc:`/user_guide/continuation`), while KEY stays in [`start`, `stop`]
     (around the folds inside it), locates folds, bifurcations and contact events, computes the
     stability and the Morse index of every point, and switches branches at the bifurcation
     points (at most `max_branches` branches).  Each point's contact structure (case, P, x0, …)
@@ -507,8 +512,9 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     ----------
     config : Config, dict or path
     key : str
-        ``model.params.NAME``, ``domain.u_left``, ``domain.u_right`` or ``domain.ends`` (both end
-        values); :func:`rodopt.build.continuation_family`.
+        ``model.params.NAME``, ``domain.u_left``, ``domain.u_right``, ``domain.ends`` (both end
+        values) or ``domain.T`` (the range above h = window / nodes per turn: the mesh of a
+        shorter domain has no free node); :func:`rodopt.build.continuation_family`.
     start, stop : float
         The start value (``--from``) and the other end of the range (``--to``); either order.
     out : path, optional
@@ -516,7 +522,13 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
         ``continuation.json`` there (:doc:`/user_guide/outputs`).  A folder holding the finished
         run of the same run key (the hash of the configuration at `start`, the key, the range,
         the options and the rodopt version) is read back and nothing is solved; a folder
-        holding a finished run of another key is refused.
+        holding a finished run of another key is refused.  While the run goes on, its start
+        solve and every accepted point are kept in ``progress/`` (each file written
+        atomically); an interrupted run (Ctrl-C, SIGTERM, a killed process) called again with
+        the same arguments goes on from there: the halves of branches that ended are read back,
+        an unfinished one continues from its last stored point, and the files are those of a
+        run never interrupted.  ``progress/`` is removed once the files are written; one of
+        another run key is refused.
     max_branches : int
         At most this many branches (1: no branch switching).
     ds : float, optional
@@ -531,6 +543,19 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     lock : callable, optional
         ``lock(folder)`` → a context manager held while `out` is read and written (the command
         line passes the sweeps' folder lock); also removes what killed writers left there.
+    workers : int
+        Worker processes for the branches switched onto at bifurcation points (1: all in this
+        process, in order).  The switches the serial run would make next, while there is room
+        for branches, are followed at the same time, one task each; the bifurcation points found
+        on them make the next wave.  The branches, their numbers and the special points are
+        those of the serial run.
+    scheduler : str, optional
+        Address of a dask.distributed scheduler (``tcp://host:port``) to run those tasks on;
+        `workers` is then unused.  The workers need `out` on a file system they share.
+    runner : callable, optional
+        ``runner(fn, tasks, workers, scheduler, log, stored, words)`` yielding ``fn(*task)``
+        for each task as it finishes; default: :func:`rodopt.workers.run_tasks` (a local
+        process pool, or Dask, as sweeps use; it survives lost workers).
 
     Returns
     -------
@@ -563,6 +588,9 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     if a == b:
         raise ConfigError(f"--from/--to: the range [{a:g}, {b:g}] is empty; give two different values")
     max_branches = _count("--max-branches", max_branches)
+    workers = _count("--workers", workers)
+    if scheduler is not None and (not isinstance(scheduler, str) or not scheduler.strip()):
+        raise ConfigError(f"--scheduler: expected an address such as tcp://host:8786, got {scheduler!r}")
     opts = options if options is not None else ContinuationOptions(tol=cfg.solver.tol)
     if ds is not None:
         ds = _finite("--ds", ds)
@@ -577,6 +605,13 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
         with_value(cfg, key, b)
     except ConfigError as exc:
         raise ConfigError(f"{exc} (at --to {b:g}, the end of the range)") from None
+    if key == "domain.T":
+        w = cfg.constraint.window
+        h = w / max(1, int(round(cfg.mesh.per_turn * w)))
+        if min(a, b) <= h * 1.01:
+            raise ConfigError(f"--from/--to: continuation in domain.T needs T > h = {h:g} (the mesh spacing: the "
+                              f"mesh of a domain shorter than h has no free node), got the range "
+                              f"[{min(a, b):g}, {max(a, b):g}]")
     problem_at = continuation_family(cfg_a, key)       # the problem at `start` built once: the mesh, checks
     setup = build(cfg_a)                                # the start's method (a guess file read and matched)
     data = cfg_a.to_dict()
@@ -610,10 +645,13 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
                     if log is not None:
                         log(f"continue: {out} holds this finished run (run key {rec['run_key']}): "
                             f"{rec['summary']['points']} points, {len(sps)} special point(s); nothing solved")
+                    _drop_progress(out)     # left by a run stopped after its last file was written
                     return ContinuationRun(key, (a, b), rows, sps, rec, None, out, False)
                 if _other_run(out, record["run_key"]) is not None:
                     raise UsageError(f"--out {str(out)!r}: another finished continuation appeared there")
-            run = _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out)
+            journal = _progress(out, record["run_key"]) if out is not None else None
+            run = _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out,
+                            journal, workers, scheduler, runner)
             created = False
             return run
     finally:
@@ -621,24 +659,140 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
             out.rmdir()         # nothing written (a failed start, an interrupt): leave no folder
 
 
-def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out) -> ContinuationRun:
-    """Solve the start, follow the branches, measure the points, write the folder (under its lock)."""
+def _progress(out: Path, run_key: str) -> dict | None:
+    """The record of ``out/progress`` when it holds the unfinished run of this run key (resumed),
+    else None.  Progress of another run key is refused, as a finished run of another key is: it
+    may be hours of work, and only its own command can resume it."""
+    from .config import UsageError
+    from .io import PROGRESS_DIR, PROGRESS_FILE, read_progress
+    folder = out / PROGRESS_DIR
+    if not folder.is_dir():
+        return None
+    if not (folder / PROGRESS_FILE).is_file():
+        # journal.json is written before any point: without it only a start is there, or nothing
+        _drop_progress(out)
+        return None
+    try:
+        rec = read_progress(folder)
+    except ValueError as exc:
+        raise UsageError(f"--out {str(out)!r} holds progress this rodopt cannot read ({exc}); give another folder "
+                         f"or remove {str(folder)!r}") from None
+    if rec.get("run_key") != run_key:
+        raise UsageError(f"--out {str(out)!r} holds the unfinished continuation of another run ({rec.get('key')} over "
+                         f"{rec.get('range')}, run key {rec.get('run_key')}): run that command again to finish it, "
+                         f"or remove {str(folder)!r} to start this one there, or give another folder")
+    return rec
+
+
+def _drop_progress(out: Path) -> None:
+    import shutil
+    from .io import PROGRESS_DIR
+    shutil.rmtree(out / PROGRESS_DIR, ignore_errors=True)
+
+
+def _stored_start(folder: Path | None, journal: dict | None):
+    """The start solution's (u, force) kept in ``progress/start.npz``, or None."""
+    from types import SimpleNamespace
+    from .io import read_arrays
+    if folder is None or journal is None or not isinstance(journal.get("start_solve"), dict):
+        return None
+    try:
+        _, arr = read_arrays(folder / "start.npz")
+        return SimpleNamespace(u=np.asarray(arr["u"], float), force=np.asarray(arr["force"], float))
+    except (ValueError, KeyError):
+        return None
+
+
+#: Families a worker process has built, by their configuration (the tasks of one run share one).
+_WORKER_FAMILIES: dict = {}
+
+
+def _switch_worker(family: dict, lam_lo: float, lam_hi: float, options, payload, journal, name: str):
+    """One branch switch in a worker process (:func:`rodopt.continuation.switch_task`): the family
+    rebuilt from the configuration, since only configurations and arrays travel."""
+    import json
+    from .build import continuation_family
+    from .continuation import switch_task
+    from .io import ProgressFolder
+    tag = json.dumps(family, sort_keys=True, default=str)
+    if tag not in _WORKER_FAMILIES:
+        _WORKER_FAMILIES.clear()
+        _WORKER_FAMILIES[tag] = continuation_family(Config.from_dict(family["config"]), family["key"])
+    return name, switch_task(_WORKER_FAMILIES[tag], family["lam0"], lam_lo, lam_hi, options, payload,
+                             ProgressFolder(journal) if journal is not None else None, name)
+
+
+#: How the worker pool and the folder lock name a continuation run in their messages.
+CONTINUE_WORDS = Words("continue", "continuation", "branch switches",
+                       "the points followed so far are kept in progress/", "the points already stored are kept")
+
+
+def _switch_runner(cfg_a, key, a, lo, hi, opts, folder, workers, scheduler, runner, log):
+    """follow_branch's `switch_runner`: each batch of branch switches as tasks of `runner`."""
+    from contextlib import closing
+    run_tasks = runner if runner is not None else run_tasks_on_workers
+    data = cfg_a.to_dict()
+    data["output"]["dir"] = None
+    family = {"config": data, "key": key, "lam0": a}
+    journal = str(folder.resolve()) if folder is not None else None     # a Dask worker has its own working dir
+    say = log
+
+    def stored() -> int:       # results on disk: the pool tells a loss from progress by it
+        return sum(1 for _ in folder.rglob("*.npz")) if folder is not None else 0
+
+    def switch_runner(tasks):
+        jobs = [(family, lo, hi, opts, payload, journal, name) for name, payload in tasks]
+        if say is not None:
+            say(f"  ... {len(jobs)} branch switches at once on "
+                + (f"the dask cluster at {scheduler}" if scheduler else f"{min(workers, len(jobs))} worker process(es)"))
+        with closing(run_tasks(_switch_worker, jobs, workers, scheduler, say, stored, CONTINUE_WORDS)) as results:
+            yield from results
+    return switch_runner
+
+
+def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out, journal=None,
+              workers: int = 1, scheduler: str | None = None, runner=None) -> ContinuationRun:
+    """Solve the start (or read it from ``progress/``), follow the branches (journaled in ``progress/``
+    when writing a folder), measure the points, write the folder (under its lock)."""
     import time
     from .continuation import follow_branch
-    if log is not None:
-        log(f"continue: solving the start, {key} = {a:g} (T = {cfg_a.domain.T:g}, model {cfg_a.model.name}, "
-            f"{cfg_a.mesh.per_turn} per turn)")
-    sol = _solve(cfg_a, setup.problem, setup.method, setup.options)
-    if not sol.success:
-        raise ContinuationStartError(f"the start solve at {key} = {a:g} failed: {sol.status} after "
-                                     f"{sol.iterations} iterations; {sol.message}")
+    from .io import PROGRESS_DIR, PROGRESS_FILE, ProgressFolder, write_arrays, write_progress
+    folder = out / PROGRESS_DIR if out is not None else None
     lo, hi = min(a, b), max(a, b)
-    if log is not None:
-        log(f"  start solved: {sol.status}, energy {sol.energy:.10g}; following the branch towards {key} = {b:g}"
-            f" (at most {max_branches} branch{'es' if max_branches > 1 else ''})")
+    start = _stored_start(folder, journal)
+    if start is not None:
+        start_solve = journal["start_solve"]
+        if log is not None:
+            stored = sum(1 for _ in folder.glob("*/*.npz"))
+            log(f"continue: resuming the unfinished run in {out} (run key {record['run_key']}): the start solve and "
+                f"{stored} point(s) are stored in {folder}; following on towards {key} = {b:g}")
+    else:
+        if log is not None:
+            log(f"continue: solving the start, {key} = {a:g} (T = {cfg_a.domain.T:g}, model {cfg_a.model.name}, "
+                f"{cfg_a.mesh.per_turn} per turn)")
+        sol = _solve(cfg_a, setup.problem, setup.method, setup.options)
+        if not sol.success:
+            raise ContinuationStartError(f"the start solve at {key} = {a:g} failed: {sol.status} after "
+                                         f"{sol.iterations} iterations; {sol.message}")
+        start = sol
+        start_solve = {"status": sol.status, "method": sol.method, "iterations": sol.iterations,
+                       "energy": sol.energy}
+        if folder is not None:
+            _drop_progress(out)         # a start without its journal: superseded by this one
+            # the start first, the journal that names it second: a journal always has its start
+            write_arrays(folder / "start.npz", {}, {"u": sol.u, "force": sol.force})
+            write_progress(folder / PROGRESS_FILE, {"run_key": record["run_key"], "key": key, "range": [a, b],
+                                                    "start_solve": start_solve})
+        if log is not None:
+            log(f"  start solved: {sol.status}, energy {sol.energy:.10g}; following the branch towards {key} = {b:g}"
+                f" (at most {max_branches} branch{'es' if max_branches > 1 else ''})")
+    parallel = (workers > 1 or scheduler is not None) and max_branches > 2
+    switches = _switch_runner(cfg_a, key, a, lo, hi, opts, folder, workers, scheduler, runner, log) if parallel \
+        else None
     try:
-        res = follow_branch(problem_at, a, lo, hi, sol, options=opts, direction=1 if b > a else -1,
-                            max_branches=max_branches, progress=_ContinuationProgress(log, key))
+        res = follow_branch(problem_at, a, lo, hi, start, options=opts, direction=1 if b > a else -1,
+                            max_branches=max_branches, progress=_ContinuationProgress(log, key),
+                            journal=ProgressFolder(folder) if folder is not None else None, switch_runner=switches)
     except (RuntimeError, ValueError) as exc:
         if str(exc).startswith("continuation start"):
             raise ContinuationStartError(f"the start point at {key} = {a:g}: {exc}") from None
@@ -647,7 +801,8 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
     rows = _point_rows(res, problem_at, kind, files=out is not None)
     specials = _special_records(res, files=out is not None)
     record = {**record, "complete": True, "versions": versions(),
-              "summary": _summary(res, rows, sol, time.perf_counter() - t0)}
+              "summary": {**_summary(res, rows, start_solve, time.perf_counter() - t0), "workers": workers,
+                          "scheduler": scheduler}}
     if log is not None:
         n = record["summary"]["special_points"]
         log(f"continue: {len(res.branches)} branch(es), {len(rows)} points, {n['fold']} fold(s), "
@@ -661,8 +816,10 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
                 f"ends: {e['ends'][0].replace('λ', key)} / {e['ends'][1].replace('λ', key)}")
     if out is not None:
         _write_run(out, cfg_a, key, res, rows, specials, record, log)
+        _drop_progress(out)             # continuation.json is written: the run is finished
         if log is not None:
-            log(f"  wrote {out / 'branches.csv'}, {out / 'special_points.json'}, {out / 'continuation.json'}")
+            log(f"  wrote {out / 'branches.csv'}, {out / 'special_points.json'}, {out / 'continuation.json'}"
+                + (f" ({res.resumed} point(s) read back from the interrupted run)" if res.resumed else ""))
     return ContinuationRun(key, (a, b), rows, specials, record, res, out, True)
 
 

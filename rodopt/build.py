@@ -186,8 +186,13 @@ def convex(cfg: Config) -> bool:
 # continuation: a configuration key as a one-parameter family of problems
 # ---------------------------------------------------------------------------
 
-#: Keys that change the mesh (continuation runs on one fixed mesh).
+#: Keys that change the mesh.  One-parameter continuation follows ``domain.T`` (cell by cell of the
+#: shift-closed mesh, :class:`rodopt.continuation.DomainFamily`); the others, and ``domain.T`` in a
+#: two-parameter continuation, are refused.
 MESH_KEYS = ("domain.T", "constraint.window", "mesh.per_turn")
+
+#: The mesh key one-parameter continuation follows.
+T_KEY = "domain.T"
 
 #: The pseudo-key for both end values at once.
 ENDS_KEY = "domain.ends"
@@ -225,18 +230,23 @@ def _param_names(cfg: Config) -> list[str]:
     return sorted(m.params) if m.name == "custom" else sorted(PRESETS[m.name][0]) if m.name in PRESETS else []
 
 
-def continuation_keys(cfg: Config) -> list[str]:
-    """The keys of `cfg` that :func:`continuation_family` accepts."""
-    return [f"model.params.{n}" for n in _param_names(cfg)] + ["domain.u_left", "domain.u_right", ENDS_KEY]
+def continuation_keys(cfg: Config, mesh: bool = True) -> list[str]:
+    """The keys of `cfg` that :func:`continuation_family` accepts (`mesh` False: without
+    ``domain.T``, for a two-parameter continuation, which runs on one fixed mesh)."""
+    return ([f"model.params.{n}" for n in _param_names(cfg)] + ["domain.u_left", "domain.u_right", ENDS_KEY]
+            + ([T_KEY] if mesh else []))
 
 
-def check_continuation_key(cfg: Config, key: str, option: str = "--param") -> None:
+def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh: bool = True) -> None:
     """Refuse a key (or a configuration) continuation cannot follow, with a message naming the key.
 
     Supported: ``model.params.NAME`` (a preset's parameter or one of a custom model's
-    ``params``), ``domain.u_left``, ``domain.u_right`` and ``domain.ends`` (both end values).
-    Keys that change the mesh (``domain.T``, ``mesh.*``, ``constraint.window``) are refused
-    with the advice to sweep them; so are unknown keys, keys that do not hold one number, and
+    ``params``), ``domain.u_left``, ``domain.u_right``, ``domain.ends`` (both end values) and,
+    with `mesh` (a one-parameter continuation), ``domain.T``: its mesh changes with T and the
+    branch is followed cell by cell of the shift-closed mesh
+    (:class:`rodopt.continuation.DomainFamily`).  The other keys that change the mesh
+    (``mesh.*``, ``constraint.window``; ``domain.T`` without `mesh`) are refused with the
+    advice to sweep them; so are unknown keys, keys that do not hold one number, and
     configurations with what continuation does not handle (a length, shortening or thickness
     constraint, ``solver.bounds``, ``solver.symmetric``).
 
@@ -245,17 +255,18 @@ def check_continuation_key(cfg: Config, key: str, option: str = "--param") -> No
     ConfigError
     """
     import difflib
-    valid = continuation_keys(cfg)
+    valid = continuation_keys(cfg, mesh)
     listed = ", ".join(valid)
     if not isinstance(key, str) or not key:
         raise ConfigError(f"{option}: expected a configuration key such as {valid[0]}, got {key!r}")
-    if key in MESH_KEYS or (key.startswith("mesh.") and key in _config_keys()):
+    if (key in MESH_KEYS and not (mesh and key == T_KEY)) or (key.startswith("mesh.") and key in _config_keys()):
         how = {"domain.T": "a sweep section with T: {start, stop, step}",
                "mesh.per_turn": "a sweep section with per_turn: [values]"}.get(
             key, f"or solve each value with `rodopt solve CONFIG --set {key}=VALUE`")
+        where = ("a two-parameter continuation runs on one fixed mesh" if key == T_KEY else
+                 "continuation follows domain.T alone of the keys that change the mesh")
         raise ConfigError(f"{option} {key}: continuation in {key} is not supported: it changes the mesh, and "
-                          f"continuation runs on one fixed mesh; use `rodopt sweep` ({how}), or continue in one "
-                          f"of {listed}")
+                          f"{where}; use `rodopt sweep` ({how}), or continue in one of {listed}")
     if key.startswith("model.params."):
         name = key.split(".", 2)[2]
         if name not in _param_names(cfg):
@@ -277,6 +288,10 @@ def check_continuation_key(cfg: Config, key: str, option: str = "--param") -> No
         raise ConfigError(f"{option} {key}: unknown key" + (f"; did you mean {close[0]!r}?" if close else "")
                           + f" (valid keys: {listed})")
     c, s = cfg.constraint, cfg.solver
+    if key == T_KEY and mesh and c.kind == "=":
+        raise ConfigError(f"constraint.kind: continuation in {key} does not handle equality windows (got '='): at "
+                          "each cell boundary of the mesh two windows come together, and as equalities their "
+                          "multipliers grow without bound there; use kind '>=' or 'none', or `rodopt sweep`")
     for name, value in (("constraint.length", c.length), ("constraint.shortening", c.shortening),
                         ("constraint.thickness", c.thickness)):
         if value is not None:
@@ -314,11 +329,15 @@ def continuation_family(cfg: Config, key: str):
 
     `key` is ``model.params.NAME`` (a preset's or a custom model's parameter: the model is
     rebuilt with the parameter at λ, expressions and the other parameters as configured),
-    ``domain.u_left``, ``domain.u_right`` or ``domain.ends`` (both end values).  The key and
-    the configuration are checked once (:func:`check_continuation_key`) and the problem of
-    `cfg` is built once (:func:`build_problem`: model sampled, mesh built); ``problem_at``
-    then only replaces the model or the end values, so every problem has the same mesh and
-    windows.  For presets and end values it is :func:`rodopt.continuation.parameter_family`.
+    ``domain.u_left``, ``domain.u_right``, ``domain.ends`` (both end values) or ``domain.T``.
+    The key and the configuration are checked once (:func:`check_continuation_key`) and the
+    problem of `cfg` is built once (:func:`build_problem`: model sampled, mesh built);
+    ``problem_at`` then only replaces the model or the end values, so every problem has the
+    same mesh and windows.  For presets and end values it is
+    :func:`rodopt.continuation.parameter_family`.  For ``domain.T`` it is a
+    :class:`rodopt.continuation.DomainFamily`: the problem of `cfg` on the shift-closed mesh of
+    each T (same model, end values, nodes per turn and window), which
+    :func:`rodopt.continuation.follow_branch` follows cell by cell of the mesh.
 
     Raises
     ------
@@ -331,11 +350,15 @@ def continuation_family(cfg: Config, key: str):
     >>> problem_at = continuation_family(cfg, "model.params.alpha")
     >>> problem_at(30.0).model.params
     {'alpha': 30.0}
+    >>> continuation_family(cfg, "domain.T")(1.5).mesh.T
+    1.5
     """
     from dataclasses import replace
     from .continuation import parameter_family
     check_continuation_key(cfg, key)
     problem = build_problem(cfg)
+    if key == T_KEY:
+        return parameter_family(problem, "T")
     if key in ("domain.u_left", "domain.u_right", ENDS_KEY):
         return parameter_family(problem, key.split(".", 1)[1])
     m = cfg.model
@@ -364,7 +387,7 @@ def config_value(cfg: Config, key: str) -> float:
             raise ConfigError(f"{key}: the configuration's end values differ (u_left = {d.u_left:g}, u_right = "
                               f"{d.u_right:g}); give the start value of {key} explicitly")
         return float(d.u_left)
-    if key in ("domain.u_left", "domain.u_right"):
+    if key in ("domain.u_left", "domain.u_right", T_KEY):
         return float(getattr(d, key.split(".", 1)[1]))
     name = key.split(".", 2)[2]
     if name in cfg.model.params:
@@ -384,11 +407,11 @@ def check_continuation_keys2(cfg: Config, key: str, key2: str) -> None:
     ------
     ConfigError
     """
-    check_continuation_key(cfg, key, "--param")
-    check_continuation_key(cfg, key2, "--param2")
+    check_continuation_key(cfg, key, "--param", mesh=False)
+    check_continuation_key(cfg, key2, "--param2", mesh=False)
     if key == key2:
         raise ConfigError(f"--param2 {key2}: the same key as --param; a two-parameter continuation needs two "
-                          f"different keys (valid: {', '.join(continuation_keys(cfg))})")
+                          f"different keys (valid: {', '.join(continuation_keys(cfg, mesh=False))})")
     if ENDS_KEY in (key, key2) and {key, key2} & {"domain.u_left", "domain.u_right"}:
         other = key if key != ENDS_KEY else key2
         raise ConfigError(f"--param2 {key2}: {ENDS_KEY} sets {other} too (both end values); continue in "

@@ -120,10 +120,12 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key of the base config, e.g. --set sweep.T.stop=5 (repeatable)")
     k = sub.add_parser("continue", help="continue the solution in one config key (pseudo-arclength, exact windows): "
-                       "branches, stability, folds, bifurcations, branch switching; branches.csv; resumable")
+                       "branches, stability, folds, bifurcations, branch switching; branches.csv; resumable, also "
+                       "mid-run (the same command again goes on from the last stored point)")
     k.add_argument("config", help="YAML configuration file")
     k.add_argument("--param", required=True, metavar="KEY",
-                   help="the key continued in: model.params.NAME, domain.u_left, domain.u_right or domain.ends")
+                   help="the key continued in: model.params.NAME, domain.u_left, domain.u_right, domain.ends or "
+                        "domain.T (a new mesh for each T, followed cell by cell; not with --event)")
     k.add_argument("--from", dest="start", type=float, metavar="A",
                    help="start value of KEY (the configuration is solved there); required without --event, "
                         "with --event default: the configured value of KEY")
@@ -148,6 +150,11 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--ds", type=float, default=None, metavar="DS", help="first arclength step (default 0.05)")
     k.add_argument("--max-points", type=int, default=None, metavar="N",
                    help="at most N steps per direction of each branch (default 400)")
+    k.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes for the branches switched onto at bifurcations, each followed as a task "
+                        "(default 1: one after the other); the result is the serial one")
+    k.add_argument("--scheduler", metavar="ADDRESS", help="run those branches on a dask.distributed scheduler, "
+                   "e.g. tcp://host:8786 (the workers need --out on a shared file system)")
     c = sub.add_parser("check", help="re-run the theory checks on a saved solution (exit 4 if one fails)")
     c.add_argument("dir", help="folder with solution.nc, or a solution file (e.g. a sweep's points/ID.nc)")
     v = sub.add_parser("verify", help="solve the structured BVP from a saved solution, write verify.json")
@@ -355,9 +362,9 @@ def _sweep(args) -> int:
 
 def _continue(args) -> int:
     from contextlib import ExitStack, contextmanager
-    from .api import DEFAULT_MAX_BRANCHES, continue_branch
+    from .api import CONTINUE_WORDS, DEFAULT_MAX_BRANCHES, continue_branch
     from .config import Config, UsageError, check_output_dir
-    from .sweep import FolderBusy, _folder_lock
+    from .workers import folder_lock
     two = [f"--{n}" for n in ("param2", "from2", "to2") if getattr(args, n) is not None]
     if args.event is None:
         if two:
@@ -371,7 +378,8 @@ def _continue(args) -> int:
         if missing:
             raise UsageError(f"continue --event: the following arguments are required: {', '.join(missing)}")
         ignored = [n for n, v in (("--max-branches", args.max_branches), ("--ds", args.ds),
-                                  ("--max-points", args.max_points)) if v is not None]
+                                  ("--max-points", args.max_points), ("--workers", args.workers),
+                                  ("--scheduler", args.scheduler)) if v is not None]
         if ignored:
             raise UsageError(f"continue --event: {ignored[0]} applies to the one-parameter continuation only")
     cfg = Config.from_yaml(args.config, args.sets)
@@ -385,10 +393,7 @@ def _continue(args) -> int:
     def lock(folder):
         # the sweeps' folder lock: one run at a time on a folder, a dead holder's lock taken over
         with ExitStack() as stack:
-            try:
-                stack.enter_context(_folder_lock(folder, print))
-            except FolderBusy as exc:
-                raise FolderBusy(str(exc).replace("another rodopt sweep", "another rodopt run")) from None
+            stack.enter_context(folder_lock(folder, print, CONTINUE_WORDS))
             yield
 
     args.log_dir = out
@@ -398,9 +403,16 @@ def _continue(args) -> int:
                     method=args.method, log=print, lock=lock)
         print(f"  rodopt plot {out} draws the curve (curve.png)")
         return EXIT_OK
+    if args.scheduler:
+        import importlib.util
+        if importlib.util.find_spec("distributed") is None:
+            raise UsageError("--scheduler needs dask.distributed: pip install 'rodopt[cluster]'")
+    from .workers import run_tasks
     run = continue_branch(cfg, args.param, args.start, args.stop, out,
                           max_branches=DEFAULT_MAX_BRANCHES if args.max_branches is None else args.max_branches,
-                          ds=args.ds, max_points=args.max_points, log=print, lock=lock)
+                          ds=args.ds, max_points=args.max_points, log=print, lock=lock,
+                          workers=1 if args.workers is None else args.workers, scheduler=args.scheduler,
+                          runner=run_tasks)
     if run.solved:
         bad = run.record["summary"]["uncertified_points"]
         if bad:

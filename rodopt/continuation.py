@@ -2,7 +2,8 @@
 
 What.  :func:`follow_branch` follows the KKT points of the discrete Problem (A) — nodal u on a
 fixed shift-closed mesh, the multipliers f of the closed windows, and a scalar parameter λ that
-enters the model or the end values through a caller's ``problem_at(λ) -> Problem`` — through
+enters the model or the end values through a caller's ``problem_at(λ) -> Problem``, or the
+domain length T with a mesh for each T (:class:`DomainFamily`, cell by cell of the mesh) — through
 folds, bifurcation points and contact events, and switches onto the branches that bifurcate.
 Nothing is smoothed: on a piece of branch where the set 𝒜 of closed windows is fixed, the KKT
 conditions
@@ -63,10 +64,28 @@ How.
   one-sided bifurcation at a weakly active window).  Bifurcations found on new branches are
   switched in turn while the number of branches stays below ``max_branches``.
 
+- Continuation in T (``problem_at`` a :class:`DomainFamily`): the mesh is that of T.  For T in a
+  cell (c h, (c + 1) h) of the shift-closed mesh its nodes (k h fixed, T − k h moving with T)
+  keep their order and the windows their indices, so each cell is a smooth family of fixed size
+  (:class:`_CellFamily`, with ∂G/∂T exact from the cells' rates ±1) on which everything above
+  runs unchanged.  A step towards a boundary ends at CELL_EDGE·h from it, T held there; the
+  point is then carried onto the next cell's mesh (:class:`_Carry`: u node by node, each node
+  keeping its index; the forces pair by pair, the two windows that come together at the boundary
+  swapping families) and corrected there along the carried tangent, CELL_EDGE·h beyond the
+  boundary, its tangent oriented by the old one's u- and T-parts (:meth:`_TContinuer.hop`).
+  Windows left violated go in or out at that T (an event across the boundary), and dT/ds or the
+  Morse index changing between the two points is a fold or a bifurcation there, each located to
+  the width of the gap.  Each point is analysed, certified and recorded on its own mesh
+  (:attr:`BranchPoint.mesh`); a T at a boundary (a start, an end of the range) is solved on its
+  own mesh (the merged one) and left into the cell the tangent points to.  Near a boundary the
+  small cells limit the residual's precision: Newton stops at a floor of the rounding
+  (:func:`_round_floor`).
+
 Scope: Problem (A) with ``'>='`` or ``'='`` windows or none, no length or shortening constraint,
-no finite box, no symmetric reduction; ``problem_at`` must keep the mesh (continuation in T,
-where the mesh changes, is not done here).  A start is a :class:`~rodopt.solution.Solution`, a
-nodal array (Newton from it) or None (IPOPT at λ₀).
+no finite box, no symmetric reduction; ``problem_at`` keeps the mesh, or is a
+:class:`DomainFamily` (continuation in T; there without equality windows, whose multipliers grow
+without bound at each cell boundary).  A start is a :class:`~rodopt.solution.Solution`, a nodal
+array (Newton from it) or None (IPOPT at λ₀).
 """
 
 from __future__ import annotations
@@ -77,6 +96,7 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
+import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
@@ -85,15 +105,16 @@ import scipy.sparse.linalg as spla
 from .corrector import previous_active
 from .diagnostics import escape_threshold
 from .kkt import energy_derivatives, kkt_residual, nullspace_smallest, polish
-from .mesh import Mesh, primitive, window_matrix
+from .mesh import Mesh, make_mesh, primitive, window_matrix
 from .models import PRESETS, ModelError, make_model
 from .solution import Result, Solution
 from .solve import SolverOptions, solve_problem
 from .tolerances import Tolerances
-from .transcribe import Problem
+from .transcribe import Problem, cell_energy
 
 __all__ = ["ContinuationOptions", "Stability", "BranchPoint", "Branch", "SpecialPoint", "ContinuationResult",
-           "follow_branch", "stability", "parameter_family", "mirror_class", "DENSE_MAX"]
+           "follow_branch", "stability", "parameter_family", "mirror_class", "DENSE_MAX", "DomainFamily",
+           "switch_task"]
 
 #: Up to this many free nodes the second variation is dense (a null-space basis and ``eigh``).
 DENSE_MAX = 800
@@ -255,6 +276,11 @@ class BranchPoint:
         ``'start'``, ``'regular'``, ``'fold'``, ``'bifurcation'``, ``'event'``, ``'end'``.
     special : int or None
         Index of its :class:`SpecialPoint` in :attr:`ContinuationResult.special_points`.
+    mesh : Mesh or None
+        The point's own mesh in a continuation in T (each T has its mesh); None on a fixed mesh
+        (:attr:`ContinuationResult.mesh`).
+    windows : ndarray (M, 2) or None
+        The window pairs its `force`, `B` and `active` refer to, with `mesh`.
     """
 
     param: float
@@ -272,6 +298,8 @@ class BranchPoint:
     newton_iterations: int = 0
     kind: str = "regular"
     special: int | None = None
+    mesh: Mesh | None = field(default=None, repr=False)
+    windows: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def stable(self) -> bool:
@@ -338,7 +366,11 @@ class Branch:
 
     @property
     def u(self) -> np.ndarray:
-        """Nodal values of every point, shape (points, N)."""
+        """Nodal values of every point, shape (points, N) (on one mesh; in T each point has its own:
+        read ``point.u`` on ``point.mesh``)."""
+        if self.points and len({p.u.size for p in self.points}) > 1:
+            raise ValueError("Branch.u: the points lie on different meshes (continuation in T); read point.u "
+                             "and point.mesh of each")
         return np.stack([p.u for p in self.points]) if self.points else np.zeros((0, 0))
 
 
@@ -417,11 +449,16 @@ class ContinuationResult:
     branches : list of Branch
     special_points : list of SpecialPoint
     mesh : Mesh
+        The mesh of the points; in a continuation in T, the start's (each point carries its
+        own, :attr:`BranchPoint.mesh`).
     windows : ndarray (M, 2)
-        The window pairs (node indices) the multipliers refer to.
+        The window pairs (node indices) the multipliers refer to (in T: the start's, as `mesh`).
     param_range : (float, float)
     options : ContinuationOptions
     seconds : float
+    resumed : int
+        Points read back from the `journal` of :func:`follow_branch` (accepted by an earlier,
+        interrupted run) rather than solved.
     """
 
     branches: list
@@ -431,6 +468,7 @@ class ContinuationResult:
     param_range: tuple
     options: ContinuationOptions
     seconds: float = 0.0
+    resumed: int = 0
 
     def _of(self, kind: str) -> list:
         return [p for p in self.special_points if p.type == kind]
@@ -467,21 +505,25 @@ class ContinuationResult:
 
     def solution(self, point: BranchPoint) -> Solution:
         """A point as a :class:`~rodopt.solution.Solution` (to analyse or write it like any solve)."""
-        x, pairs = self.mesh.x, self.windows
+        mesh = point.mesh if point.mesh is not None else self.mesh           # in T each point has its own
+        x, pairs = mesh.x, (point.windows if point.windows is not None else self.windows)
         return Solution(x=x, u=point.u, zeta=primitive(x, point.u), window_start=x[pairs[:, 0]],
                         window_end=x[pairs[:, 1]], B=point.B, force=point.force, energy=point.energy,
                         result=Result.SUCCESS if point.certified else Result.ERROR,
                         status="Continuation_Point" if point.certified else "Continuation_Uncertified",
                         iterations=point.newton_iterations, build_seconds=0.0, solve_seconds=0.0,
-                        tol=self.options.tol, per_turn=self.mesh.per_turn, method="continuation")
+                        tol=self.options.tol, per_turn=mesh.per_turn, method="continuation")
 
 
 # ---- the family of problems ------------------------------------------------------------
 
 def parameter_family(problem: Problem, key: str) -> Callable[[float], Problem]:
     """``problem_at(λ)`` for a parameter of `problem`: ``'u_left'``, ``'u_right'``, ``'ends'`` (both
-    end values) or ``'model.params.NAME'`` of a preset model (a custom model's expressions are
-    not kept in its :class:`~rodopt.models.Model`: build its ``problem_at`` from the expressions)."""
+    end values), ``'T'`` (the domain length: a :class:`DomainFamily`, a new mesh for each T) or
+    ``'model.params.NAME'`` of a preset model (a custom model's expressions are not kept in its
+    :class:`~rodopt.models.Model`: build its ``problem_at`` from the expressions)."""
+    if key == "T":
+        return DomainFamily(problem)
     if key in ("u_left", "u_right"):
         return lambda lam: replace(problem, **{key: float(lam)})
     if key == "ends":
@@ -493,7 +535,7 @@ def parameter_family(problem: Problem, key: str) -> Callable[[float], Problem]:
         if name not in PRESETS[m.name][0]:
             raise ValueError(f"{key}: model {m.name!r} has no parameter {name!r}")
         return lambda lam: replace(problem, model=make_model(m.name, {**m.params, name: float(lam)}))
-    raise ValueError(f"continuation parameter {key!r}: expected u_left, u_right, ends or model.params.NAME")
+    raise ValueError(f"continuation parameter {key!r}: expected u_left, u_right, ends, T or model.params.NAME")
 
 
 def _check_problem(p: Problem, ref: Problem | None) -> None:
@@ -507,7 +549,8 @@ def _check_problem(p: Problem, ref: Problem | None) -> None:
         raise ValueError("continuation does not handle the symmetric reduction")
     if ref is not None and (p.mesh.n != ref.mesh.n or not np.array_equal(p.mesh.x, ref.mesh.x)
                             or not np.array_equal(p.windows, ref.windows) or p.kind != ref.kind):
-        raise ValueError("problem_at must keep the mesh and the windows (continuation is on a fixed mesh)")
+        raise ValueError("problem_at must keep the mesh and the windows (continuation is on a fixed mesh; in the "
+                         "domain length, pass a DomainFamily)")
 
 
 class _Family:
@@ -565,12 +608,14 @@ class _Family:
         p = self.problem(lam)
         u = self.full_u(v, lam)
         e, g, H = energy_derivatives(p, u)
-        WA, WfA, _ = self.rows(A)
+        WA, WfA, _ = self.rows(A, lam)
         r = np.concatenate([g[1:-1] - WfA.T @ f, WA @ u])
         return r, e, g, H, u
 
-    def rows(self, A) -> tuple:
-        """(W_A, W_A at the free nodes, W_A at the free nodes as COO), cached per active set."""
+    def rows(self, A, lam: float | None = None) -> tuple:
+        """(W_A, W_A at the free nodes, W_A at the free nodes as COO), cached per active set.
+
+        `lam` is for families whose windows move with λ (:class:`_CellFamily`); here W is fixed."""
         key = np.asarray(A, np.int64).tobytes()
         hit = self._rows.get(key)
         if hit is None:
@@ -580,6 +625,38 @@ class _Family:
             hit = self._rows[key] = (self.W[A], WfA, WfA.tocoo())
         return hit
 
+    # The geometry at λ.  On a fixed mesh it is the same for every λ; continuation in T
+    # (:class:`_CellFamily`) moves the nodes, and every use that depends on where the nodes are
+    # goes through these, with the λ of the point it is about.
+    def W_at(self, lam: float) -> sp.csr_matrix:
+        return self.W
+
+    def Wf_at(self, lam: float) -> sp.csr_matrix:
+        return self.Wf
+
+    def x_at(self, lam: float) -> np.ndarray:
+        return self.x
+
+    def starts_at(self, lam: float) -> np.ndarray:
+        return self.starts
+
+    def mesh_at(self, lam: float) -> Mesh:
+        return self.mesh
+
+    def dW(self, lam: float) -> sp.csr_matrix | None:
+        """∂W/∂λ, or None where the windows do not move with λ."""
+        return None
+
+    def dends(self, lam: float) -> np.ndarray:
+        """d(u_left, u_right)/dλ (a central difference: the end values are the caller's)."""
+        d = self.opts.fd_step * max(1.0, abs(lam))
+        hi, lo = self.problem(lam + d), self.problem(lam - d)
+        return np.array([hi.u_left - lo.u_left, hi.u_right - lo.u_right]) / (2 * d)
+
+    def admits(self, lam: float) -> bool:
+        """Whether a corrector point at λ belongs to this family (always, on a fixed mesh)."""
+        return True
+
     def r_lam(self, v, f, lam, A) -> np.ndarray:
         d = self.opts.fd_step * max(1.0, abs(lam))
         return (self.residual(v, f, lam + d, A)[0] - self.residual(v, f, lam - d, A)[0]) / (2 * d)
@@ -587,11 +664,12 @@ class _Family:
     def weights(self, m: int) -> np.ndarray:
         return np.concatenate([self.mf, np.ones(m), [1.0]])
 
-    def jacobian(self, H, A, col=None, row=None) -> sp.csc_matrix:
-        """[[H_ff, −W_Aᵀ, col_u], [W_A, 0, col_w], [row]] (the λ column and the border when given)."""
+    def jacobian(self, H, A, col=None, row=None, lam: float | None = None) -> sp.csc_matrix:
+        """[[H_ff, −W_Aᵀ, col_u], [W_A, 0, col_w], [row]] (the λ column and the border when given;
+        W_A at `lam` where the windows move with λ)."""
         n, m = self.n, len(A)
         Hc = H[1:-1, 1:-1].tocoo()
-        Wc = self.rows(A)[2]
+        Wc = self.rows(A, lam)[2]
         rows = [Hc.row, Wc.col, n + Wc.row]
         cols = [Hc.col, n + Wc.row, Wc.col]
         vals = [Hc.data, -Wc.data, Wc.data]
@@ -633,6 +711,7 @@ class _Pt:
     stab: Stability | None = None
     spec: dict | None = None        # spectra with vectors (P and L)
     s: float = 0.0
+    fam: "_Family | None" = None    # the family z belongs to (in T, the cell of the mesh); None: the continuer's
 
     @property
     def lam(self) -> float:
@@ -654,6 +733,34 @@ class _Continuer:
         self.progress = None        # follow_branch's progress callback, or None
         self.done = [0, {}]         # points and special points (by type) of the halves finished
         self.branch = 0             # the branch being followed
+
+    # -- the family of a point.  On a fixed mesh there is one; continuation in T (:class:`_TContinuer`)
+    # has one per cell of the mesh, and each point is analysed, certified and recorded on its own.
+    def fam_of(self, p: _Pt) -> _Family:
+        return p.fam if p.fam is not None else self.fam
+
+    def enter(self, p: _Pt) -> None:
+        """Make p's family the one the next steps are taken on (nothing to do on a fixed mesh)."""
+
+    def starts(self, p: _Pt) -> np.ndarray:
+        """The window starts at p."""
+        return self.fam_of(p).starts_at(p.lam)
+
+    def hop(self, p0: _Pt, ds: float, lam_lo: float, lam_hi: float):
+        """What a step from p0 does about a cell boundary of the mesh: None on a fixed mesh (see
+        :meth:`_TContinuer.hop`)."""
+        return None
+
+    def family_key(self, p: _Pt):
+        """What identifies p's family in the journal (None: the one family)."""
+        return None
+
+    def family_for(self, key) -> _Family:
+        return self.fam
+
+    def result_family(self) -> _Family:
+        """The family whose mesh the result reports (the start's)."""
+        return self.fam
 
     def report(self, pts: list, specials: list, lam: float) -> None:
         """Call the progress callback with the counts so far (nothing without one)."""
@@ -696,19 +803,21 @@ class _Continuer:
                 if np.abs(u).max() > fam.u_max:
                     self.escaped = float(np.abs(u).max())
                     return None
-                return _Pt(z, A, e, g, H, u, its=it)
+                if not fam.admits(lam):         # in T: beyond the part of the cell this family serves
+                    return None
+                return _Pt(z, A, e, g, H, u, its=it, fam=fam)
             if it == self.o.max_newton:
                 return None
             prev = min(prev, size)
             if lam_fixed:
-                dz = _solve(fam.jacobian(H, A), -r)
+                dz = _solve(fam.jacobian(H, A, lam=lam), -r)
                 if dz is None:
                     return None
                 z = z.copy()
                 z[:-1] += dz
             else:
                 col = fam.r_lam(v, f, lam, A)
-                dz = _solve(fam.jacobian(H, A, col, wt), -full)
+                dz = _solve(fam.jacobian(H, A, col, wt, lam=lam), -full)
                 if dz is None:
                     return None
                 z = z + dz
@@ -716,29 +825,30 @@ class _Continuer:
 
     def tangent(self, p: _Pt, t_prev: np.ndarray) -> np.ndarray | None:
         """The unit tangent at p with ⟨t_prev, t⟩ > 0."""
-        fam = self.fam
-        v, f, lam = self.split(p.z, p.A)
+        fam = self.fam_of(p)
+        v, f, lam = p.z[:fam.n], p.z[fam.n:fam.n + len(p.A)], float(p.z[-1])
         w = fam.weights(len(p.A))
         col = fam.r_lam(v, f, lam, p.A)
         rhs = np.zeros(p.z.size)
         rhs[-1] = 1.0
-        t = _solve(fam.jacobian(p.H, p.A, col, w * t_prev), rhs)
+        t = _solve(fam.jacobian(p.H, p.A, col, w * t_prev, lam=lam), rhs)
         if t is None:
             return None
         return t / math.sqrt(float(t @ (w * t)))
 
     def event_rates(self, q: _Pt, closed, opened) -> np.ndarray:
         """d f_j/ds of the windows that closed and dB_i/ds of those that opened, along q's tangent."""
-        fam = self.fam
+        fam = self.fam_of(q)
         n = fam.n
         pos = {int(w): k for k, w in enumerate(q.A)}
         lam = q.lam
-        d = fam.opts.fd_step * max(1.0, abs(lam))
-        hi, lo = fam.problem(lam + d), fam.problem(lam - d)
-        dends = np.array([hi.u_left - lo.u_left, hi.u_right - lo.u_right]) / (2 * d)
+        dends = fam.dends(lam)
         tu = np.concatenate([[dends[0] * q.t[-1]], q.t[:n], [dends[1] * q.t[-1]]])
         df = [q.t[n + pos[int(j)]] for j in closed]
-        dB = [float((fam.W[int(i)] @ tu)[0]) for i in opened]
+        W, dW = fam.W_at(lam), fam.dW(lam)
+        # dB/ds = W du/ds, plus (∂W/∂λ) u dλ/ds where the windows move with λ (in T)
+        dB = [float((W[int(i)] @ tu)[0]) + (float((dW[int(i)] @ q.u)[0]) * q.t[-1] if dW is not None else 0.0)
+              for i in opened]
         out = np.array(df + dB, float)
         scale = max(1.0, float(np.abs(q.t).max()))
         out[np.abs(out) <= 1e-9 * scale] = 0.0
@@ -757,32 +867,33 @@ class _Continuer:
 
     # -- the analysis of a point
     def tols(self, p: _Pt) -> Tolerances:
-        fam = self.fam
-        return Tolerances.for_solution(self.o.tol, fam.x, p.u, primitive(fam.x, p.u), h=fam.mesh.h)
+        fam = self.fam_of(p)
+        x = fam.x_at(p.lam)
+        return Tolerances.for_solution(self.o.tol, x, p.u, primitive(x, p.u), h=fam.mesh.h)
 
     def B(self, p: _Pt) -> np.ndarray:
-        return self.fam.W @ p.u
+        return self.fam_of(p).W_at(p.lam) @ p.u
 
     def analyse(self, p: _Pt, vectors: bool = False) -> Stability:
-        fam = self.fam
+        fam = self.fam_of(p)
         f = p.f_all(fam.M)
         active = np.zeros(fam.M, bool)
         active[p.A] = True
         if p.stab is not None and (not vectors or (p.spec is not None and "P" in p.spec)):
             return p.stab
-        stab, spec = _second_variation(p.H, fam.Wf, fam.mf, f, self.B(p), active, fam.kind, self.tols(p), self.o,
-                                       vectors=vectors)
+        stab, spec = _second_variation(p.H, fam.Wf_at(p.lam), fam.mf, f, self.B(p), active, fam.kind, self.tols(p),
+                                       self.o, vectors=vectors)
         p.stab, p.spec = stab, spec
         return stab
 
     def certify(self, p: _Pt) -> tuple[bool, tuple, dict]:
-        fam = self.fam
+        fam = self.fam_of(p)
         prob = fam.problem(p.lam)
         f = p.f_all(fam.M)
         res = kkt_residual(prob, p.u, f, p.g)
         t = self.tols(p)
         fmax = float(np.abs(f).max()) if f.size else 0.0
-        per_node = res["stationarity"] * float(fam.mesh.cells.mean())
+        per_node = res["stationarity"] * float(prob.mesh.cells.mean())
         checks = [("feasibility", res["primal"], t.feasibility),
                   ("stationarity", per_node, self.o.tol * max(1.0, fmax, float(np.abs(p.g).max())))]
         if fam.kind == ">=":
@@ -792,7 +903,7 @@ class _Continuer:
         return not fails, fails, res
 
     def record(self, p: _Pt, kind: str = "regular") -> BranchPoint:
-        fam = self.fam
+        fam = self.fam_of(p)
         if p.stab is None:
             self.analyse(p)
         ok, fails, res = self.certify(p)
@@ -806,7 +917,7 @@ class _Continuer:
     # -- event functions
     def violations(self, p: _Pt) -> tuple[np.ndarray, np.ndarray]:
         """(windows of A with a negative multiplier, windows outside A with negative B)."""
-        fam = self.fam
+        fam = self.fam_of(p)
         if fam.kind != ">=" or fam.M == 0:
             return np.zeros(0, int), np.zeros(0, int)
         t = self.tols(p)
@@ -882,6 +993,666 @@ class _Continuer:
         else:
             best = pa if (abs(va) <= abs(vb) and pa is not p0) else pb
         return best, err, (pa, pb)
+
+
+# ---- continuation in T: the cells of the shift-closed mesh ---------------------------------
+
+#: In T the mesh changes: for T in a cell (c h, (c + 1) h) the nodes keep their order and move
+#: affinely with T, at c h they coincide in pairs.  A step towards a boundary b ends CELL_EDGE·h
+#: before it and the point is carried onto the next cell's mesh CELL_EDGE·h after it: the
+#: branch is not followed over 2·CELL_EDGE·h around each boundary (what changes there is found
+#: by comparing the two points: an event, a fold or a bifurcation located to that width).  Near
+#: b the mesh has cells of length ε = |T − b|, and Newton stagnates at a residual of about
+#: eps·a·|u|/ε (one ulp of u times the 2a/ε of H): measured on Bratu at 40 per turn (a = 1,
+#: |u| ≤ 1), 3.9e-12 at ε = CELL_EDGE·h and 3.9e-11 at ε = CELL_EDGE·h / 10, against 3.5e-14 at
+#: 0.3 h.  The floor grows with the nodes per unit length N as 1.5e-13·a|u|·N at the edges, where
+#: the steps end, and 4 times that at CELL_EDGE·h / 4, closer than which corrector points are
+#: refused: below the certificate's 1e-10 up to N ≈ 150 (a|u| ≈ 1) everywhere, up to 600 at the edges.
+CELL_EDGE = 2e-3
+
+
+#: Why equality windows are not continued in T.
+EQUALITY_IN_T = ("continuation in T does not handle equality windows: at each cell boundary of the mesh the "
+                 "windows starting at k h and T − j h come together in pairs, and held both as equalities their "
+                 "multipliers grow like ±1/|T − c h| (the simple model at 20 per turn: 4.5e4 at 1e-3 from a "
+                 "boundary), so the branch has no finite arclength across a boundary")
+
+
+class _OutsideCell(RuntimeError):
+    """A T outside the cell of a :class:`_CellFamily` (the corrector takes it as a failed step)."""
+
+
+class DomainFamily:
+    """``problem_at(T)`` for continuation in the domain length: `problem` on the shift-closed mesh of T.
+
+    The model, the end values, the constraints, the nodes per turn and the window length are
+    those of `problem`; only the mesh changes with T (:func:`rodopt.mesh.make_mesh`).
+    :func:`follow_branch` recognizes it and follows the branch one cell (c h, (c + 1) h) of the
+    mesh at a time, h the mesh spacing (window / nodes per window; module notes, "Continuation in
+    T").  Equality windows are refused (:data:`EQUALITY_IN_T`).
+
+    Parameters
+    ----------
+    problem : Problem
+        Problem (A) at any T (its mesh gives ``per_turn`` and the window).
+
+    Examples
+    --------
+    >>> from rodopt import Problem, make_mesh, make_model
+    >>> fam = DomainFamily(Problem(make_model("simple"), make_mesh(3.0, 20)))
+    >>> fam(3.02).mesh.n, fam(3.0).mesh.n          # 2 nodes per h inside a cell, 1 at its boundary
+    (122, 61)
+    """
+
+    def __init__(self, problem: Problem):
+        _check_problem(problem, None)
+        if problem.kind == "=":
+            raise ValueError(EQUALITY_IN_T)
+        self.problem = problem
+        mesh = problem.mesh
+        self.per_turn, self.window, self.h = mesh.per_turn, mesh.window, mesh.h
+        self._cache: dict = {}
+
+    def __call__(self, T: float) -> Problem:
+        T = float(T)
+        p = self._cache.get(T)
+        if p is None:
+            if len(self._cache) > 256:
+                self._cache.clear()
+            p = self._cache[T] = replace(self.problem, mesh=make_mesh(T, self.per_turn, self.window))
+        return p
+
+
+_DGDH: dict = {}
+
+
+def _cell_dgdh(model, n_cells: int):
+    """∂/∂h of each cell's ∇e(u_k, u_{k+1}, h) (CasADi, mapped over the cells; cached per model)."""
+    key = (id(model), n_cells)
+    hit = _DGDH.get(key)
+    if hit is None or hit[0] is not model:
+        if len(_DGDH) > 16:
+            _DGDH.clear()
+        ul, ur, h = ca.SX.sym("ul"), ca.SX.sym("ur"), ca.SX.sym("h")
+        g = ca.gradient(cell_energy(model)(ul, ur, h), ca.vertcat(ul, ur))
+        fn = ca.Function("cell_dgdh", [ul, ur, h], [ca.jacobian(g, h)]).map(n_cells)
+        hit = _DGDH[key] = (model, fn)
+    return hit[1]
+
+
+def _round_floor(fam: _Family, H, u, f, A, lam, cells: np.ndarray | None = None) -> np.ndarray:
+    """What rounding leaves of the KKT residual at (u, f, T): eps·(|H| |u| + |W_Aᵀ| |f| + |T| |∂G/∂T|)
+    at the nodes and eps·|W_A| |u| at the windows.
+
+    A cell of length ε contributes 2a/ε to H: one ulp of u moves ∇F_h by eps·2a|u|/ε, which
+    Newton cannot undo, and near a cell boundary ε is small.  With T an unknown (`cells` given)
+    its ulp moves ε by eps·T, and ∇F_h by eps·T·2a|Δu|/ε² (on the simple model at 20 per turn,
+    ε = 1e-4 h: 2e-12 where the tolerance is 1e-12).  Converged is below this (plus the relative
+    tolerance): :meth:`_TContinuer.converged`."""
+    WA, WfA, _ = fam.rows(A, lam)
+    au = np.abs(u)
+    fu = (abs(H) @ au)[1:-1]
+    if len(A):
+        fu = fu + abs(WfA).T @ np.abs(f)
+    if cells is not None:
+        c = np.abs(H.diagonal(1)) * np.abs(np.diff(u)) / cells      # |∂∇e/∂ε| of each cell's 1/ε part
+        fT = np.zeros(u.size)
+        fT[:-1] += c
+        fT[1:] += c
+        fu = fu + abs(lam) * fT[1:-1]
+    # Newton stagnates at about 0.2 of eps·|H| |u| (Bratu at 40 per turn, ε = 2e-3 h … 0.3 h)
+    return 2 * np.finfo(float).eps * np.concatenate([fu, abs(WA) @ au])
+
+
+class _CellFamily(_Family):
+    """The problems of one cell (c h, (c + 1) h) of a :class:`DomainFamily`: a smooth family in T.
+
+    Inside the cell the mesh keeps its nodes, their order and its windows; the nodes k h stay
+    and the nodes T − k h move with T, so the cells, W and F_h are smooth in T.  The mesh data of
+    :class:`_Family` are those at the middle of the cell (the index data — pairs, mirror images,
+    the lumped mass h/2 of every free node — are the same throughout); where the position of the
+    nodes matters, ``W_at`` & co. give it at T.  G_λ is exact (:meth:`r_lam`), not a difference
+    quotient, which would have to stay inside the cell and lose its digits to the small cells near
+    its ends.
+    """
+
+    def __init__(self, dom: DomainFamily, cell: int, opts: ContinuationOptions):
+        h = dom.h
+        self.dom, self.cell, self.lo, self.hi = dom, int(cell), cell * h, (cell + 1) * h
+        self.edge = CELL_EDGE * h
+        self.key = ("cell", int(cell))
+        self.T_mid = (cell + 0.5) * h
+        self._geom: dict = {}
+        self._rows_at: dict = {}
+        self._rows_aff: dict = {}
+        self._aff = None
+        self._floor_args = None
+        super().__init__(dom, self.T_mid, opts)
+        if self.n < 1:
+            raise ValueError(f"continuation in T: the mesh of T in ({self.lo:g}, {self.hi:g}) has no free node")
+        # dx/dT of each node: 0 for k h, 1 for T − k h (read off the meshes at two T of the cell)
+        x2 = self.problem((cell + 0.75) * h).mesh.x
+        rate = (x2 - self.x) / (0.25 * h)
+        self.dxdT = np.rint(rate)
+        if np.abs(rate - self.dxdT).max() > 1e-6 or not np.isin(self.dxdT, (0.0, 1.0)).all():
+            raise RuntimeError("continuation in T: the nodes of a cell do not move as k h and T − k h")
+        self.dcell = np.diff(self.dxdT)
+        self.x_mid = self.x
+
+    @property
+    def floor(self):
+        """The rounding floor of the last residual (:func:`_round_floor`), computed when asked for."""
+        return None if self._floor_args is None else _round_floor(self, *self._floor_args)
+
+    def _affine(self) -> tuple:
+        """(W, W at the free nodes) at the middle of the cell and their T-derivatives, same sparsity.
+
+        W is affine in T inside the cell, so W(T) is one axpy on the data (window_matrix per T was a
+        sixth of the time of a branch of the simple model at 20 per turn)."""
+        if self._aff is None:
+            if self.M:
+                Wm = window_matrix(self.x_mid, self.pairs).tocsr()
+                # window_matrix uses the differences of its x only: with the rates dx/dT it is ∂W/∂T, exactly
+                dW = window_matrix(self.dxdT, self.pairs).tocsr()
+                if not (np.array_equal(Wm.indptr, dW.indptr) and np.array_equal(Wm.indices, dW.indices)):
+                    raise RuntimeError("continuation in T: W and ∂W/∂T of a cell differ in sparsity")
+                self._aff = (Wm, dW, Wm[:, 1:-1].tocsr(), dW[:, 1:-1].tocsr())
+            else:
+                e = sp.csr_matrix((0, self.N))
+                self._aff = (e, e, sp.csr_matrix((0, self.n)), sp.csr_matrix((0, self.n)))
+        return self._aff
+
+    @staticmethod
+    def _at(M0: sp.csr_matrix, dM: sp.csr_matrix, s: float) -> sp.csr_matrix:
+        return sp.csr_matrix((M0.data + s * dM.data, M0.indices, M0.indptr), shape=M0.shape)
+
+    def problem(self, lam: float) -> Problem:
+        lam = float(lam)
+        if not self.lo < lam < self.hi:
+            raise _OutsideCell(f"T = {lam!r} is outside the cell ({self.lo!r}, {self.hi!r})")
+        p = self.cache.get(lam)
+        if p is None:
+            p = self.dom(lam)
+            if p.mesh.n != self.N or not np.array_equal(p.windows, self.pairs):
+                raise _OutsideCell(f"T = {lam!r}: the mesh is not that of the cell ({self.lo!r}, {self.hi!r})")
+            if len(self.cache) > 64:
+                self.cache.clear()
+            self.cache[lam] = p
+        return p
+
+    def _geo(self, lam: float) -> tuple:
+        lam = float(lam)
+        g = self._geom.get(lam)
+        if g is None:
+            x = self.problem(lam).mesh.x
+            Wm, dW, Wfm, dWf = self._affine()
+            s = lam - self.T_mid
+            if len(self._geom) > 64:
+                self._geom.clear()
+            g = self._geom[lam] = (x, self._at(Wm, dW, s), self._at(Wfm, dWf, s),
+                                   x[self.pairs[:, 0]] if self.M else np.zeros(0))
+        return g
+
+    def W_at(self, lam):
+        return self._geo(lam)[1]
+
+    def Wf_at(self, lam):
+        return self._geo(lam)[2]
+
+    def x_at(self, lam):
+        return self._geo(lam)[0]
+
+    def starts_at(self, lam):
+        return self._geo(lam)[3]
+
+    def mesh_at(self, lam):
+        return self.problem(lam).mesh
+
+    def dW(self, lam):
+        return self._affine()[1]
+
+    def dends(self, lam):
+        return np.zeros(2)              # the end values do not depend on T
+
+    def admits(self, lam):
+        return self.lo + 0.25 * self.edge <= lam <= self.hi - 0.25 * self.edge
+
+    def rows(self, A, lam=None):
+        if lam is None:
+            return super().rows(A)
+        ak = np.asarray(A, np.int64).tobytes()
+        key = (ak, float(lam))
+        hit = self._rows_at.get(key)
+        if hit is None:
+            aff = self._rows_aff.get(ak)
+            if aff is None:             # the rows of A at the middle of the cell and their T-derivatives
+                if len(self._rows_aff) > 256:
+                    self._rows_aff.clear()
+                Wm, dW, Wfm, dWf = self._affine()
+                WfA = Wfm[A]
+                coo = WfA.tocoo()
+                aff = self._rows_aff[ak] = (Wm[A], dW[A], WfA, dWf[A], coo.row, coo.col)
+            WA0, dWA, WfA0, dWfA, row, col = aff
+            s = float(lam) - self.T_mid
+            WfA = self._at(WfA0, dWfA, s)
+            if len(self._rows_at) > 256:
+                self._rows_at.clear()
+            hit = self._rows_at[key] = (self._at(WA0, dWA, s), WfA,
+                                        sp.coo_matrix((WfA.data, (row, col)), shape=WfA.shape))
+        return hit
+
+    def residual(self, v, f, lam, A):
+        out = super().residual(v, f, lam, A)
+        self._floor_args = (out[3], out[4], f, A, lam, self.problem(lam).mesh.cells)
+        return out
+
+    def r_lam(self, v, f, lam, A) -> np.ndarray:
+        """∂G/∂T: the cells' lengths move at dℓ/dT = ±1 or 0, the windows' weights with them."""
+        p = self.problem(lam)
+        u = self.full_u(v, lam)
+        cells = p.mesh.cells
+        dgdh = np.asarray(_cell_dgdh(p.model, cells.size)(u[None, :-1], u[None, 1:], cells[None, :]))
+        dg = np.zeros(self.N)
+        dg[:-1] += dgdh[0] * self.dcell
+        dg[1:] += dgdh[1] * self.dcell
+        dWA = self.dW(lam)[A]
+        return np.concatenate([dg[1:-1] - dWA[:, 1:-1].T @ f, dWA @ u])
+
+    def clear(self) -> None:
+        """Drop the caches (the branch has left the cell; a record rebuilds what it needs)."""
+        self.cache.clear()
+        self._geom.clear()
+        self._rows_at.clear()
+        self._rows_aff.clear()
+        self._rows.clear()
+        self._floor_args = None
+        # the window matrices are rebuilt when the branch comes back: at 4000 nodes they are megabytes
+        # per cell, and a branch crosses hundreds of cells (W and Wf of _Family are not used in T: W_at is)
+        self._aff = None
+        self.W = self.Wf = None
+
+
+class _FrozenFamily(_Family):
+    """The one problem at a T at (or within CELL_EDGE·h/4 of) a cell boundary: a start or an end
+    there.  λ does not enter it (G_λ = 0: its tangent is ±e_λ); the branch leaves it for the
+    cell its tangent points into (:meth:`_TContinuer.hop`)."""
+
+    def __init__(self, dom: DomainFamily, T: float, opts: ContinuationOptions):
+        self.T0 = float(T)
+        self.key = ("at", self.T0)
+        self._floor_args = None
+        p = dom(self.T0)
+        super().__init__(lambda lam: p, self.T0, opts)
+
+    @property
+    def floor(self):
+        return None if self._floor_args is None else _round_floor(self, *self._floor_args)
+
+    def dends(self, lam):
+        return np.zeros(2)
+
+    def admits(self, lam):
+        return lam == self.T0
+
+    def residual(self, v, f, lam, A):
+        out = super().residual(v, f, lam, A)
+        self._floor_args = (out[3], out[4], f, A, lam)
+        return out
+
+
+def _labels(x: np.ndarray, T: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(k, j) of each node: x = k h (else −1) and x = T − j h (else −1); both at a merged node."""
+    k = np.rint(x / h)
+    j = np.rint((T - x) / h)
+    tol = 1e-7 * h
+    return (np.where(np.abs(x - k * h) <= tol, k, -1).astype(int),
+            np.where(np.abs(T - x - j * h) <= tol, j, -1).astype(int))
+
+
+class _Carry:
+    """The map of a point of one mesh onto the mesh of another T (a cell boundary between them).
+
+    Nodes by their label: the node k h, and the node T − j h, keeps its index k (j) on the new
+    mesh — its position moves continuously with T, and so does u there; a node the new mesh
+    has and the old one has not (born at an end of the domain) is interpolated.  Windows by
+    their cluster: at a boundary the windows starting at k h and at T − j h ≈ k h come together
+    in pairs, and the force of the pair stays with the one on the same side of the pair: the
+    pair's two windows swap families as the moving one passes the fixed one (measured on the
+    simple model, T = 4 ± 1e-4 at 20 per turn: the atom on the windows at 1.2 and 1.2499 goes to
+    those at 1.2001 and 1.25, with the same forces to 3 digits).  A merged window (a mesh at the
+    boundary itself) shares its force between the two of its pair, and the active-set rounds
+    after the map sort them.
+    """
+
+    def __init__(self, h: float, x0, T0, pairs0, x1, T1, pairs1):
+        L0, R0 = _labels(x0, T0, h)
+        L1, R1 = _labels(x1, T1, h)
+        self.N1 = x1.size
+        # node i of the new mesh <- node src[i] of the old one (-1: born, interpolated)
+        src = np.full(x1.size, -1)
+        for lab0, lab1 in ((L0, L1), (R0, R1)):
+            pos = {int(k): i for i, k in enumerate(lab0) if k >= 0}
+            for i in np.flatnonzero((lab1 >= 0) & (src < 0)):
+                src[i] = pos.get(int(lab1[i]), -1)
+        self.src, self.x1 = src, x1
+        # windows: cluster = the nearest multiple of h of the start; family of the start node
+        self.w_targets: list = []
+        if len(pairs0) and len(pairs1):
+            s0, s1 = x0[pairs0[:, 0]], x1[pairs1[:, 0]]
+            c0, c1 = np.rint(s0 / h).astype(int), np.rint(s1 / h).astype(int)
+            isL0, isR0 = L0[pairs0[:, 0]] >= 0, R0[pairs0[:, 0]] >= 0
+            isL1, isR1 = L1[pairs1[:, 0]] >= 0, R1[pairs1[:, 0]] >= 0
+            by = {}
+            for j, cl in enumerate(c1):
+                by.setdefault(int(cl), []).append(j)
+            for i in range(len(pairs0)):
+                cands = by.get(int(c0[i]), [])
+                if isL0[i] and isR0[i]:
+                    tg = cands
+                else:
+                    other = [j for j in cands if (isR1[j] if isL0[i] else isL1[j])]
+                    tg = other[:1] or cands[:1]
+                self.w_targets.append(list(tg))
+        self.M1 = len(pairs1)
+
+    def nodal(self, v: np.ndarray, ends: tuple | None) -> np.ndarray:
+        """A nodal vector onto the new nodes: the labelled ones copied, the born ones interpolated
+        (`ends` the new end values; None for a rate, whose born nodes get 0)."""
+        out = np.zeros(self.N1)
+        have = self.src >= 0
+        out[have] = v[self.src[have]]
+        if ends is not None:
+            out[0], out[-1] = ends
+            have[[0, -1]] = True
+            out[~have] = np.interp(self.x1[~have], self.x1[have], out[have])
+        return out
+
+    def windows(self, f: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(force, active) on the new windows."""
+        f1, a1 = np.zeros(self.M1), np.zeros(self.M1, bool)
+        for i, tg in enumerate(self.w_targets):
+            if tg and (active[i] or f[i] != 0):
+                f1[tg] += f[i] / len(tg)
+                a1[tg] = True
+        return f1, a1
+
+
+class _TContinuer(_Continuer):
+    """Continuation in T: a :class:`_CellFamily` per cell of the mesh, steps that stop at the edge
+    of a cell, and the point carried over each boundary onto the next cell's mesh (:meth:`hop`)."""
+
+    def __init__(self, dom: DomainFamily, lam0: float, opts: ContinuationOptions):
+        self.dom, self._opts = dom, opts
+        self.families: dict = {}
+        self.aim = None             # (p0, σ): the step from p0 that ends at the edge of its cell
+        self.no_cross = None        # a point whose crossing failed once
+        if lam0 <= dom.h * (1 + CELL_EDGE):
+            raise ValueError(f"continuation in T: T = {lam0!r} must be above h = {dom.h:g} (the mesh of T < h "
+                             "has no free node)")
+        fam = self.family_at(lam0)
+        super().__init__(fam)
+        self.lam0 = float(lam0)
+
+    # -- families
+    def family_at(self, T: float) -> _Family:
+        h = self.dom.h
+        k = round(T / h)
+        if abs(T - k * h) < 0.25 * CELL_EDGE * h:
+            return self.family_for(("at", float(T)))
+        return self.family_for(("cell", int(math.floor(T / h))))
+
+    def family_for(self, key) -> _Family:
+        if key is None:
+            return self.fam
+        key = (str(key[0]), int(key[1]) if key[0] == "cell" else float(key[1]))
+        fam = self.families.get(key)
+        if fam is None:
+            fam = (_CellFamily(self.dom, key[1], self._opts) if key[0] == "cell" else
+                   _FrozenFamily(self.dom, key[1], self._opts))
+            self.families[key] = fam
+        return fam
+
+    def family_key(self, p: _Pt):
+        return list(self.fam_of(p).key)
+
+    def enter(self, p: _Pt) -> None:
+        if p.fam is None:
+            p.fam = self.fam
+        self.fam = p.fam
+
+    def result_family(self) -> _Family:
+        # the mesh of the start's own T (a cell family's data are those at the middle of its cell)
+        return self.family_for(("at", self.lam0))
+
+    # -- the corrector
+    def converged(self, r, g, n):
+        if super().converged(r, g, n):
+            return True
+        if not r.size or float(np.abs(r).max()) > 1e-6:     # far above any rounding floor
+            return False
+        fl = self.fam.floor
+        if fl is None or fl.size > r.size:
+            return False
+        lim = self.o.newton_tol * max(1.0, float(np.abs(g).max()) if g.size else 1.0)
+        return bool(np.all(np.abs(r[:fl.size]) <= lim + fl) and np.all(np.abs(r[fl.size:]) <= lim))
+
+    def correct(self, z0, t0, ds, A, lam_fixed: bool = False) -> _Pt | None:
+        q = super().correct(z0, t0, ds, A, lam_fixed)
+        if q is None or lam_fixed or self._met(q):
+            return q
+        # Converged only to the rounding of T (the floor): T now fixed, one Newton step more takes the
+        # residual down to that of u, which the certificate asks for
+        return super().correct(q.z, None, 0.0, A, lam_fixed=True) or q
+
+    def _met(self, q: _Pt) -> bool:
+        """Whether the corrector's point meets the plain tolerance (without the rounding floor)."""
+        v, f, lam = self.split(q.z, q.A)
+        return _Continuer.converged(self, self.fam.residual(v, f, lam, q.A)[0], q.g, self.fam.n)
+
+    def step_to(self, p0: _Pt, sigma: float, tangent: bool = False, stab: bool = False) -> _Pt | None:
+        if self.aim is None or self.aim[0] is not p0 or sigma != self.aim[1]:
+            return super().step_to(p0, sigma, tangent, stab)
+        # the step to the edge of the cell: T fixed there, from the tangent's predictor
+        q = self.correct(p0.z, p0.t, sigma, p0.A, lam_fixed=True)
+        if q is None:
+            return None
+        dz = q.z - (p0.z + sigma * p0.t)
+        if self.dot(dz, dz, p0.A) > (0.5 * sigma) ** 2:
+            # far off the predictor: with T fixed the corrector skips what the branch does in between
+            # (simple model, T = 4.25 → 4.2999 at 20 per turn: a multiplier at 0.7 came back at −22,
+            # past the event where it crossed 0, which the arclength steps then find)
+            return None
+        q.s = p0.s + sigma
+        q.t = self.tangent(q, p0.t)
+        if q.t is None:
+            return None
+        if stab:
+            self.analyse(q)
+        return q
+
+    def record(self, p: _Pt, kind: str = "regular") -> BranchPoint:
+        fam = self.fam_of(p)
+        return replace(super().record(p, kind), mesh=fam.mesh_at(p.lam), windows=fam.pairs)
+
+    # -- the cell boundaries
+    def hop(self, p0: _Pt, ds: float, lam_lo: float, lam_hi: float):
+        """What the step from p0 does about the boundary of its cell, as ``(what, value)`` or None.
+
+        ``('ds', σ)``: the step σ that ends at the edge of the cell (T fixed there: ``step_to``);
+        ``('crossed', (q, special or None, next step))``: p0 was at the edge, q is the point
+        carried onto the next cell's mesh; ``('end', q)``: the range ends between the two edges,
+        q is its end point; ``('stop', reason)``; None: a step inside the cell.
+        """
+        self.aim = None
+        fam = self.fam_of(p0)
+        if p0.t is None or p0.t[-1] == 0.0:
+            return None
+        tT, T0 = float(p0.t[-1]), p0.lam
+        d = 1 if tT > 0 else -1
+        bound = lam_hi if d > 0 else lam_lo
+        h = self.dom.h
+        if isinstance(fam, _FrozenFamily):
+            return self._leave(p0, d, h * round(T0 / h), bound, ds)
+        b = fam.hi if d > 0 else fam.lo
+        dist, edge = d * (b - T0), fam.edge
+        if d * (bound - b) <= -edge:
+            return None                 # the range ends inside this cell: the regular end of the range
+        if dist <= 1.5 * edge:
+            return self._leave(p0, d, b, bound, ds)
+        if d * tT * ds > dist - edge:
+            sigma = (dist - edge) / abs(tT)
+            self.aim = (p0, sigma)
+            return ("ds", sigma)
+        return None
+
+    def _leave(self, p0: _Pt, d: int, b: float, bound: float, ds: float):
+        """p0 at the edge of its cell (or on a frozen mesh at b): the point beyond b, or the end."""
+        h = self.dom.h
+        edge = CELL_EDGE * h
+        target = b + d * edge
+        if d * (bound - target) < 0:            # the range ends between the edges: its end point
+            got = self._land(p0, self.family_at(bound), bound)
+            if got is None:
+                return ("stop", f"no KKT point at the end of the range, λ = {bound:.10g}, from λ = {p0.lam:.10g} "
+                                f"(next to the cell boundary T = {b:.10g} of the mesh)")
+            return ("end", got[0])
+        cell = int(round(b / h)) + (0 if d > 0 else -1)
+        if cell < 1:
+            return ("stop", f"reached the first cell of the mesh (T = {b:.10g} = h): below it there is no free node")
+        if self.no_cross is p0:
+            # the crossing failed from here: regular steps go on in the cell (a fold just before its
+            # edge is found so), until they too come to nothing
+            if ds < 4 * self.o.ds_min:
+                return ("stop", f"the branch does not cross the cell boundary T = {b:.10g} of the mesh at "
+                                f"λ = {p0.lam:.10g} (it may turn within {2 * edge:.2g} of it)")
+            return None
+        got = self._land(p0, self.family_for(("cell", cell)), target)
+        if got is None:
+            self.no_cross = p0
+            return None
+        q, sp_ = got
+        # the next step: what crosses two cells at q's slope (cut at the next edge anyway).  Not the
+        # step before the edge cut it: from q alone, a resumed run (the journal restarts at q) takes the
+        # same steps; and across the boundary the tangent can turn (a contact interval's forces move
+        # fast near a cell's ends), so the step before is no better a guess
+        ds_next = min(self.o.ds_max, max(2 * h / max(abs(float(q.t[-1])), 1e-12), 4 * self.o.ds_min))
+        old = self.fam_of(p0)
+        if isinstance(old, _CellFamily) and old is not q.fam:
+            old.clear()
+        return ("crossed", (q, sp_, ds_next))
+
+    def _land(self, p0: _Pt, fam1: _Family, T1: float):
+        """The KKT point of fam1 at (about) T1 next to p0, with its tangent oriented along p0's, and the
+        special point of the boundary (an event, a fold, a bifurcation between p0 and it), or None.
+
+        p0 is carried onto fam1's mesh (:class:`_Carry`) and corrected there from its tangent's
+        predictor: at T1 fixed, or near a fold (|dT/ds| < 1/4 in the unit tangent) with the arclength
+        row along the carried tangent, which still finds the branch where T hardly moves.  Windows
+        that the carried forces leave violated go in or out in active-set rounds at the point's T
+        (:func:`_settle`): an event between p0 and the point when a pair of windows changes."""
+        fam0 = self.fam_of(p0)
+        n0 = fam0.n
+        T0 = p0.lam
+        t0 = p0.t
+        tT = float(t0[-1])
+        if fam1 is fam0:                        # the end of the range inside p0's own cell
+            self.fam = fam0
+            q = self.correct(p0.z, t0, (T1 - T0) / tT, p0.A, lam_fixed=True)
+            if q is None:
+                return None
+            q.t = self.tangent(q, t0)
+            if q.t is None:
+                return None
+            q.s = p0.s + abs(T1 - T0) / max(abs(tT), 1e-12)
+            self.analyse(q)
+            return q, None
+        x0 = fam0.x_at(T0)
+        p1 = fam1.problem(T1)
+        carry = _Carry(self.dom.h, x0, T0, fam0.pairs, fam1.x_at(T1), T1, fam1.pairs)
+        u1 = carry.nodal(p0.u, (p1.u_left, p1.u_right))
+        tu1 = carry.nodal(np.concatenate([[0.0], t0[:n0], [0.0]]), None)
+        f0 = p0.f_all(fam0.M)
+        active0 = np.zeros(fam0.M, bool)
+        active0[p0.A] = True
+        f1, a1 = carry.windows(f0, active0)
+        A1 = np.flatnonzero(a1)
+        self.fam = fam1
+        # the old tangent on the new mesh, its multiplier part (which jumps: the pairs swap) left out
+        t1 = np.concatenate([tu1[1:-1], np.zeros(A1.size), [tT]])
+        t1 = t1 / math.sqrt(self.dot(t1, t1, A1))
+        z1 = np.concatenate([u1[1:-1], f1[A1], [T0]])
+        if isinstance(fam1, _CellFamily):
+            sigma = (T1 - T0) / t1[-1]
+            if abs(t1[-1]) >= 0.25:
+                # well away from a fold: T held at T1 from the predictor (no rounding of T to polish off)
+                q = self.correct(z1, t1, sigma, A1, lam_fixed=True)
+            else:
+                # near a fold the arclength row, along the carried tangent; when dT/ds is that small the
+                # arclength to the next cell is long, and then it is not a crossing
+                q = self.correct(z1, t1, sigma, A1) if abs(sigma) <= self.o.ds_max else None
+        else:
+            z1[-1] = T1
+            q = self.correct(z1, None, 0.0, A1, lam_fixed=True)
+        if q is None:
+            self.fam = fam0
+            return None
+        sp_ = None
+        drop, enter = self.violations(q)
+        if drop.size or enter.size:
+            try:
+                q = _settle(self, q.lam, q.u, q.f_all(fam1.M))
+            except RuntimeError:
+                self.fam = fam0
+                return None
+            # an event between p0 and q is a pair of windows (a cluster) that closes or opens: which of the
+            # two windows of a pair carries the force is no event (from a merged mesh the map puts it on both)
+            at = fam1.starts_at(q.lam)
+            cl = np.rint(at / self.dom.h).astype(int)
+            before, after = set(cl[A1].tolist()), set(cl[q.A].tolist())
+            opened = [int(k) for k in np.setdiff1d(A1, q.A) if cl[k] not in after]
+            closed = [int(k) for k in np.setdiff1d(q.A, A1) if cl[k] not in before]
+            if opened or closed:
+                words = "; ".join([f"window {k} (x = {at[k]:.6g}) opens" for k in opened] +
+                                  [f"window {k} (x = {at[k]:.6g}) closes" for k in closed])
+                sp_ = _Special("event", q, abs(q.lam - T0), detail=f"{words} (across the cell boundary "
+                               f"T = {0.5 * (T0 + q.lam):.10g} of the mesh)", windows=tuple(sorted(opened + closed)))
+            t1 = self.remap(t1, A1, q.A)
+        if isinstance(fam1, _CellFamily):
+            q.t = self.tangent(q, t1)
+            if q.t is None:
+                self.fam = fam0
+                return None
+        else:
+            q.t = t1                            # a frozen mesh has no tangent of its own: p0's carried over
+        du = q.u - carry.nodal(p0.u, (p1.u_left, p1.u_right))
+        q.s = p0.s + math.sqrt(float(fam1.mf @ du[1:-1] ** 2) + (q.lam - T0) ** 2)
+        s0, s1 = self.analyse(p0), self.analyse(q)
+        err = abs(q.lam - T0)
+        if sp_ is None and isinstance(fam1, _CellFamily) and not isinstance(fam0, _FrozenFamily) and \
+                np.sign(q.t[-1]) != np.sign(tT):
+            sp_ = _Special("fold", q, err, detail=f"dλ/ds changes sign across the cell boundary of the mesh "
+                           f"(Morse index {s0.morse_index} → {s1.morse_index})")
+        elif sp_ is None and not isinstance(fam0, _FrozenFamily) and isinstance(fam1, _CellFamily) and (
+                s0.morse_index != s1.morse_index or s0.face_index != s1.face_index):
+            self.analyse(q, vectors=True)
+            space, key = ("P", "P") if s0.morse_index != s1.morse_index else ("face", "L")
+            mu, V = q.spec[key]
+            j = int(np.argmin(np.abs(mu)))
+            mode = _nodal(V[:, j])
+            S = q.spec["strong"]
+            sp_ = _Special("bifurcation", q, err, detail=f"index {s0.morse_index} → {s1.morse_index} on P "
+                           f"(face {s0.face_index} → {s1.face_index}) across the cell boundary of the mesh",
+                           symmetry=mirror_class(fam1.x, q.u, mode, fam1.mass), eigenvalue=float(mu[j]), space=space,
+                           mode=mode, old_tangent=q.t,
+                           new_A=S if space == "P" else np.union1d(S, q.spec["weak"]).astype(int))
+        return q, sp_
+
+
+def _continuer(problem_at: Callable[[float], Problem], lam0: float, opts: ContinuationOptions) -> _Continuer:
+    """The continuer of a family: cell by cell for a :class:`DomainFamily`, else on its fixed mesh."""
+    if isinstance(problem_at, DomainFamily):
+        return _TContinuer(problem_at, float(lam0), opts)
+    return _Continuer(_Family(problem_at, lam0, opts))
 
 
 # ---- the second variation --------------------------------------------------------------
@@ -1069,11 +1840,12 @@ def mirror_class(x: np.ndarray, u: np.ndarray, mode: np.ndarray, mass: np.ndarra
 def _settle(c: _Continuer, lam: float, u: np.ndarray, f0: np.ndarray | None, max_rounds: int = 30) -> _Pt:
     """The exact KKT point at λ near (u, f0): Newton on an active set, windows in and out until it settles."""
     fam = c.fam
+    x, starts = fam.x_at(lam), fam.starts_at(lam)
     if fam.kind == "=":
         A = np.arange(fam.M)
     elif fam.kind == ">=" and f0 is not None and f0.size and np.any(f0 > 0):
-        fake = Solution(x=fam.x, u=u, zeta=primitive(fam.x, u), window_start=fam.starts,
-                        window_end=fam.x[fam.pairs[:, 1]], B=fam.W @ u, force=f0, energy=0.0,
+        fake = Solution(x=x, u=u, zeta=primitive(x, u), window_start=starts,
+                        window_end=x[fam.pairs[:, 1]], B=fam.W_at(lam) @ u, force=f0, energy=0.0,
                         result=Result.SUCCESS, status="", iterations=0, build_seconds=0.0, solve_seconds=0.0,
                         tol=c.o.tol, per_turn=fam.mesh.per_turn)
         A = np.flatnonzero(previous_active(fake))
@@ -1094,7 +1866,7 @@ def _settle(c: _Continuer, lam: float, u: np.ndarray, f0: np.ndarray | None, max
         f = p.f_all(fam.M)
         new = np.setdiff1d(A, drop)
         if enter.size:                                  # the most violated window of each run
-            runs = np.split(enter, np.flatnonzero(np.diff(fam.starts[enter]) > 1.5 * fam.mesh.h) + 1)
+            runs = np.split(enter, np.flatnonzero(np.diff(starts[enter]) > 1.5 * fam.mesh.h) + 1)
             new = np.union1d(new, [r[np.argmin(B[r])] for r in runs])
         key = new.tobytes()
         if key in seen:
@@ -1116,7 +1888,8 @@ def _start_point(c: _Continuer, lam0: float, start, solver: SolverOptions | None
         if u.shape != fam.x.shape:
             raise ValueError("continuation start: the solution is on another mesh")
         if fam.kind == ">=" and f0.size and np.any(f0 > 0) and not np.all((f0 == 0) | (f0 > 1e-6 * f0.max())):
-            kp = polish(fam.problem(lam0), u, f0, Tolerances.for_solution(c.o.tol, fam.x, u, primitive(fam.x, u),
+            x = fam.x_at(lam0)
+            kp = polish(fam.problem(lam0), u, f0, Tolerances.for_solution(c.o.tol, x, u, primitive(x, u),
                                                                        h=fam.mesh.h))
             if kp.converged:
                 u, f0 = kp.u, kp.force
@@ -1164,7 +1937,7 @@ def _event(c: _Continuer, p0: _Pt, p1: _Pt, ds: float, drop, enter):
     fam = c.fam
 
     def value(q, closes, w):
-        return float((fam.W[w] @ q.u)[0]) if closes else float(q.f_all(fam.M)[w])
+        return float((fam.W_at(q.lam)[w] @ q.u)[0]) if closes else float(q.f_all(fam.M)[w])
     cands = [(0, int(i)) for i in drop] + [(1, int(j)) for j in enter]
     end, sigma = p1, ds
     for _ in range(6):
@@ -1215,9 +1988,10 @@ def _rate_set(c: _Continuer, pe: _Pt, cands: list, sign: float):
     cand = sorted({k for _, k in cands})
     keep = np.setdiff1d(pe.A, cand)                      # strongly active: stay closed
     lam = pe.lam
-    d = fam.opts.fd_step * max(1.0, abs(lam))
-    hi, lo = fam.problem(lam + d), fam.problem(lam - d)
-    dends = np.array([hi.u_left - lo.u_left, hi.u_right - lo.u_right]) / (2 * d)
+    dends = fam.dends(lam)
+    W, dW = fam.W_at(lam), fam.dW(lam)
+    # where the windows move with λ (in T), a B-rate has the part (∂W/∂λ) u dλ as well
+    dWu = dW @ pe.u if dW is not None else np.zeros(fam.M)
     work = set(int(k) for k in np.intersect1d(pe.A, cand))
     seen = set()
     f_all = pe.f_all(fam.M)
@@ -1229,14 +2003,14 @@ def _rate_set(c: _Continuer, pe: _Pt, cands: list, sign: float):
         A = np.union1d(keep, list(work)).astype(int)
         v, f = pe.z[:n], f_all[A]
         rl = fam.r_lam(v, f, lam, A)
-        x = _solve(fam.jacobian(pe.H, A), -sign * rl)
+        x = _solve(fam.jacobian(pe.H, A, lam=lam), -sign * rl)
         if x is None:
             return None
         du = np.concatenate([[dends[0] * sign], x[:n], [dends[1] * sign]])
         df = dict(zip(A.tolist(), x[n:].tolist()))
         scale = 1e-9 * max(1.0, float(np.abs(x).max()))
         f_rate = {k: df[k] for k in work}
-        B_rate = {k: float((fam.W[k] @ du)[0]) for k in cand if k not in work}
+        B_rate = {k: float((W[k] @ du)[0]) + float(dWu[k]) * sign for k in cand if k not in work}
         neg = min(f_rate.items(), key=lambda kv: kv[1], default=(None, 0.0))
         vio = min(B_rate.items(), key=lambda kv: kv[1], default=(None, 0.0))
         if neg[1] < -scale and neg[1] <= vio[1]:
@@ -1282,6 +2056,7 @@ def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list):
     subsets = (list(itertools.chain(*s)) for r in range(1, len(orbits) + 1)
                for s in itertools.combinations(orbits, r))
     tries += list(itertools.islice(subsets, EVENT_TRIALS)) + [cands]
+    weak = None
     for sub in tries:
         if not sub:
             continue
@@ -1305,7 +2080,13 @@ def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list):
             q.t, rates, must = -q.t, -rates, -must
         if np.all(rates >= 0) and np.any(must > 0):
             return q, sorted(opened), sorted(closed)
-    return None
+        if weak is None and np.all(rates >= 0):
+            weak = (q, sorted(opened), sorted(closed))
+    # None goes the right way at a positive rate, but one set lets none go the wrong way: a window that
+    # changes at rate 0.  In T, the two windows of a pair that nearly coincide at the end of a cell of
+    # the mesh, both closed inside a contact interval: one of them opens, and its B stays 0 to first
+    # order (B of the pair differs by ε (ū at one end − ū at the other), and u is periodic there).
+    return weak
 
 
 def _detect(c: _Continuer, p0: _Pt, p1: _Pt, ds: float, lam_lo: float, lam_hi: float, pts: list,
@@ -1358,22 +2139,31 @@ def _detect(c: _Continuer, p0: _Pt, p1: _Pt, ds: float, lam_lo: float, lam_hi: f
         pts.append((sp_.pt, "bifurcation", len(specials) - 1))
 
 
-def _follow(c: _Continuer, p0: _Pt, lam_lo: float, lam_hi: float):
+def _follow(c: _Continuer, p0: _Pt | None, lam_lo: float, lam_hi: float, half: "_Half | None" = None):
     """Follow from p0 (with its tangent) until the range ends, a step limit or a failure.
+
+    With `half` (its journal) every accepted point is stored as the loop reaches it, and a half
+    the journal holds unfinished goes on from its last stored point (p0 unused) with the loop's
+    state of then: the same steps follow as if it had never stopped.
 
     Returns (points, specials, reason): points as (point, kind, index into specials or None).
     """
     o, fam = c.o, c.fam
-    c.analyse(p0)
-    pts: list = [(p0, "start", None)]
-    specials: list = []
-    ds = o.ds
-    steps = 0
     reason = f"{o.max_steps} steps"
-    last_change = None
-    events = 0
-    attempts = 0
+    if half is not None and half.resume is not None:
+        pts, specials, (ds, steps, events, attempts, last_change) = half.resume
+        p0 = pts[-1][0]
+        c.analyse(p0)
+    else:
+        c.analyse(p0)
+        pts: list = [(p0, "start", None)]
+        specials: list = []
+        ds, steps, events, attempts, last_change = o.ds, 0, 0, 0, None
+    c.enter(p0)
     while steps < o.max_steps:
+        if half is not None:
+            # the top of the loop is its one consistent state: p0 the last point, ds the next step
+            half.save(c, pts, specials, _loop_state(ds, steps, events, attempts, last_change, p0))
         c.report(pts, specials, p0.lam)
         attempts += 1
         if attempts > 4 * o.max_steps + 50:
@@ -1386,6 +2176,29 @@ def _follow(c: _Continuer, p0: _Pt, lam_lo: float, lam_hi: float):
                           f"u_max = {fam.u_max:.6g}")
             break
         c.escaped = 0.0
+        hop = c.hop(p0, ds, lam_lo, lam_hi)
+        if hop is not None:
+            # continuation in T: a step towards a boundary of the mesh's cell ends at its edge, and from
+            # there the point is carried onto the next cell's mesh (_TContinuer.hop)
+            what, got = hop
+            if what == "stop":
+                reason = got
+                break
+            if what == "end":
+                pts.append((got, "end", None))
+                reason = f"reached λ = {got.lam:g}"
+                break
+            if what == "crossed":
+                q, sp_, ds = got
+                if sp_ is not None:
+                    specials.append(sp_)
+                    pts.append((q, sp_.type, len(specials) - 1))
+                else:
+                    pts.append((q, "regular", None))
+                last_change = None          # its windows are numbered on the old mesh
+                p0 = q
+                continue
+            ds = got                        # "ds": the step that ends at the edge of the cell
         p1 = c.step_to(p0, ds, tangent=True)
         if p1 is None or c.dot(p1.t, p0.t, p0.A) < o.min_cos:
             ds *= 0.5
@@ -1405,8 +2218,9 @@ def _follow(c: _Continuer, p0: _Pt, lam_lo: float, lam_hi: float):
                 if got is not None and (got[1] or got[2]) and not any(v.size for v in c.violations(got[0])):
                     q, out, inn = got
                     c.analyse(q)
-                    words = "; ".join([f"window {k} (x = {fam.starts[k]:.6g}) opens" for k in out] +
-                                      [f"window {k} (x = {fam.starts[k]:.6g}) closes" for k in inn])
+                    at = c.starts(q)
+                    words = "; ".join([f"window {k} (x = {at[k]:.6g}) opens" for k in out] +
+                                      [f"window {k} (x = {at[k]:.6g}) closes" for k in inn])
                     specials.append(_Special("event", q, 0.0, detail=words + " (at a weakly active point)",
                                              windows=tuple(sorted(out + inn))))
                     pts.append((q, "event", len(specials) - 1))
@@ -1428,8 +2242,9 @@ def _follow(c: _Continuer, p0: _Pt, lam_lo: float, lam_hi: float):
                 break
             if lam_lo <= pe.lam <= lam_hi:
                 got = _new_set(c, pe, out, inn)
-                words_all = "; ".join([f"window {k} (x = {fam.starts[k]:.6g}) opens" for k in out] +
-                                      [f"window {k} (x = {fam.starts[k]:.6g}) closes" for k in inn])
+                at = c.starts(pe)
+                words_all = "; ".join([f"window {k} (x = {at[k]:.6g}) opens" for k in out] +
+                                      [f"window {k} (x = {at[k]:.6g}) closes" for k in inn])
                 if got is None:
                     reason = (f"a non-regular contact event at λ = {pe.lam:.10g} ({words_all}): no active set "
                               "lets every window that changes go the right way")
@@ -1445,8 +2260,9 @@ def _follow(c: _Continuer, p0: _Pt, lam_lo: float, lam_hi: float):
                     break
                 ds = min(ds, max(4 * (pe.s - p0.s), 4 * o.ds_min))
                 _detect(c, p0, pe, pe.s - p0.s, lam_lo, lam_hi, pts, specials)     # before the event
-                words = "; ".join([f"window {k} (x = {fam.starts[k]:.6g}) opens" for k in out] +
-                                  [f"window {k} (x = {fam.starts[k]:.6g}) closes" for k in inn])
+                at = c.starts(q)
+                words = "; ".join([f"window {k} (x = {at[k]:.6g}) opens" for k in out] +
+                                  [f"window {k} (x = {at[k]:.6g}) closes" for k in inn])
                 if np.sign(q.t[-1]) != np.sign(pe.t[-1]):
                     words += "; λ turns back here"
                 c.analyse(q)
@@ -1472,6 +2288,8 @@ def _follow(c: _Continuer, p0: _Pt, lam_lo: float, lam_hi: float):
         steps += 1
         if p1.its <= o.fast:
             ds = min(ds * o.grow, o.ds_max)
+    if half is not None:
+        half.finish(c, pts, specials, reason)
     c.done[0] += len(pts)
     for s in specials:
         c.done[1][s.type] = c.done[1].get(s.type, 0) + 1
@@ -1483,19 +2301,238 @@ def _nodal(v: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], v, [0.0]])
 
 
+# ---- the journal: accepted points on disk (resume), halves from other processes ------------
+
+def _loop_state(ds, steps, events, attempts, last_change, p0) -> dict:
+    """The state of :func:`_follow`'s loop at its top, as the journal stores it with the last point."""
+    lc = None
+    if last_change is not None:
+        lc = {"steps": int(last_change[0]), "out": [int(k) for k in last_change[1]],
+              "inn": [int(k) for k in last_change[2]], "at_p0": last_change[3] is p0}
+    return {"ds": float(ds), "steps": int(steps), "events": int(events), "attempts": int(attempts),
+            "last_change": lc}
+
+
+def _encode(c: _Continuer, p: _Pt, kind: str, sp_: _Special | None = None, state: dict | None = None):
+    """(meta, arrays) that restore an accepted point exactly (:func:`_decode`): z, the active set, the
+    tangent, arclength, Newton iterations, F_h and ∇F_h, the stability, its special point, and the
+    loop's state when it is the last point stored.  The Hessian is recomputed from z where it is
+    read again (bit for bit the same)."""
+    st = p.stab if p.stab is not None else c.analyse(p)
+    meta = {"kind": kind, "s": float(p.s), "its": int(p.its), "energy": float(p.e),
+            "stability": {"morse_index": int(st.morse_index), "face_index": int(st.face_index),
+                          "cone_min": float(st.cone_min), "cone_exact": bool(st.cone_exact),
+                          "n_strong": int(st.n_strong), "n_weak": int(st.n_weak), "stable": bool(st.stable),
+                          "morse_exact": bool(st.morse_exact)}}
+    arrays = {"z": p.z, "A": np.asarray(p.A, np.int64), "g": p.g, "eigenvalues": st.eigenvalues,
+              "face_eigenvalues": st.face_eigenvalues}
+    if p.t is not None:
+        arrays["t"] = p.t
+    if sp_ is not None:
+        meta["special"] = {"type": sp_.type, "error": float(sp_.error), "detail": sp_.detail,
+                           "symmetry": sp_.symmetry, "space": sp_.space,
+                           "eigenvalue": None if sp_.eigenvalue is None else float(sp_.eigenvalue),
+                           "windows": [int(w) for w in sp_.windows]}
+        for name in ("mode", "old_tangent", "new_A"):
+            if getattr(sp_, name) is not None:
+                arrays[name] = np.asarray(getattr(sp_, name))
+    if state is not None:
+        meta["state"] = state
+    if c.family_key(p) is not None:         # in T: the cell of the mesh z is on
+        meta["family"] = c.family_key(p)
+    return meta, arrays
+
+
+def _decode(c: _Continuer, meta: dict, arrays: dict, full: bool = False):
+    """(point, kind, special or None, loop state or None) of :func:`_encode`'s record.
+
+    The Hessian is evaluated again for a special point (a switch starts from it) and with `full`
+    (the point a half goes on from); elsewhere it is None: a stored point is only recorded, which
+    takes F_h and ∇F_h (an evaluation per point was 2 ms of the 5 ms of reading one back)."""
+    z = np.asarray(arrays["z"], float)
+    A = np.asarray(arrays["A"], np.int64)
+    fam = c.family_for(meta.get("family"))
+    v, f, lam = z[:fam.n], z[fam.n:fam.n + len(A)], float(z[-1])
+    if full or "special" in meta:
+        _, e, g, H, u = fam.residual(v, f, lam, A)
+    else:
+        e, g, H, u = float(meta["energy"]), np.asarray(arrays["g"], float), None, fam.full_u(v, lam)
+    p = _Pt(z, A, e, g, H, u, its=int(meta["its"]), t=arrays.get("t"), s=float(meta["s"]), fam=fam)
+    st = meta["stability"]
+    p.stab = Stability(eigenvalues=np.asarray(arrays["eigenvalues"], float), morse_index=st["morse_index"],
+                       face_eigenvalues=np.asarray(arrays["face_eigenvalues"], float), face_index=st["face_index"],
+                       cone_min=st["cone_min"], cone_exact=st["cone_exact"], n_strong=st["n_strong"],
+                       n_weak=st["n_weak"], stable=st["stable"], morse_exact=st["morse_exact"])
+    sp_ = None
+    if "special" in meta:
+        m = meta["special"]
+        sp_ = _Special(m["type"], p, m["error"], detail=m["detail"], symmetry=m["symmetry"],
+                       eigenvalue=m["eigenvalue"], space=m["space"], mode=arrays.get("mode"),
+                       windows=tuple(m["windows"]), old_tangent=arrays.get("old_tangent"),
+                       new_A=None if arrays.get("new_A") is None else np.asarray(arrays["new_A"], np.int64))
+    return p, meta["kind"], sp_, meta.get("state")
+
+
+def _assemble(records: list) -> tuple[list, list]:
+    """(points, specials) in :func:`_follow`'s form from decoded records, in their order."""
+    pts, specials = [], []
+    for p, kind, sp_, _ in records:
+        if sp_ is not None:
+            specials.append(sp_)
+        pts.append((p, kind, len(specials) - 1 if sp_ is not None else None))
+    return pts, specials
+
+
+class _Half:
+    """One half (direction) of a branch in the journal (a :class:`rodopt.io.ProgressFolder`): point n
+    of :func:`_follow`'s list stored as the loop reaches it, and an end record once the half ended
+    (or did not start: a one-sided switch).
+
+    Loading keeps the points up to the last one that carries the loop's state; those of an
+    iteration cut short are removed and that iteration is done again, as is everything from a
+    file that cannot be read on (its writer never renamed it, or it was damaged since).  After
+    loading, `done` is (points, specials, reason) for an ended half or False for one that did
+    not start, `resume` (points, specials, loop state) for an unfinished one; both None when
+    nothing is stored.
+    """
+
+    def __init__(self, store, name: str, journal: "_Journal | None" = None):
+        self.store, self.name, self.journal = store, name, journal
+        self.saved = 0
+        self.done = None
+        self.resume = None
+
+    def load(self, c: _Continuer) -> "_Half":
+        st, name = self.store, self.name
+        end = st.read_end(name)
+        if end is not None and end.get("started") is False:
+            self.done = False
+            return self
+        raw = []
+        for n in range(st.points(name)):
+            try:
+                raw.append(st.read_point(name, n))
+            except ValueError:
+                break
+        complete = end is not None and isinstance(end.get("points"), int) and 0 < end["points"] <= len(raw)
+        n = end["points"] if complete else 1 + max((k for k, (m, _) in enumerate(raw) if "state" in m), default=-1)
+        if not complete:
+            st.remove_end(name)
+        st.truncate(name, n)             # beyond what is kept: redone, and must not be read later
+        if n == 0:
+            return self
+        records = [_decode(c, m, a, full=not complete and k == n - 1) for k, (m, a) in enumerate(raw[:n])]
+        pts, specials = _assemble(records)
+        if complete:
+            self.done = (pts, specials, str(end.get("reason", "")))
+        else:
+            state = records[-1][3]
+            p0 = pts[-1][0]
+            p0.stab = None          # recomputed with its spectra, which the next step reads
+            lc = state["last_change"]
+            last = None if lc is None else (lc["steps"], np.asarray(lc["out"], int), np.asarray(lc["inn"], int),
+                                            p0 if lc["at_p0"] else None)
+            self.resume = (pts, specials, (state["ds"], state["steps"], state["events"], state["attempts"], last))
+        self.saved = n
+        if self.journal is not None:
+            self.journal.restored += n
+        return self
+
+    def save(self, c: _Continuer, pts: list, specials: list, state: dict | None = None) -> None:
+        """Store the points after those stored; `state` (the loop's, at the last point) goes with the last."""
+        for n in range(self.saved, len(pts)):
+            p, kind, si = pts[n]
+            self.store.write_point(self.name, n, *_encode(c, p, kind, specials[si] if si is not None else None,
+                                                          state if n == len(pts) - 1 else None))
+            self.saved = n + 1
+
+    def finish(self, c: _Continuer, pts: list, specials: list, reason: str) -> None:
+        self.save(c, pts, specials)
+        self.store.write_end(self.name, {"reason": reason, "points": len(pts)})
+
+    def unstarted(self) -> None:
+        self.store.write_end(self.name, {"started": False, "points": 0})
+
+
+class _Journal:
+    """:func:`follow_branch`'s `journal` (a :class:`rodopt.io.ProgressFolder`, which does the file
+    work): one :class:`_Half` per half of a branch, ``0+``/``0-`` for the start's, ``s<k>+``/``s<k>-``
+    for the switch at special point k."""
+
+    def __init__(self, store):
+        self.store = store
+        self.restored = 0           # points read back rather than solved
+
+    def half(self, name: str, c: _Continuer) -> _Half:
+        return _Half(self.store, name, self).load(c)
+
+    def ended(self, name: str) -> bool:
+        """Whether both halves of `name` ended (read back, nothing to solve)."""
+        return all(self.store.ended(f"{name}{s}") for s in "+-")
+
+
+def _half_name(name: str, sign: int) -> str:
+    return f"{name}{'+' if sign > 0 else '-'}"
+
+
+def _decode_half(c: _Continuer, data: tuple) -> tuple:
+    """(points, specials, reason) of a half a worker followed (:func:`switch_task`), counted as followed."""
+    records, reason = data
+    pts, specials = _assemble([_decode(c, m, a) for m, a in records])
+    c.done[0] += len(pts)
+    for s in specials:
+        c.done[1][s.type] = c.done[1].get(s.type, 0) + 1
+    return pts, specials, reason
+
+
+def switch_task(problem_at: Callable[[float], Problem], lam0: float, lam_lo: float, lam_hi: float,
+                options: ContinuationOptions, payload: tuple, journal=None, name: str = "") -> dict:
+    """Both halves of the branch switched onto at one bifurcation point, as a task for another process.
+
+    Parameters
+    ----------
+    problem_at, lam0, options
+        The family of :func:`follow_branch` (λ₀ gives its reference problem).
+    lam_lo, lam_hi : float
+        The range.
+    payload : tuple
+        The bifurcation point as :func:`follow_branch` sends it (its point and critical mode).
+    journal : rodopt.io.ProgressFolder, optional
+        The journal: the halves are stored as they are followed (``<name>+``, ``<name>-``) and
+        resumed from there.
+    name : str
+
+    Returns
+    -------
+    dict
+        ``{'halves': {sign: (records, reason)}, 'resumed': n}``: the points of each half that
+        started, in :func:`follow_branch`'s encoding, and how many were read back from `journal`.
+    """
+    c = _continuer(problem_at, lam0, options)
+    jr = _Journal(journal) if journal is not None else None
+    _, _, sp_, _ = _decode(c, *payload)
+    halves = _switch_halves(c, sp_, lam_lo, lam_hi, jr, name)
+    out = {sign: ([_encode(c, p, kind, specials[si] if si is not None else None) for p, kind, si in pts], reason)
+           for sign, (pts, specials, reason) in halves.items()}
+    return {"halves": out, "resumed": jr.restored if jr is not None else 0}
+
+
 # ---- the driver -------------------------------------------------------------------------
 
 def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: float, lam_max: float,
                   start=None, *, options: ContinuationOptions | None = None, direction: int = 0,
                   max_branches: int = 1, solver: SolverOptions | None = None,
-                  progress: Callable[[dict], None] | None = None) -> ContinuationResult:
+                  progress: Callable[[dict], None] | None = None, journal=None,
+                  switch_runner: Callable | None = None) -> ContinuationResult:
     """Follow the branch of KKT points through the solution at λ₀, and the branches it meets.
 
     Parameters
     ----------
     problem_at : callable
         λ ↦ :class:`~rodopt.transcribe.Problem` on one fixed mesh (:func:`parameter_family` builds
-        it for an end value or a preset model's parameter).
+        it for an end value or a preset model's parameter), or a :class:`DomainFamily`: λ is then
+        the domain length T, each T on its own mesh, followed cell by cell of the mesh (module
+        notes; the range above the mesh spacing h).
     lam0 : float
         The start; ``lam_min ≤ lam0 ≤ lam_max``.
     lam_min, lam_max : float
@@ -1521,6 +2558,25 @@ def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: 
         by type, as located so far, before duplicates are merged), ``param`` (λ of the last
         point) and ``branch`` (the branch being followed).  ``rodopt continue`` prints its
         progress lines from it.
+    journal : rodopt.io.ProgressFolder, optional
+        Where every accepted point is stored as it is accepted, one file per point and half of a
+        branch (``0+``, ``0-``: the start's halves; ``s<k>+``, ``s<k>-``: the halves switched
+        onto at special point k), each written atomically.  Given the folder of an interrupted
+        call with the same arguments, the halves that ended are read back and an unfinished one
+        goes on from its last stored point with its stored tangent, step and counters: the
+        result is the one of a call never interrupted (``resumed`` counts the points read
+        back).  The caller makes sure the folder belongs to the same problem and arguments
+        (:func:`rodopt.api.continue_branch` keys it by its run key).  (The file work is the
+        folder's: this module writes no file itself.)
+    switch_runner : callable, optional
+        Follow the branch switches in other processes: ``switch_runner(tasks)`` yields
+        ``(name, switch_task(problem_at, lam0, lam_min, lam_max, options, payload, journal, name))``
+        for every ``(name, payload)`` of `tasks`, in any order, with :func:`switch_task` in
+        processes that rebuild `problem_at` themselves.  The switches the serial order is about
+        to make (while there is room) go out as one batch; the bifurcation points found on the
+        new branches make the next.  Branches, their numbers and the special points are those of
+        the serial run.  :func:`rodopt.api.continue_branch` builds it from a configuration
+        (``workers``, ``scheduler``).
 
     Returns
     -------
@@ -1542,15 +2598,22 @@ def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: 
     o = options or ContinuationOptions()
     if not (lam_min <= lam0 <= lam_max):
         raise ValueError(f"continuation: λ₀ = {lam0!r} is outside [{lam_min!r}, {lam_max!r}]")
-    fam = _Family(problem_at, lam0, o)
-    c = _Continuer(fam)
+    c = _continuer(problem_at, lam0, o)
     c.progress = progress
     p0 = _start_point(c, float(lam0), start, solver)
+    jr = _Journal(journal) if journal is not None else None
     e_lam = np.zeros(p0.z.size)
     e_lam[-1] = 1.0
     halves = {}
     for d in ([+1, -1] if direction == 0 else [int(np.sign(direction))]):
-        q = _Pt(p0.z.copy(), p0.A, p0.e, p0.g, p0.H, p0.u, p0.its)
+        half = jr.half(_half_name("0", d), c) if jr is not None else None
+        if half is not None and half.done is not None:
+            halves[d] = half.done
+            continue
+        if half is not None and half.resume is not None:
+            halves[d] = _follow(c, None, lam_min, lam_max, half)
+            continue
+        q = _Pt(p0.z.copy(), p0.A, p0.e, p0.g, p0.H, p0.u, p0.its, fam=p0.fam)
         q.t = c.tangent(q, d * e_lam)
         if q.t is None:
             raise RuntimeError(f"continuation start: the bordered system is singular at λ = {lam0:g} "
@@ -1559,10 +2622,14 @@ def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: 
             c.analyse(q)
             halves[d] = ([(q, "start", None)], [], "λ₀ is the end of the range")
         else:
-            halves[d] = _follow(c, q, lam_min, lam_max)
+            halves[d] = _follow(c, q, lam_min, lam_max, half)
     builder = _Builder(c, o)
     builder.add_branch(halves.get(-1), halves.get(+1), parent=None, origin=None)
     # ---- branch switching --------------------------------------------------------
+    # The serial order decides everything (which bifurcation is switched at, the branch numbers):
+    # with a `switch_runner` the switches this loop is about to make are computed ahead in other
+    # processes, a batch at a time, and the loop consumes them in its own order.
+    ahead: dict = {}
     while len(builder.branches) < max_branches:
         todo = [k for k, s in enumerate(builder.specials) if s.type == "bifurcation" and k not in builder.tried]
         if not todo:
@@ -1572,19 +2639,58 @@ def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: 
         if builder.duplicate(k):
             continue
         c.branch = len(builder.branches)
-        got = _switch(c, builder.raw[k], lam_min, lam_max)
+        if k not in ahead:
+            batch = [k]
+            if switch_runner is not None:
+                # the next ones the loop would switch at while there is room: not duplicates of a
+                # switched point nor of one in the batch (if that one fails, a later batch has it)
+                for j in todo[1:]:
+                    if len(batch) >= max_branches - len(builder.branches):
+                        break
+                    if not builder.duplicate(j) and not any(builder.same(j, i) for i in batch):
+                        batch.append(j)
+            ahead.update(_switch_batch(c, builder, batch, lam_min, lam_max, jr, switch_runner))
+        got = ahead.pop(k)
         if got is not None:
             builder.add_branch(*got, parent=builder.specials[k].branch, origin=k)
-    return builder.result(lam_min, lam_max, time.perf_counter() - t_start)
+    return builder.result(lam_min, lam_max, time.perf_counter() - t_start, jr.restored if jr is not None else 0)
 
 
-def _switch(c: _Continuer, sp_: _Special, lam_lo: float, lam_hi: float):
+def _switch_batch(c: _Continuer, builder: "_Builder", batch: list, lam_lo: float, lam_hi: float,
+                  jr: _Journal | None, runner) -> dict:
+    """{k: what :func:`_switch` gives at bifurcation k} for the batch: here, or by `runner` when it
+    has two or more switches to make (a switch the journal holds whole is read back here)."""
+    todo = [k for k in batch if not (jr is not None and jr.ended(f"s{k}"))]
+    remote = todo if runner is not None and len(todo) > 1 else []
+    out = {k: _switch(c, builder.raw[k], lam_lo, lam_hi, jr, f"s{k}") for k in batch if k not in remote}
+    if remote:
+        tasks = [(f"s{k}", _encode(c, builder.raw[k].pt, "bifurcation", builder.raw[k])) for k in remote]
+        for name, got in runner(tasks):
+            k = int(name[1:])
+            if jr is not None:
+                jr.restored += got["resumed"]
+            halves = {int(sign): _decode_half(c, h) for sign, h in got["halves"].items()}
+            out[k] = _switch_join(c, builder.raw[k], halves)
+            c.report([], [], builder.raw[k].pt.lam)
+    return out
+
+
+def _switch(c: _Continuer, sp_: _Special, lam_lo: float, lam_hi: float, jr: _Journal | None = None,
+            name: str = ""):
     """Both halves of the branch through the bifurcation point `sp_` as (minus, plus); None if neither starts.
 
     A half is None when its corrector fails or its first point violates a window or a multiplier
-    sign (no KKT point of the problem on that side: a one-sided bifurcation).
+    sign (no KKT point of the problem on that side: a one-sided bifurcation).  With a journal `jr`
+    the halves are stored (and resumed) as ``<name>+``, ``<name>-``.
     """
-    fam, o = c.fam, c.o
+    return _switch_join(c, sp_, _switch_halves(c, sp_, lam_lo, lam_hi, jr, name))
+
+
+def _switch_direction(c: _Continuer, sp_: _Special) -> tuple:
+    """(z*, the new active set, d): the point on the new set and the critical mode with its
+    multipliers, orthogonal to the old tangent, of unit norm."""
+    c.enter(sp_.pt)
+    fam = c.fam
     q = sp_.pt
     A = np.asarray(sp_.new_A, int)
     z_star = c.remap(q.z, q.A, A)
@@ -1593,38 +2699,70 @@ def _switch(c: _Continuer, sp_: _Special, lam_lo: float, lam_hi: float):
     y = np.zeros(len(A))
     if len(A):
         rhs = q.H[1:-1, 1:-1] @ phi - (sp_.eigenvalue or 0.0) * fam.mf * phi
-        y = np.linalg.lstsq(fam.Wf[A].toarray().T, rhs, rcond=None)[0]
+        y = np.linalg.lstsq(fam.Wf_at(q.lam)[A].toarray().T, rhs, rcond=None)[0]
     d = np.concatenate([phi, y, [0.0]])
     d = d - c.dot(d, old, A) / c.dot(old, old, A) * old
     d = d / math.sqrt(c.dot(d, d, A))
+    return z_star, A, d
+
+
+def _switch_halves(c: _Continuer, sp_: _Special, lam_lo: float, lam_hi: float, jr: _Journal | None = None,
+                   name: str = "") -> dict:
+    """{sign: (points, specials, reason)} of :func:`_follow` for each half of the switch that starts,
+    its first point the corrector's point at ±ε off z* (read back from the journal when stored)."""
+    o = c.o
+    z_star, A, d = _switch_direction(c, sp_)
     halves = {}
     for sign in (+1, -1):
+        half = jr.half(_half_name(name, sign), c) if jr is not None else None
+        if half is not None and half.done is not None:
+            if half.done:
+                halves[sign] = half.done
+            continue
+        if half is not None and half.resume is not None:
+            halves[sign] = _follow(c, None, lam_lo, lam_hi, half)
+            continue
+        c.enter(sp_.pt)                 # in T the other half may have left the point's cell
         eps, p1 = o.switch_step, None
         for _ in range(4):
             p1 = c.correct(z_star, sign * d, eps, A)
             if p1 is not None:
                 break
             eps *= 0.5
-        if p1 is None:
+        if p1 is not None:
+            drop, enter = c.violations(p1)
+            if drop.size or enter.size:
+                p1 = None
+        if p1 is not None:
+            p1.s = eps
+            p1.t = c.tangent(p1, sign * d)
+        if p1 is None or p1.t is None:
+            if half is not None:
+                half.unstarted()
             continue
-        drop, enter = c.violations(p1)
-        if drop.size or enter.size:
+        halves[sign] = _follow(c, p1, lam_lo, lam_hi, half)
+    return halves
+
+
+def _switch_join(c: _Continuer, sp_: _Special, halves: dict):
+    """:func:`_switch`'s (minus, plus) from the halves: each starts at the bifurcation point itself."""
+    q = sp_.pt
+    z_star, A, d = _switch_direction(c, sp_)
+    fam = c.fam
+    out = {}
+    for sign in (+1, -1):
+        if sign not in halves:
             continue
-        p1.s = eps
-        p1.t = c.tangent(p1, sign * d)
-        if p1.t is None:
-            continue
-        start = _Pt(z_star, A, q.e, q.g, q.H, fam.full_u(z_star[:fam.n], q.lam), 0)
+        pts, specials, reason = halves[sign]
+        start = _Pt(z_star, A, q.e, q.g, q.H, fam.full_u(z_star[:fam.n], q.lam), 0, fam=fam)
         start.t, start.s = sign * d, 0.0
         c.analyse(start)
-        pts, specials, reason = _follow(c, p1, lam_lo, lam_hi)
-        pts[0] = (p1, "regular", None)
-        halves[sign] = ([(start, "bifurcation", None)] + pts, specials, reason)
-    if not halves:
+        out[sign] = ([(start, "bifurcation", None), (pts[0][0], "regular", None)] + pts[1:], specials, reason)
+    if not out:
         return None
-    if len(halves) == 1:                       # one-sided: the branch starts at the bifurcation point
-        return None, next(iter(halves.values()))
-    return halves.get(-1), halves.get(+1)
+    if len(out) == 1:                          # one-sided: the branch starts at the bifurcation point
+        return None, next(iter(out.values()))
+    return out.get(-1), out.get(+1)
 
 
 class _Builder:
@@ -1639,13 +2777,14 @@ class _Builder:
 
     def duplicate(self, k: int) -> bool:
         """Whether bifurcation k is one already switched at (same λ and u, reached from another branch)."""
-        a = self.specials[k]
-        for j in self.tried:
-            b = self.specials[j]
-            if j != k and b.type == "bifurcation" and b.switched and abs(a.param - b.param) <= 1e-6 * max(
-                    1.0, abs(a.param)) and float(np.abs(a.u - b.u).max()) <= 1e-6 * max(1.0, float(np.abs(a.u).max())):
-                return True
-        return False
+        return any(j != k and self.specials[j].type == "bifurcation" and self.specials[j].switched and self.same(k, j)
+                   for j in self.tried)
+
+    def same(self, k: int, j: int) -> bool:
+        """Whether special points k and j are one point (λ and u within 1e-6)."""
+        a, b = self.specials[k], self.specials[j]
+        return abs(a.param - b.param) <= 1e-6 * max(1.0, abs(a.param)) and \
+            float(np.abs(a.u - b.u).max()) <= 1e-6 * max(1.0, float(np.abs(a.u).max()))
 
     def add_branch(self, minus, plus, parent, origin):
         bid = len(self.branches)
@@ -1671,7 +2810,7 @@ class _Builder:
                     type=raw.type, param=p.lam, branch=bid, point=k, s=rec.s, energy=rec.energy, error=raw.error,
                     tolerance=self.o.locate_tol, symmetry=raw.symmetry, eigenvalue=raw.eigenvalue, space=raw.space,
                     mode=raw.mode, u=p.u.copy(), windows=raw.windows,
-                    window_starts=tuple(float(self.c.fam.starts[w]) for w in raw.windows), detail=raw.detail))
+                    window_starts=tuple(float(self.c.starts(p)[w]) for w in raw.windows), detail=raw.detail))
             elif kind == "bifurcation" and origin is not None:
                 rec = replace(rec, special=origin)
             records.append(rec)
@@ -1680,7 +2819,7 @@ class _Builder:
             self.specials[origin] = replace(sp_, switched=sp_.switched + (bid,))
         self.branches.append(Branch(bid, records, parent, origin, tuple(ends)))
 
-    def result(self, lo, hi, seconds) -> ContinuationResult:
-        fam = self.c.fam
+    def result(self, lo, hi, seconds, resumed: int = 0) -> ContinuationResult:
+        fam = self.c.result_family()
         return ContinuationResult(self.branches, self.specials, fam.mesh, fam.pairs, (float(lo), float(hi)), self.o,
-                                  seconds)
+                                  seconds, resumed)

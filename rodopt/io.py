@@ -35,7 +35,8 @@ __all__ = ["atomic_path", "write_json", "jsonable", "FORMAT_VERSION", "SUMMARY_V
            "SWEEP_COLUMNS", "write_sweep_table", "read_sweep_table", "write_events", "read_events",
            "CONTINUATION_VERSION", "BRANCH_COLUMNS", "point_file", "write_branches", "read_branches",
            "write_special_points", "read_special_points", "write_continuation", "read_continuation",
-           "is_continuation_dir", "CURVE_VERSION", "CURVE_FILE", "CURVE_RECORD_FILE", "CURVE_VALUE_COLUMNS",
+           "is_continuation_dir", "PROGRESS_DIR", "PROGRESS_FILE", "PROGRESS_VERSION", "write_progress",
+           "read_progress", "write_arrays", "read_arrays", "ProgressFolder", "CURVE_VERSION", "CURVE_FILE", "CURVE_RECORD_FILE", "CURVE_VALUE_COLUMNS",
            "write_curve_table", "read_curve_table", "write_curve_record", "read_curve_record", "read_curve",
            "is_curve_dir"]
 
@@ -797,6 +798,130 @@ def is_continuation_dir(path: str | os.PathLike) -> bool:
     """Whether `path` is a folder holding a continuation's ``branches.csv``."""
     path = Path(path)
     return path.is_dir() and (path / BRANCHES_FILE).is_file()
+
+
+#: The progress of an unfinished continuation: ``progress/journal.json`` (the run key, the start
+#: solve), ``progress/start.npz`` (the start solution's u and force) and one folder per half of a
+#: branch (``0+``, ``0-``, ``s<k>+``, ``s<k>-``: the start's halves and those switched onto at
+#: special point k) holding ``<n>.npz`` per accepted point and ``end.json`` once the half ended.
+#: Removed when the run has written its files.
+PROGRESS_DIR, PROGRESS_FILE = "progress", "journal.json"
+#: Version of the progress folder's layout (``schema_version`` of journal.json).
+PROGRESS_VERSION = 1
+
+
+def write_progress(path: str | os.PathLike, record: dict) -> None:
+    """Write ``progress/journal.json`` (``schema_version`` added), atomically."""
+    write_json(path, {"schema_version": PROGRESS_VERSION, **record})
+
+
+def read_progress(path: str | os.PathLike) -> dict:
+    """The record of ``progress/journal.json`` (the file, or the progress folder).
+
+    Raises
+    ------
+    ValueError
+        If the file is missing, not a JSON object with ``run_key``, or of a newer layout.
+    """
+    return _read_record(_folder_file(path, PROGRESS_FILE), PROGRESS_VERSION, "continuation progress record",
+                        ("run_key",))
+
+
+def _plain(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(f"{type(v).__name__} is not JSON serializable")
+
+
+def write_arrays(path: str | os.PathLike, meta: dict, arrays: dict) -> None:
+    """Write an ``.npz`` of `arrays` and `meta` (a JSON object, stored as the array ``meta``), atomically.
+
+    The JSON keeps non-finite floats (``Infinity``): these files restore numbers exactly, they are
+    not an interface for other tools.  No object arrays: :func:`read_arrays` reads without pickle.
+    """
+    text = json.dumps(meta, default=_plain, allow_nan=True, ensure_ascii=False)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:          # a file object: np.savez would append .npz to the name
+            np.savez(fh, meta=np.array(text), **{k: np.asarray(v) for k, v in arrays.items()})
+
+
+def read_arrays(path: str | os.PathLike) -> tuple[dict, dict]:
+    """(meta, arrays) of a file written by :func:`write_arrays`.
+
+    Raises
+    ------
+    ValueError
+        If the file is missing, truncated or not such a file.
+    """
+    import zipfile
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        meta = json.loads(str(arrays.pop("meta")[()]))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"cannot read {str(path)!r}: {exc}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{str(path)!r}: its meta is not a JSON object")
+    return meta, arrays
+
+
+class ProgressFolder:
+    """The files of a continuation's progress folder, for :func:`rodopt.continuation.follow_branch`'s
+    `journal` (which decides what goes into them): per half of a branch a subfolder `half` with
+    ``<n>.npz`` (:func:`write_arrays`) for its n-th point and ``end.json``, every file atomic.
+
+    Parameters
+    ----------
+    folder : path
+        ``DIR/progress`` for ``rodopt continue``; created on the first write.
+    """
+
+    def __init__(self, folder: str | os.PathLike):
+        self.folder = Path(folder)
+
+    def __repr__(self) -> str:
+        return f"ProgressFolder({str(self.folder)!r})"
+
+    def _point(self, half: str, n: int) -> Path:
+        return self.folder / half / f"{int(n):06d}.npz"
+
+    def points(self, half: str) -> int:
+        """How many point files of `half` there are in a row from 0 (not read)."""
+        n = 0
+        while self._point(half, n).is_file():
+            n += 1
+        return n
+
+    def read_point(self, half: str, n: int) -> tuple[dict, dict]:
+        """(meta, arrays) of point n of `half`; ValueError when missing or unreadable."""
+        return read_arrays(self._point(half, n))
+
+    def write_point(self, half: str, n: int, meta: dict, arrays: dict) -> None:
+        write_arrays(self._point(half, n), meta, arrays)
+
+    def truncate(self, half: str, n: int) -> None:
+        """Remove the point files of `half` from n on (and any other ``.npz`` there)."""
+        folder = self.folder / half
+        for f in folder.glob("*.npz") if folder.is_dir() else []:
+            if not f.stem.isdigit() or int(f.stem) >= n:
+                f.unlink(missing_ok=True)
+
+    def read_end(self, half: str) -> dict | None:
+        """The record of ``end.json`` of `half`, or None (none, or unreadable)."""
+        try:
+            data = _read_json(self.folder / half / "end.json")
+        except ValueError:
+            return None
+        return data if isinstance(data, dict) else None
+
+    def write_end(self, half: str, record: dict) -> None:
+        write_json(self.folder / half / "end.json", record)
+
+    def remove_end(self, half: str) -> None:
+        (self.folder / half / "end.json").unlink(missing_ok=True)
+
+    def ended(self, half: str) -> bool:
+        return (self.folder / half / "end.json").is_file()
 
 
 # ---------------------------------------------------------------------------

@@ -96,7 +96,7 @@ def _worker_init() -> None:
 
 def run_tasks(fn, tasks: list[tuple], workers: int, scheduler: str | None, log=None, stored=None,
               words: "Words | None" = None):
-    """Yield fn(*task) for every task as each finishes: in this process, a local pool or Dask.
+    """Yield ``fn(*task)`` for every task as each finishes: in this process, a local pool or Dask.
 
     `words` names the run in the messages (:data:`SWEEP`, the default, or the caller's).
 

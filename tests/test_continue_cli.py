@@ -162,7 +162,8 @@ def test_the_contact_structure_columns_are_those_of_an_independent_solve(tmp_pat
 
 
 @pytest.mark.parametrize("args, words", [
-    (["--param", "domain.T", "--from", "1", "--to", "2"], ["domain.T", "not supported", "mesh", "rodopt sweep"]),
+    (["--param", "domain.T", "--from", "0.01", "--to", "2"], ["--from/--to", "domain.T", "h = 0.05", "0.01"]),
+    (["--param", "domain.T", "--from", "1", "--to", "0"], ["domain.T", "greater than 0", "--to 0"]),
     (["--param", "mesh.per_turn", "--from", "20", "--to", "40"], ["mesh.per_turn", "not supported", "rodopt sweep"]),
     (["--param", "constraint.window", "--from", "0.5", "--to", "1"], ["constraint.window", "not supported"]),
     (["--param", "model.params.nope", "--from", "1", "--to", "2"], ["model.params.nope", "no parameter 'nope'",
@@ -242,15 +243,22 @@ def test_an_interrupted_run_leaves_no_half_written_file_and_restarts(tmp_path, c
     assert main(["continue", str(cfg), *SIMPLE_ARGS, "--out", str(out)]) == 0      # restarts, completes
     rows = read_branches(out)
     assert read_continuation(out)["complete"] and all((out / r["file"]).is_file() for r in rows)
-    # interrupted while following the branch: nothing written, not even the folder
+    assert not (out / "progress").exists()                                     # removed once finished
+    # interrupted while following the branch: only the progress (the start solve), no result file
     fresh = tmp_path / "fresh"
 
     def stop(*a, **k):
         raise KeyboardInterrupt
 
+    follow = rodopt.continuation.follow_branch
     monkeypatch.setattr(rodopt.continuation, "follow_branch", stop)
     assert main(["continue", str(cfg), *SIMPLE_ARGS, "--out", str(fresh)]) == 130
-    assert not fresh.exists()
+    assert sorted(_files(fresh)) == ["progress/journal.json", "progress/start.npz"]
+    # the rerun takes the stored start: no second start solve
+    monkeypatch.setattr(rodopt.continuation, "follow_branch", follow)
+    monkeypatch.setattr(rodopt.api, "_solve", lambda *a, **k: pytest.fail("the start solved again"))
+    assert main(["continue", str(cfg), *SIMPLE_ARGS, "--out", str(fresh)]) == 0
+    assert read_branches(fresh) == rows
 
 
 def _segments(fig):
