@@ -95,6 +95,18 @@ def _solve(cfg: Config, problem: Problem, method: Method, options: SolverOptions
     return replace(method.solve(problem, options), config=cfg.to_dict(), versions=versions())
 
 
+def _start_solve(cfg: Config, setup, where: str, error: type, log) -> Solution:
+    """The start of ``rodopt continue``: the configuration's own solve at `where`, or `error`."""
+    if log is not None:
+        log(f"continue: solving the start, {where} (T = {cfg.domain.T:g}, model {cfg.model.name}, "
+            f"{cfg.mesh.per_turn} per turn)")
+    sol = _solve(cfg, setup.problem, setup.method, setup.options)
+    if not sol.success:
+        raise error(f"the start solve at {where} failed: {sol.status} after {sol.iterations} iterations; "
+                    f"{sol.message}")
+    return sol
+
+
 def _problem_of(sol: Solution, problem: Problem | None) -> Problem:
     if problem is None:
         if not sol.config:
@@ -767,13 +779,7 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
             log(f"continue: resuming the unfinished run in {out} (run key {record['run_key']}): the start solve and "
                 f"{stored} point(s) are stored in {folder}; following on towards {key} = {b:g}")
     else:
-        if log is not None:
-            log(f"continue: solving the start, {key} = {a:g} (T = {cfg_a.domain.T:g}, model {cfg_a.model.name}, "
-                f"{cfg_a.mesh.per_turn} per turn)")
-        sol = _solve(cfg_a, setup.problem, setup.method, setup.options)
-        if not sol.success:
-            raise ContinuationStartError(f"the start solve at {key} = {a:g} failed: {sol.status} after "
-                                         f"{sol.iterations} iterations; {sol.message}")
+        sol = _start_solve(cfg_a, setup, f"{key} = {a:g}", ContinuationStartError, log)
         start = sol
         start_solve = {"status": sol.status, "method": sol.method, "iterations": sol.iterations,
                        "energy": sol.energy}
@@ -1024,13 +1030,7 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
                     return TraceRun(curve, curve.table(), rec, out, False, problem_at2)
                 if _curve_other(out, record["run_key"]) is not None:
                     raise UsageError(f"--out {str(out)!r}: another finished curve appeared there")
-            if log is not None:
-                log(f"continue: solving the start, {key} = {a:g}, {key2} = {mu0:g} (T = {cfg_a.domain.T:g}, "
-                    f"model {cfg_a.model.name}, {cfg_a.mesh.per_turn} per turn)")
-            sol = _solve(cfg_a, setup.problem, setup.method, setup.options)
-            if not sol.success:
-                raise TraceError(f"the start solve at {key} = {a:g}, {key2} = {mu0:g} failed: {sol.status} after "
-                                 f"{sol.iterations} iterations; {sol.message}")
+            sol = _start_solve(cfg_a, setup, f"{key} = {a:g}, {key2} = {mu0:g}", TraceError, log)
             if log is not None:
                 log(f"  start solved: {sol.status}, energy {sol.energy:.10g}; locating the {event} along {key} "
                     f"towards {b:g}, then following it over {key2} ∈ [{lo2:g}, {hi2:g}]")
