@@ -415,7 +415,10 @@ def _point_rows(res, problem_at, kind: str, files: bool) -> list[dict]:
             # window carries f ≈ 1e-32 from the linear solve: no atom)
             f = np.where(np.abs(sol.force) <= sol.tolerances.multiplier_sign(float(np.abs(sol.force).max(initial=0))),
                          0.0, sol.force)
-            an = measure(problem_at(p.param), replace(sol, force=f), polish_multipliers=False)
+            prob = problem_at(p.param)
+            if p.constraints:           # the contact analysis runs on b − τq (Problem.effective)
+                prob = prob.effective(p.constraints)
+            an = measure(prob, replace(sol, force=f), polish_multipliers=False)
             c = analysis_summary(an)["contact"]
             row.update(case=c["case"], P=c["P"], p=c["p"], x0=c["x0"], x1=c["x1"], G=c["G"], atoms=len(c["atoms"]))
         else:   # '=': every window held, signed multipliers (no contact force); 'none': no windows
@@ -614,7 +617,9 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     check_continuation_key(cfg, key)
     cfg_a = with_value(cfg, key, a)
     try:
-        with_value(cfg, key, b)
+        cfg_b = with_value(cfg, key, b)
+        if key in ("constraint.length", "constraint.shortening"):
+            build_problem(cfg_b)            # a length no u meets (≤ 2πrT) at the end of the range
     except ConfigError as exc:
         raise ConfigError(f"{exc} (at --to {b:g}, the end of the range)") from None
     if key == "domain.T":

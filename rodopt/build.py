@@ -197,6 +197,9 @@ T_KEY = "domain.T"
 #: The pseudo-key for both end values at once.
 ENDS_KEY = "domain.ends"
 
+#: The integral constraints' values, continuation keys when the configuration has that constraint.
+INTEGRAL_KEYS = ("constraint.length", "constraint.shortening")
+
 
 def _config_keys() -> dict[str, bool]:
     """Every key of :class:`~rodopt.config.Config` (dotted) → whether it holds one number."""
@@ -233,8 +236,10 @@ def _param_names(cfg: Config) -> list[str]:
 def continuation_keys(cfg: Config, mesh: bool = True) -> list[str]:
     """The keys of `cfg` that :func:`continuation_family` accepts (`mesh` False: without
     ``domain.T``, for a two-parameter continuation, which runs on one fixed mesh)."""
+    c = cfg.constraint
+    integral = [k for k in INTEGRAL_KEYS if getattr(c, k.split(".", 1)[1]) is not None]
     return ([f"model.params.{n}" for n in _param_names(cfg)] + ["domain.u_left", "domain.u_right", ENDS_KEY]
-            + ([T_KEY] if mesh else []))
+            + integral + ([T_KEY] if mesh and not integral else []))
 
 
 def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh: bool = True) -> None:
@@ -247,8 +252,10 @@ def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh:
     (:class:`rodopt.continuation.DomainFamily`).  The other keys that change the mesh
     (``mesh.*``, ``constraint.window``; ``domain.T`` without `mesh`) are refused with the
     advice to sweep them; so are unknown keys, keys that do not hold one number, and
-    configurations with what continuation does not handle (a length, shortening or thickness
-    constraint, ``solver.bounds``, ``solver.symmetric``).
+    configurations with what continuation does not handle (a thickness constraint,
+    ``solver.bounds``, ``solver.symmetric``).  With a length or shortening constraint its value
+    (``constraint.length``, ``constraint.shortening``) is a key too, and the others are followed
+    with it held, but ``domain.T`` is refused (the tension is carried on a fixed mesh only).
 
     Raises
     ------
@@ -259,6 +266,13 @@ def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh:
     listed = ", ".join(valid)
     if not isinstance(key, str) or not key:
         raise ConfigError(f"{option}: expected a configuration key such as {valid[0]}, got {key!r}")
+    c = cfg.constraint
+    integral = [k for k in INTEGRAL_KEYS if getattr(c, k.split(".", 1)[1]) is not None]
+    if key == T_KEY and mesh and integral:
+        # the tension unknown is carried on a fixed mesh only; in T each cell of the mesh is a family
+        raise ConfigError(f"{integral[0]}: continuation in {key} does not handle a length or shortening "
+                          f"constraint (got {getattr(c, integral[0].split('.', 1)[1]):g}); use `rodopt sweep` "
+                          f"with T, or drop {integral[0]}")
     if (key in MESH_KEYS and not (mesh and key == T_KEY)) or (key.startswith("mesh.") and key in _config_keys()):
         how = {"domain.T": "a sweep section with T: {start, stop, step}",
                "mesh.per_turn": "a sweep section with per_turn: [values]"}.get(
@@ -277,7 +291,8 @@ def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh:
     elif key not in valid:
         known = _config_keys()
         if key in known and known[key]:
-            why = ("continuation handles the window constraint only (no length, shortening or thickness)"
+            why = (f"the configuration has no {key} (set it to continue in its value)" if key in INTEGRAL_KEYS else
+                   "continuation does not follow it (a thickness, the windows' kind)"
                    if key.startswith("constraint.") else
                    "it is a control of the solver, not a parameter of the problem")
             raise ConfigError(f"{option} {key}: continuation in {key} is not supported: {why}; valid keys: {listed}")
@@ -292,11 +307,9 @@ def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh:
         raise ConfigError(f"constraint.kind: continuation in {key} does not handle equality windows (got '='): at "
                           "each cell boundary of the mesh two windows come together, and as equalities their "
                           "multipliers grow without bound there; use kind '>=' or 'none', or `rodopt sweep`")
-    for name, value in (("constraint.length", c.length), ("constraint.shortening", c.shortening),
-                        ("constraint.thickness", c.thickness)):
-        if value is not None:
-            raise ConfigError(f"{name}: continuation handles the window constraint only; drop {name} "
-                              f"(got {value:g}) to continue in {key}")
+    if c.thickness is not None:
+        raise ConfigError(f"constraint.thickness: continuation does not handle a thick rod; drop "
+                          f"constraint.thickness (got {c.thickness:g}) to continue in {key}")
     if s.bounds is not None:
         raise ConfigError(f"solver.bounds: continuation does not handle box bounds on u (got {list(s.bounds)})")
     if s.symmetric:
@@ -337,7 +350,10 @@ def continuation_family(cfg: Config, key: str):
     :func:`rodopt.continuation.parameter_family`.  For ``domain.T`` it is a
     :class:`rodopt.continuation.DomainFamily`: the problem of `cfg` on the shift-closed mesh of
     each T (same model, end values, nodes per turn and window), which
-    :func:`rodopt.continuation.follow_branch` follows cell by cell of the mesh.
+    :func:`rodopt.continuation.follow_branch` follows cell by cell of the mesh.  With a length or
+    shortening constraint, `key` may also be ``constraint.length`` / ``constraint.shortening``
+    (the constraint's value is λ), and a model parameter rebuilds the constraint as well (its
+    radius is ``model.params.r``, as :func:`build_problem` takes it); ``domain.T`` is refused.
 
     Raises
     ------
@@ -357,6 +373,8 @@ def continuation_family(cfg: Config, key: str):
     from .continuation import parameter_family
     check_continuation_key(cfg, key)
     problem = build_problem(cfg)
+    if problem.integrals:
+        return _integral_family(cfg, key, problem)
     if key == T_KEY:
         return parameter_family(problem, "T")
     if key in ("domain.u_left", "domain.u_right", ENDS_KEY):
@@ -369,6 +387,37 @@ def continuation_family(cfg: Config, key: str):
 
     def problem_at(lam: float) -> Problem:
         return replace(problem, model=make_model("custom", {**params, name: float(lam)}, m.a, m.b))
+
+    return problem_at
+
+
+def _integral_family(cfg: Config, key: str, problem: Problem):
+    """``problem_at(λ)`` of a configuration with a length or shortening constraint (checked, built once).
+
+    For ``constraint.length`` / ``constraint.shortening`` the constraint's value is λ; for an end
+    value only the ends change; for a model parameter the model is rebuilt and so is the
+    constraint, whose radius is ``model.params.r`` as :func:`build_problem` takes it (1 without).
+    """
+    from dataclasses import replace
+    con = problem.integrals[0]
+
+    def with_constraint(p: Problem, **changes) -> Problem:
+        return replace(p, constraints=tuple(replace(c, **changes) if c is con else c for c in p.constraints))
+
+    if key in INTEGRAL_KEYS:
+        return lambda lam: with_constraint(problem, value=float(lam))
+    if key in ("domain.u_left", "domain.u_right", ENDS_KEY):
+        from .continuation import parameter_family
+        return parameter_family(problem, key.split(".", 1)[1])
+    m = cfg.model
+    name = key.split(".", 2)[2]
+    params = dict(m.params) if m.name == "custom" else dict(problem.model.params)
+
+    def problem_at(lam: float) -> Problem:
+        new = {**params, name: float(lam)}
+        model = make_model("custom", new, m.a, m.b) if m.name == "custom" else make_model(m.name, new)
+        radius = float({**dict(m.params), name: float(lam)}.get("r", 1.0))
+        return with_constraint(replace(problem, model=model), radius=radius)
 
     return problem_at
 
@@ -389,6 +438,8 @@ def config_value(cfg: Config, key: str) -> float:
         return float(d.u_left)
     if key in ("domain.u_left", "domain.u_right", T_KEY):
         return float(getattr(d, key.split(".", 1)[1]))
+    if key in INTEGRAL_KEYS:
+        return float(getattr(cfg.constraint, key.split(".", 1)[1]))
     name = key.split(".", 2)[2]
     if name in cfg.model.params:
         return float(cfg.model.params[name])
@@ -409,6 +460,11 @@ def check_continuation_keys2(cfg: Config, key: str, key2: str) -> None:
     """
     check_continuation_key(cfg, key, "--param", mesh=False)
     check_continuation_key(cfg, key2, "--param2", mesh=False)
+    for name in INTEGRAL_KEYS:
+        value = getattr(cfg.constraint, name.split(".", 1)[1])
+        if value is not None:       # the tension unknown is the one-parameter continuer's only
+            raise ConfigError(f"{name}: a two-parameter continuation does not handle a length or shortening "
+                              f"constraint (got {value:g}); continue in one parameter, or drop {name}")
     if key == key2:
         raise ConfigError(f"--param2 {key2}: the same key as --param; a two-parameter continuation needs two "
                           f"different keys (valid: {', '.join(continuation_keys(cfg, mesh=False))})")

@@ -36,6 +36,16 @@ How.
   opens), not by the old tangent, whose multiplier part jumps.  A point where weakly active
   windows go the wrong way at once is an event at that point, resolved the same way.  Steps
   whose event point or new point violates anything are halved, never accepted.
+- Non-regular events (no active set lets every changing window go the right way): away from a
+  fold (``|dλ/ds|`` > :data:`NATURAL_SLOPE` in the norm of (u, λ)) a natural-parameter step
+  crosses them (:func:`_natural_pass`): the certified KKT point at λ_e + δ, λ fixed, from the
+  tangent's predictor (active-set rounds, the sweeps' corrector as the fallback; in T on the
+  cell's mesh or carried onto the next one), accepted when it is near the predictor in u and
+  energy with the old Morse index; its tangent keeps the sign of dλ/ds.  δ is halved
+  :data:`NATURAL_HALVINGS` times before the branch ends.  The record is an event with
+  ``passage`` ``'natural'`` and ``bracket`` (λ_e, λ_e + δ); where the branch has no continuation
+  (the point stays away as δ shrinks), :attr:`ContinuationOptions.max_jump` may let it go on on
+  that point (``passage`` ``'jump'``).
 - Each accepted point is certified as the corrector's points are: feasibility, multiplier signs,
   complementarity and stationarity at :attr:`ContinuationOptions.tol`, with the thresholds of
   :class:`~rodopt.tolerances.Tolerances`.
@@ -81,8 +91,13 @@ How.
   small cells limit the residual's precision: Newton stops at a floor of the rounding
   (:func:`_round_floor`).
 
-Scope: Problem (A) with ``'>='`` or ``'='`` windows or none, no length or shortening constraint,
-no finite box, no symmetric reduction; ``problem_at`` keeps the mesh, or is a
+- A length or shortening constraint (:class:`_IntegralFamily`): its tension τ is one more unknown
+  (z = [v, f, τ, λ]) and Q_h(u) − L one more equation, the Hessian that of the Lagrangian
+  ∇²F_h − τ∇²Q_h, and ∇Q_h one more strongly active row of the second variation (the Morse index
+  of the constrained problem).  On a fixed mesh only.
+
+Scope: Problem (A) with ``'>='`` or ``'='`` windows or none, at most one length or shortening
+constraint (not in T), no finite box, no symmetric reduction; ``problem_at`` keeps the mesh, or is a
 :class:`DomainFamily` (continuation in T; there without equality windows, whose multipliers grow
 without bound at each cell boundary).  A start is a :class:`~rodopt.solution.Solution`, a nodal
 array (Newton from it) or None (IPOPT at λ₀).
@@ -172,6 +187,14 @@ class ContinuationOptions:
     u_max : float or None
         A branch stops when max ``|u|`` exceeds this (default: the model's escape threshold,
         :func:`rodopt.diagnostics.escape_threshold`).
+    max_jump : float
+        At a contact event no active set resolves, the natural-parameter step (see the module
+        docstring) must land on the continuation of the branch.  Where the branch has none (it
+        ends there, and the KKT point at λ_e + δ is another one, at a distance that does not
+        shrink with δ: the rod in T at 50 per turn, T = 3.0999, energy +4.7e-6), a positive
+        value lets the step go on on that point when it is certified, has the Morse index of the
+        old one and an energy within max_jump · max(1, ``|F|``) of the predictor's — a jump, as a
+        sweep makes it, recorded as such (:attr:`SpecialPoint.passage` ``'jump'``).  0: never.
     """
 
     ds: float = 0.05
@@ -192,6 +215,7 @@ class ContinuationOptions:
     cone_enumerate: int = 6
     switch_step: float = 0.05
     u_max: float | None = None
+    max_jump: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -281,6 +305,10 @@ class BranchPoint:
         (:attr:`ContinuationResult.mesh`).
     windows : ndarray (M, 2) or None
         The window pairs its `force`, `B` and `active` refer to, with `mesh`.
+    constraints : dict
+        With a length or shortening constraint, its report as a solve gives it
+        (``{'length': {'value', 'achieved', 'tension'}}``, :attr:`Solution.constraints
+        <rodopt.solution.Solution.constraints>`); else empty.
     """
 
     param: float
@@ -300,6 +328,13 @@ class BranchPoint:
     special: int | None = None
     mesh: Mesh | None = field(default=None, repr=False)
     windows: np.ndarray | None = field(default=None, repr=False)
+    constraints: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def tension(self) -> float | None:
+        """τ = dF*/d(value) of the length or shortening constraint, or None without one."""
+        rep = next(iter(self.constraints.values()), None)
+        return None if rep is None else float(rep["tension"])
 
     @property
     def stable(self) -> bool:
@@ -408,6 +443,13 @@ class SpecialPoint:
     windows : tuple of int
         The windows of an event.
     window_starts : tuple of float
+    bracket : tuple of float
+        For an event passed by a natural-parameter step (`passage` ``'natural'``): (λ_e, λ_e + δ),
+        the located point where no active set lets every changing window go the right way and
+        the point the step reached; the event lies between them (`error` is δ).  Empty otherwise.
+    passage : str
+        ``'natural'`` for such an event, ``'jump'`` when the branch had no continuation there and the
+        step went on on another KKT point (:attr:`ContinuationOptions.max_jump`), else empty.
     detail : str
         In words: ``'window 12 (x = 1.1) closes'``, ``'index 1 → 2 on P'``, …
     switched : tuple of int
@@ -431,13 +473,16 @@ class SpecialPoint:
     window_starts: tuple = ()
     detail: str = ""
     switched: tuple = ()
+    bracket: tuple = ()
+    passage: str = ""
 
     def to_dict(self) -> dict:
         """The record without its arrays (for ``special_points.json``)."""
         return {"type": self.type, "param": self.param, "branch": self.branch, "point": self.point, "s": self.s,
                 "energy": self.energy, "error": self.error, "tolerance": self.tolerance, "symmetry": self.symmetry,
                 "eigenvalue": self.eigenvalue, "space": self.space, "windows": list(self.windows),
-                "window_starts": list(self.window_starts), "detail": self.detail, "switched": list(self.switched)}
+                "window_starts": list(self.window_starts), "detail": self.detail, "switched": list(self.switched),
+                "bracket": [float(b) for b in self.bracket], "passage": self.passage}
 
 
 @dataclass(frozen=True, eq=False)
@@ -501,7 +546,9 @@ class ContinuationResult:
                 "contact_mass": col(lambda b, k, p: float(p.force.sum())),
                 "u_max_abs": col(lambda b, k, p: float(np.abs(p.u).max())),
                 "certified": col(lambda b, k, p: p.certified, bool),
-                "kind": col(lambda b, k, p: p.kind, object)}
+                "kind": col(lambda b, k, p: p.kind, object),
+                # NaN without a length or shortening constraint (written as an empty cell)
+                "tension": col(lambda b, k, p: math.nan if p.tension is None else p.tension)}
 
     def solution(self, point: BranchPoint) -> Solution:
         """A point as a :class:`~rodopt.solution.Solution` (to analyse or write it like any solve)."""
@@ -512,7 +559,8 @@ class ContinuationResult:
                         result=Result.SUCCESS if point.certified else Result.ERROR,
                         status="Continuation_Point" if point.certified else "Continuation_Uncertified",
                         iterations=point.newton_iterations, build_seconds=0.0, solve_seconds=0.0,
-                        tol=self.options.tol, per_turn=mesh.per_turn, method="continuation")
+                        tol=self.options.tol, per_turn=mesh.per_turn, method="continuation",
+                        constraints={k: dict(v) for k, v in point.constraints.items()})
 
 
 # ---- the family of problems ------------------------------------------------------------
@@ -538,10 +586,12 @@ def parameter_family(problem: Problem, key: str) -> Callable[[float], Problem]:
     raise ValueError(f"continuation parameter {key!r}: expected u_left, u_right, ends, T or model.params.NAME")
 
 
-def _check_problem(p: Problem, ref: Problem | None) -> None:
+def _check_problem(p: Problem, ref: Problem | None, integral: bool = False) -> None:
     if not isinstance(p, Problem):
         raise TypeError(f"problem_at must return a Problem, got {type(p).__name__}")
-    if any(c.name != "windows" for c in p.constraints):
+    if integral:
+        _check_integral(p, ref)
+    elif any(c.name != "windows" for c in p.constraints):
         raise ValueError("continuation handles the window constraint only (no length or shortening)")
     if np.isfinite(p.bounds[0]) or np.isfinite(p.bounds[1]):
         raise ValueError("continuation does not handle box bounds on u")
@@ -556,12 +606,15 @@ def _check_problem(p: Problem, ref: Problem | None) -> None:
 class _Family:
     """problem_at with a cache, the fixed mesh data, and the KKT residual of an active set."""
 
+    #: Unknowns of z between the multipliers f_A and λ (1 for the tension of :class:`_IntegralFamily`).
+    extra = 0
+
     def __init__(self, problem_at: Callable[[float], Problem], lam0: float, opts: ContinuationOptions):
         self.problem_at, self.opts = problem_at, opts
         self.cache: dict = {}
         self._rows: dict = {}
         p0 = problem_at(float(lam0))
-        _check_problem(p0, None)
+        _check_problem(p0, None, self.extra > 0)
         self.ref = p0
         mesh = p0.mesh
         self.mesh, self.x, self.N = mesh, mesh.x, mesh.n
@@ -593,7 +646,7 @@ class _Family:
         p = self.cache.get(key)
         if p is None:
             p = self.problem_at(key)
-            _check_problem(p, self.ref)
+            _check_problem(p, self.ref, self.extra > 0)
             if len(self.cache) > 64:
                 self.cache.clear()
             self.cache[key] = p
@@ -657,6 +710,10 @@ class _Family:
         """Whether a corrector point at λ belongs to this family (always, on a fixed mesh)."""
         return True
 
+    def polish_problem(self, lam: float, start) -> Problem | None:
+        """The problem whose windows polish a start's multipliers (None: no polish)."""
+        return self.problem(lam)
+
     def r_lam(self, v, f, lam, A) -> np.ndarray:
         d = self.opts.fd_step * max(1.0, abs(lam))
         return (self.residual(v, f, lam + d, A)[0] - self.residual(v, f, lam - d, A)[0]) / (2 * d)
@@ -719,8 +776,9 @@ class _Pt:
 
     def f_all(self, M: int) -> np.ndarray:
         f = np.zeros(M)
-        n = self.z.size - 1 - self.A.size
-        f[self.A] = self.z[n:-1]
+        # z = [v, f_A, (τ of an integral constraint), λ]: the family says how many unknowns follow f_A
+        n = self.z.size - 1 - self.A.size - getattr(self.fam, "extra", 0)
+        f[self.A] = self.z[n:n + self.A.size]
         return f
 
 
@@ -1386,6 +1444,7 @@ class _TContinuer(_Continuer):
         self.families: dict = {}
         self.aim = None             # (p0, σ): the step from p0 that ends at the edge of its cell
         self.no_cross = None        # a point whose crossing failed once
+        self.predicted = None       # the last _land's predictor on the new cell (fam, T1, z, A)
         if lam0 <= dom.h * (1 + CELL_EDGE):
             raise ValueError(f"continuation in T: T = {lam0!r} must be above h = {dom.h:g} (the mesh of T < h "
                              "has no free node)")
@@ -1581,6 +1640,9 @@ class _TContinuer(_Continuer):
         t1 = np.concatenate([tu1[1:-1], np.zeros(A1.size), [tT]])
         t1 = t1 / math.sqrt(self.dot(t1, t1, A1))
         z1 = np.concatenate([u1[1:-1], f1[A1], [T0]])
+        if isinstance(fam1, _CellFamily):       # the predictor at T1 on fam1's mesh (a natural step checks it)
+            zp = z1 + (T1 - T0) / t1[-1] * t1
+            self.predicted = (fam1, T1, zp, A1)
         if isinstance(fam1, _CellFamily):
             sigma = (T1 - T0) / t1[-1]
             if abs(t1[-1]) >= 0.25:
@@ -1652,6 +1714,9 @@ def _continuer(problem_at: Callable[[float], Problem], lam0: float, opts: Contin
     """The continuer of a family: cell by cell for a :class:`DomainFamily`, else on its fixed mesh."""
     if isinstance(problem_at, DomainFamily):
         return _TContinuer(problem_at, float(lam0), opts)
+    p0 = problem_at(float(lam0))
+    if isinstance(p0, Problem) and p0.integrals:
+        return _IntegralContinuer(_IntegralFamily(problem_at, lam0, opts))
     return _Continuer(_Family(problem_at, lam0, opts))
 
 
@@ -1837,11 +1902,15 @@ def mirror_class(x: np.ndarray, u: np.ndarray, mode: np.ndarray, mass: np.ndarra
 
 # ---- the start -----------------------------------------------------------------------
 
-def _settle(c: _Continuer, lam: float, u: np.ndarray, f0: np.ndarray | None, max_rounds: int = 30) -> _Pt:
-    """The exact KKT point at λ near (u, f0): Newton on an active set, windows in and out until it settles."""
+def _settle(c: _Continuer, lam: float, u: np.ndarray, f0: np.ndarray | None, max_rounds: int = 30,
+            A0: np.ndarray | None = None) -> _Pt:
+    """The exact KKT point at λ near (u, f0): Newton on an active set (`A0`, else the windows f0 carries),
+    windows in and out until it settles."""
     fam = c.fam
     x, starts = fam.x_at(lam), fam.starts_at(lam)
-    if fam.kind == "=":
+    if A0 is not None:
+        A = np.asarray(A0, int)
+    elif fam.kind == "=":
         A = np.arange(fam.M)
     elif fam.kind == ">=" and f0 is not None and f0.size and np.any(f0 > 0):
         fake = Solution(x=x, u=u, zeta=primitive(x, u), window_start=starts,
@@ -1889,9 +1958,10 @@ def _start_point(c: _Continuer, lam0: float, start, solver: SolverOptions | None
             raise ValueError("continuation start: the solution is on another mesh")
         if fam.kind == ">=" and f0.size and np.any(f0 > 0) and not np.all((f0 == 0) | (f0 > 1e-6 * f0.max())):
             x = fam.x_at(lam0)
-            kp = polish(fam.problem(lam0), u, f0, Tolerances.for_solution(c.o.tol, x, u, primitive(x, u),
-                                                                       h=fam.mesh.h))
-            if kp.converged:
+            prob = fam.polish_problem(lam0, start)
+            kp = None if prob is None else polish(prob, u, f0, Tolerances.for_solution(c.o.tol, x, u, primitive(x, u),
+                                                                                      h=fam.mesh.h))
+            if kp is not None and kp.converged:
                 u, f0 = kp.u, kp.force
     else:
         u = np.asarray(start, float).copy()
@@ -1920,6 +1990,8 @@ class _Special:
     windows: tuple = ()
     old_tangent: np.ndarray | None = None    # the old branch's tangent at a bifurcation (for the switch)
     new_A: np.ndarray | None = None
+    bracket: tuple = ()                      # (λ_e, λ_e + δ) of an event passed by a natural-parameter step
+    passage: str = ""                        # 'natural' for such an event
 
 
 def _sets(p: _Pt) -> tuple:
@@ -2022,7 +2094,7 @@ def _rate_set(c: _Continuer, pe: _Pt, cands: list, sign: float):
     return None
 
 
-def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list):
+def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list, forks: list | None = None, extra: list = ()):
     """The active set after the event at pe, and the point on it with its oriented tangent.
 
     The candidates (windows whose multiplier reaches 0 and windows whose B reaches 0 at pe)
@@ -2033,6 +2105,16 @@ def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list):
     every changed window go the right way (a window that closed takes force, one that opened
     opens) while every candidate left as it was stays admissible.  (point, opened, closed) or
     None when nothing works.
+
+    With a list `forks`, for a problem not known convex, the sets that open the same windows
+    and close other windows at zero instead (`extra`, mirror images together; at most
+    :data:`FORK_TRIALS`) are tried too, and each admissible one going on in λ the same way is
+    appended as (opened, closed): the branch forks at the event.  Why: a nonconvex
+    problem's rates can admit two sets — the rod in T at 50 per turn, T = 3.096943: closing
+    windows 77 and 132, or 73 and 136; the continuation followed the first, whose piece ends
+    at a corner at 3.0999, while the other goes on (the sweeps' chain), and nothing said so.
+    A convex problem's set is unique.  `extra`: inactive windows at zero at pe that did not
+    cross (their B within rounding of 0), tried as closing instead of, or with, the first set's.
     """
     fam = c.fam
     cands = [(0, k) for k in out] + [(1, k) for k in inn]
@@ -2079,6 +2161,15 @@ def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list):
         if np.all(rates <= 0) and np.any(must < 0):
             q.t, rates, must = -q.t, -rates, -must
         if np.all(rates >= 0) and np.any(must > 0):
+            if forks is not None and not _convex_at(fam, pe.lam):
+                mirror = fam.mirror if sym else None
+                orbits_x = sorted({tuple(sorted({k} | ({int(mirror[k])} if mirror is not None and
+                                                     int(mirror[k]) in extra else set()))) for k in extra})
+                # the same windows open, others close instead: a set closing more is, as measured, the
+                # next event a moment later (T = 3.080175 → 3.080175 + 5e-8 on the rod), no fork
+                kept = [(0, k) for k in opened]
+                _other_sets(c, pe, cands + [(1, k) for k in extra], [kept + [(1, k) for k in E] for E in orbits_x],
+                            q, A_new, forks)
             return q, sorted(opened), sorted(closed)
         if weak is None and np.all(rates >= 0):
             weak = (q, sorted(opened), sorted(closed))
@@ -2087,6 +2178,286 @@ def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list):
     # the mesh, both closed inside a contact interval: one of them opens, and its B stays 0 to first
     # order (B of the pair differs by ε (ū at one end − ū at the other), and u is periodic there).
     return weak
+
+
+#: At most this many further candidate sets are tried for a fork at an event (:func:`_new_set`).
+FORK_TRIALS = 8
+
+
+def _other_sets(c: _Continuer, pe: _Pt, cands: list, rest: list, q0: _Pt, A0: np.ndarray, forks: list) -> None:
+    """The admissible sets among `rest` other than A0 whose branch goes on in λ as q0's: appended to `forks`."""
+    d0 = np.sign(q0.t[-1])
+    seen = {A0.tobytes()}
+    for sub in rest[:FORK_TRIALS]:
+        if not sub:
+            continue
+        opened = [k for cl, k in sub if cl == 0]
+        closed = [k for cl, k in sub if cl == 1]
+        A_new = np.union1d(np.setdiff1d(pe.A, opened), closed).astype(int)
+        if A_new.tobytes() in seen:
+            continue
+        seen.add(A_new.tobytes())
+        t_new = c.remap(pe.t, pe.A, A_new)
+        q = c.correct(c.remap(pe.z, pe.A, A_new), t_new, 0.0, A_new)
+        if q is None:
+            continue
+        q.t = c.tangent(q, t_new)
+        if q.t is None:
+            continue
+        rest_open = [k for cl, k in cands if cl == 0 and (cl, k) not in sub]
+        rest_closed = [k for cl, k in cands if cl == 1 and (cl, k) not in sub]
+        rates = c.event_rates(q, closed + rest_open, opened + rest_closed)
+        must = np.r_[rates[:len(closed)], rates[len(closed) + len(rest_open): len(closed) + len(rest_open)
+                                                 + len(opened)]]
+        if np.all(rates <= 0) and np.any(must < 0):
+            q.t, rates, must = -q.t, -rates, -must
+        if np.all(rates >= 0) and np.any(must > 0) and np.sign(q.t[-1]) == d0:
+            forks.append((sorted(opened), sorted(closed)))
+
+
+#: A non-regular event is passed by a natural-parameter step only where ``|dλ/ds|`` of the tangent
+#: exceeds this in the norm of (u, λ) (lumped mass on u; the multipliers left out): there λ parametrizes the branch, and a solve at fixed λ past the
+#: event finds it again; nearer a fold the solve at fixed λ may land on the other half or on nothing.
+NATURAL_SLOPE = 0.1
+
+#: Halvings of the natural-parameter step δ before the branch ends at the event.
+NATURAL_HALVINGS = 4
+
+
+def _as_solution(c: _Continuer, p: _Pt) -> Solution:
+    """p as a :class:`~rodopt.solution.Solution` on its family's mesh at its λ (the corrector's start)."""
+    fam = c.fam_of(p)
+    x = fam.x_at(p.lam)
+    return Solution(x=x, u=p.u, zeta=primitive(x, p.u), window_start=fam.starts_at(p.lam),
+                    window_end=x[fam.pairs[:, 1]], B=c.B(p), force=p.f_all(fam.M), energy=float(p.e),
+                    result=Result.SUCCESS, status="", iterations=0, build_seconds=0.0, solve_seconds=0.0,
+                    tol=c.o.tol, per_turn=fam.mesh.per_turn)
+
+
+def _natural_solve(c: _Continuer, pe: _Pt, lam1: float, u_pred: np.ndarray) -> _Pt | None:
+    """The certified KKT point at λ = lam1 next to pe: active-set rounds from the predictor on pe's set
+    (:func:`_settle`), else the sweeps' corrector (:func:`rodopt.corrector.correct`) from pe, its point
+    settled on this family (the same z layout as every other point of the branch)."""
+    fam = c.fam
+    try:
+        return _settle(c, lam1, u_pred, pe.f_all(fam.M), A0=pe.A)
+    except (RuntimeError, ModelError, FloatingPointError):
+        pass
+    from .corrector import correct
+    try:
+        sol, _ = correct(fam.problem(lam1), _as_solution(c, pe), SolverOptions(tol=c.o.tol))
+        if sol is None:
+            return None
+        return _settle(c, lam1, np.asarray(sol.u, float), np.asarray(sol.force, float))
+    except (RuntimeError, ModelError, FloatingPointError, ValueError):
+        return None
+
+
+def _natural_pass(c: _Continuer, pe: _Pt, ds: float, lam_lo: float, lam_hi: float):
+    """Cross a contact event the rates do not resolve by a step in λ itself: (point, δ) or None.
+
+    At the located event pe no active set lets every changing window go the right way (the
+    LCP on the rates has no admissible solution, and no subset of the candidates does): a
+    corner of the complementarity conditions where several windows change in an order the
+    first-order rates do not see (the rod in T at 50 per turn, T = 3.0999: 16 windows closing
+    together in four mirrored groups).  Away from a fold (``|dλ/ds|`` > :data:`NATURAL_SLOPE`)
+    λ parametrizes the branch, so the point at λ_e + δ (δ the λ-extent of the current step,
+    along the travel, inside the range and, in T, inside the cell) is solved with λ fixed from
+    the tangent's predictor, its active set found by rounds (:func:`_natural_solve`).  It
+    continues the branch when it is certified, lies within half the step of the predictor in
+    u, its energy is that of the predictor to a quarter of the predicted change (plus 1e-9
+    relative), and its Morse index is that of pe; its tangent keeps the sign of dλ/ds.  A
+    failed step is halved :data:`NATURAL_HALVINGS` times before giving up.
+    """
+    fam = c.fam
+    if pe.t is None or isinstance(fam, _FrozenFamily):
+        return None
+    tl = float(pe.t[-1])
+    n = fam.n
+    # the slope of λ against u alone: the multipliers' part of the tangent is large in a contact
+    # interval (the simple model in T at 20 per turn, T = 5.349: dλ/ds = 0.062 with it, 0.7 without)
+    # and says nothing of a fold
+    if abs(tl) <= NATURAL_SLOPE * math.sqrt(float(fam.mf @ pe.t[:n] ** 2) + tl ** 2):
+        return None
+    d = 1.0 if tl > 0 else -1.0
+    room = (lam_hi - pe.lam) if d > 0 else (pe.lam - lam_lo)
+    if isinstance(fam, _CellFamily):            # the point must be on this cell's mesh
+        room = min(room, (fam.hi - fam.edge - pe.lam) if d > 0 else (pe.lam - fam.lo - fam.edge))
+    delta = min(abs(ds * tl), room)
+    if isinstance(fam, _CellFamily) and delta < 0.5 * abs(ds * tl):
+        # the event sits at the edge of the cell (where windows come together in pairs): the step in
+        # T goes onto the next cell's mesh
+        got = _natural_across(c, pe, d, abs(ds * tl), lam_lo, lam_hi)
+        if got is not None or not delta > 1e-12 * max(1.0, abs(pe.lam)):
+            return got
+    if not delta > 1e-12 * max(1.0, abs(pe.lam)):
+        return None
+    st_e = c.analyse(pe)
+    f_e = pe.f_all(fam.M)[pe.A]
+    jump = None                                 # the nearest point in λ that is no continuation
+    for _ in range(NATURAL_HALVINGS + 1):
+        lam1 = pe.lam + d * delta
+        sigma = delta / abs(tl)
+        v_pred = pe.z[:n] + sigma * pe.t[:n]
+        try:
+            u_pred = fam.full_u(v_pred, lam1)
+            e_pred = float(fam.residual(v_pred, f_e, lam1, pe.A)[1])
+        except (ModelError, RuntimeError, FloatingPointError):
+            delta *= 0.5
+            continue
+        q = _natural_solve(c, pe, lam1, u_pred)
+        ok = q is not None and _natural_continues(c, pe, q, st_e, u_pred, e_pred, sigma) and \
+            _natural_shrinks(c, pe, q, u_pred, d, delta, tl)
+        if ok and _natural_tangent(c, pe, q, d, delta):
+            return q, d * delta, "", None
+        if q is not None and not ok and c.o.max_jump > 0 and c.certify(q)[0] and \
+                c.analyse(q).morse_index == st_e.morse_index and \
+                abs(q.e - e_pred) <= c.o.max_jump * max(1.0, abs(pe.e)):
+            jump = (q, d * delta, q.e - e_pred)
+        delta *= 0.5
+    if jump is not None and _natural_tangent(c, pe, jump[0], d, abs(jump[1])):
+        return jump[0], jump[1], (f"the branch does not go on past it: a jump onto the KKT point there, energy "
+                                  f"{jump[2]:+.3g} from the predictor's"), None
+    return None
+
+
+def _natural_across(c: "_TContinuer", pe: _Pt, d: float, want: float, lam_lo: float, lam_hi: float):
+    """The natural-parameter step of :func:`_natural_pass` onto the next cell of the mesh in T: pe carried
+    over the boundary (:meth:`_TContinuer._land`) to T1 = b ± δ, δ from `want` halved down to the edge."""
+    fam0 = c.fam
+    h, edge = c.dom.h, fam0.edge
+    b = fam0.hi if d > 0 else fam0.lo
+    cell = fam0.cell + (1 if d > 0 else -1)
+    if cell < 1:
+        return None
+    st_e = c.analyse(pe)
+    delta = min(max(want, 2 * edge), h - 2 * edge)
+    for _ in range(NATURAL_HALVINGS + 1):
+        T1 = b + d * max(delta, edge)
+        if not lam_lo <= T1 <= lam_hi:
+            delta *= 0.5
+            continue
+        c.fam, c.predicted = fam0, None
+        got = c._land(pe, c.family_for(("cell", cell)), T1)
+        if got is not None and (got[1] is None or got[1].type == "event") and c.predicted is not None:
+            q, sp_ = got
+            fam1, _, zp, A1 = c.predicted
+            n1 = fam1.n
+            try:
+                e_pred = float(fam1.residual(zp[:n1], zp[n1:-1], T1, A1)[1])
+            except (ModelError, RuntimeError, FloatingPointError):
+                e_pred = math.nan
+            sigma = abs(T1 - pe.lam) / abs(float(pe.t[-1]))
+            c.fam = fam1
+            u_pred = fam1.full_u(zp[:n1], T1)
+            if _natural_continues(c, pe, q, st_e, u_pred, e_pred, sigma) and np.sign(q.t[-1]) == d and \
+                    _across_shrinks(c, pe, q, u_pred, b + d * max(0.5 * delta, edge), fam0, cell):
+                c.fam = fam1
+                if isinstance(fam0, _CellFamily):
+                    fam0.clear()
+                return q, T1 - pe.lam, "", sp_
+        delta *= 0.5
+        if delta < edge:
+            break
+    c.fam = fam0
+    return None
+
+
+def _across_shrinks(c: "_TContinuer", pe: _Pt, q: _Pt, u_pred, T_half: float, fam0, cell: int) -> bool:
+    """:func:`_natural_shrinks` for a step onto the next cell: the landing at `T_half` (nearer the
+    boundary) must lie nearer its predictor than q does (at most :data:`NATURAL_SHRINK` of it)."""
+    fam1 = c.fam
+    if _convex_at(fam1, float(q.lam)):
+        return True
+    dist = math.sqrt(float(fam1.mf @ ((q.u - u_pred)[1:-1]) ** 2))
+    if T_half == float(q.lam) or dist <= 1e-7 * max(1.0, math.sqrt(float(fam1.mf @ q.u[1:-1] ** 2))):
+        return True                     # on its predictor, or no nearer landing inside the cell
+    c.fam, c.predicted = fam0, None
+    got = c._land(pe, c.family_for(("cell", cell)), T_half)
+    ok = False
+    if got is not None and c.predicted is not None:
+        famh, _, zph, _ = c.predicted
+        qh = got[0]
+        ok = math.sqrt(float(famh.mf @ ((qh.u - famh.full_u(zph[:famh.n], T_half))[1:-1]) ** 2)) \
+            <= NATURAL_SHRINK * dist
+    c.fam = fam1
+    return ok
+
+
+def _natural_tangent(c: _Continuer, pe: _Pt, q: _Pt, d: float, delta: float) -> bool:
+    """q's tangent with dλ/ds of sign d (pe's), and its arclength from pe; False without a tangent."""
+    fam, n = c.fam, c.fam.n
+    t_prev = c.remap(pe.t, pe.A, q.A)
+    t_prev[n:-1] = 0.0                          # the multiplier part jumps at the event
+    t = c.tangent(q, t_prev)
+    if t is None or t[-1] == 0.0:
+        return False
+    q.t = t if np.sign(t[-1]) == d else -t      # the orientation of dλ/ds kept
+    du = q.u - pe.u
+    q.s = pe.s + math.sqrt(float(fam.mf @ du[1:-1] ** 2) + delta ** 2)
+    return True
+
+
+def _convex_at(fam, lam: float) -> bool:
+    """Whether the family's problem at λ is known convex (one KKT point: no other branch to jump to)."""
+    try:
+        return bool(fam.problem(lam).convex)
+    except Exception:  # a family without problems, or a λ it cannot build: not known
+        return False
+
+
+#: A natural-parameter step continues the branch only if its distance from the predictor
+#: shrinks to at most this fraction when the step is halved (a kink: 1/2, smooth: 1/4).
+NATURAL_SHRINK = 0.75
+
+
+def _natural_shrinks(c: _Continuer, pe: _Pt, q: _Pt, u_pred, d: float, delta: float, tl: float) -> bool:
+    """Whether q's distance from the predictor shrinks with the step: a continuation, not a jump.
+
+    Why: the distance test of :func:`_natural_continues` scales with the step, so a jump onto
+    another KKT point nearer than half the step passed as a continuation (the rod in T at 50
+    per turn, T = 3.0999: 0.0034 in L² from the predictor at every δ from 7e-5 to 4e-6, the
+    energy 4.7e-6 above; a step of 0.008 let it through).  The point at δ/2 is solved too; on a
+    branch through the event its distance from its predictor is at most half (a kink) or a
+    quarter (smooth) of q's, a jump's does not shrink.  A point on its predictor to 1e-7
+    (relative) passes without the second solve, and so does any point of a convex problem: its
+    KKT point is unique, so the certified point at λ_e + δ is the branch (the simple model in T
+    near a cell boundary, T = 5.3489 at 20 per turn: the distance did not halve there, the tiny
+    cells moving the discrete solution fast, yet the point is rodopt.solve's).
+    """
+    fam = c.fam
+    n = fam.n
+    if _convex_at(fam, pe.lam):
+        return True
+    dist = math.sqrt(float(fam.mf @ ((q.u - u_pred)[1:-1]) ** 2))
+    if dist <= 1e-7 * max(1.0, math.sqrt(float(fam.mf @ pe.u[1:-1] ** 2))):
+        return True
+    half = 0.5 * delta
+    lam_h = pe.lam + d * half
+    v_h = pe.z[:n] + (half / abs(tl)) * pe.t[:n]
+    try:
+        u_h = fam.full_u(v_h, lam_h)
+    except (ModelError, RuntimeError, FloatingPointError):
+        return False
+    qh = _natural_solve(c, pe, lam_h, u_h)
+    if qh is None or not c.certify(qh)[0]:
+        return False
+    return math.sqrt(float(fam.mf @ ((qh.u - u_h)[1:-1]) ** 2)) <= NATURAL_SHRINK * dist
+
+
+def _natural_continues(c: _Continuer, pe: _Pt, q: _Pt, st_e: Stability, u_pred, e_pred: float,
+                       sigma: float) -> bool:
+    """Whether q (λ fixed past the event at pe) is the branch of pe: see :func:`_natural_pass`."""
+    fam = c.fam
+    if not c.certify(q)[0]:
+        return False
+    du = (q.u - u_pred)[1:-1]
+    if math.sqrt(float(fam.mf @ du ** 2)) > 0.5 * sigma:
+        return False
+    if abs(q.e - e_pred) > 0.25 * abs(e_pred - pe.e) + 1e-9 * max(1.0, abs(pe.e)):
+        return False
+    st = c.analyse(q)
+    return st.morse_index == st_e.morse_index
 
 
 def _detect(c: _Continuer, p0: _Pt, p1: _Pt, ds: float, lam_lo: float, lam_hi: float, pts: list,
@@ -2241,14 +2612,56 @@ def _follow(c: _Continuer, p0: _Pt | None, lam_lo: float, lam_hi: float, half: "
                           "crosses back at once (the branch turns at a corner of the complementarity conditions)")
                 break
             if lam_lo <= pe.lam <= lam_hi:
-                got = _new_set(c, pe, out, inn)
+                forks: list = []
+                B_e = c.B(pe)
+                zero = 1e2 * o.tol * max(1.0, float(np.abs(pe.u).max()))
+                extra = [int(k) for k in np.flatnonzero(np.abs(B_e) <= zero)
+                         if k not in pe.A and k not in inn][:8]
+                got = _new_set(c, pe, out, inn, forks, extra)
                 at = c.starts(pe)
                 words_all = "; ".join([f"window {k} (x = {at[k]:.6g}) opens" for k in out] +
                                       [f"window {k} (x = {at[k]:.6g}) closes" for k in inn])
                 if got is None:
-                    reason = (f"a non-regular contact event at λ = {pe.lam:.10g} ({words_all}): no active set "
-                              "lets every window that changes go the right way")
-                    break
+                    # the rates leave the event open (a corner of the complementarity conditions the LCP
+                    # does not resolve): away from a fold, a step in λ itself crosses it
+                    fam_e = c.fam
+                    # folds and bifurcations before the event, on pe's family (the step may leave it)
+                    pts2, specials2 = list(pts), list(specials)
+                    _detect(c, p0, pe, pe.s - p0.s, lam_lo, lam_hi, pts2, specials2)
+                    nat = _natural_pass(c, pe, ds, lam_lo, lam_hi)
+                    if nat is None:
+                        reason = (f"a non-regular contact event at λ = {pe.lam:.10g} ({words_all}): no active "
+                                  "set lets every window that changes go the right way")
+                        break
+                    q, delta, jumped, across = nat
+                    pts, specials = pts2, specials2
+                    events += 1
+                    if events > o.max_events:
+                        reason = f"more than {o.max_events} contact events"
+                        break
+                    if q.fam is not None and q.fam is not fam_e:      # onto the next cell's mesh
+                        out, inn = [], []
+                        words = across.detail if across is not None else "the windows change across the cell boundary"
+                    else:
+                        out = [int(k) for k in np.setdiff1d(pe.A, q.A)]
+                        inn = [int(k) for k in np.setdiff1d(q.A, pe.A)]
+                        at = c.starts(q)
+                        words = "; ".join([f"window {k} (x = {at[k]:.6g}) opens" for k in out] +
+                                          [f"window {k} (x = {at[k]:.6g}) closes" for k in inn])
+                    lo_, hi_ = sorted((pe.lam, q.lam))
+                    how = (f"passed by a natural-parameter step, the event lies in λ ∈ [{lo_:.10g}, {hi_:.10g}]"
+                           if not jumped else f"{jumped}, by a natural-parameter step over [{lo_:.10g}, {hi_:.10g}]")
+                    specials.append(_Special(
+                        "event", q, abs(delta), windows=tuple(sorted(out + inn)), bracket=(pe.lam, q.lam),
+                        passage="jump" if jumped else "natural",
+                        detail=f"{words or 'no window changes'} (a non-regular event at λ = {pe.lam:.10g}: no active "
+                               f"set lets every window that changes go the right way; {how})"))
+                    pts.append((q, "event", len(specials) - 1))
+                    last_change = (steps, np.asarray(out, int), np.asarray(inn, int), q) if q.fam is fam_e \
+                        or q.fam is None else None
+                    p0 = q
+                    steps += 1
+                    continue
                 q, out, inn = got
                 d_q, e_q = c.violations(q)
                 if d_q.size or e_q.size:
@@ -2265,6 +2678,11 @@ def _follow(c: _Continuer, p0: _Pt | None, lam_lo: float, lam_hi: float, half: "
                                   [f"window {k} (x = {at[k]:.6g}) closes" for k in inn])
                 if np.sign(q.t[-1]) != np.sign(pe.t[-1]):
                     words += "; λ turns back here"
+                for f_out, f_in in forks:
+                    # another admissible set: a nonsmooth branch point; the branch follows the first
+                    other = "; ".join([f"window {k} (x = {at[k]:.6g}) opens" for k in f_out] +
+                                      [f"window {k} (x = {at[k]:.6g}) closes" for k in f_in])
+                    words += f"; the branch forks here: another active set goes on as well ({other}), not followed"
                 c.analyse(q)
                 # the event point as recorded: the located point on the new active set (a KKT point of
                 # both sets up to the location error; pe itself carries the crossing's residue)
@@ -2332,7 +2750,8 @@ def _encode(c: _Continuer, p: _Pt, kind: str, sp_: _Special | None = None, state
         meta["special"] = {"type": sp_.type, "error": float(sp_.error), "detail": sp_.detail,
                            "symmetry": sp_.symmetry, "space": sp_.space,
                            "eigenvalue": None if sp_.eigenvalue is None else float(sp_.eigenvalue),
-                           "windows": [int(w) for w in sp_.windows]}
+                           "windows": [int(w) for w in sp_.windows],
+                           "bracket": [float(b) for b in sp_.bracket], "passage": sp_.passage}
         for name in ("mode", "old_tangent", "new_A"):
             if getattr(sp_, name) is not None:
                 arrays[name] = np.asarray(getattr(sp_, name))
@@ -2369,7 +2788,8 @@ def _decode(c: _Continuer, meta: dict, arrays: dict, full: bool = False):
         sp_ = _Special(m["type"], p, m["error"], detail=m["detail"], symmetry=m["symmetry"],
                        eigenvalue=m["eigenvalue"], space=m["space"], mode=arrays.get("mode"),
                        windows=tuple(m["windows"]), old_tangent=arrays.get("old_tangent"),
-                       new_A=None if arrays.get("new_A") is None else np.asarray(arrays["new_A"], np.int64))
+                       new_A=None if arrays.get("new_A") is None else np.asarray(arrays["new_A"], np.int64),
+                       bracket=tuple(m.get("bracket", ())), passage=m.get("passage", ""))
     return p, meta["kind"], sp_, meta.get("state")
 
 
@@ -2532,7 +2952,10 @@ def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: 
         λ ↦ :class:`~rodopt.transcribe.Problem` on one fixed mesh (:func:`parameter_family` builds
         it for an end value or a preset model's parameter), or a :class:`DomainFamily`: λ is then
         the domain length T, each T on its own mesh, followed cell by cell of the mesh (module
-        notes; the range above the mesh spacing h).
+        notes; the range above the mesh spacing h).  On a fixed mesh the problems may carry one
+        length or shortening constraint (the same kind at every λ; its value or radius may move
+        with λ): its tension is then continued with the branch and reported in each point's
+        ``constraints``; not with a :class:`DomainFamily`.
     lam0 : float
         The start; ``lam_min ≤ lam0 ≤ lam_max``.
     lam_min, lam_max : float
@@ -2696,11 +3119,14 @@ def _switch_direction(c: _Continuer, sp_: _Special) -> tuple:
     z_star = c.remap(q.z, q.A, A)
     old = c.remap(sp_.old_tangent, q.A, A)
     phi = sp_.mode[1:-1]
-    y = np.zeros(len(A))
-    if len(A):
-        rhs = q.H[1:-1, 1:-1] @ phi - (sp_.eigenvalue or 0.0) * fam.mf * phi
-        y = np.linalg.lstsq(fam.Wf_at(q.lam)[A].toarray().T, rhs, rcond=None)[0]
-    d = np.concatenate([phi, y, [0.0]])
+    if getattr(fam, "extra", 0):            # the multipliers include a tension (_IntegralContinuer)
+        d = c.mode_direction(q, A, phi, sp_.eigenvalue)
+    else:
+        y = np.zeros(len(A))
+        if len(A):
+            rhs = q.H[1:-1, 1:-1] @ phi - (sp_.eigenvalue or 0.0) * fam.mf * phi
+            y = np.linalg.lstsq(fam.Wf_at(q.lam)[A].toarray().T, rhs, rcond=None)[0]
+        d = np.concatenate([phi, y, [0.0]])
     d = d - c.dot(d, old, A) / c.dot(old, old, A) * old
     d = d / math.sqrt(c.dot(d, d, A))
     return z_star, A, d
@@ -2810,7 +3236,8 @@ class _Builder:
                     type=raw.type, param=p.lam, branch=bid, point=k, s=rec.s, energy=rec.energy, error=raw.error,
                     tolerance=self.o.locate_tol, symmetry=raw.symmetry, eigenvalue=raw.eigenvalue, space=raw.space,
                     mode=raw.mode, u=p.u.copy(), windows=raw.windows,
-                    window_starts=tuple(float(self.c.starts(p)[w]) for w in raw.windows), detail=raw.detail))
+                    window_starts=tuple(float(self.c.starts(p)[w]) for w in raw.windows), detail=raw.detail,
+                    bracket=tuple(float(b) for b in raw.bracket), passage=raw.passage))
             elif kind == "bifurcation" and origin is not None:
                 rec = replace(rec, special=origin)
             records.append(rec)
@@ -2823,3 +3250,236 @@ class _Builder:
         fam = self.c.result_family()
         return ContinuationResult(self.branches, self.specials, fam.mesh, fam.pairs, (float(lo), float(hi)), self.o,
                                   seconds, resumed)
+
+
+# ---- an integral constraint (length, shortening): its tension as one more unknown ------------
+
+def _check_integral(p: Problem, ref: Problem | None) -> None:
+    """A problem of :class:`_IntegralFamily`: windows and one integral constraint, the same kind at every λ."""
+    from .constraints import IntegralConstraint
+    others = [c.name for c in p.constraints if c.name != "windows" and not isinstance(c, IntegralConstraint)]
+    if others or len(p.integrals) != 1:
+        raise ValueError(f"continuation with an integral constraint takes the windows and one length or shortening "
+                         f"constraint, got {[c.name for c in p.constraints]}")
+    if ref is not None and type(p.integrals[0]) is not type(ref.integrals[0]):
+        raise ValueError("problem_at must keep the kind of integral constraint (length or shortening)")
+
+
+#: CasADi cell functions of an integral's density (value, gradient, Hessian in (u_k, u_{k+1})), by
+#: (constraint class, radius, cells): built once, as the energy's are (:func:`rodopt.kkt.energy_derivatives`).
+_INTEGRAL_CELLS: dict = {}
+
+
+def _integral_cells(con, n_cells: int):
+    key = (type(con), float(con.radius), n_cells)
+    fn = _INTEGRAL_CELLS.get(key)
+    if fn is None:
+        from .mesh import gauss2
+        if len(_INTEGRAL_CELLS) > 16:
+            _INTEGRAL_CELLS.clear()
+        ul, ur, h = ca.SX.sym("ul"), ca.SX.sym("ur"), ca.SX.sym("h")
+        e = gauss2(con.density(), ul, ur, h)          # the NLP's own quadrature (IntegralConstraint.cells)
+        Hq, gq = ca.hessian(e, ca.vertcat(ul, ur))
+        fn = _INTEGRAL_CELLS[key] = ca.Function("integral_cells", [ul, ur, h],
+                                                [e, gq, ca.reshape(Hq, 4, 1)]).map(n_cells)
+    return fn
+
+
+class _IntegralFamily(_Family):
+    """A fixed-mesh family with one integral constraint Q_h(u) = L (length or shortening).
+
+    Its tension τ (the constraint's multiplier, τ = dF*/dL) is one more unknown, stored in z
+    between the window multipliers and λ: z = [v, f_A, τ, λ].  The KKT system is that of the
+    Lagrangian F_h − τ (Q_h − L):
+
+        G = [ ∇F_h − τ ∇Q_h at the free nodes − W_𝒜ᵀ f ;  W_𝒜 u ;  Q_h(u) − L ],
+
+    Q_h by the two-point Gauss rule per cell exactly as the NLP computes it.  The Hessian a point
+    carries (``_Pt.H``) is that of the Lagrangian, ∇²F_h − τ ∇²Q_h, with ∇Q_h and Q_h attached to it
+    (``H.gQ``, ``H.Q``): :meth:`jacobian` borders the system with them at the same u.  Callers
+    that pass the multipliers without τ (the event code, a journal read back) get the
+    least-squares τ of the stationarity rows at (v, f, λ), exact at a KKT point.
+    """
+
+    extra = 1
+
+    def constraint(self, lam: float):
+        return self.problem(lam).integrals[0]
+
+    def polish_problem(self, lam: float, start) -> Problem | None:
+        # the windows polish on the effective problem b − τq at the start's tension (the rows of
+        # Problem (A) alone would pull u off the length); without a reported tension, no polish
+        rep = (getattr(start, "constraints", None) or {}).get(self.constraint(lam).name)
+        return self.problem(lam).effective({self.constraint(lam).name: rep}) if rep else None
+
+    def integral(self, lam: float, u: np.ndarray) -> tuple:
+        """(Q_h(u), ∇Q_h, ∇²Q_h) at λ (all nodes)."""
+        con = self.constraint(lam)
+        N = u.size
+        e, g, H = (np.asarray(a) for a in _integral_cells(con, N - 1)(u[:-1].reshape(1, -1),
+                                                                      u[1:].reshape(1, -1),
+                                                                      self.mesh.cells.reshape(1, -1)))
+        grad = np.zeros(N)
+        np.add.at(grad, np.arange(N - 1), g[0])
+        np.add.at(grad, np.arange(1, N), g[1])
+        k = np.arange(N - 1)
+        hess = sp.coo_matrix((np.concatenate([H[0], H[2], H[1], H[3]]),
+                              (np.concatenate([k, k, k + 1, k + 1]), np.concatenate([k, k + 1, k, k + 1]))),
+                             shape=(N, N)).tocsr()
+        return float(e.sum()), grad, hess
+
+    def _tau_ls(self, g, gQ, f, A, lam) -> float:
+        """τ minimizing the stationarity residual ∇F − W_Aᵀ f − τ ∇Q in the inverse lumped mass."""
+        r = g[1:-1] - self.rows(A, lam)[1].T @ f
+        q = gQ[1:-1]
+        den = float(q @ (q / self.mf))
+        return float(q @ (r / self.mf)) / den if den > 0 else 0.0
+
+    def tension(self, v, f, lam, A) -> float:
+        p = self.problem(lam)
+        u = self.full_u(v, lam)
+        _, g, _ = energy_derivatives(p, u)
+        return self._tau_ls(g, self.integral(lam, u)[1], np.asarray(f, float), A, lam)
+
+    def residual(self, v, f, lam, A):
+        """(G, F_h, ∇ of the Lagrangian, its Hessian with ∇Q_h attached, u); `f` is f_A with τ last, or f_A."""
+        p = self.problem(lam)
+        u = self.full_u(v, lam)
+        e, g, H = energy_derivatives(p, u)
+        Q, gQ, HQ = self.integral(lam, u)
+        WA, WfA, _ = self.rows(A, lam)
+        f = np.asarray(f, float)
+        if f.size == len(A) + 1:
+            tau, f = float(f[-1]), f[:-1]
+        else:
+            tau = self._tau_ls(g, gQ, f, A, lam)
+        gL = g - tau * gQ
+        HL = (H - tau * HQ).tocsr()
+        HL.gQ, HL.Q, HL.tau = gQ, Q, tau    # the border of the Jacobian at this u (read by jacobian)
+        r = np.concatenate([gL[1:-1] - WfA.T @ f, WA @ u, [Q - self.constraint(lam).value]])
+        return r, e, gL, HL, u
+
+    def r_lam(self, v, f, lam, A) -> np.ndarray:
+        f = np.asarray(f, float)
+        if f.size == len(A):            # one τ for both sides of the difference
+            f = np.append(f, self.tension(v, f, lam, A))
+        return super().r_lam(v, f, lam, A)
+
+    def weights(self, m: int) -> np.ndarray:
+        return np.concatenate([self.mf, np.ones(m), [1.0, 1.0]])       # τ weighted as a multiplier
+
+    def jacobian(self, H, A, col=None, row=None, lam: float | None = None) -> sp.csc_matrix:
+        """[[H_ff, −W_Aᵀ, −∇Q, col_u], [W_A, 0, 0, col_w], [∇Qᵀ, 0, 0, col_Q], [row]]."""
+        n, m = self.n, len(A)
+        Hc = H[1:-1, 1:-1].tocoo()
+        Wc = self.rows(A, lam)[2]
+        q, k = H.gQ[1:-1], np.arange(n)
+        rows = [Hc.row, Wc.col, n + Wc.row, k, np.full(n, n + m)]
+        cols = [Hc.col, n + Wc.row, Wc.col, np.full(n, n + m), k]
+        vals = [Hc.data, -Wc.data, Wc.data, -q, q]
+        size = n + m + 1
+        if col is not None:
+            rows.append(np.arange(size))
+            cols.append(np.full(size, size))
+            vals.append(col)
+            size += 1
+        if row is not None:
+            rows.append(np.full(row.size, size - 1))
+            cols.append(np.arange(row.size))
+            vals.append(row)
+        return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(size, size))
+
+
+class _IntegralContinuer(_Continuer):
+    """:class:`_Continuer` on an :class:`_IntegralFamily`: z carries τ before λ.
+
+    The corrector, tangent, events and location are the fixed mesh's; what differs: the
+    multipliers handed to the family include τ (:meth:`split`), a z or tangent without τ (built by
+    the event code from f_A) gets it inserted (:meth:`correct`), the length row is an equality row
+    held in the second variation (:meth:`analyse`: ∇Q_h is one more strongly active row, so the
+    Morse index is that of the constrained problem), and the certificate checks Q_h(u) = L.
+    """
+
+    def split(self, z, A):
+        n = self.fam.n
+        return z[:n], z[n:-1], float(z[-1])
+
+    def _with_tau(self, z: np.ndarray, A) -> np.ndarray:
+        n, m = self.fam.n, len(A)
+        if z.size != n + m + 1:
+            return z
+        v, f, lam = z[:n], z[n:n + m], float(z[-1])
+        return np.concatenate([v, f, [self.fam.tension(v, f, lam, A), lam]])
+
+    def correct(self, z0, t0, ds, A, lam_fixed: bool = False) -> _Pt | None:
+        z0 = self._with_tau(np.asarray(z0, float), A)
+        if t0 is not None and t0.size == z0.size - 1:
+            t0 = np.insert(t0, t0.size - 1, 0.0)
+        return super().correct(z0, t0, ds, A, lam_fixed)
+
+    def tangent(self, p: _Pt, t_prev: np.ndarray) -> np.ndarray | None:
+        fam = self.fam_of(p)
+        v, f, lam = self.split(p.z, p.A)
+        if t_prev.size == p.z.size - 1:
+            t_prev = np.insert(t_prev, t_prev.size - 1, 0.0)
+        w = fam.weights(len(p.A))
+        rhs = np.zeros(p.z.size)
+        rhs[-1] = 1.0
+        t = _solve(fam.jacobian(p.H, p.A, fam.r_lam(v, f, lam, p.A), w * t_prev, lam=lam), rhs)
+        if t is None:
+            return None
+        return t / math.sqrt(float(t @ (w * t)))
+
+    def remap(self, z: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        n = self.fam.n
+        if z.size != n + len(A) + 2:
+            return super().remap(z, A, B)
+        full = np.zeros(self.fam.M)
+        full[A] = z[n:n + len(A)]
+        return np.concatenate([z[:n], full[B], z[n + len(A):]])
+
+    def analyse(self, p: _Pt, vectors: bool = False) -> Stability:
+        if p.stab is not None and (not vectors or (p.spec is not None and "P" in p.spec)):
+            return p.stab
+        fam = self.fam_of(p)
+        f = p.f_all(fam.M)
+        active = np.zeros(fam.M, bool)
+        active[p.A] = True
+        t = self.tols(p)
+        fmax = float(np.abs(f).max()) if f.size else 0.0
+        # the length row as one more strongly active row: its "force" is above the strong threshold
+        # and, being max(fmax, …), leaves the thresholds of the windows as they were
+        f_q = max(fmax, 2.0 * max(t.multiplier_sign(fmax), STRONG * fmax))
+        Wf = sp.vstack([fam.Wf_at(p.lam), sp.csr_matrix(p.H.gQ[1:-1].reshape(1, -1))]).tocsr()
+        stab, spec = _second_variation(p.H, Wf, fam.mf, np.append(f, f_q), np.append(self.B(p), 0.0),
+                                       np.append(active, True), fam.kind, t, self.o, vectors=vectors)
+        p.stab, p.spec = stab, spec
+        return stab
+
+    def report_of(self, p: _Pt) -> dict:
+        fam = self.fam_of(p)
+        con = fam.constraint(p.lam)
+        return {con.name: {"value": float(con.value), "achieved": float(con.cells(fam.mesh, p.u).sum()),
+                           "tension": float(p.z[-2])}}
+
+    def certify(self, p: _Pt) -> tuple[bool, tuple, dict]:
+        ok, fails, res = super().certify(p)
+        fam = self.fam_of(p)
+        con = fam.constraint(p.lam)
+        (name, rep), = self.report_of(p).items()
+        gap = abs(rep["achieved"] - rep["value"])
+        res = {**res, name: gap}
+        if not gap <= max(10 * self.o.tol, 1e-12) * max(1.0, abs(con.value)):     # IntegralConstraint.feasible
+            fails, ok = fails + (name,), False
+        return ok, fails, res
+
+    def record(self, p: _Pt, kind: str = "regular") -> BranchPoint:
+        return replace(super().record(p, kind), constraints=self.report_of(p))
+
+    def mode_direction(self, q: _Pt, A: np.ndarray, phi: np.ndarray, eigenvalue: float | None) -> np.ndarray:
+        """The critical mode φ with its multipliers (windows of A and τ) and dλ = 0, for a branch switch."""
+        fam = self.fam
+        rhs = q.H[1:-1, 1:-1] @ phi - (eigenvalue or 0.0) * fam.mf * phi
+        C = np.vstack([fam.Wf_at(q.lam)[A].toarray(), q.H.gQ[1:-1].reshape(1, -1)])
+        y = np.linalg.lstsq(C.T, rhs, rcond=None)[0]
+        return np.concatenate([phi, y, [0.0]])

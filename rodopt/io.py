@@ -668,6 +668,7 @@ BRANCH_COLUMNS: dict[str, type] = {
     "s": float, "face_index": int, "min_eig": float, "cone_min": float, "cone_exact": bool, "morse_exact": bool,
     "n_active": int, "n_weak": int, "contact_mass": float, "u_max_abs": float, "u_mid": float,
     "dparam_ds": float, "certified": bool, "kind": str, "special": int, "newton_iterations": int, "file": str,
+    "tension": float,       # τ of a length or shortening constraint (empty without one)
 }
 
 #: The files of a continuation folder.

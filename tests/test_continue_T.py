@@ -307,3 +307,46 @@ def test_double_well_bifurcations_in_T_and_branch_switching():
     assert all(p.morse_index == 1 for p in second.points if p.kind != "bifurcation")
     end = lambda br: min((p for p in br.points if p.param == pytest.approx(2.3)), key=lambda p: p.energy)
     assert end(first).energy < end(second).energy < end(trivial).energy
+
+
+def test_a_non_regular_event_in_T_is_passed_by_a_natural_parameter_step():
+    """The simple model at 20 per turn in its contact-interval regime: near T = 5.36 a dozen windows
+    (pairs about to merge at a cell boundary, and their mirror images)
+    close together and no active set lets every one go the right way — the branch used to end
+    there.  Away from a fold T parametrizes the branch, so a step in T itself crosses it; the
+    problem is convex, so the branch is the minimizer and every point, the ones past the events
+    included, is rodopt.solve's at the same T (IPOPT to its barrier error)."""
+    dom = DomainFamily(Problem(make_model("simple"), make_mesh(5.3, 20), 1.0, 1.0))
+    res = follow_branch(dom, 5.3, 5.3, 5.42, direction=+1, options=ContinuationOptions(ds=0.1))
+    (br,) = res.branches
+    assert br.ends[1] == "reached λ = 5.42"
+    passed = [e for e in res.events if e.passage == "natural"]
+    assert len(passed) >= 1
+    for e in passed:
+        lo, hi = e.bracket
+        assert 0 < hi - lo == pytest.approx(e.error) and hi == pytest.approx(e.param)
+        assert "natural-parameter step" in e.detail and e.to_dict()["passage"] == "natural"
+    assert all(p.certified and p.stable for p in br.points) and np.all(np.diff(br.param) > 0)
+    after = [br.points[e.point] for e in passed]
+    for p in after + br.points[::max(1, len(br.points) // 4)] + [br.points[-1]]:
+        ref = rodopt.solve(dom(p.param))
+        assert ref.success and p.energy == pytest.approx(ref.energy, rel=1e-7)
+
+
+def test_a_fork_at_a_contact_event_is_reported_and_a_convex_problem_has_none():
+    """The rod (r = 2, α = ½) in T at 50 per turn: at T = 3.0969435 the windows at x = 0.38, 0.7169,
+    1.38 and 1.7169 open and two others close — either 77 and 132 (the set followed) or 73 and
+    136, whose piece goes on past T = 3.0999 where the followed one ends at a corner (the
+    continuation from T = 3.11 downwards comes through it to the same energies to 1e-15).  Both
+    admissible: a nonsmooth branch point, reported in the event's detail.  A convex problem's set
+    is unique: the simple model's events never report one."""
+    rod = Problem(make_model("rod", {"r": 2.0, "alpha": 0.5}), make_mesh(3.0, 50))
+    res = follow_branch(DomainFamily(rod), 3.0, 3.0, 3.0975, rodopt.solve(rod), direction=+1)
+    (fork,) = [e for e in res.events if "forks" in e.detail]
+    assert fork.param == pytest.approx(3.0969435, abs=1e-6)
+    other = fork.detail[fork.detail.index("forks"):]
+    assert "window 73 (x = 0.736943) closes" in other and "window 136 (x = 1.36) closes" in other
+    assert "window 77 (x = 0.776943) closes" in fork.detail.split("; the branch forks")[0]
+    simple = Problem(make_model("simple"), make_mesh(2.6, 20), 1.0, 1.0)
+    res = follow_branch(DomainFamily(simple), 2.6, 2.6, 3.2, rodopt.solve(simple), direction=+1)
+    assert res.events and not any("forks" in e.detail for e in res.events)

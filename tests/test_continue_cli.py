@@ -340,7 +340,8 @@ def test_continuation_family_rebuilds_custom_models_and_checks_the_configuration
     assert p.mesh is fam(1.0).mesh and p.u_left == 1.0
     ends = continuation_family(cfg, "domain.ends")(0.25)
     assert (ends.u_left, ends.u_right) == (0.25, 0.25)
-    for key, data, word in (("model.params.k", {"constraint": {"length": 60}}, "constraint.length"),
+    for key, data, word in (("model.params.k", {"constraint": {"thickness": 0.1}}, "constraint.thickness"),
+                            ("domain.T", {"constraint": {"length": 60}}, "constraint.length"),
                             ("model.params.k", {"solver": {"bounds": [-2, 2]}}, "solver.bounds"),
                             ("domain.u_lft", {}, "did you mean 'domain.u_left'")):
         bad = Config.from_dict({**cfg.to_dict(), **data})
