@@ -119,7 +119,7 @@ import scipy.sparse.linalg as spla
 
 from .corrector import previous_active
 from .diagnostics import escape_threshold
-from .kkt import energy_derivatives, kkt_residual, nullspace_smallest, polish
+from .kkt import cached_per_model, energy_derivatives, kkt_residual, nullspace_smallest, polish
 from .mesh import Mesh, make_mesh, primitive, window_matrix
 from .models import PRESETS, ModelError, make_model
 from .solution import Result, Solution
@@ -990,8 +990,10 @@ class _Continuer:
     def step_to(self, p0: _Pt, sigma: float, tangent: bool = False, stab: bool = False) -> _Pt | None:
         """The point at pseudo-arclength sigma from p0 along its tangent, with its tangent and stability."""
         q = self.correct(p0.z, p0.t, sigma, p0.A)
-        if q is None:
-            return None
+        return None if q is None else self.finish(q, p0, sigma, tangent, stab)
+
+    def finish(self, q: _Pt, p0: _Pt, sigma: float, tangent: bool, stab: bool) -> _Pt | None:
+        """q, corrected at arclength sigma from p0: its s, its tangent (oriented by p0's) and stability."""
         q.s = p0.s + sigma
         if tangent or stab:
             q.t = self.tangent(q, p0.t)
@@ -1126,16 +1128,11 @@ _DGDH: dict = {}
 
 def _cell_dgdh(model, n_cells: int):
     """∂/∂h of each cell's ∇e(u_k, u_{k+1}, h) (CasADi, mapped over the cells; cached per model)."""
-    key = (id(model), n_cells)
-    hit = _DGDH.get(key)
-    if hit is None or hit[0] is not model:
-        if len(_DGDH) > 16:
-            _DGDH.clear()
+    def build():
         ul, ur, h = ca.SX.sym("ul"), ca.SX.sym("ur"), ca.SX.sym("h")
         g = ca.gradient(cell_energy(model)(ul, ur, h), ca.vertcat(ul, ur))
-        fn = ca.Function("cell_dgdh", [ul, ur, h], [ca.jacobian(g, h)]).map(n_cells)
-        hit = _DGDH[key] = (model, fn)
-    return hit[1]
+        return ca.Function("cell_dgdh", [ul, ur, h], [ca.jacobian(g, h)]).map(n_cells)
+    return cached_per_model(_DGDH, model, n_cells, build)
 
 
 def _round_floor(fam: _Family, H, u, f, A, lam, cells: np.ndarray | None = None) -> np.ndarray:
@@ -1521,13 +1518,7 @@ class _TContinuer(_Continuer):
             # (simple model, T = 4.25 → 4.2999 at 20 per turn: a multiplier at 0.7 came back at −22,
             # past the event where it crossed 0, which the arclength steps then find)
             return None
-        q.s = p0.s + sigma
-        q.t = self.tangent(q, p0.t)
-        if q.t is None:
-            return None
-        if stab:
-            self.analyse(q)
-        return q
+        return self.finish(q, p0, sigma, True, stab)
 
     def record(self, p: _Pt, kind: str = "regular") -> BranchPoint:
         fam = self.fam_of(p)

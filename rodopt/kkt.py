@@ -88,22 +88,36 @@ class KKTPoint:
 _MAPPED: dict = {}
 
 
-def _mapped_cells(model, n_cells: int):
+def cached_per_model(cache: dict, model, n_cells: int, build):
+    """``build()`` for (model, n_cells), kept in `cache` (at most 16 entries).
+
+    The model is held with its value, so a new model that reuses a freed one's ``id`` is not
+    taken for it.
+    """
     key = (id(model), n_cells)
-    hit = _MAPPED.get(key)
+    hit = cache.get(key)
     if hit is None or hit[0] is not model:
-        if len(_MAPPED) > 16:
-            _MAPPED.clear()
-        fn = cell_derivatives(model).map(n_cells)
-        buf, run = fn.buffer()
-        ins = [np.empty(n_cells) for _ in range(fn.n_in())]
-        outs = [np.empty(fn.size1_out(i) * fn.size2_out(i)) for i in range(fn.n_out())]
-        for i, a in enumerate(ins):
-            buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(outs):
-            buf.set_res(i, memoryview(a))
-        hit = _MAPPED[key] = (model, fn, buf, run, ins, outs)
-    return hit
+        if len(cache) > 16:
+            cache.clear()
+        hit = cache[key] = (model, build())
+    return hit[1]
+
+
+def _buffered(fn, n_cells: int) -> tuple:
+    """(fn, buf, run, ins, outs): `fn` evaluated in place on NumPy arrays through a CasADi buffer."""
+    buf, run = fn.buffer()
+    ins = [np.empty(n_cells) for _ in range(fn.n_in())]
+    outs = [np.empty(fn.size1_out(i) * fn.size2_out(i)) for i in range(fn.n_out())]
+    for i, a in enumerate(ins):
+        buf.set_arg(i, memoryview(a))
+    for i, a in enumerate(outs):
+        buf.set_res(i, memoryview(a))
+    return fn, buf, run, ins, outs
+
+
+def _mapped_cells(model, n_cells: int):
+    return (model,) + cached_per_model(_MAPPED, model, n_cells,
+                                       lambda: _buffered(cell_derivatives(model).map(n_cells), n_cells))
 
 
 def _cells(problem: Problem, u: np.ndarray):
