@@ -508,7 +508,8 @@ def _clean_continuation_temporaries(out: Path) -> None:
 
 
 def continue_branch(config, key: str, start: float, stop: float, out=None, *, max_branches: int = DEFAULT_MAX_BRANCHES,
-                    ds: float | None = None, max_points: int | None = None, options=None, log=None,
+                    ds: float | None = None, max_points: int | None = None, max_jump: float | None = None,
+                    options=None, log=None,
                     lock=None, workers: int = 1, scheduler: str | None = None, runner=None) -> ContinuationRun:
     """Continue the solution of a configuration in one of its keys, from KEY = `start` to `stop` (``rodopt continue``).
 
@@ -551,8 +552,13 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     max_points : int, optional
         At most this many steps per direction of each branch
         (:attr:`~rodopt.continuation.ContinuationOptions.max_steps`).
+    max_jump : float, optional
+        Where a branch has no continuation past a contact event, go on onto the nearby KKT
+        point when its energy is within this (relative) of the predictor's
+        (:attr:`~rodopt.continuation.ContinuationOptions.max_jump`; default 0: the branch ends).
     options : ContinuationOptions, optional
-        Default: the library's with ``tol`` = ``solver.tol``; `ds` and `max_points` override it.
+        Default: the library's with ``tol`` = ``solver.tol``; `ds`, `max_points` and `max_jump`
+        override it.
     log : callable, optional
         Called with progress lines (``print`` for the command line); None is silent.
     lock : callable, optional
@@ -614,6 +620,11 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
         opts = replace(opts, ds=ds, ds_max=max(opts.ds_max, ds), ds_min=min(opts.ds_min, ds))
     if max_points is not None:
         opts = replace(opts, max_steps=_count("--max-points", max_points))
+    if max_jump is not None:
+        jump = _finite("--max-jump", max_jump)
+        if jump < 0:
+            raise ConfigError(f"--max-jump: a relative energy difference must be >= 0, got {max_jump!r}")
+        opts = replace(opts, max_jump=jump)
     check_continuation_key(cfg, key)
     cfg_a = with_value(cfg, key, a)
     try:

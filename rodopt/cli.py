@@ -152,6 +152,10 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--ds", type=float, default=None, metavar="DS", help="first arclength step (default 0.05)")
     k.add_argument("--max-points", type=int, default=None, metavar="N",
                    help="at most N steps per direction of each branch (default 400)")
+    k.add_argument("--max-jump", type=float, default=None, metavar="REL",
+                   help="where a branch has no continuation past a contact event (a corner of the discrete "
+                        "problem), go on onto the nearby KKT point when its energy is within REL (relative) of "
+                        "the predictor's; recorded as an event with passage 'jump' (default 0: the branch ends)")
     k.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes for the branches switched onto at bifurcations, each followed as a task "
                         "(default 1: one after the other); the result is the serial one")
@@ -380,7 +384,8 @@ def _continue(args) -> int:
         if missing:
             raise UsageError(f"continue --event: the following arguments are required: {', '.join(missing)}")
         ignored = [n for n, v in (("--max-branches", args.max_branches), ("--ds", args.ds),
-                                  ("--max-points", args.max_points), ("--workers", args.workers),
+                                  ("--max-points", args.max_points), ("--max-jump", args.max_jump),
+                                  ("--workers", args.workers),
                                   ("--scheduler", args.scheduler)) if v is not None]
         if ignored:
             raise UsageError(f"continue --event: {ignored[0]} applies to the one-parameter continuation only")
@@ -412,7 +417,7 @@ def _continue(args) -> int:
     from .workers import run_tasks
     run = continue_branch(cfg, args.param, args.start, args.stop, out,
                           max_branches=DEFAULT_MAX_BRANCHES if args.max_branches is None else args.max_branches,
-                          ds=args.ds, max_points=args.max_points, log=print, lock=lock,
+                          ds=args.ds, max_points=args.max_points, max_jump=args.max_jump, log=print, lock=lock,
                           workers=1 if args.workers is None else args.workers, scheduler=args.scheduler,
                           runner=run_tasks)
     if run.solved:

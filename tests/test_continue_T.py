@@ -350,3 +350,24 @@ def test_a_fork_at_a_contact_event_is_reported_and_a_convex_problem_has_none():
     simple = Problem(make_model("simple"), make_mesh(2.6, 20), 1.0, 1.0)
     res = follow_branch(DomainFamily(simple), 2.6, 2.6, 3.2, rodopt.solve(simple), direction=+1)
     assert res.events and not any("forks" in e.detail for e in res.events)
+
+
+def test_max_jump_lets_the_rod_go_on_past_the_corner_as_a_recorded_jump(tmp_path, capsys):
+    # where the piece followed from T = 3 ends (3.0999, no continuation), --max-jump steps onto
+    # the nearby KKT point, an event with passage "jump"; a negative value is refused naming the option
+    cfg = tmp_path / "rod.yaml"
+    cfg.write_text("model: {name: rod, params: {r: 2.0, alpha: 0.5}}\ndomain: {T: 3.09}\nmesh: {per_turn: 50}\n")
+    assert main(["continue", str(cfg), "--param", "domain.T", "--from", "3.09", "--to", "3.0975",
+                 "--max-jump", "-1", "--out", str(tmp_path / "bad")]) == 2
+    assert "--max-jump" in capsys.readouterr().err and not (tmp_path / "bad" / "branches.csv").exists()
+    out = tmp_path / "jump"
+    cfg.write_text("model: {name: rod, params: {r: 2.0, alpha: 0.5}}\ndomain: {T: 3}\nmesh: {per_turn: 50}\n")
+    assert main(["continue", str(cfg), "--param", "domain.T", "--from", "3", "--to", "3.102",
+                 "--max-jump", "1e-4", "--max-branches", "1", "--out", str(out)]) == 0
+    jumps = [s for s in read_special_points(out) if s.get("passage") == "jump"]
+    rows = read_branches(out)
+    assert max(r["param"] for r in rows) == pytest.approx(3.102)
+    assert jumps and all(3.099 < s["param"] < 3.101 and "jump" in s["detail"] for s in jumps)
+    # onto the other piece of the fork at 3.0969435: windows 73 and 136 closed, 77 and 132 open
+    assert any("window 73 (x = 0.739894) closes" in s["detail"] and "window 77 (x = 0.779894) opens" in s["detail"]
+               for s in jumps)
