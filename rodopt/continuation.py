@@ -1851,6 +1851,19 @@ def stability(problem: Problem, solution, options: ContinuationOptions | None = 
     Returns
     -------
     Stability
+
+    Raises
+    ------
+    ValueError
+        A problem with a length or shortening constraint whose solution does not report its
+        tension (``solution.constraints[name]["tension"]``, as solves and branch points do).
+
+    Notes
+    -----
+    With a length or shortening constraint Q_h(u) = L the second variation is that of the
+    Lagrangian, ∇²F_h − τ ∇²Q_h (τ the reported tension), on the tangent space of the
+    constraint as well: ∇Q_h is one more strongly active row, as in the continuation's own
+    stability.
     """
     o = options or ContinuationOptions(tol=getattr(solution, "tol", 1e-10))
     u = np.asarray(solution.u, float)
@@ -1864,7 +1877,21 @@ def stability(problem: Problem, solution, options: ContinuationOptions | None = 
     m[1:] += 0.5 * h
     active = np.asarray(getattr(solution, "active", f > 0), bool) if f.size else np.zeros(0, bool)
     t = Tolerances.for_solution(o.tol, mesh.x, u, primitive(mesh.x, u), h=mesh.h)
-    return _second_variation(H, W[:, 1:-1].tocsr(), m[1:-1], f, W @ u, active, problem.kind, t, o)[0]
+    Wf, B = W[:, 1:-1].tocsr(), W @ u
+    for con in problem.integrals:
+        # Why: without the row and the tension's curvature the verdict is that of another problem
+        # (the rod with its length held: the smallest eigenvalue 0.109 without the row, 0.433 with it)
+        rep = (getattr(solution, "constraints", None) or {}).get(con.name) or {}
+        if rep.get("tension") is None:
+            raise ValueError(f"stability: the problem has a {con.name} constraint and the solution reports no "
+                             f"tension for it (solution.constraints[{con.name!r}]['tension'])")
+        _, gQ, HQ = _IntegralFamily.integral_of(con, mesh, u)
+        H = (H - float(rep["tension"]) * HQ).tocsr()
+        fmax = float(np.abs(f).max()) if f.size else 0.0
+        Wf = sp.vstack([Wf, sp.csr_matrix(gQ[1:-1].reshape(1, -1))]).tocsr()
+        f = np.append(f, max(fmax, 2.0 * max(t.multiplier_sign(fmax), STRONG * fmax), 1.0))
+        B, active = np.append(B, 0.0), np.append(active, True)
+    return _second_variation(H, Wf, m[1:-1], f, B, active, problem.kind, t, o)[0]
 
 
 def mirror_class(x: np.ndarray, u: np.ndarray, mode: np.ndarray, mass: np.ndarray | None = None,
@@ -3305,11 +3332,15 @@ class _IntegralFamily(_Family):
 
     def integral(self, lam: float, u: np.ndarray) -> tuple:
         """(Q_h(u), ∇Q_h, ∇²Q_h) at λ (all nodes)."""
-        con = self.constraint(lam)
+        return self.integral_of(self.constraint(lam), self.mesh, u)
+
+    @staticmethod
+    def integral_of(con, mesh, u: np.ndarray) -> tuple:
+        """(Q_h(u), ∇Q_h, ∇²Q_h) of the integral constraint `con` on `mesh` (all nodes)."""
         N = u.size
         e, g, H = (np.asarray(a) for a in _integral_cells(con, N - 1)(u[:-1].reshape(1, -1),
                                                                       u[1:].reshape(1, -1),
-                                                                      self.mesh.cells.reshape(1, -1)))
+                                                                      mesh.cells.reshape(1, -1)))
         grad = np.zeros(N)
         np.add.at(grad, np.arange(N - 1), g[0])
         np.add.at(grad, np.arange(1, N), g[1])

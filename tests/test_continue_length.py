@@ -128,3 +128,20 @@ def test_cli_continue_in_the_length(tmp_path, L0, capsys):
     assert "constraint.length" in err and "45" in err
     assert main(["continue", str(cfg), "--param", "domain.T", "--from", "4", "--to", "4.5"]) == 2
     assert "constraint.length" in capsys.readouterr().err
+
+
+def test_the_public_stability_of_a_length_constrained_solution_is_the_continuations(L0):
+    # rodopt.continuation.stability on a solve with the length held: the Lagrangian's curvature on
+    # the constraint's tangent space, the same spectrum as the branch point's; a solution without
+    # its tension is refused, not judged as another problem
+    from dataclasses import replace
+    from rodopt.continuation import stability
+    problem_at = continuation_family(_cfg(L0), "constraint.length")
+    res = follow_branch(problem_at, L0, L0, L0 + 0.02, None, direction=+1, options=ContinuationOptions(tol=1e-10))
+    p = res.branches[0].points[-1]
+    sol = res.solution(p)
+    st = stability(problem_at(p.param), sol)
+    np.testing.assert_allclose(st.eigenvalues[:3], p.stability.eigenvalues[:3], rtol=1e-8)
+    assert st.morse_index == p.morse_index == 0
+    with pytest.raises(ValueError, match="reports no tension"):
+        stability(problem_at(p.param), replace(sol, constraints={}))
