@@ -2137,7 +2137,11 @@ def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list, forks: list | None = 
     fam = c.fam
     cands = [(0, k) for k in out] + [(1, k) for k in inn]
     tries = []
-    for sign in (np.sign(pe.t[-1]) or 1.0, -(np.sign(pe.t[-1]) or 1.0)):
+    # a convex problem has one KKT point per λ: its branch never turns back (the simple model in T
+    # from 5.7 at 20 per turn turned back at a degenerate event at 5.7023 and ran back to its start)
+    convex = _convex_at(fam, pe.lam)
+    ahead = np.sign(pe.t[-1]) or 1.0
+    for sign in ((ahead,) if convex else (ahead, -ahead)):
         held = _rate_set(c, pe, cands, sign)
         if held is not None:
             tries.append([(0, k) for k in out if k not in held] + [(1, k) for k in inn if k in held])
@@ -2178,8 +2182,10 @@ def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list, forks: list | None = 
                                                  + len(opened)]]
         if np.all(rates <= 0) and np.any(must < 0):
             q.t, rates, must = -q.t, -rates, -must
+        if convex and np.sign(q.t[-1]) != ahead:
+            continue
         if np.all(rates >= 0) and np.any(must > 0):
-            if forks is not None and not _convex_at(fam, pe.lam):
+            if forks is not None and not convex:
                 mirror = fam.mirror if sym else None
                 orbits_x = sorted({tuple(sorted({k} | ({int(mirror[k])} if mirror is not None and
                                                      int(mirror[k]) in extra else set()))) for k in extra})
@@ -2563,6 +2569,32 @@ def _follow(c: _Continuer, p0: _Pt | None, lam_lo: float, lam_hi: float, half: "
             if c.escaped:
                 reason = (f"escape at λ = {p0.lam:.10g}: the branch runs to max |u| = {c.escaped:.6g} > "
                           f"u_max = {fam.u_max:.6g}")
+            elif p0.t is not None and _convex_at(c.fam, p0.lam):
+                # a convex problem has one KKT point per λ, so λ parametrizes its branch: where contact
+                # events come closer together than the steps resolve (the simple model in T at 20 per
+                # turn stalled at 5.784), a certified solve at λ + δ goes on from the last point
+                fam_e = c.fam
+                nat = _natural_pass(c, p0, o.ds, lam_lo, lam_hi)
+                if nat is not None and nat[0].lam != p0.lam:
+                    q, delta, _, _ = nat
+                    lo_, hi_ = sorted((p0.lam, q.lam))
+                    out = [int(k) for k in np.setdiff1d(p0.A, q.A)] if q.fam is fam_e or q.fam is None else []
+                    inn = [int(k) for k in np.setdiff1d(q.A, p0.A)] if q.fam is fam_e or q.fam is None else []
+                    specials.append(_Special(
+                        "event", q, abs(delta), windows=tuple(sorted(out + inn)), bracket=(p0.lam, q.lam),
+                        passage="natural",
+                        detail=(f"{len(out)} window(s) open and {len(inn)} close in λ ∈ [{lo_:.10g}, {hi_:.10g}], "
+                                f"where the arclength steps fell below ds_min = {o.ds_min:g} (events closer "
+                                "together than the steps resolve); passed by a natural-parameter step (the "
+                                "problem is convex: one KKT point per λ)")))
+                    pts.append((q, "event", len(specials) - 1))
+                    events += 1
+                    if events > o.max_events:
+                        reason = f"more than {o.max_events} contact events"
+                        break
+                    last_change, p0, ds = None, q, o.ds
+                    steps += 1
+                    continue
             break
         c.escaped = 0.0
         hop = c.hop(p0, ds, lam_lo, lam_hi)

@@ -371,3 +371,19 @@ def test_max_jump_lets_the_rod_go_on_past_the_corner_as_a_recorded_jump(tmp_path
     # onto the other piece of the fork at 3.0969435: windows 73 and 136 closed, 77 and 132 open
     assert any("window 73 (x = 0.739894) closes" in s["detail"] and "window 77 (x = 0.779894) opens" in s["detail"]
                for s in jumps)
+
+
+def test_a_convex_branch_in_T_never_turns_back_and_goes_on_where_events_crowd():
+    """The simple model at 20 per turn from T = 5.7, deep in its contact-interval regime: a
+    degenerate event there used to turn the branch back (to its start), and further on the
+    events came closer than ds_min.  A convex problem has one KKT point per T, so its branch is
+    a graph over T: it goes on, by natural-parameter steps where the rates do not resolve an
+    event or the steps stall, and every point is rodopt.solve's."""
+    dom = DomainFamily(Problem(make_model("simple"), make_mesh(5.7, 20), 1.0, 1.0))
+    res = follow_branch(dom, 5.7, 5.7, 5.72, direction=+1, options=ContinuationOptions(max_steps=2000))
+    (br,) = res.branches
+    assert br.ends[1] == "reached λ = 5.72" and np.all(np.diff(br.param) >= 0)
+    assert any(e.passage == "natural" for e in res.events)
+    for p in br.points[::max(1, len(br.points) // 5)] + [br.points[-1]]:
+        ref = rodopt.solve(dom(p.param))
+        assert ref.success and p.energy == pytest.approx(ref.energy, rel=1e-7)
