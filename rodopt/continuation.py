@@ -2422,6 +2422,33 @@ def _natural_tangent(c: _Continuer, pe: _Pt, q: _Pt, d: float, delta: float) -> 
     return True
 
 
+def _convex_hop(c: _Continuer, p0: _Pt, lam_lo: float, lam_hi: float, pts: list, specials: list, why: str):
+    """Past a stall of the arclength steps at p0 for a convex problem: a natural-parameter step, recorded; or None.
+
+    A convex problem has one KKT point per λ, so λ parametrizes its branch: where the steps stall
+    (events closer together than ds_min resolves; a window that crosses back at once — the simple
+    model in T at 20 per turn stalled at 5.784 and at 7.0899), a certified solve at λ + δ goes on
+    from p0 (:func:`_natural_pass`), and the passage is an ``event`` with ``passage: "natural"``.
+    """
+    if p0.t is None or not _convex_at(c.fam, p0.lam):
+        return None
+    fam_e = c.fam
+    nat = _natural_pass(c, p0, c.o.ds, lam_lo, lam_hi)
+    if nat is None or nat[0].lam == p0.lam:
+        return None
+    q, delta, _, _ = nat
+    lo_, hi_ = sorted((p0.lam, q.lam))
+    same = q.fam is fam_e or q.fam is None
+    out = [int(k) for k in np.setdiff1d(p0.A, q.A)] if same else []
+    inn = [int(k) for k in np.setdiff1d(q.A, p0.A)] if same else []
+    specials.append(_Special(
+        "event", q, abs(delta), windows=tuple(sorted(out + inn)), bracket=(p0.lam, q.lam), passage="natural",
+        detail=(f"{len(out)} window(s) open and {len(inn)} close in λ ∈ [{lo_:.10g}, {hi_:.10g}], where {why}; "
+                "passed by a natural-parameter step (the problem is convex: one KKT point per λ)")))
+    pts.append((q, "event", len(specials) - 1))
+    return q
+
+
 def _convex_at(fam, lam: float) -> bool:
     """Whether the family's problem at λ is known convex (one KKT point: no other branch to jump to)."""
     try:
@@ -2569,25 +2596,11 @@ def _follow(c: _Continuer, p0: _Pt | None, lam_lo: float, lam_hi: float, half: "
             if c.escaped:
                 reason = (f"escape at λ = {p0.lam:.10g}: the branch runs to max |u| = {c.escaped:.6g} > "
                           f"u_max = {fam.u_max:.6g}")
-            elif p0.t is not None and _convex_at(c.fam, p0.lam):
-                # a convex problem has one KKT point per λ, so λ parametrizes its branch: where contact
-                # events come closer together than the steps resolve (the simple model in T at 20 per
-                # turn stalled at 5.784), a certified solve at λ + δ goes on from the last point
-                fam_e = c.fam
-                nat = _natural_pass(c, p0, o.ds, lam_lo, lam_hi)
-                if nat is not None and nat[0].lam != p0.lam:
-                    q, delta, _, _ = nat
-                    lo_, hi_ = sorted((p0.lam, q.lam))
-                    out = [int(k) for k in np.setdiff1d(p0.A, q.A)] if q.fam is fam_e or q.fam is None else []
-                    inn = [int(k) for k in np.setdiff1d(q.A, p0.A)] if q.fam is fam_e or q.fam is None else []
-                    specials.append(_Special(
-                        "event", q, abs(delta), windows=tuple(sorted(out + inn)), bracket=(p0.lam, q.lam),
-                        passage="natural",
-                        detail=(f"{len(out)} window(s) open and {len(inn)} close in λ ∈ [{lo_:.10g}, {hi_:.10g}], "
-                                f"where the arclength steps fell below ds_min = {o.ds_min:g} (events closer "
-                                "together than the steps resolve); passed by a natural-parameter step (the "
-                                "problem is convex: one KKT point per λ)")))
-                    pts.append((q, "event", len(specials) - 1))
+            else:
+                q = _convex_hop(c, p0, lam_lo, lam_hi, pts, specials,
+                                f"the arclength steps fell below ds_min = {o.ds_min:g} (events closer together "
+                                "than the steps resolve)")
+                if q is not None:
                     events += 1
                     if events > o.max_events:
                         reason = f"more than {o.max_events} contact events"
@@ -2660,7 +2673,16 @@ def _follow(c: _Continuer, p0: _Pt | None, lam_lo: float, lam_hi: float, half: "
                     np.intersect1d(out, last_change[2]).size or np.intersect1d(inn, last_change[1]).size):
                 reason = (f"a non-regular contact event at λ = {p0.lam:.10g}: the window that just changed "
                           "crosses back at once (the branch turns at a corner of the complementarity conditions)")
-                break
+                q = _convex_hop(c, p0, lam_lo, lam_hi, pts, specials, "the window that just changed crosses back at once")
+                if q is None:
+                    break
+                events += 1
+                if events > o.max_events:
+                    reason = f"more than {o.max_events} contact events"
+                    break
+                last_change, p0, ds = None, q, o.ds
+                steps += 1
+                continue
             if lam_lo <= pe.lam <= lam_hi:
                 forks: list = []
                 B_e = c.B(pe)
