@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -494,6 +495,29 @@ def _write_run(out: Path, cfg: Config, key: str, res, rows: list[dict], specials
     write_continuation(out / "continuation.json", record)
 
 
+@contextmanager
+def _run_folder(out: Path | None, lock):
+    """Hold the output folder of ``rodopt continue`` (and its ``--event`` form) for the block.
+
+    The folder is created if missing and held with ``lock(out)`` (the sweeps' folder lock, from
+    the command line), under which what killed writers left is removed first; a folder this run
+    created and left empty (a failed start, an interrupt) is removed again.  Nothing without `out`.
+    """
+    if out is None:
+        yield
+        return
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with (lock(out) if lock is not None else nullcontext()):
+            if lock is not None:
+                _clean_continuation_temporaries(out)
+            yield
+    finally:
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+
+
 def _clean_continuation_temporaries(out: Path) -> None:
     from .io import PROGRESS_DIR
     progress = out / PROGRESS_DIR
@@ -598,7 +622,6 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     [('bifurcation', 4.945, 'symmetric')]
     """
     import time
-    from contextlib import nullcontext
     from dataclasses import asdict
     from .build import check_continuation_key, continuation_family, with_value
     from .config import UsageError, check_output_dir
@@ -659,32 +682,21 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
             raise UsageError(f"--out {str(out)!r} holds the finished continuation of another run ({other.get('key')} "
                              f"over {other.get('range')}, run key {other.get('run_key')}); give another folder or "
                              f"remove it")
-    created = out is not None and not out.exists()
-    try:
+    with _run_folder(out, lock):
         if out is not None:
-            out.mkdir(parents=True, exist_ok=True)
-        with (lock(out) if (lock is not None and out is not None) else nullcontext()):
-            if out is not None:
-                if lock is not None:
-                    _clean_continuation_temporaries(out)
-                done = _finished(out, record["run_key"])
-                if done is not None:
-                    rec, rows, sps = done
-                    if log is not None:
-                        log(f"continue: {out} holds this finished run (run key {rec['run_key']}): "
-                            f"{rec['summary']['points']} points, {len(sps)} special point(s); nothing solved")
-                    _drop_progress(out)     # left by a run stopped after its last file was written
-                    return ContinuationRun(key, (a, b), rows, sps, rec, None, out, False)
-                if _other_run(out, record["run_key"]) is not None:
-                    raise UsageError(f"--out {str(out)!r}: another finished continuation appeared there")
-            journal = _progress(out, record["run_key"]) if out is not None else None
-            run = _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out,
-                            journal, workers, scheduler, runner)
-            created = False
-            return run
-    finally:
-        if created and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()         # nothing written (a failed start, an interrupt): leave no folder
+            done = _finished(out, record["run_key"])
+            if done is not None:
+                rec, rows, sps = done
+                if log is not None:
+                    log(f"continue: {out} holds this finished run (run key {rec['run_key']}): "
+                        f"{rec['summary']['points']} points, {len(sps)} special point(s); nothing solved")
+                _drop_progress(out)     # left by a run stopped after its last file was written
+                return ContinuationRun(key, (a, b), rows, sps, rec, None, out, False)
+            if _other_run(out, record["run_key"]) is not None:
+                raise UsageError(f"--out {str(out)!r}: another finished continuation appeared there")
+        journal = _progress(out, record["run_key"]) if out is not None else None
+        return _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out,
+                         journal, workers, scheduler, runner)
 
 
 def _progress(out: Path, run_key: str) -> dict | None:
@@ -973,7 +985,6 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
     1.256
     """
     import time
-    from contextlib import nullcontext
     from dataclasses import asdict
     from .build import check_continuation_keys2, config_value, continuation_family2, with_value
     from .config import UsageError, check_output_dir
@@ -1029,65 +1040,55 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
             raise UsageError(f"--out {str(out)!r} holds the finished curve of another run ({other.get('event')} in "
                              f"{other.get('key')} over {other.get('key2')} ∈ {other.get('range2')}, run key "
                              f"{other.get('run_key')}); give another folder or remove it")
-    created = out is not None and not out.exists()
-    try:
+    with _run_folder(out, lock):
         if out is not None:
-            out.mkdir(parents=True, exist_ok=True)
-        with (lock(out) if (lock is not None and out is not None) else nullcontext()):
-            if out is not None:
-                if lock is not None:
-                    _clean_continuation_temporaries(out)
-                done = _curve_finished(out, record["run_key"])
-                if done is not None:
-                    rec, curve = done
-                    if log is not None:
-                        log(f"continue: {out} holds this finished curve (run key {rec['run_key']}): "
-                            f"{len(curve)} points; nothing solved")
-                    return TraceRun(curve, curve.table(), rec, out, False, problem_at2)
-                if _curve_other(out, record["run_key"]) is not None:
-                    raise UsageError(f"--out {str(out)!r}: another finished curve appeared there")
-            sol = _start_solve(cfg_a, setup, f"{key} = {a:g}, {key2} = {mu0:g}", TraceError, log)
-            if log is not None:
-                log(f"  start solved: {sol.status}, energy {sol.energy:.10g}; locating the {event} along {key} "
-                    f"towards {b:g}, then following it over {key2} ∈ [{lo2:g}, {hi2:g}]")
-            from .continuation import ContinuationOptions
-            try:
-                curve = trace_special_point(problem_at2, event, (min(a, b), max(a, b)), (lo2, hi2), lam0=a, mu0=mu0,
-                                            start=sol, direction=1 if b > a else -1, key=key, key2=key2,
-                                            method=method, options=opts,
-                                            continuation=ContinuationOptions(locate_tol=opts.locate_tol,
-                                                                             tol=cfg.solver.tol))
-            except (RuntimeError, ValueError) as exc:
-                raise TraceError(str(exc).replace("λ₀", key).replace("λ", key).replace("μ₀", key2)
-                                 .replace("μ", key2)) from None
-            table = curve.table()
-            summary = {"kind": curve.kind, "method": curve.method, "points": len(curve),
-                       "tolerance": curve.tolerance, "max_error": float(np.max(curve.error)),
-                       "cost": curve.cost.tolist(), "cost_total": int(curve.cost.sum()),
-                       "cost_unit": ("Newton iterations" if curve.method == "extended" else
-                                     "corrector points and solves"),
-                       "windows": curve.windows.tolist(), "start": curve.start,
-                       "ends": [e.replace("μ", key2).replace("λ", key) for e in curve.ends],
-                       "detail": curve.detail.replace("μ₀", key2).replace("λ", key), "start_solve": {"status": sol.status, "method": sol.method,
-                                                               "iterations": sol.iterations, "energy": sol.energy},
-                       "curve_seconds": curve.seconds, "seconds": time.perf_counter() - t0}
-            record = {**record, "complete": True, "versions": versions(), "summary": summary}
-            if log is not None:
-                log(f"continue: {curve.kind} curve of {len(curve)} points ({curve.method}), {key2} over "
-                    f"[{curve.mu.min():.6g}, {curve.mu.max():.6g}], {key} over [{curve.lam.min():.6g}, "
-                    f"{curve.lam.max():.6g}]; stated error ≤ {summary['max_error']:.1e} (tolerance "
-                    f"{curve.tolerance:.0e}); cost {summary['cost_total']} {summary['cost_unit']}; "
-                    f"{curve.seconds:.1f} s")
-                log(f"  {summary['detail']}")
-                log(f"  ends: {summary['ends'][0]} / {summary['ends'][1]}")
-            if out is not None:
-                from .io import write_curve_record, write_curve_table
-                write_curve_table(out / "curve.csv", table)
-                write_curve_record(out / "curve.json", record)
+            done = _curve_finished(out, record["run_key"])
+            if done is not None:
+                rec, curve = done
                 if log is not None:
-                    log(f"  wrote {out / 'curve.csv'}, {out / 'curve.json'}")
-            created = False
-            return TraceRun(curve, table, record, out, True, problem_at2)
-    finally:
-        if created and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()
+                    log(f"continue: {out} holds this finished curve (run key {rec['run_key']}): "
+                        f"{len(curve)} points; nothing solved")
+                return TraceRun(curve, curve.table(), rec, out, False, problem_at2)
+            if _curve_other(out, record["run_key"]) is not None:
+                raise UsageError(f"--out {str(out)!r}: another finished curve appeared there")
+        sol = _start_solve(cfg_a, setup, f"{key} = {a:g}, {key2} = {mu0:g}", TraceError, log)
+        if log is not None:
+            log(f"  start solved: {sol.status}, energy {sol.energy:.10g}; locating the {event} along {key} "
+                f"towards {b:g}, then following it over {key2} ∈ [{lo2:g}, {hi2:g}]")
+        from .continuation import ContinuationOptions
+        try:
+            curve = trace_special_point(problem_at2, event, (min(a, b), max(a, b)), (lo2, hi2), lam0=a, mu0=mu0,
+                                        start=sol, direction=1 if b > a else -1, key=key, key2=key2,
+                                        method=method, options=opts,
+                                        continuation=ContinuationOptions(locate_tol=opts.locate_tol,
+                                                                         tol=cfg.solver.tol))
+        except (RuntimeError, ValueError) as exc:
+            raise TraceError(str(exc).replace("λ₀", key).replace("λ", key).replace("μ₀", key2)
+                             .replace("μ", key2)) from None
+        table = curve.table()
+        summary = {"kind": curve.kind, "method": curve.method, "points": len(curve),
+                   "tolerance": curve.tolerance, "max_error": float(np.max(curve.error)),
+                   "cost": curve.cost.tolist(), "cost_total": int(curve.cost.sum()),
+                   "cost_unit": ("Newton iterations" if curve.method == "extended" else
+                                 "corrector points and solves"),
+                   "windows": curve.windows.tolist(), "start": curve.start,
+                   "ends": [e.replace("μ", key2).replace("λ", key) for e in curve.ends],
+                   "detail": curve.detail.replace("μ₀", key2).replace("λ", key), "start_solve": {"status": sol.status, "method": sol.method,
+                                                           "iterations": sol.iterations, "energy": sol.energy},
+                   "curve_seconds": curve.seconds, "seconds": time.perf_counter() - t0}
+        record = {**record, "complete": True, "versions": versions(), "summary": summary}
+        if log is not None:
+            log(f"continue: {curve.kind} curve of {len(curve)} points ({curve.method}), {key2} over "
+                f"[{curve.mu.min():.6g}, {curve.mu.max():.6g}], {key} over [{curve.lam.min():.6g}, "
+                f"{curve.lam.max():.6g}]; stated error ≤ {summary['max_error']:.1e} (tolerance "
+                f"{curve.tolerance:.0e}); cost {summary['cost_total']} {summary['cost_unit']}; "
+                f"{curve.seconds:.1f} s")
+            log(f"  {summary['detail']}")
+            log(f"  ends: {summary['ends'][0]} / {summary['ends'][1]}")
+        if out is not None:
+            from .io import write_curve_record, write_curve_table
+            write_curve_table(out / "curve.csv", table)
+            write_curve_record(out / "curve.json", record)
+            if log is not None:
+                log(f"  wrote {out / 'curve.csv'}, {out / 'curve.json'}")
+        return TraceRun(curve, table, record, out, True, problem_at2)
