@@ -1128,14 +1128,22 @@ def _trace_relocate(plane, br, sp0, pre, kind, event, lam_range, mu_range, mu0, 
                 break
             dmu = min(dmu * opts.grow, opts.ds_max * M)
         halves[sign] = (out, reason)
+    return _relocated(event if kind == "event" and event == "onset" else kind, key, key2, halves, first,
+                      lambda p: (p.energy, p.u), copt.locate_tol, detail + "; re-located per μ", t_start)
+
+
+def _relocated(kind: str, key, key2, halves: dict, first: tuple, energy_u, tolerance: float, detail: str,
+               t_start: float) -> EventCurve:
+    """The EventCurve of a curve re-located point by point: rows (μ, λ, error, point, cost) of the
+    two halves around `first`, ``energy_u(point)`` → (energy, u)."""
     rows = list(reversed(halves[-1][0])) + [first] + halves[+1][0]
+    eu = [energy_u(r[3]) for r in rows]
     return EventCurve(
-        kind=(event if kind == "event" and event == "onset" else kind), key=key, key2=key2,
-        mu=np.array([r[0] for r in rows]), lam=np.array([r[1] for r in rows]), error=np.array([r[2] for r in rows]),
-        energy=np.array([r[3].energy for r in rows]), tolerance=copt.locate_tol, method="relocate",
-        cost=np.array([r[4] for r in rows], int), windows=np.full(len(rows), -1),
-        u=np.stack([r[3].u for r in rows]), start=len(halves[-1][0]), ends=(halves[-1][1], halves[+1][1]),
-        detail=detail + "; re-located per μ", seconds=time.perf_counter() - t_start)
+        kind=kind, key=key, key2=key2, mu=np.array([r[0] for r in rows]), lam=np.array([r[1] for r in rows]),
+        error=np.array([r[2] for r in rows]), energy=np.array([e for e, _ in eu]), tolerance=tolerance,
+        method="relocate", cost=np.array([r[4] for r in rows], int), windows=np.full(len(rows), -1),
+        u=np.stack([u for _, u in eu]), start=len(halves[-1][0]), ends=(halves[-1][1], halves[+1][1]),
+        detail=detail, seconds=time.perf_counter() - t_start)
 
 
 def _kkt(plane: _Plane, lam, mu, guess, solver=None):
@@ -1241,13 +1249,8 @@ def _trace_structure(plane, found, name, lam_range, mu_range, mu0, key, key2, op
                 break
             dmu = min(dmu * opts.grow, opts.ds_max * M)
         halves[sign] = (out, reason)
-    rows = list(reversed(halves[-1][0])) + [first] + halves[+1][0]
-    return EventCurve(
-        kind=name, key=key, key2=key2, mu=np.array([r[0] for r in rows]), lam=np.array([r[1] for r in rows]),
-        error=np.array([r[2] for r in rows]), energy=np.array([r[3][2] for r in rows]), tolerance=tol,
-        method="relocate", cost=np.array([r[4] for r in rows], int), windows=np.full(len(rows), -1),
-        u=np.stack([r[3][0] for r in rows]), start=len(halves[-1][0]), ends=(halves[-1][1], halves[+1][1]),
-        detail=detail + "; bisected per μ", seconds=time.perf_counter() - t_start)
+    return _relocated(name, key, key2, halves, first, lambda p: (p[2], p[0]), tol, detail + "; bisected per μ",
+                      t_start)
 
 
 # ---- the phase diagram --------------------------------------------------------------------
