@@ -2162,26 +2162,10 @@ def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list, forks: list | None = 
     tries += list(itertools.islice(subsets, EVENT_TRIALS)) + [cands]
     weak = None
     for sub in tries:
-        if not sub:
+        got = _try_set(c, pe, cands, sub)
+        if got is None:
             continue
-        opened = [k for cl, k in sub if cl == 0]
-        closed = [k for cl, k in sub if cl == 1]
-        A_new = np.union1d(np.setdiff1d(pe.A, opened), closed).astype(int)
-        t_new = c.remap(pe.t, pe.A, A_new)
-        q = c.correct(c.remap(pe.z, pe.A, A_new), t_new, 0.0, A_new)
-        if q is None:
-            continue
-        q.s = pe.s
-        q.t = c.tangent(q, t_new)
-        if q.t is None:
-            continue
-        rest_open = [k for cl, k in cands if cl == 0 and (cl, k) not in sub]     # still active, f = 0
-        rest_closed = [k for cl, k in cands if cl == 1 and (cl, k) not in sub]   # still inactive, B = 0
-        rates = c.event_rates(q, closed + rest_open, opened + rest_closed)
-        must = np.r_[rates[:len(closed)], rates[len(closed) + len(rest_open): len(closed) + len(rest_open)
-                                                 + len(opened)]]
-        if np.all(rates <= 0) and np.any(must < 0):
-            q.t, rates, must = -q.t, -rates, -must
+        q, A_new, opened, closed, rates, must = got
         if convex and np.sign(q.t[-1]) != ahead:
             continue
         if np.all(rates >= 0) and np.any(must > 0):
@@ -2208,34 +2192,50 @@ def _new_set(c: _Continuer, pe: _Pt, out: list, inn: list, forks: list | None = 
 FORK_TRIALS = 8
 
 
+def _try_set(c: _Continuer, pe: _Pt, cands: list, sub: list):
+    """The windows of `sub` changed at the event pe: (q, A_new, opened, closed, rates, must), or None.
+
+    q is the corrected point on the new set A_new with its tangent, oriented so that the windows
+    that changed go the right way if either orientation lets them; `rates` are the rates of the
+    changed windows and of the candidates left as they were (each ≥ 0 when admissible), `must`
+    those of the changed ones alone.
+    """
+    if not sub:
+        return None
+    opened = [k for cl, k in sub if cl == 0]
+    closed = [k for cl, k in sub if cl == 1]
+    A_new = np.union1d(np.setdiff1d(pe.A, opened), closed).astype(int)
+    t_new = c.remap(pe.t, pe.A, A_new)
+    q = c.correct(c.remap(pe.z, pe.A, A_new), t_new, 0.0, A_new)
+    if q is None:
+        return None
+    q.s = pe.s
+    q.t = c.tangent(q, t_new)
+    if q.t is None:
+        return None
+    rest_open = [k for cl, k in cands if cl == 0 and (cl, k) not in sub]     # still active, f = 0
+    rest_closed = [k for cl, k in cands if cl == 1 and (cl, k) not in sub]   # still inactive, B = 0
+    rates = c.event_rates(q, closed + rest_open, opened + rest_closed)
+    must = np.r_[rates[:len(closed)], rates[len(closed) + len(rest_open): len(closed) + len(rest_open)
+                                             + len(opened)]]
+    if np.all(rates <= 0) and np.any(must < 0):
+        q.t, rates, must = -q.t, -rates, -must
+    return q, A_new, opened, closed, rates, must
+
+
 def _other_sets(c: _Continuer, pe: _Pt, cands: list, rest: list, q0: _Pt, A0: np.ndarray, forks: list) -> None:
     """The admissible sets among `rest` other than A0 whose branch goes on in λ as q0's: appended to `forks`."""
     d0 = np.sign(q0.t[-1])
     seen = {A0.tobytes()}
     for sub in rest[:FORK_TRIALS]:
-        if not sub:
-            continue
         opened = [k for cl, k in sub if cl == 0]
         closed = [k for cl, k in sub if cl == 1]
         A_new = np.union1d(np.setdiff1d(pe.A, opened), closed).astype(int)
-        if A_new.tobytes() in seen:
+        if not sub or A_new.tobytes() in seen:
             continue
         seen.add(A_new.tobytes())
-        t_new = c.remap(pe.t, pe.A, A_new)
-        q = c.correct(c.remap(pe.z, pe.A, A_new), t_new, 0.0, A_new)
-        if q is None:
-            continue
-        q.t = c.tangent(q, t_new)
-        if q.t is None:
-            continue
-        rest_open = [k for cl, k in cands if cl == 0 and (cl, k) not in sub]
-        rest_closed = [k for cl, k in cands if cl == 1 and (cl, k) not in sub]
-        rates = c.event_rates(q, closed + rest_open, opened + rest_closed)
-        must = np.r_[rates[:len(closed)], rates[len(closed) + len(rest_open): len(closed) + len(rest_open)
-                                                 + len(opened)]]
-        if np.all(rates <= 0) and np.any(must < 0):
-            q.t, rates, must = -q.t, -rates, -must
-        if np.all(rates >= 0) and np.any(must > 0) and np.sign(q.t[-1]) == d0:
+        got = _try_set(c, pe, cands, sub)
+        if got is not None and np.all(got[4] >= 0) and np.any(got[5] > 0) and np.sign(got[0].t[-1]) == d0:
             forks.append((sorted(opened), sorted(closed)))
 
 
