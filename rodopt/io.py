@@ -297,12 +297,11 @@ def write_solution(path: str | os.PathLike, sol: Solution, an: Analysis | None =
     """Write ``solution.nc`` (netCDF-4/HDF5, CF-style attributes), atomically.
 
     `extra_info` is stored beside the solution's own records in the ``info`` attribute
-    (a sweep stores its row there).  The file is the one ``solution_dataset(...).to_netcdf``
-    writes with h5netcdf — the same datasets, dimension scales, ``_Netcdf4Dimid`` /
-    ``_Netcdf4Coordinates``, ``_FillValue`` and attributes; xarray reads the two as identical
-    datasets (``tests/test_fast_paths.py``) — written with h5py directly: 5.7 ms against
-    43 ms through h5netcdf and 81 ms through xarray per sweep point of 1300 nodes, which was
-    most of a warm sweep's time.
+    (a sweep stores its row there).  The file holds the dataset ``solution_dataset(...)``
+    describes, written with h5py directly as a netCDF-4 file (dimension scales, ``_FillValue``,
+    CF attributes): netCDF-C, xarray and h5netcdf read it back as the dataset xarray writes
+    itself (``tests/test_fast_paths.py``); it costs a fraction of writing through xarray, which
+    was most of a warm sweep's time (``python benchmarks/bench_io.py``).
     """
     import h5netcdf
     import h5py

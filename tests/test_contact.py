@@ -4,6 +4,7 @@ import json
 from dataclasses import replace
 
 import numpy as np
+from scipy.integrate import trapezoid
 import pytest
 from scipy.optimize import brentq
 
@@ -151,7 +152,7 @@ def test_prediction_formulas():
     xs = np.linspace(1.0, 3.4, 7)
     for x in xs:
         t = np.linspace(x, x + 1, 200001)
-        assert np.trapezoid(pr.g(t), t) == pytest.approx(0.7, abs=1e-4)
+        assert trapezoid(pr.g(t), t) == pytest.approx(0.7, abs=1e-4)
     # the statement's misprinted weights differ unless G = 1
     assert not np.allclose(statement_weights(pr), pr.atoms[:, 1])
     assert np.allclose(statement_weights(predict(1.0, 3.4, 1.0)), predict(1.0, 3.4, 1.0).atoms[:, 1])

@@ -7,6 +7,7 @@ reference below is derived in its test's docstring and computed there from its f
 """
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -333,44 +334,89 @@ def test_a_non_regular_event_in_T_is_passed_by_a_natural_parameter_step():
         assert ref.success and p.energy == pytest.approx(ref.energy, rel=1e-7)
 
 
-def test_a_fork_at_a_contact_event_is_reported_and_a_convex_problem_has_none():
-    """The rod (r = 2, α = ½) in T at 50 per turn: at T = 3.0969435 the windows at x = 0.38, 0.7169,
-    1.38 and 1.7169 open and two others close — either 77 and 132 (the set followed) or 73 and
-    136, whose piece goes on past T = 3.0999 where the followed one ends at a corner (the
-    continuation from T = 3.11 downwards comes through it to the same energies to 1e-15).  Both
-    admissible: a nonsmooth branch point, reported in the event's detail.  A convex problem's set
-    is unique: the simple model's events never report one."""
-    rod = Problem(make_model("rod", {"r": 2.0, "alpha": 0.5}), make_mesh(3.0, 50))
-    res = follow_branch(DomainFamily(rod), 3.0, 3.0, 3.0975, rodopt.solve(rod), direction=+1)
-    (fork,) = [e for e in res.events if "forks" in e.detail]
-    assert fork.param == pytest.approx(3.0969435, abs=1e-6)
-    other = fork.detail[fork.detail.index("forks"):]
-    assert "window 73 (x = 0.736943) closes" in other and "window 136 (x = 1.36) closes" in other
-    assert "window 77 (x = 0.776943) closes" in fork.detail.split("; the branch forks")[0]
+#: The rod (r = 2, α = ½) in T at 50 per turn, from its coil at T = 3.  At this mesh its branch is
+#: a sequence of smooth pieces joined at contact events a few 1e-3 apart in T (atoms crossing
+#: nodes); which windows change first at such an event, whether a second active set is admissible
+#: there (a fork) and where a piece ends in a corner depend on rounding: two machines with the same
+#: code and package versions took different paths.  The two tests below assert what holds on every
+#: path.
+ROD_T = (3.0, 3.102, 50)
+
+
+@pytest.fixture(scope="module")
+def rod_in_T():
+    T0, T1, n = ROD_T
+    rod = Problem(make_model("rod", {"r": 2.0, "alpha": 0.5}), make_mesh(T0, n))
+    return follow_branch(DomainFamily(rod), T0, T0, T1, rodopt.solve(rod), direction=+1)
+
+
+def _fork_windows(detail: str) -> list[int]:
+    """The windows of the other admissible set(s) named in an event's detail ('… the branch forks …')."""
+    return [int(k) for k in re.findall(r"window (\d+) ", detail[detail.index("forks"):])] if "forks" in detail else []
+
+
+def test_every_contact_event_and_fork_of_the_rod_in_T_is_a_change_at_windows_at_zero_and_a_convex_problem_has_none(
+        rod_in_T):
+    """Whatever path rounding takes: every point of the rod's branch is a certified KKT point whose
+    energy an independent solve from it reproduces; at every event the windows that change (and
+    those of any other admissible set reported as a fork) have B = 0 at the located point, the
+    opening ones with no force left; the events are ordered along the branch; the branch reaches
+    its end or stops at a non-regular event, and says which.  A convex problem's active set is
+    unique, so the simple model's events never report a fork."""
+    res = rod_in_T
+    (br,) = res.branches
+    assert all(p.certified for p in br.points)
+    assert np.all(np.diff(br.param) > 0)
+    end = br.ends[1]
+    assert end == f"reached λ = {ROD_T[1]:g}" or end.startswith("a non-regular contact event at λ = "), end
+    T0, T1, n = ROD_T
+    for p in br.points[:: max(1, len(br.points) // 6)] + [br.points[-1]]:
+        prob = Problem(make_model("rod", {"r": 2.0, "alpha": 0.5}), make_mesh(p.param, n))
+        ref = rodopt.solve(prob, rodopt.Warm(p.u))
+        assert ref.success and ref.energy == pytest.approx(p.energy, rel=1e-8, abs=1e-10)
+    events = [e for e in res.events if e.type == "event"]
+    assert 3 <= len(events) <= 60 and np.all(np.diff([e.param for e in events]) >= 0)
+    scale = float(np.abs(br.points[0].force).max())
+    for e in events:
+        pt = br.points[e.point]
+        assert pt.param == pytest.approx(e.param, abs=1e-12) and T0 < e.param <= T1
+        changed = list(e.windows) + _fork_windows(e.detail)
+        assert changed and np.abs(pt.B[changed]).max() <= 1e-7, e.detail
+        opening = [int(k) for k in re.findall(r"window (\d+) \([^)]*\) opens", e.detail.split("; the branch forks")[0])]
+        assert np.abs(pt.force[opening]).max(initial=0.0) <= 1e-6 * scale, e.detail
     simple = Problem(make_model("simple"), make_mesh(2.6, 20), 1.0, 1.0)
     res = follow_branch(DomainFamily(simple), 2.6, 2.6, 3.2, rodopt.solve(simple), direction=+1)
     assert res.events and not any("forks" in e.detail for e in res.events)
 
 
-def test_max_jump_lets_the_rod_go_on_past_the_corner_as_a_recorded_jump(tmp_path, capsys):
-    # where the piece followed from T = 3 ends (3.0999, no continuation), --max-jump steps onto
-    # the nearby KKT point, an event with passage "jump"; a negative value is refused naming the option
+def test_max_jump_takes_the_rod_past_where_its_piece_ends_by_recorded_jumps(tmp_path, capsys, rod_in_T):
+    """Where the piece followed from T = 3 ends without a continuation, --max-jump steps onto the
+    nearby KKT point: an event with passage "jump" whose bracket starts where the plain run
+    ended, every point certified, and the run reaches its end.  A negative value is refused
+    naming the option, with no result written."""
     cfg = tmp_path / "rod.yaml"
     cfg.write_text("model: {name: rod, params: {r: 2.0, alpha: 0.5}}\ndomain: {T: 3.09}\nmesh: {per_turn: 50}\n")
     assert main(["continue", str(cfg), "--param", "domain.T", "--from", "3.09", "--to", "3.0975",
                  "--max-jump", "-1", "--out", str(tmp_path / "bad")]) == 2
     assert "--max-jump" in capsys.readouterr().err and not (tmp_path / "bad" / "branches.csv").exists()
+    T0, T1, n = ROD_T
     out = tmp_path / "jump"
-    cfg.write_text("model: {name: rod, params: {r: 2.0, alpha: 0.5}}\ndomain: {T: 3}\nmesh: {per_turn: 50}\n")
-    assert main(["continue", str(cfg), "--param", "domain.T", "--from", "3", "--to", "3.102",
+    cfg.write_text(f"model: {{name: rod, params: {{r: 2.0, alpha: 0.5}}}}\ndomain: {{T: {T0}}}\nmesh: {{per_turn: {n}}}\n")
+    assert main(["continue", str(cfg), "--param", "domain.T", "--from", str(T0), "--to", str(T1),
                  "--max-jump", "1e-4", "--max-branches", "1", "--out", str(out)]) == 0
-    jumps = [s for s in read_special_points(out) if s.get("passage") == "jump"]
     rows = read_branches(out)
-    assert max(r["param"] for r in rows) == pytest.approx(3.102)
-    assert jumps and all(3.099 < s["param"] < 3.101 and "jump" in s["detail"] for s in jumps)
-    # onto the other piece of the fork at 3.0969435: windows 73 and 136 closed, 77 and 132 open
-    assert any("window 73 (x = 0.739894) closes" in s["detail"] and "window 77 (x = 0.779894) opens" in s["detail"]
-               for s in jumps)
+    assert max(r["param"] for r in rows) == pytest.approx(T1) and all(r["certified"] for r in rows)
+    jumps = [s for s in read_special_points(out) if s.get("passage") == "jump"]
+    for s in jumps:
+        lo, hi = s["bracket"]
+        assert T0 < lo < hi <= s["param"] + 1e-12 < T1 and hi - lo <= 1e-2 and "jump" in s["detail"]
+    (plain,) = rod_in_T.branches
+    if plain.ends[1].startswith("a non-regular contact event"):
+        # the plain run stopped where the first jump starts
+        stop = float(re.match(r"a non-regular contact event at λ = ([0-9.]+)", plain.ends[1]).group(1))
+        assert jumps and min(s["bracket"][0] for s in jumps) == pytest.approx(stop, abs=1e-6)
+    else:
+        assert not jumps
 
 
 def test_a_convex_branch_in_T_never_turns_back_and_goes_on_where_events_crowd():

@@ -1,6 +1,7 @@
 """rodopt.exact: the semi-analytic simple-model minimizer satisfies what it claims."""
 
 import numpy as np
+from scipy.integrate import trapezoid
 import pytest
 
 from rodopt.exact import _point, exact_simple, p_change_thresholds, regime_thresholds
@@ -36,7 +37,7 @@ def test_euler_lagrange_constraint_and_certificate(T, regime):
 def test_closed_form_energy_matches_quadrature(T):
     ex = exact_simple(T)
     x = np.linspace(0, T, 400001)
-    q = np.trapezoid(0.5 * ex.du(x) ** 2 + 0.5 * (ex.u(x) + 1) ** 2, x)
+    q = trapezoid(0.5 * ex.du(x) ** 2 + 0.5 * (ex.u(x) + 1) ** 2, x)
     assert ex.energy == pytest.approx(q, abs=1e-8)   # trapezoid error at this spacing ≈ 3e-9
 
 

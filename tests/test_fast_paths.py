@@ -45,23 +45,44 @@ def test_a_model_flagged_quadratic_that_is_not_falls_back_to_ipopt():
 
 
 def test_the_fast_writer_writes_the_dataset_xarray_writes(tmp_path):
+    """The hand-written HDF5 file is a netCDF-4 file: netCDF-C (the netCDF4 package), xarray
+    with either engine and h5netcdf read back the dataset xarray itself writes — dimensions,
+    variables, values, variable and global attributes.  Files are compared as files, not by one
+    library version's private HDF5 layout."""
+    netCDF4 = pytest.importorskip("netCDF4")
     s = rodopt.solve({"domain": {"T": 6.0}, "mesh": {"per_turn": 40}})
     an = rodopt.analyze(s)
-    solution_dataset(s, an, {"k": 1}).to_netcdf(tmp_path / "ref.nc", engine="h5netcdf")
+    ref_ds = solution_dataset(s, an, {"k": 1})
+    ref_ds.to_netcdf(tmp_path / "ref.nc", engine="h5netcdf")
     write_solution(tmp_path / "new.nc", s, an, {"k": 1})
-    with xr.open_dataset(tmp_path / "ref.nc", engine="h5netcdf") as a, \
-            xr.open_dataset(tmp_path / "new.nc", engine="h5netcdf") as b:
-        assert a.load().identical(b.load())
-        assert all(a[k].encoding.get("_FillValue") is not None and np.isnan(b[k].encoding["_FillValue"])
-                   for k in a.variables)
+    for engine in ("h5netcdf", "netcdf4"):
+        with xr.open_dataset(tmp_path / "ref.nc", engine=engine) as a, \
+                xr.open_dataset(tmp_path / "new.nc", engine=engine) as b:
+            assert a.load().identical(b.load()), engine
+            assert all(np.isnan(b[k].encoding["_FillValue"]) for k in b.data_vars), engine
     assert load(tmp_path / "new.nc").energy == s.energy
-    # and the same HDF5 layout: datasets, dtypes, attribute names (the netCDF-4 conventions)
-    import h5py
 
-    def layout(path):
-        with h5py.File(path) as f:
-            return sorted(f.attrs), {n: (str(f[n].dtype), sorted(f[n].attrs)) for n in f}
-    assert layout(tmp_path / "ref.nc") == layout(tmp_path / "new.nc")
+    def contents(path):
+        # what netCDF-C itself sees: dimensions, each variable's dimensions, dtype, values and
+        # attributes, and the global attributes
+        with netCDF4.Dataset(path) as nc:
+            nc.set_auto_mask(False)
+            dims = {k: len(d) for k, d in nc.dimensions.items()}
+            var = {k: (v.dimensions, v.dtype.str, np.asarray(v[:]), {a: v.getncattr(a) for a in v.ncattrs()})
+                   for k, v in nc.variables.items()}
+            return dims, var, {a: nc.getncattr(a) for a in nc.ncattrs()}
+    d_ref, v_ref, g_ref = contents(tmp_path / "ref.nc")
+    d_new, v_new, g_new = contents(tmp_path / "new.nc")
+    assert d_new == d_ref and sorted(v_new) == sorted(v_ref)
+    assert d_new == {d: n for d, n in ref_ds.sizes.items()}
+    for k, (dims, dtype, values, attrs) in v_ref.items():
+        nd, nt, nv, na = v_new[k]
+        assert nd == dims and nt == dtype, k
+        np.testing.assert_array_equal(nv, values, err_msg=k)
+        assert sorted(na) == sorted(attrs) and all(np.all(na[a] == attrs[a]) or (np.all(np.isnan(na[a]))
+                                                   and np.all(np.isnan(attrs[a]))) for a in attrs), k
+    # the global attributes (the run's records); _NCProperties names the writing library, not content
+    assert {a: g_new[a] for a in g_new if a != "_NCProperties"} == {a: g_ref[a] for a in g_ref if a != "_NCProperties"}
 
 
 def test_a_corrector_point_is_its_own_polished_measure():

@@ -3,6 +3,7 @@
 import importlib.util
 
 import numpy as np
+from scipy.integrate import trapezoid
 import pytest
 
 from rodopt import Problem, make_mesh, make_model, solve
@@ -45,7 +46,7 @@ def test_poincare_constant(paper):
     # the optimizer v = a + cos(b(1 − x)) has v(0) = 0 and ∫v = 0
     x = np.linspace(0, 1, 200001)
     v = pc["a"] + np.cos(pc["b"] * (1 - x))
-    assert abs(v[0]) < 1e-12 and abs(np.trapezoid(v, x)) < 1e-9
+    assert abs(v[0]) < 1e-12 and abs(trapezoid(v, x)) < 1e-9
 
 
 def test_double_well_example_2(paper):
@@ -53,7 +54,7 @@ def test_double_well_example_2(paper):
     # F(sin 2πx) = 2π² + 3α/8, by quadrature of the functional itself
     x = np.linspace(0, 1, 200001)
     w = np.sin(2 * np.pi * x)
-    F = np.trapezoid((2 * np.pi * np.cos(2 * np.pi * x)) ** 2 + alpha * (1 - w ** 2) ** 2, x)
+    F = trapezoid((2 * np.pi * np.cos(2 * np.pi * x)) ** 2 + alpha * (1 - w ** 2) ** 2, x)
     assert F == pytest.approx(2 * np.pi ** 2 + 3 * alpha / 8, rel=1e-9)
     (_, free_eq, _, sym_eq, _, f_sin), = paper.double_well([alpha], "=", per_turn=100)
     (_, free_ge, _, sym_ge, _, _), = paper.double_well([alpha], ">=", per_turn=100)

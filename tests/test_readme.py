@@ -34,3 +34,21 @@ def test_python_examples_run(root, tmp_path, monkeypatch, index):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "configs").symlink_to(root / "configs")
     exec(compile(code, f"README python block {index}", "exec"), {})
+
+
+def test_ci_tests_the_oldest_allowed_versions_of_every_dependency(root):
+    """.ci/lowest.py turns each declared lower bound into a pin, and CI installs with it: a
+    dependency without a lower bound would make the oldest allowed versions undefined."""
+    import subprocess
+    import sys
+    import tomllib
+    project = tomllib.loads((root / "pyproject.toml").read_text())["project"]
+    r = subprocess.run([sys.executable, str(root / ".ci" / "lowest.py"), "test"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    pins = dict(line.split("==") for line in r.stdout.split())
+    names = [re.match(r"[A-Za-z0-9_.\-]+", s).group(0) for s in project["dependencies"]
+             + project["optional-dependencies"]["test"]]
+    assert sorted(pins) == sorted(names) and all(re.fullmatch(r"[0-9][0-9.]*", v) for v in pins.values())
+    assert "casadi" in pins and pins["casadi"].startswith("3.8")
+    ci = (root / ".ci" / "run").read_text()
+    assert ".ci/lowest.py test" in ci and "PIP_CONSTRAINT" in ci
