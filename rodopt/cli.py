@@ -35,8 +35,20 @@ class Terminated(BaseException):
     """SIGTERM (a batch scheduler stopping the job): unwinds like Ctrl-C, exit 143."""
 
 
+#: The signal that stopped the command, once one arrived: a handler's exception raised inside a
+#: C extension's callback can come out as another exception (SystemError from CasADi's DM.__array__),
+#: which must still end as the signal's exit, not as an internal error.
+_received: list[int] = []
+
+
 def _on_sigterm(signum, frame):
+    _received.append(signum)
     raise Terminated()
+
+
+def _on_sigint(signum, frame):
+    _received.append(signum)
+    raise KeyboardInterrupt()
 
 
 class _SafeStream:
@@ -499,7 +511,12 @@ def _signals(install: bool, saved=None):
     if threading.current_thread() is not threading.main_thread():
         return None
     if install:
-        return {signal.SIGTERM: signal.signal(signal.SIGTERM, _on_sigterm), signal.SIGINT: signal.getsignal(signal.SIGINT)}
+        _received.clear()
+        sigint = signal.getsignal(signal.SIGINT)
+        # Ctrl-C is recorded too, where Python's own handler (KeyboardInterrupt) is in place
+        return {signal.SIGTERM: signal.signal(signal.SIGTERM, _on_sigterm),
+                signal.SIGINT: signal.signal(signal.SIGINT, _on_sigint) if sigint is signal.default_int_handler
+                else sigint}
     if saved:
         for s, h in saved.items():
             if h is not None:
@@ -516,6 +533,21 @@ def _stop_listening() -> None:
             signal.signal(s, signal.SIG_IGN)
 
 
+def _signal_number(name: str) -> int:
+    import signal
+    return int(getattr(signal, name))
+
+
+def _stopped(signum: int) -> int:
+    """The last words of a command stopped by Ctrl-C (130) or SIGTERM (143)."""
+    _stop_listening()
+    if signum == _signal_number("SIGTERM"):
+        print("rodopt: terminated (SIGTERM)", file=sys.stderr)
+        return EXIT_TERMINATED
+    print("rodopt: interrupted", file=sys.stderr)
+    return EXIT_INTERRUPTED
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rodopt`` console script; returns the exit code."""
     from .build import InfeasibleError
@@ -529,13 +561,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return command(args)
     except KeyboardInterrupt:
-        _stop_listening()
-        print("rodopt: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _stopped(_signal_number("SIGINT"))
     except Terminated:
-        _stop_listening()
-        print("rodopt: terminated (SIGTERM)", file=sys.stderr)
-        return EXIT_TERMINATED
+        return _stopped(_signal_number("SIGTERM"))
     except InfeasibleError as exc:
         print(f"rodopt: infeasible: {_bounded(exc)}", file=sys.stderr)
         return EXIT_INFEASIBLE
@@ -546,6 +574,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rodopt: config error: {_bounded(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except Exception as exc:
+        if _received:
+            # the signal's exception came out of a C extension as another one
+            return _stopped(_received[0])
         from .api import ContinuationStartError, TraceError
         from .sweep import WorkersLost
         if isinstance(exc, (ContinuationStartError, TraceError)):

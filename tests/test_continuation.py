@@ -196,8 +196,9 @@ def test_double_well_with_the_window_constraint_one_sided_and_face_bifurcations(
     assert abs(bif[2].param - face_threshold() - model) <= 0.02 * model
     trivial = res.branches[0]
     assert all(p.stability.n_weak == 1 and p.n_active == 0 and p.certified for p in trivial.points)
-    past = trivial.param > fem_alpha(1, h)
-    assert not trivial.stable[past].any() and trivial.stable[~past].all()
+    # at the bifurcation itself the critical eigenvalue is 0 and its sign rounding's: judged away from it
+    past, before = trivial.param > bif[0].param + 1e-6, trivial.param < bif[0].param - 1e-6
+    assert not trivial.stable[past].any() and trivial.stable[before].all() and before.any() and past.any()
     between = past & (trivial.param < fem_alpha(2, h))
     assert np.all(trivial.morse_index[between] == 1)
     assert np.all([p.stability.face_index == 0 for p, b in zip(trivial.points, between) if b])
