@@ -11,6 +11,7 @@ L = 1: P from 1 to 2).
 import functools
 import math
 import runpy
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -182,8 +183,10 @@ def test_two_key_family_keys_and_values():
         continuation_family2(cfg, "domain.ends", "constraint.window")
 
 
-def test_plot_command_and_the_curve_figure(onset_run, capsys):
-    cfg_path, out, code = onset_run
+def test_plot_command_and_the_curve_figure(onset_run, capsys, tmp_path):
+    cfg_path, run, code = onset_run
+    out = tmp_path / "out"             # a copy: the other tests of the run see only what `continue` wrote
+    shutil.copytree(run, out)
     assert main(["plot", str(out)]) == 0
     assert (out / "curve.png").stat().st_size > 0 and (out / "curve.pdf").stat().st_size > 0
     fig = figure_curve(out)
