@@ -93,29 +93,95 @@ def test_internal_error_exits_1_with_one_line_and_the_traceback_in_a_log(tmp_pat
     assert not (out / "summary.json").exists() and not (out / "solution.nc").exists()
 
 
+def _module(path: Path) -> str:
+    """``continuation.step`` for rodopt/continuation/step.py, ``continuation`` for its __init__.py."""
+    parts = list(path.relative_to(ROOT / "rodopt").with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _runtime_imports(tree):
+    """The ImportFrom nodes of a module, imports under ``if TYPE_CHECKING:`` left out (annotations only)."""
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            todo.extend(node.orelse)
+            continue
+        if isinstance(node, ast.ImportFrom):
+            yield node
+        todo.extend(ast.iter_child_nodes(node))
+
+
 def _imports(path: Path) -> set[str]:
+    """The rodopt modules `path` imports, as :func:`_module` names them."""
+    me = _module(path)
+    package = me.split(".") if path.stem == "__init__" else me.split(".")[:-1]
     out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.level == 1:
-            out.add((node.module or "").split(".")[0])
-    return out
+    for node in _runtime_imports(ast.parse(path.read_text())):
+        if node.level == 0:
+            continue
+        base = package[:len(package) - (node.level - 1)] if node.level > 1 else package
+        target = ".".join(base + ([node.module] if node.module else []))
+        out.add(target)
+    return out - {me, ""}
+
+
+def _modules() -> dict:
+    return {_module(p): p for p in (ROOT / "rodopt").rglob("*.py") if _module(p)}
 
 
 def test_the_package_imports_flow_one_way():
-    mods = {p.stem: _imports(p) for p in (ROOT / "rodopt").glob("*.py") if p.stem != "__init__"}
-    state = {}
+    paths = _modules()
+    # a subpackage is one layer: its modules may import each other, but not in a cycle
+    for coarse in (False, True):
+        name = (lambda m: m.split(".")[0]) if coarse else (lambda m: m)
+        mods: dict = {}
+        for m, p in paths.items():
+            mods.setdefault(name(m), set()).update(name(t) for t in _imports(p))
+        for m in mods:
+            mods[m].discard(m)
+        state = {}
 
-    def visit(m, stack):
-        if state.get(m) == "done":
-            return
-        assert state.get(m) != "open", "import cycle: " + " -> ".join(stack + [m])
-        state[m] = "open"
-        for n in mods.get(m, ()):
-            visit(n, stack + [m])
-        state[m] = "done"
+        def visit(m, stack):
+            if state.get(m) == "done":
+                return
+            assert state.get(m) != "open", "import cycle: " + " -> ".join(stack + [m])
+            state[m] = "open"
+            for n in mods.get(m, ()):
+                visit(n, stack + [m])
+            state[m] = "done"
 
-    for m in mods:
-        visit(m, [])
+        for m in mods:
+            visit(m, [])
+
+
+#: No module of the package is longer than this (one concept per module).
+MAX_MODULE_LINES = 1200
+
+
+def test_no_module_is_over_1200_lines():
+    long = {m: n for m, p in _modules().items() if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert long == {}
+
+
+def _private_imports(tree) -> list[str]:
+    """Names with a leading underscore that a module imports from rodopt (its own or another module)."""
+    return [a.name for node in _runtime_imports(tree) if node.level or (node.module or "").startswith("rodopt")
+            for a in node.names if a.name.startswith("_") and not a.name.startswith("__")]
+
+
+def test_no_private_name_is_imported_across_modules():
+    bad = {m: names for m, p in _modules().items() if (names := _private_imports(ast.parse(p.read_text())))}
+    assert bad == {}
+
+
+def test_the_architecture_checks_read_the_subpackage_and_catch_planted_faults():
+    mods = _modules()
+    assert "continuation.step" in mods and "continuation" in mods
+    assert {"continuation.families", "continuation.stability", "mesh"} <= _imports(mods["continuation.step"])
+    planted = ast.parse("from ..mesh import _private, public\nif TYPE_CHECKING:\n    from .x import _only_typed\n"
+                        "def f():\n    from rodopt.kkt import _late\n")
+    assert sorted(_private_imports(planted)) == ["_late", "_private"]
 
 
 def test_every_public_record_is_exported():

@@ -264,11 +264,14 @@ def test_contact_onset_and_release_in_the_end_values():
         fam = parameter_family(Problem(make_model("simple"), mesh), "ends")
         down = follow_branch(fam, 2.0, 1.0, 2.0, direction=-1, options=ContinuationOptions(ds=0.1, ds_max=0.3))
         (ev,) = down.events
-        assert ev.window_starts == (pytest.approx(1.0),) and "closes" in ev.detail
+        assert ev.window_starts == (pytest.approx(1.0),) and ev.event.kind == "regular"
+        assert ev.event.opened == () and ev.event.closed_windows == ev.windows
+        assert ev.event.closed[0][1] == pytest.approx(1.0) and ev.event.parameter == ev.param
+        assert ev.detail == ev.event.words() == f"window {ev.windows[0]} (x = 1) closes"
         assert ev.error <= down.options.locate_tol
         up = follow_branch(fam, 1.0, 1.0, 2.0, direction=+1, options=ContinuationOptions(ds=0.1, ds_max=0.3))
         (back,) = up.events
-        assert back.windows == ev.windows and "opens" in back.detail
+        assert back.windows == ev.windows and back.event.opened_windows == ev.windows and back.event.closed == ()
         assert back.param == pytest.approx(ev.param, abs=1e-8)
         for res in (down, up):
             assert all(p.certified and p.stable for p in res.branches[0].points)

@@ -15,8 +15,8 @@ from scipy.optimize import brentq
 import rodopt
 from rodopt import Problem, make_mesh, make_model
 from rodopt.cli import main
-from rodopt.continuation import (CELL_EDGE, ContinuationOptions, DomainFamily, _CellFamily, follow_branch,
-                                 parameter_family)
+from rodopt.continuation import CELL_EDGE, ContinuationOptions, DomainFamily, follow_branch, parameter_family
+from rodopt.continuation.families import CellFamily
 from rodopt.io import read_branches, read_special_points
 from rodopt.mesh import window_integrals, window_matrix
 
@@ -41,7 +41,7 @@ def test_inside_a_cell_the_family_is_smooth_and_its_T_derivative_exact():
     difference of G in T to the difference's O(d²)."""
     dom = bratu_T(20)
     h = dom.h
-    fam = _CellFamily(dom, 110, ContinuationOptions())           # T in (5.5, 5.55)
+    fam = CellFamily(dom, 110, ContinuationOptions())           # T in (5.5, 5.55)
     T1, T2 = 5.51, 5.54
     p1, p2 = dom(T1), dom(T2)
     assert p1.mesh.n == p2.mesh.n == fam.N == 2 * 111 and np.array_equal(p1.mesh.pairs, p2.mesh.pairs)
@@ -134,7 +134,10 @@ def test_the_simple_model_in_T_contact_onset_events_and_independent_solves():
     assert all(p.certified and p.stable for p in br.points)
     assert np.all(np.diff(br.param) > 0)
     onset = res.events[0]
-    assert "closes" in onset.detail and len(onset.windows) == 2          # a window and its mirror image
+    # a window and its mirror image close
+    assert onset.event.opened == () and len(onset.event.closed_windows) == 2 == len(onset.windows)
+    (k, x), (k2, x2) = onset.event.closed
+    assert x + x2 + dom.window == pytest.approx(onset.param, abs=1e-9)
 
     def min_B(T):
         p = dom(T)
@@ -325,7 +328,9 @@ def test_a_non_regular_event_in_T_is_passed_by_a_natural_parameter_step():
     for e in passed:
         lo, hi = e.bracket
         assert 0 < hi - lo == pytest.approx(e.error) and hi == pytest.approx(e.param)
-        assert "natural-parameter step" in e.detail and e.to_dict()["passage"] == "natural"
+        assert e.event.passage == "natural" == e.to_dict()["passage"] and e.event.bracket == e.bracket
+        assert e.event.kind in ("non-regular", "convex") and e.event.jump_energy is None
+        assert e.detail == e.event.words()
     assert all(p.certified and p.stable for p in br.points) and np.all(np.diff(br.param) > 0)
     after = [br.points[e.point] for e in passed]
     for p in after + br.points[::max(1, len(br.points) // 4)] + [br.points[-1]]:

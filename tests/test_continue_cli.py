@@ -105,7 +105,9 @@ def test_the_command_writes_every_file_and_agrees_with_follow_branch(bratu):
     lam_star, h = 8.0 / math.sinh(s) ** 2, 1 / 20
     assert 2.7 * h ** 2 < sp["param"] - lam_star < 3.0 * h ** 2
     assert rows[sp["point"]]["kind"] == "fold" and rows[sp["point"]]["special"] == 0
-    assert set(rodopt.continuation.SpecialPoint.__dataclass_fields__) - {"mode", "u"} <= set(sp)
+    # every field is a key but the arrays and the event record (whose words are "detail", whose windows,
+    # bracket and passage are keys of their own)
+    assert set(rodopt.continuation.SpecialPoint.__dataclass_fields__) - {"mode", "u", "event"} <= set(sp)
     # the family built from the config is the hand-built one: the same fold
     mesh = make_mesh(1.0, 20, window=0.5)
     hand = follow_branch(lambda lam: Problem(make_model("custom", {"lam": lam}, a="1", b="-2*lam*exp(u)"),

@@ -20,6 +20,7 @@ import pytest
 
 import rodopt.api
 import rodopt.continuation
+import rodopt.continuation.step
 from rodopt.cli import main
 from rodopt.io import read_arrays, read_branches, read_continuation, read_special_points
 
@@ -39,13 +40,13 @@ RESULTS = ("branches.csv", "special_points.json", "continuation.json")
 def solves():
     """Count the corrector solves (every point, trial and location step is one)."""
     count = [0]
-    real = rodopt.continuation._Continuer.correct
+    real = rodopt.continuation.step.Continuer.correct
 
     def counted(self, *a, **k):
         count[0] += 1
         return real(self, *a, **k)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(rodopt.continuation._Continuer, "correct", counted)
+        mp.setattr(rodopt.continuation.step.Continuer, "correct", counted)
         yield count
 
 

@@ -5,7 +5,9 @@ import tomllib
 
 
 def test_every_module_has_an_api_page(root):
-    modules = sorted(p.stem for p in (root / "rodopt").glob("*.py") if p.stem != "__init__")
+    # a module is a file of the package or a subpackage (rodopt/continuation/, documented by its __init__)
+    modules = sorted([p.stem for p in (root / "rodopt").glob("*.py") if p.stem != "__init__"] +
+                     [p.parent.name for p in (root / "rodopt").glob("*/__init__.py")])
     index = (root / "docs" / "api" / "index.rst").read_text()
     listed = re.findall(r"^   (\w+)$", index.split("Modules\n-------", 1)[1], re.M)
     assert sorted(listed) == modules

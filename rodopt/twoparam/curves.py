@@ -1,84 +1,6 @@
-"""Two-parameter continuation of a fold, a bifurcation point or a contact event, and the phase diagram.
-
-What.  A family ``problem_at2(λ, μ) -> Problem`` on one fixed mesh has, at each μ, special points
-along λ (:func:`rodopt.continuation.follow_branch`): folds, bifurcation points, contact events.
-:func:`trace_special_point` locates the special point of a given kind along λ at μ = μ₀, then
-follows it as μ runs over a range: the curve λ*(μ) in the (μ, λ) plane, an :class:`EventCurve`
-whose :meth:`EventCurve.table` has the columns named by the two parameters' keys.
-:func:`phase_diagram` labels the plane by the contact structure of the solutions (none, a
-single point, an interval with its P), for a figure with the curves drawn over it.
-
-How (``method='extended'``, the default where it applies).  On a piece of branch with a fixed
-set A of closed windows the KKT points are the zeros of
-
-    G(y, λ, μ) = [ ∂F_h/∂u at the free nodes − W_Aᵀ f ;  W_A u ],     y = (v, f_A),
-
-(as in :mod:`rodopt.continuation`), with K = ∂G/∂y the KKT matrix [[H_ff, −W_Aᵀ], [W_A, 0]].  A
-special point adds conditions to G = 0 that fix λ at each μ: with (λ, μ) both free the extended
-system has one unknown more than equations, and its solutions form a curve.
-
-- Fold: G = 0, K φ = 0, ⟨ℓ, φ⟩ = 1 in (y, φ, λ, μ) (the Moore–Spence system; ℓ is the
-  mass-weighted critical mode of the located fold).
-- Event: G = 0 and B_j(u) = 0 for the window j that closes (j ∉ A), or f_j = 0 for the window
-  that opens (j ∈ A), in (y, λ, μ).
-- Bifurcation: the fold system with y in Fix(S) and φ in Fix(−S), S the symmetry the critical
-  mode breaks (x → T − x, u → −u, or both), found by testing that G is S-equivariant, the point
-  S-even and the mode S-odd.  At a symmetry-breaking pitchfork the unrestricted system is
-  singular (the bifurcating branch makes the zero set of G a cross); restricted, it is regular
-  (Werner and Spence).
-
-Each system is solved by Newton's method (sparse LU; K exact from CasADi's Hessian; the
-derivatives in λ and μ by forward and the third derivative D³F_h[φ] by central differences,
-which affect the rate of Newton only, not the point it converges to), continued by pseudo-arclength
-in the (λ, μ) plane: the tangent is the null vector of the Jacobian bordered by the previous
-tangent, the predictor a step along it, and the corrector holds
-(Δλ/Λ) t_λ + (Δμ/M) t_μ = Δs, Λ and M the widths of the two ranges.  So the curve can turn back
-in μ (a cusp) and go on.  The step grows by :attr:`CurveOptions.grow` after a quick
-convergence, halves after a failure, a sharp turn or a point that is no KKT point of the
-problem.  Why this and not a re-location per μ: each curve point costs a few Newton
-iterations on a system twice the size of the point (fold) or one row larger (event), where a
-re-location costs a short branch (tens of corrector solves) and a secant search; and the point
-is a root of a smooth system, so its error is Newton's, not a bracket's.
-
-- The stated error of each point is the λ-component of the next Newton correction with μ held
-  at its recorded value (at quadratic convergence an estimate of the remaining distance from
-  the discrete λ*_h(μ)); a point is accepted when it is below :attr:`CurveOptions.locate_tol`.
-  The discrete λ*_h differs from the continuum's λ* by the discretization error (O(h²) for
-  the smooth special points of rodopt's P1 transcription).
-- Every accepted point is checked as a KKT point of the whole problem: every window outside A
-  open (B ≥ −tolerance), every multiplier of A non-negative.  For the onset a window other than
-  j that closes takes over (the onset curve is the envelope of the windows' crossing curves);
-  for the others the curve ends there ("the active set changes").
-
-``method='relocate'`` (and the fallback: a bifurcation without a symmetry it breaks, the
-structure events ``'interval'`` and ``'p-change'``): per μ, the special point is located
-again, seeded by the previous curve point — a secant predictor in μ for λ*, then a short
-:func:`~rodopt.continuation.follow_branch` window in λ around it (folds, bifurcations), or
-for a change of contact structure a bracket around the prediction bisected in λ (each trial
-an active-set Newton solve warm-started from the nearer end, classified by
-:func:`contact_structure`).  Its cost, in corrector points and solves per curve point, is
-:attr:`EventCurve.cost`; its error the location's (the λ bracket).
-
-Events by name: ``'onset'`` is the first contact event along λ at which the branch passes
-between no closed window and some (either way); ``'interval'`` where the contact structure
-changes between a single point and an interval, ``'p-change'`` where the P of an interval
-changes; an integer k is the k-th contact event met along λ from λ₀ (0-based).
-
-Scope: that of :mod:`rodopt.continuation` (Problem (A) with ``'>='`` or ``'='`` windows or
-none, on a fixed mesh: neither λ nor μ may be T).  Limitations:
-
-- a fold or bifurcation curve, and an event other than the onset, ends where its active set
-  changes (the special point meets a contact event: a codimension-two point that is not
-  continued through); the end is located to the smallest step;
-- a bifurcation that breaks no symmetry (or one of a face, with weakly active windows held,
-  whose symmetry is not one of the three tried) is re-located per μ, at the cost of a short
-  branch per point, and needs the corrector to find the branch again from the previous point;
-- the structure events ``'interval'`` and ``'p-change'`` of the discrete problem are where
-  :func:`contact_structure` changes its verdict (the atoms of the contact force a length
-  resolution of a few h apart): they converge to the continuum's at first order in h;
-- a curve with a point where its (λ, μ) tangent vanishes (the special point stays while
-  the state moves) stops there (the arclength is measured in the plane only).
-"""
+"""Special points traced in the (μ, λ) plane: the options and records, the symmetries, the extended
+systems, Newton and the pseudo-arclength curve, the first location along λ, the driver, the
+re-location per μ."""
 
 from __future__ import annotations
 
@@ -90,19 +12,12 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from .analysis import measure
-from .continuation import (STRONG, ContinuationOptions, _check_problem, _Continuer, _Family, _settle, _solve,
-                           follow_branch)
-from .kkt import energy_derivatives
-from .mesh import primitive
-from .models import ModelError
-from .solution import Result, Solution
-from .solve import SolverOptions, solve_problem
-from .tolerances import Tolerances
-from .transcribe import Problem
-
-__all__ = ["CurveOptions", "EventCurve", "PhaseDiagram", "trace_special_point", "phase_diagram",
-           "contact_structure", "plot_phase_diagram", "KINDS", "EVENT_NAMES", "SEARCH_CHUNK"]
+from ..continuation import ContinuationOptions, follow_branch
+from ..continuation.families import lu_solve
+from ..models import ModelError
+from ..solve import SolverOptions
+from ..transcribe import Problem
+from .plane import Plane, contact_structure, kkt_point, strong_weak, structure_label
 
 #: The kinds of special point :func:`trace_special_point` follows.
 KINDS = ("fold", "bifurcation", "event")
@@ -240,95 +155,9 @@ class EventCurve:
         return float(np.interp(mu, m, lam))
 
 
-# ---- the plane of problems ------------------------------------------------------------
-
-class _Plane:
-    """problem_at2 with a cache, the mesh data of continuation's family, and G, K at (λ, μ)."""
-
-    def __init__(self, problem_at2, lam0: float, mu0: float, copt: ContinuationOptions):
-        self.at2, self.copt = problem_at2, copt
-        self.fam = _Family(lambda lam: problem_at2(lam, mu0), lam0, copt)
-        self.cache: dict = {}
-        self.families: dict = {}
-
-    def problem(self, lam: float, mu: float) -> Problem:
-        key = (float(lam), float(mu))
-        p = self.cache.get(key)
-        if p is None:
-            p = self.at2(*key)
-            _check_problem(p, self.fam.ref)
-            if len(self.cache) > 64:
-                self.cache.clear()
-            self.cache[key] = p
-        return p
-
-    def family(self, mu: float, lam: float) -> _Continuer:
-        """The one-parameter family at μ (for solves at fixed μ), built at a valid λ."""
-        key = float(mu)
-        c = self.families.get(key)
-        if c is None:
-            if len(self.families) > 16:
-                self.families.clear()
-            c = self.families[key] = _Continuer(_Family(lambda lam_, key=key: self.problem(lam_, key), lam,
-                                                        self.copt))
-        return c
-
-    def full_u(self, v, lam, mu) -> np.ndarray:
-        p = self.problem(lam, mu)
-        return np.concatenate([[p.u_left], v, [p.u_right]])
-
-    def eval(self, y, lam, mu, A):
-        """(G, F_h, ∇F_h, Hessian, u) at y = (v, f_A), λ, μ."""
-        n = self.fam.n
-        p = self.problem(lam, mu)
-        u = np.concatenate([[p.u_left], y[:n], [p.u_right]])
-        e, g, H = energy_derivatives(p, u)
-        WA, WfA, _ = self.fam.rows(A)
-        return np.concatenate([g[1:-1] - WfA.T @ y[n:], WA @ u]), e, g, H, u
-
-    def steps(self, lam, mu) -> tuple[float, float]:
-        d = self.copt.fd_step
-        return d * max(1.0, abs(lam)), d * max(1.0, abs(mu))
-
-    def tols(self, u) -> Tolerances:
-        x = self.fam.x
-        return Tolerances.for_solution(self.copt.tol, x, u, primitive(x, u), h=self.fam.mesh.h)
-
-    def violations(self, u, f_all, A, skip=()) -> tuple[np.ndarray, np.ndarray]:
-        """(windows of A with a negative multiplier, windows outside A with B < 0), `skip` excepted."""
-        fam = self.fam
-        if fam.kind != ">=" or fam.M == 0:
-            return np.zeros(0, int), np.zeros(0, int)
-        t = self.tols(u)
-        B = fam.W @ u
-        inA = np.zeros(fam.M, bool)
-        inA[A] = True
-        ok = np.ones(fam.M, bool)
-        ok[list(skip)] = False
-        drop = np.flatnonzero(inA & ok & (f_all < -t.multiplier_sign(float(np.abs(f_all).max()))))
-        enter = np.flatnonzero(~inA & ok & (B < -t.feasibility))
-        return drop, enter
-
-
-def _strong_weak(plane: _Plane, u, f, active) -> tuple[np.ndarray, np.ndarray]:
-    """The strongly and weakly active windows of a KKT point (the rule of continuation's stability)."""
-    fam = plane.fam
-    if fam.kind == "=":
-        return np.arange(fam.M), np.zeros(0, int)
-    if fam.M == 0:
-        return np.zeros(0, int), np.zeros(0, int)
-    t = plane.tols(u)
-    fmax = float(np.abs(f).max())
-    eps_f = max(t.multiplier_sign(fmax), STRONG * fmax)
-    B = fam.W @ u
-    strong = active & (f > eps_f)
-    weak = ~strong & ((active & (np.abs(f) <= eps_f)) | (~active & (np.abs(B) <= t.feasibility)))
-    return np.flatnonzero(strong), np.flatnonzero(weak)
-
-
 # ---- symmetries -----------------------------------------------------------------------
 
-def _signed_permutation(plane: _Plane, A: np.ndarray, which: str):
+def _signed_permutation(plane: Plane, A: np.ndarray, which: str):
     """(perm, sign) of S on y = (v, f_A): ``(S y)_i = sign_i y_perm(i)``; None if S does not map A onto A."""
     fam = plane.fam
     n, m = fam.n, len(A)
@@ -379,7 +208,7 @@ def _fixed_bases(S, size: int) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     return basis(even), basis(odd)
 
 
-def _find_symmetry(plane: _Plane, y, phi, lam, mu, A):
+def _find_symmetry(plane: Plane, y, phi, lam, mu, A):
     """The symmetry S the mode φ breaks at the point y: G S-equivariant, y S-even, φ S-odd.
 
     A located pitchfork is ill-conditioned along its mode: the corrector's point may have drifted
@@ -436,7 +265,7 @@ class _Critical:
     def set_window(self, j: int):
         """(No event window: folds and bifurcations.)"""
 
-    def __init__(self, plane: _Plane, A, Qs, Qa, ell):
+    def __init__(self, plane: Plane, A, Qs, Qa, ell):
         self.p, self.A = plane, np.asarray(A, int)
         self.Qs, self.Qa = Qs.tocsr(), Qa.tocsr()
         self.QsT, self.QaT = self.Qs.T.tocsr(), self.Qa.T.tocsr()
@@ -496,7 +325,7 @@ class _Critical:
 class _Crossing:
     """G = 0 on A and the crossing of window j: B_j(u) = 0 (j ∉ A) or f_j = 0 (j ∈ A).  X = [y, λ, μ]."""
 
-    def __init__(self, plane: _Plane, A, j: int):
+    def __init__(self, plane: Plane, A, j: int):
         self.p, self.A = plane, np.asarray(A, int)
         self.set_window(j)
 
@@ -593,7 +422,7 @@ def _newton(sys_, X, row, opts: CurveOptions):
             abs(rr) <= opts.newton_tol * max(1.0, float(np.abs(X[-2:]).max()))
         if small:
             # the next correction with μ held: its λ-component is the stated error
-            d = _solve(sp.vstack([J, emu]).tocsc(), -np.concatenate([R, [0.0]]))
+            d = lu_solve(sp.vstack([J, emu]).tocsc(), -np.concatenate([R, [0.0]]))
             if d is None:
                 return None
             err = abs(float(d[-2]))
@@ -602,7 +431,7 @@ def _newton(sys_, X, row, opts: CurveOptions):
                 return _Node(X, u, f, e, err, it, sys_.window, J=J)
         if it == opts.max_newton:
             return None
-        d = _solve(sp.vstack([J, rowm]).tocsc(), -np.concatenate([R, [rr]]))
+        d = lu_solve(sp.vstack([J, rowm]).tocsc(), -np.concatenate([R, [rr]]))
         if d is None or not np.all(np.isfinite(d)):
             return None
         X = X + d
@@ -614,7 +443,7 @@ def _tangent(sys_, node: _Node, t_prev, spans):
     J = node.J if node.J is not None and node.window == sys_.window else sys_.system(node.X)[1]
     rhs = np.zeros(sys_.size)
     rhs[-1] = 1.0
-    t = _solve(sp.vstack([J, sp.csr_matrix(t_prev[None, :])]).tocsc(), rhs)
+    t = lu_solve(sp.vstack([J, sp.csr_matrix(t_prev[None, :])]).tocsc(), rhs)
     if t is None:
         return None
     L, M = spans
@@ -741,49 +570,6 @@ def _is_onset(br, sp_) -> bool:
     return bool((not before.any() and after.any()) or (before.any() and not after.any()))
 
 
-def _structure_label(case: str, P) -> str:
-    return f"interval P={P}" if case == "interval" else case
-
-
-def contact_structure(problem: Problem, u: np.ndarray, force: np.ndarray, tol: float = 1e-10) -> tuple[str, int]:
-    """(case, P) of a KKT point: ``('none', 0)``, ``('point', 0)``, ``('interval', P)``, or ``('pieces', k)``.
-
-    The contact force is measured by :func:`rodopt.analysis.measure` from the exact multipliers
-    (no polish): its atoms grouped into the connected pieces of the contact set, each a single
-    point (an extent within the length resolution, a few h) or an interval with the P of the
-    theorem (an integer length counts as an interval).
-
-    Parameters
-    ----------
-    problem : Problem
-    u : ndarray (N,)
-    force : ndarray (M,)
-        Exact window multipliers (zero off the active set).
-    tol : float
-        The tolerance the point was solved to.
-
-    Returns
-    -------
-    (str, int)
-    """
-    x, pairs = problem.mesh.x, problem.windows
-    u = np.asarray(u, float)
-    if problem.window_constraint is None or pairs.shape[0] == 0 or problem.kind != ">=":
-        return ("none", 0)
-    zeta = primitive(x, u)
-    sol = Solution(x=x, u=u, zeta=zeta, window_start=x[pairs[:, 0]], window_end=x[pairs[:, 1]],
-                   B=zeta[pairs[:, 1]] - zeta[pairs[:, 0]], force=np.asarray(force, float), energy=0.0,
-                   result=Result.SUCCESS, status="", iterations=0, build_seconds=0.0, solve_seconds=0.0, tol=tol,
-                   per_turn=problem.mesh.per_turn, method="continuation")
-    an = measure(problem, sol, polish_multipliers=False)
-    if not an.pieces:
-        return ("none", 0)
-    if len(an.pieces) > 1:
-        return ("pieces", len(an.pieces))
-    pr = an.pieces[0].prediction
-    return ("point", 0) if pr.case == "point" else ("interval", int(pr.P))
-
-
 def _structure_change(name: str, a: tuple, b: tuple) -> bool:
     if name == "interval":
         return {a[0], b[0]} == {"point", "interval"}
@@ -796,7 +582,7 @@ def _structure_change(name: str, a: tuple, b: tuple) -> bool:
 SEARCH_CHUNK = 1 / 16
 
 
-def _search(plane: _Plane, kind, event, lam0, lam_range, mu0, start, direction, copt, solver):
+def _search(plane: Plane, kind, event, lam0, lam_range, mu0, start, direction, copt, solver):
     """Follow the branch from λ₀ at μ₀ in windows of λ until the special point is met.
 
     Returns (found, why): found is (branch, special point, the direction in λ it is approached
@@ -956,7 +742,7 @@ def trace_special_point(problem_at2: Callable[[float, float], Problem], kind: st
     mu0 = mu_lo if mu0 is None else float(mu0)
     if not (lam_lo <= lam0 <= lam_hi and mu_lo <= mu0 <= mu_hi):
         raise ValueError(f"trace_special_point: (λ₀, μ₀) = ({lam0!r}, {mu0!r}) is outside the ranges")
-    plane = _Plane(problem_at2, lam0, mu0, copt)
+    plane = Plane(problem_at2, lam0, mu0, copt)
     spans = (lam_hi - lam_lo, mu_hi - mu_lo)
     structure = kind == "event" and event in ("interval", "p-change")
     found, why = _search(plane, kind, event, lam0, (lam_lo, lam_hi), mu0, start, direction, copt, solver)
@@ -990,7 +776,7 @@ def trace_special_point(problem_at2: Callable[[float, float], Problem], kind: st
         if kind == "fold":
             A = np.flatnonzero(point.active)
         else:
-            strong, weak = _strong_weak(plane, point.u, point.force, point.active)
+            strong, weak = strong_weak(plane, point.u, point.force, point.active)
             A = strong if sp0.space == "P" else np.union1d(strong, weak).astype(int)
         y0 = np.concatenate([point.u[1:-1], point.force[A]])
         phi, ell = _null_vector(plane, y0, sp0, A, mu0)
@@ -1037,7 +823,7 @@ def trace_special_point(problem_at2: Callable[[float, float], Problem], kind: st
         detail=detail, seconds=time.perf_counter() - t_start)
 
 
-def _null_vector(plane: _Plane, y0, sp0, A, mu0):
+def _null_vector(plane: Plane, y0, sp0, A, mu0):
     """(φ, ℓ): the null vector of K at the located point (bordered by the mode) and ℓ = the mass-weighted mode."""
     fam = plane.fam
     n = fam.n
@@ -1051,7 +837,7 @@ def _null_vector(plane: _Plane, y0, sp0, A, mu0):
     J = sp.bmat([[K, sp.csr_matrix(ell[:, None])], [sp.csr_matrix(ell[None, :]), None]], format="csc")
     rhs = np.zeros(y0.size + 1)
     rhs[-1] = 1.0
-    w = _solve(J, rhs)
+    w = lu_solve(J, rhs)
     if w is None:
         phi = np.concatenate([mode, np.zeros(len(A))])
     else:
@@ -1146,21 +932,6 @@ def _relocated(kind: str, key, key2, halves: dict, first: tuple, energy_u, toler
         detail=detail, seconds=time.perf_counter() - t_start)
 
 
-def _kkt(plane: _Plane, lam, mu, guess, solver=None):
-    """The exact KKT point at (λ, μ) by the active-set Newton from guess (u, f); IPOPT if that fails."""
-    c = plane.family(mu, lam)
-    try:
-        p = _settle(c, float(lam), np.asarray(guess[0], float).copy(), np.asarray(guess[1], float))
-        return p.u, p.f_all(plane.fam.M), float(p.e)
-    except RuntimeError:
-        pass
-    sol = solve_problem(plane.problem(lam, mu), solver or SolverOptions(tol=plane.copt.tol))
-    if not sol.success:
-        raise RuntimeError(f"no KKT point at λ = {lam:g}, μ = {mu:g} ({sol.status})")
-    p = _settle(c, float(lam), sol.u.copy(), sol.force)
-    return p.u, p.f_all(plane.fam.M), float(p.e)
-
-
 def _trace_structure(plane, found, name, lam_range, mu_range, mu0, key, key2, opts, t_start):
     """A change of contact structure along λ, bisected per μ from a bracket around the secant prediction."""
     lam_lo, lam_hi = lam_range
@@ -1169,7 +940,7 @@ def _trace_structure(plane, found, name, lam_range, mu_range, mu0, key, key2, op
 
     def label(lam, mu, guess):
         cost[0] += 1
-        u, f, e = _kkt(plane, lam, mu, guess)
+        u, f, e = kkt_point(plane, lam, mu, guess)
         return contact_structure(plane.problem(lam, mu), u, f, plane.copt.tol), (u, f, e)
 
     def bisect(mu, a, b):
@@ -1187,7 +958,7 @@ def _trace_structure(plane, found, name, lam_range, mu_range, mu0, key, key2, op
         return a, b
 
     a, b = bisect(mu0, *found)
-    detail = f"contact structure {_structure_label(*a[1])} → {_structure_label(*b[1])} at λ = {0.5 * (a[0] + b[0]):.8g}"
+    detail = f"contact structure {structure_label(*a[1])} → {structure_label(*b[1])} at λ = {0.5 * (a[0] + b[0]):.8g}"
 
     def record(mu, a, b, c):
         return (mu, 0.5 * (a[0] + b[0]), 0.5 * abs(b[0] - a[0]), a[2], c, (a, b))
@@ -1251,193 +1022,3 @@ def _trace_structure(plane, found, name, lam_range, mu_range, mu0, key, key2, op
         halves[sign] = (out, reason)
     return _relocated(name, key, key2, halves, first, lambda p: (p[2], p[0]), tol, detail + "; bisected per μ",
                       t_start)
-
-
-# ---- the phase diagram --------------------------------------------------------------------
-
-@dataclass(frozen=True, eq=False)
-class PhaseDiagram:
-    """The (μ, λ) plane sampled on a grid and labelled by the contact structure of its solutions.
-
-    Attributes
-    ----------
-    key, key2 : str
-        The names of λ and μ.
-    mu, lam : ndarray
-        The grid's coordinates (``len(mu)`` columns, ``len(lam)`` rows).
-    labels : ndarray of str, shape (len(lam), len(mu))
-        ``'none'``, ``'point'``, ``'interval P=k'``, ``'pieces (k)'``, or ``'failed'``.
-    case : ndarray of str
-        ``'none'``, ``'point'``, ``'interval'``, ``'pieces'`` or ``'failed'``.
-    P : ndarray of int
-        P of an interval (0 otherwise; the number of pieces for ``'pieces'``).
-    energy : ndarray
-        F_h of each grid point (NaN where the solve failed).
-    curves : tuple of EventCurve
-        The curves drawn over it.
-    solves : int
-        KKT solves spent (active-set Newton; IPOPT where that did not converge).
-    seconds : float
-    """
-
-    key: str
-    key2: str
-    mu: np.ndarray
-    lam: np.ndarray
-    labels: np.ndarray
-    case: np.ndarray
-    P: np.ndarray
-    energy: np.ndarray
-    curves: tuple = ()
-    solves: int = 0
-    seconds: float = 0.0
-
-    @property
-    def regions(self) -> list:
-        """The labels that occur, in order of first appearance (by column, from low λ)."""
-        out = []
-        for lab in self.labels.T.ravel():
-            if lab not in out:
-                out.append(str(lab))
-        return out
-
-    def table(self) -> dict:
-        """One row per grid point: μ and λ under their keys, ``label``, ``case``, ``P``, ``energy``."""
-        mm, ll = np.meshgrid(self.mu, self.lam)
-        return {self.key2: mm.ravel(), self.key: ll.ravel(), "label": self.labels.ravel(),
-                "case": self.case.ravel(), "P": self.P.ravel(), "energy": self.energy.ravel()}
-
-
-def phase_diagram(curves, problem_at2: Callable[[float, float], Problem], lam_range=None, mu_range=None, *,
-                  n_lam: int = 13, n_mu: int = 9, start=None, cold: bool = False, key: str | None = None,
-                  key2: str | None = None, continuation: ContinuationOptions | None = None,
-                  solver: SolverOptions | None = None) -> PhaseDiagram:
-    """Label the (μ, λ) plane by contact structure on a grid, for a figure with `curves` over it.
-
-    Each column (fixed μ) is solved from its lowest λ up: the first point by IPOPT (or from
-    `start`, then from the previous column's first point), the others by the active-set Newton
-    of :mod:`rodopt.continuation` warm-started from their neighbour (IPOPT where it does not
-    converge), each made an exact KKT point and classified by :func:`contact_structure`.  For a
-    convex problem these are the minimizers; otherwise the KKT points reached from the
-    neighbours (``cold=True``: IPOPT from scratch at every point).  The labels change across the
-    event curves of the contact structure (the onset between ``'none'`` and ``'point'``, the
-    ``'interval'`` curve between ``'point'`` and ``'interval P=1'``, …), which is the consistency a
-    figure shows.
-
-    Parameters
-    ----------
-    curves : sequence of EventCurve
-        Drawn over the diagram; their keys and extent give the defaults of `key`, `key2` and
-        the ranges.
-    problem_at2 : callable
-        (λ, μ) ↦ Problem on one fixed mesh.
-    lam_range, mu_range : (float, float), optional
-        The plane's box (default: the curves' extent, widened by a fifth).
-    n_lam, n_mu : int
-        Grid points per axis.
-    start : Solution or ndarray, optional
-        A start for the first column's first point (nodal values or a solution).
-    cold : bool
-        IPOPT from scratch at every grid point.
-    key, key2 : str, optional
-    continuation : ContinuationOptions, optional
-        ``tol`` of the exact KKT points.
-    solver : SolverOptions, optional
-
-    Returns
-    -------
-    PhaseDiagram
-    """
-    t0 = time.perf_counter()
-    curves = tuple(curves)
-    if (lam_range is None or mu_range is None) and not curves:
-        raise ValueError("phase_diagram: give lam_range and mu_range, or curves to take them from")
-
-    def extent(vals, rng):
-        if rng is not None:
-            return tuple(map(float, rng))
-        lo, hi = float(min(v.min() for v in vals)), float(max(v.max() for v in vals))
-        pad = 0.2 * max(hi - lo, 1e-3 * max(1.0, abs(hi)))
-        return lo - pad, hi + pad
-    lam_lo, lam_hi = extent([c.lam for c in curves], lam_range)
-    mu_lo, mu_hi = extent([c.mu for c in curves], mu_range)
-    key = key or (curves[0].key if curves else "lam")
-    key2 = key2 or (curves[0].key2 if curves else "mu")
-    copt = continuation or ContinuationOptions()
-    lam = np.linspace(lam_lo, lam_hi, int(n_lam))
-    mu = np.linspace(mu_lo, mu_hi, int(n_mu))
-    plane = _Plane(problem_at2, lam[0], mu[0], copt)
-    shape = (lam.size, mu.size)
-    labels = np.full(shape, "failed", dtype=object)
-    case = np.full(shape, "failed", dtype=object)
-    P = np.zeros(shape, int)
-    energy = np.full(shape, np.nan)
-    solves = 0
-    column_start = None
-    if start is not None:
-        u0 = np.asarray(start.u if hasattr(start, "u") else start, float)
-        f0 = np.asarray(start.force, float) if hasattr(start, "force") else np.zeros(plane.fam.M)
-        column_start = (u0, f0)
-    for jm, m in enumerate(mu):
-        guess = None if cold else column_start
-        for il, l in enumerate(lam):
-            solves += 1
-            try:
-                if guess is None:
-                    sol = solve_problem(plane.problem(l, m), solver or SolverOptions(tol=copt.tol))
-                    if not sol.success:
-                        raise RuntimeError(sol.status)
-                    guess = (sol.u, sol.force)
-                u, f, e = _kkt(plane, l, m, guess, solver)
-            except (RuntimeError, ModelError, ValueError):
-                guess = None
-                continue
-            guess = None if cold else (u, f)
-            if il == 0:
-                column_start = (u, f)
-            c, k = contact_structure(plane.problem(l, m), u, f, copt.tol)
-            case[il, jm], P[il, jm], energy[il, jm] = c, k, e
-            labels[il, jm] = _structure_label(c, k) if c != "pieces" else f"pieces ({k})"
-    return PhaseDiagram(key=key, key2=key2, mu=mu, lam=lam, labels=labels, case=case, P=P, energy=energy,
-                        curves=curves, solves=solves, seconds=time.perf_counter() - t0)
-
-
-def plot_phase_diagram(diagram: PhaseDiagram, ax=None):
-    """Draw a :class:`PhaseDiagram`: the grid's cells coloured by label, the curves over them.
-
-    matplotlib is imported here, not with the module.
-
-    Parameters
-    ----------
-    diagram : PhaseDiagram
-    ax : matplotlib Axes, optional
-
-    Returns
-    -------
-    matplotlib Axes
-    """
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import ListedColormap
-    from matplotlib.patches import Patch
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(6, 4.5))
-    regions = diagram.regions
-    index = np.vectorize(lambda s: regions.index(str(s)))(diagram.labels).astype(float)
-    colours = plt.get_cmap("Pastel1").colors
-    cmap = ListedColormap([colours[k % len(colours)] for k in range(len(regions))])
-
-    def edges(c):
-        mid = 0.5 * (c[1:] + c[:-1])
-        return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]]) if c.size > 1 else \
-            np.array([c[0] - 0.5, c[0] + 0.5])
-    ax.pcolormesh(edges(diagram.mu), edges(diagram.lam), index, cmap=cmap, vmin=-0.5, vmax=len(regions) - 0.5,
-                  shading="flat")
-    handles = [Patch(color=cmap(k), label=r) for k, r in enumerate(regions)]
-    for c in diagram.curves:
-        (line,) = ax.plot(c.mu, c.lam, lw=1.5, label=c.kind)
-        handles.append(line)
-    ax.set_xlabel(diagram.key2)
-    ax.set_ylabel(diagram.key)
-    ax.legend(handles=handles, fontsize="small", loc="best")
-    return ax

@@ -1,0 +1,173 @@
+"""Options and the fixed constants of the continuation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+#: Up to this many free nodes the second variation is dense (a null-space basis and ``eigh``).
+DENSE_MAX = 800
+
+#: A window of the active set is strongly active when f > STRONG · max f (and above the sign
+#: tolerance): the rule of :func:`rodopt.kkt.second_order`.
+STRONG = 1e-6
+
+#: A mode is symmetric (antisymmetric) when ``‖φ ∓ Rφ‖ ≤ MIRROR_TOL ‖φ‖`` in the lumped-mass norm,
+#: R the reflection x → T − x; the base point must be symmetric to MIRROR_TOL · max(1, max ``|u|``).
+MIRROR_TOL = 1e-6
+
+#: Trials of one location (events, folds, bifurcations, the end of the range).
+MAX_LOCATE = 40
+
+
+@dataclass(frozen=True)
+class ContinuationOptions:
+    """Controls of :func:`follow_branch`.
+
+    Parameters
+    ----------
+    ds, ds_min, ds_max : float
+        First, smallest and largest arclength step.  The arclength measures u in the
+        lumped-mass (L²) norm, the multipliers and λ as they are.
+    grow : float
+        Step factor after a corrector that converged in at most `fast` Newton iterations.
+    fast : int
+    max_newton : int
+        Newton iterations per corrector solve.
+    max_steps : int
+        Accepted steps per direction of a branch.
+    max_events : int
+        Contact events per direction of a branch (an atom crossing the nodes makes one per node).
+    min_cos : float
+        A step whose new tangent makes an angle with the old one of cosine below this is
+        retried with half the step (keeps the corrector from jumping between branches).
+    tol : float
+        The certificate's tolerance (as :attr:`rodopt.solve.SolverOptions.tol`).
+    newton_tol : float
+        Newton stops when the residual is below this, relative to max(1, ``|∇F_h|``).
+    locate_tol : float
+        Special points are located until the error bound on λ is below this.
+    fd_step : float
+        Relative step of the central difference in λ.
+    n_eigs : int
+        Smallest eigenvalues kept per point (all are computed on the dense path).
+    eig_tol : float
+        An eigenvalue below −eig_tol · max(1, spectral radius) is negative.
+    cone_enumerate : int
+        Up to this many weakly active windows the cone test enumerates the faces (2^k dense
+        eigenproblems); beyond, it is bounded and marked approximate.
+    switch_step : float
+        The distance ε of a branch switch's first point from the bifurcation point.
+    u_max : float or None
+        A branch stops when max ``|u|`` exceeds this (default: the model's escape threshold,
+        :func:`rodopt.diagnostics.escape_threshold`).
+    max_jump : float
+        At a contact event no active set resolves, the natural-parameter step (see the module
+        docstring) must land on the continuation of the branch.  Where the branch has none (it
+        ends there, and the KKT point at λ_e + δ is another one, at a distance that does not
+        shrink with δ: the rod in T at 50 per turn, T = 3.0999, energy +4.7e-6), a positive
+        value lets the step go on on that point when it is certified, has the Morse index of the
+        old one and an energy within max_jump · max(1, ``|F|``) of the predictor's — a jump, as a
+        sweep makes it, recorded as such (:attr:`SpecialPoint.passage` ``'jump'``).  0: never.
+    """
+
+    ds: float = 0.05
+    ds_min: float = 1e-6
+    ds_max: float = 0.5
+    grow: float = 1.5
+    fast: int = 3
+    max_newton: int = 12
+    max_steps: int = 400
+    max_events: int = 200
+    min_cos: float = 0.8
+    tol: float = 1e-10
+    newton_tol: float = 1e-12
+    locate_tol: float = 1e-9
+    fd_step: float = 1e-6
+    n_eigs: int = 6
+    eig_tol: float = 1e-10
+    cone_enumerate: int = 6
+    switch_step: float = 0.05
+    u_max: float | None = None
+    max_jump: float = 0.0
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """The continuation's fixed thresholds, each with its error model or the reason for its value.
+
+    Relative thresholds multiply the scale named in their line.  They are not options: changing
+    one changes which branch points are found, and each is set against the rounding it has to
+    sit above or the geometry it stands for.  (The certificate's tolerances are
+    :class:`~rodopt.tolerances.Tolerances`, built from :attr:`ContinuationOptions.tol`.)
+    """
+
+    #: Mesh coordinates of a window start and its mirror image agree to this × max(1, T): both are
+    #: sums of O(T) terms, exact to ~1e-15 T, far below any spacing h.
+    mirror_start: float = 1e-9
+    #: dx/dT of a node read off two meshes of one cell is 0 or 1 to this: differences of O(h) node
+    #: positions over h/4, exact to ~1e-15 / h.
+    node_rate: float = 1e-6
+    #: A node is k h (T − j h) when within this × h: positions are exact to ~1e-15 T.
+    node_label: float = 1e-7
+    #: A Newton residual this many times its best so far is divergence (quadratic convergence
+    #: never grows it; a wrong active set or a model that refuses λ does).
+    newton_divergence: float = 1e8
+    #: Below this in T's residual the TContinuer may test the rounding floor: far above every
+    #: floor measured (≤ 1e-10 up to 600 nodes per unit length at the cell edges).
+    floor_test: float = 1e-6
+    #: A rate along the unit tangent below this × max(1, ``|t|``) is zero: the tangent solve's
+    #: rounding (condition ≲ 1e6 times eps).
+    rate_zero: float = 1e-9
+    #: The location stops when the bracket in σ is below this × max(1, ds): the rounding of s.
+    bracket_floor: float = 1e-14
+    #: The Illinois point is kept this fraction of the bracket from its ends (a secant step onto an
+    #: end brings nothing).
+    secant_margin: float = 1e-3
+    #: dT/ds is taken at least this in divisions (a tangent exactly along u).
+    slope_floor: float = 1e-12
+    #: A start's multipliers between 0 and this × max f are an interior point's tail: polished first.
+    multiplier_tail: float = 1e-6
+    #: Windows whose crossing, interpolated from the located point towards the step's end, lies within
+    #: this fraction of the way cross with it (mirror images, interiors of an interval).
+    cross_together: float = 1e-6
+    #: A natural-parameter step δ below this × max(1, ``|λ|``) is no step (λ's rounding).
+    natural_min: float = 1e-12
+    #: A natural-parameter point within this (relative, L²) of its predictor is on it: the
+    #: corrector's rounding, far below any step's curvature term.
+    on_predictor: float = 1e-7
+    #: A natural-parameter point lies within this fraction of the step from its predictor (the
+    #: predictor's error is second order in the step).
+    natural_distance: float = 0.5
+    #: Its energy matches the predictor's to this fraction of the predicted change ...
+    natural_energy: float = 0.25
+    #: ... plus this × max(1, ``|F|``) (the energy's rounding and the corrector's tolerance).
+    energy_slack: float = 1e-9
+    #: An event within this × ds of the previous point is at once (a window crossing back).
+    at_once: float = 1e-6
+    #: An inactive window with ``|B|`` ≤ this × tol × max(1, max ``|u|``) is at zero for the fork scan:
+    #: B's rounding at an event is ~tol · max ``|u|``; a hundredfold keeps the windows about to close.
+    fork_zero: float = 1e2
+    #: At most this many such windows are tried for a fork (each a corrector and a tangent solve).
+    fork_windows: int = 8
+    #: An eigenvector is on one side of every weak window when their values are of one sign to this
+    #: (unit lumped-mass norm: rounding of the eigensolver).
+    cone_sign: float = 1e-9
+    #: A mesh is mirror symmetric when x + x reversed = T to this × max(1, T).
+    mirror_mesh: float = 1e-12
+    #: Two special points are one when λ and u agree to this (relative): a location's error bound
+    #: is locate_tol = 1e-9, a different point differs at O(1).
+    same_point: float = 1e-6
+    #: A T this × CELL_EDGE·h from a cell boundary is at it (a frozen mesh); corrector points closer
+    #: are refused (the rounding floor quadruples there, :data:`CELL_EDGE`).
+    boundary_zone: float = 0.25
+    #: Near a fold (``|dT/ds|`` below this in the unit tangent) the crossing of a cell boundary keeps the
+    #: arclength row; above it T is held at the landing.
+    crossing_slope: float = 0.25
+    #: A step with T fixed at the edge of a cell is refused when its point lies farther than this
+    #: fraction of the step from the predictor (it skipped what the branch does in between).
+    edge_distance: float = 0.5
+
+
+#: The thresholds in use.
+THRESHOLDS = Thresholds()

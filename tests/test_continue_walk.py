@@ -1,0 +1,99 @@
+"""The walk of one branch direction as an iterator over its state, and events as records.
+
+The walk (rodopt.continuation.loop) is a sequence of typed outcomes over a BranchState; the
+journal stores that state; the event limit is one check; contact events carry their windows as
+fields, and their words are made from them.
+"""
+
+import numpy as np
+import pytest
+
+from rodopt import Problem, make_mesh, make_model
+from rodopt.continuation import BranchState, ContinuationOptions, DomainFamily, Event, follow_branch, parameter_family
+from rodopt.continuation.loop import Accepted, Ended, Retried, iterate
+from rodopt.continuation.step import make_continuer, start_point
+
+
+def _bratu(lam):
+    return Problem(make_model("custom", {"lam": lam}, a="1", b="-2*lam*exp(u)"), make_mesh(1.0, 20, window=0.5),
+                   0.0, 0.0)
+
+
+def test_the_walk_is_an_iterator_of_typed_outcomes_over_its_state():
+    c = make_continuer(_bratu, 0.5, ContinuationOptions(ds=0.1))
+    p0 = start_point(c, 0.5, np.zeros(21), None)
+    e = np.zeros(p0.z.size)
+    e[-1] = 1.0
+    p0.t = c.tangent(p0, e)
+    c.analyse(p0)
+    state = BranchState.start(p0, 0.1)
+    outcomes = list(iterate(c, state, 0.5, 4.0))
+    assert all(isinstance(o, (Accepted, Retried, Ended)) for o in outcomes)
+    assert isinstance(outcomes[-1], Ended) and not any(isinstance(o, Ended) for o in outcomes[:-1])
+    # Bratu has its fold at 3.52 inside the range: the branch turns and comes back to λ = 0.5
+    assert outcomes[-1].reason == "reached λ = 0.5"
+    accepted = [o for o in outcomes if isinstance(o, Accepted)]
+    assert state.steps == len(accepted) and state.attempts == len(outcomes)
+    assert state.points[0][0] is p0 and state.points[-2][0] is state.point
+    assert max(p.lam for p, _, _ in state.points) == pytest.approx(3.521, abs=2e-3)
+    assert [state.specials[k].type for _, _, k in state.points if k is not None] == ["fold"]
+    # the journal's form of the state reads back to the same counters, step and last change
+    back = BranchState.from_json(state.to_json(), state.points[:-1], state.specials)
+    assert back.to_json() == state.to_json() and back.point is state.points[-2][0]
+
+
+def test_the_event_limit_ends_the_walk_at_the_event_that_exceeds_it():
+    dom = DomainFamily(Problem(make_model("simple"), make_mesh(3.0, 20)))
+    res = follow_branch(dom, 3.6, 3.6, 3.7, direction=+1, options=ContinuationOptions(max_events=2))
+    (br,) = res.branches
+    assert br.ends[1] == "more than 2 contact events"
+    assert len(res.events) == 3 and br.points[-1].kind == "event"
+    unlimited = follow_branch(dom, 3.6, 3.6, 3.7, direction=+1)
+    assert len(unlimited.events) > 3
+    assert [e.param for e in unlimited.events[:3]] == pytest.approx([e.param for e in res.events], abs=1e-12)
+
+
+def test_events_are_records_and_their_words_are_made_from_them():
+    fam = parameter_family(Problem(make_model("simple"), make_mesh(3.0, 20)), "ends")
+    res = follow_branch(fam, 2.0, 1.0, 2.0, direction=-1, options=ContinuationOptions(ds=0.1, ds_max=0.3))
+    (sp,) = res.events
+    ev = sp.event
+    assert isinstance(ev, Event) and ev.kind == "regular" and not ev.forks and not ev.turns_back
+    assert ev.parameter == sp.param and ev.error == sp.error and ev.windows == sp.windows
+    assert [x for _, x in ev.closed] == pytest.approx(list(sp.window_starts))
+    assert sp.detail == ev.words()
+    assert Event.from_dict(ev.to_dict()) == ev
+    # the words follow the fields: a fork and a turn are said when the record has them
+    other = ((ev.closed[0][0] + 1, ev.closed[0][1] + 0.05),)
+    forked = Event("regular", 1.0, 0.0, closed=ev.closed, forks=(((), other),), turns_back=True)
+    k, x = other[0]
+    assert forked.words() == (f"window {ev.closed[0][0]} (x = 1) closes; λ turns back here; the branch forks here: "
+                              f"another active set goes on as well (window {k} (x = {x:.6g}) closes), not followed")
+    jump = Event("non-regular", 1.0, 1e-3, opened=ev.closed, passage="jump", bracket=(0.999, 1.0), located=0.999,
+                 jump_energy=4.7e-6)
+    assert "energy +4.7e-06 from the predictor's" in jump.words() and jump.words().startswith("window")
+
+
+def test_every_threshold_is_a_documented_field_and_none_is_a_literal_in_the_code():
+    """The continuation's small thresholds live in options.Thresholds, each with its reason (a ``#:`` line)."""
+    import ast
+    import dataclasses
+    from pathlib import Path
+
+    import rodopt.continuation as pkg
+    from rodopt.continuation.options import THRESHOLDS, Thresholds
+
+    folder = Path(pkg.__file__).parent
+    src = (folder / "options.py").read_text().splitlines()
+    (cls,) = [n for n in ast.parse("\n".join(src)).body if isinstance(n, ast.ClassDef) and n.name == "Thresholds"]
+    fields = [n for n in cls.body if isinstance(n, ast.AnnAssign)]
+    assert {f.target.id for f in fields} == {f.name for f in dataclasses.fields(Thresholds)}
+    undocumented = [f.target.id for f in fields if not src[f.lineno - 2].strip().startswith("#:")]
+    assert undocumented == [] and len(fields) >= 20
+    assert all(getattr(THRESHOLDS, f.name) > 0 for f in dataclasses.fields(Thresholds))
+    # no literal below 1e-2 inside a function of the package: a threshold is a named field
+    literals = [(p.name, n.lineno, n.value) for p in sorted(folder.glob("*.py"))
+                for f in ast.walk(ast.parse(p.read_text())) if isinstance(f, ast.FunctionDef)
+                for n in ast.walk(f) if isinstance(n, ast.Constant) and isinstance(n.value, float)
+                and 0 < abs(n.value) < 1e-2]
+    assert literals == []
