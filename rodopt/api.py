@@ -831,6 +831,9 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
         if str(exc).startswith("continuation start"):
             raise ContinuationStartError(f"the start point at {key} = {a:g}: {exc}") from None
         raise
+    if log is not None:
+        for note in res.notes:
+            log(f"  note: {note.replace('λ', key)}")
     kind = setup.problem.kind if setup.problem.constrained else "none"
     rows = _point_rows(res, problem_at, kind, files=out is not None)
     specials = _special_records(res, files=out is not None)

@@ -217,3 +217,11 @@ def test_summary_json_has_one_writer_and_keeps_the_first_round_s_keys(tmp_path):
     assert {"total_mass", "intervals", "points", "tolerance", "atoms", "x0", "P", "case"} <= set(s["contact"])
     back = rodopt.load(tmp_path / "solution.nc")
     assert back.energy == s["energy"] and back.method == "direct"
+
+
+def test_every_subpackage_is_installed():
+    """A wheel holds the packages pyproject.toml lists: each subpackage of rodopt must be one of them."""
+    import tomllib
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {"rodopt"} | {f"rodopt.{p.parent.name}" for p in (ROOT / "rodopt").glob("*/__init__.py")}
+    assert found <= listed and len(found) >= 3

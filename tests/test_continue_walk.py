@@ -5,6 +5,8 @@ journal stores that state; the event limit is one check; contact events carry th
 fields, and their words are made from them.
 """
 
+import math
+
 import numpy as np
 import pytest
 
@@ -97,3 +99,84 @@ def test_every_threshold_is_a_documented_field_and_none_is_a_literal_in_the_code
                 for n in ast.walk(f) if isinstance(n, ast.Constant) and isinstance(n.value, float)
                 and 0 < abs(n.value) < 1e-2]
     assert literals == []
+
+
+@pytest.mark.parametrize("ds", [50.0, 1e6])
+def test_the_special_points_do_not_depend_on_the_step(ds):
+    """The double well with its window (a = 1, b = α(1 − u²)², T = 1, 60 per turn) along α ∈ [1, 60]: four
+    bifurcations of the trivial branch, three on P and one on the face, each changing an index by one.  A
+    first step of 50 or 1e6 crosses several of them at once; the walk retries it smaller and finds the
+    points of a step of 1, each with its own index change (before the fix, 3 of 4, each "index 0 → 3")."""
+    fam = parameter_family(Problem(make_model("double-well", {"alpha": 1.0}), make_mesh(1.0, 60), 0.0, 0.0),
+                           "model.params.alpha")
+    runs = {d: follow_branch(fam, 1.0, 1.0, 60.0, direction=+1, options=ContinuationOptions(ds=d, ds_max=max(0.5, d)))
+            for d in (1.0, ds)}
+    ref, got = runs[1.0], runs[ds]
+    assert len(ref.bifurcations) == 4 and [b.space for b in ref.bifurcations] == ["P", "P", "face", "P"]
+    assert [b.param for b in got.bifurcations] == pytest.approx([b.param for b in ref.bifurcations], abs=1e-8)
+    assert [b.space for b in got.bifurcations] == [b.space for b in ref.bifurcations]
+    assert all(b.error <= got.options.locate_tol for b in got.bifurcations)
+    br = got.branches[0]
+    assert br.ends[1] == "reached λ = 60" and br.param[-1] == 60.0
+    for b in got.bifurcations:       # one eigenvalue crosses at each: its index changes by one there
+        before, after = br.points[b.point - 1].stability, br.points[b.point + 1].stability
+        k0, k1 = (before.morse_index, after.morse_index) if b.space == "P" else (before.face_index, after.face_index)
+        assert k1 - k0 == 1
+
+
+def _k_family():
+    from rodopt.build import continuation_family
+    from rodopt.config import Config
+    cfg = Config.from_dict({"model": {"name": "custom", "params": {"k": 1.0}, "a": "k/2", "b": "k*(u+1)^2/2"},
+                            "domain": {"T": 3.0}, "mesh": {"per_turn": 20}})
+    return continuation_family(cfg, "model.params.k")
+
+
+def test_a_branch_stops_before_the_model_stops_being_valid_and_the_range_is_clipped_with_a_note():
+    """a = k/2 is no model for k ≤ 0 (a(u) must be positive).  Continued from k = 1 towards −1 the branch
+    ends before k = 0, saying why, and the range is clipped where the model stops being valid on the
+    start's range of u (before: points at k = −0.00019, "stable")."""
+    fam = _k_family()
+    res = follow_branch(fam, 1.0, -1.0, 1.0, direction=-1)
+    (br,) = res.branches
+    assert np.all(br.param > 0) and all(p.certified for p in br.points)
+    assert br.ends[0].startswith("invalid model") and "a(u) must be positive" in br.ends[0]
+    (note,) = res.notes
+    assert note.startswith("the range is clipped at λ = ") and "model.a" in note
+    clipped = float(note.split("λ = ")[1].split(":")[0])
+    assert 0 < clipped < 1e-9 and min(br.param) < 1e-3
+    assert res.param_range == (-1.0, 1.0)               # the requested range, as before
+    # a range where the model is valid everywhere: no note, the end of the range reached
+    ok = follow_branch(fam, 1.0, 0.5, 1.0, direction=-1)
+    assert ok.notes == () and ok.branches[0].ends[0] == "reached λ = 0.5"
+
+
+def _escaping_family():
+    from rodopt.build import continuation_family
+    from rodopt.config import Config
+    cfg = Config.from_dict({"model": {"name": "custom", "params": {"lam": 0.0}, "a": "1/2", "b": "-lam*exp(u)"},
+                            "domain": {"T": 1.0, "u_left": 0.0, "u_right": 0.0}, "constraint": {"kind": "none"},
+                            "mesh": {"per_turn": 50}})
+    return continuation_family(cfg, "model.params.lam")
+
+
+def test_a_branch_that_runs_off_to_infinity_ends_as_an_escape_and_is_switched_at_nowhere():
+    """Bratu's branch −u''/2 = λeᵘ from λ = 0: past its fold at λ ≈ 3.515 it runs off (u ~ ln(1/λ) as λ → 0).
+    Before, it followed max |u| to 330 and λ to 1e-137 for its 400 steps and switched at a "bifurcation"
+    at λ = 3.7e-26.  Now it ends where b has grown 1e12-fold over its values near the end values
+    (max |u| = 1 + ln 1e12 = 28.6), with the reason "escape", and no branch is switched onto."""
+    from rodopt.continuation.families import growth_bound
+
+    fam = _escaping_family()
+    res = follow_branch(fam, 0.0, 0.0, 4.0, np.zeros(51), direction=+1, max_branches=4)
+    (br,) = res.branches
+    assert br.ends[1].startswith("escape") and not res.bifurcations
+    (fold,) = res.folds
+    assert fold.param == pytest.approx(3.515, abs=2e-3)
+    bound = growth_bound(fam(1.0).model, (0.0, 0.0))
+    assert bound == pytest.approx(1 + math.log(1e12), rel=1e-2)
+    u_abs = np.abs(br.u).max(axis=1)
+    assert u_abs.max() <= bound and u_abs.max() > 0.9 * bound and len(br.points) < 100
+    # a bound of one's own is the bound
+    own = follow_branch(fam, 0.0, 0.0, 4.0, np.zeros(51), direction=+1, options=ContinuationOptions(u_max=5.0))
+    assert own.branches[0].ends[1].startswith("escape") and np.abs(own.branches[0].u).max() <= 5.0

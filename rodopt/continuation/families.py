@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Callable
 
@@ -20,6 +21,31 @@ from .options import ContinuationOptions
 
 
 # ---- the family of problems ------------------------------------------------------------
+
+def growth_bound(model, ends) -> float:
+    """The max ``|u|`` beyond which a(u) or b(u) exceeds :attr:`Thresholds.escape_growth` times its
+    largest magnitude within 1 of the end values (inf if neither does, up to ``|u|`` = 1e6).
+
+    Why: a branch that runs off to infinity (Bratu's upper branch, u ~ log(1/λ) as λ → 0) stays a
+    KKT point of the discrete problem all the way, its values growing without bound; where the
+    model's values have grown by this factor over those the end values see, no number it gives
+    means anything.  For b = −λeᵘ with ends 0 that is ``|u|`` = 1 + ln(1e12) = 28.6, for any λ; for
+    polynomial models ~1e3 and more."""
+    lo, hi = min(ends) - 1.0, max(ends) + 1.0
+    near = np.linspace(lo, hi, TH.model_samples)
+    mag = np.geomspace(1.0, 1e6, 2000)
+    out = math.inf
+    with np.errstate(all="ignore"):
+        for which in ("a", "b"):
+            scale = float(np.nanmax(np.abs(model.evaluate(which, near))))
+            if not (np.isfinite(scale) and scale > 0):
+                continue
+            for u in (hi + mag, lo - mag):
+                bad = ~(np.abs(model.evaluate(which, u)) <= TH.escape_growth * scale)
+                if bad.any():
+                    out = min(out, float(np.abs(u[np.argmax(bad)])))
+    return out
+
 
 def parameter_family(problem: Problem, key: str) -> Callable[[float], Problem]:
     """``problem_at(λ)`` for a parameter of `problem`: ``'u_left'``, ``'u_right'``, ``'ends'`` (both
@@ -96,6 +122,25 @@ class Family:
                 hit = np.abs(self.starts[cand] - image) <= TH.mirror_start * max(1.0, mesh.T)
                 self.mirror[hit] = cand[hit]
         self.u_max = opts.u_max if opts.u_max is not None else escape_threshold(p0.model)
+        self._growth: dict = {}
+
+    def escape_bound(self, lam: float, u_abs: float) -> float:
+        """The max ``|u|`` past which a point at λ is an escape: :attr:`ContinuationOptions.u_max` when
+        set; else the smaller of the model's escape threshold (a(u) has dropped by 1000,
+        :func:`rodopt.diagnostics.escape_threshold`) and, once ``|u|`` is well off the end values, its
+        growth bound at λ (:func:`growth_bound`)."""
+        if self.opts.u_max is not None:
+            return self.u_max
+        p = self.problem(lam)
+        ends = (p.u_left, p.u_right)
+        if u_abs <= max(abs(e) for e in ends) + TH.escape_floor:
+            return self.u_max
+        key = float(lam)
+        if key not in self._growth:
+            if len(self._growth) > 64:
+                self._growth.clear()
+            self._growth[key] = growth_bound(p.model, ends)
+        return min(self.u_max, self._growth[key])
 
     def problem(self, lam: float) -> Problem:
         key = float(lam)

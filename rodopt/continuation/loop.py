@@ -188,9 +188,13 @@ def step(c: Continuer, s: BranchState, lam_lo: float, lam_hi: float):
     if s.attempts > 4 * o.max_steps + 50:
         return Ended(f"stalled at λ = {p0.lam:.10g} (a cascade of contact events the steps do not resolve)")
     if s.ds < o.ds_min:
+        if c.invalid is not None:
+            lam_bad, why = c.invalid
+            return Ended(f"invalid model past λ = {p0.lam:.10g}: at λ = {lam_bad:.10g} on the branch's range of u, "
+                         f"{why}")
         if c.escaped:
-            return Ended(f"escape at λ = {p0.lam:.10g}: the branch runs to max |u| = {c.escaped:.6g} > "
-                         f"u_max = {c.fam.u_max:.6g}")
+            return Ended(f"escape at λ = {p0.lam:.10g}: the branch runs to max |u| = {c.escaped:.8g} > "
+                         f"u_max = {c.escape_limit:.8g}")
         q = convex_hop(c, p0, lam_lo, lam_hi, s.points, s.specials,
                        f"the arclength steps fell below ds_min = {o.ds_min:g} (events closer together "
                        "than the steps resolve)")
@@ -201,6 +205,7 @@ def step(c: Continuer, s: BranchState, lam_lo: float, lam_hi: float):
         s.advance(q)
         return Accepted("passage")
     c.escaped = 0.0
+    c.invalid = None
     hop = c.hop(p0, s.ds, lam_lo, lam_hi)
     if hop is not None:
         # continuation in T: a step towards a boundary of the mesh's cell ends at its edge, and from
@@ -221,20 +226,36 @@ def step(c: Continuer, s: BranchState, lam_lo: float, lam_hi: float):
     if p1 is None or c.dot(p1.t, p0.t, p0.A) < o.min_cos:
         s.ds *= 0.5
         return Retried("no corrector point" if p1 is None else "the tangent turned too sharply")
+    fault = c.model_fault(p1.lam, float(p1.u.min()), float(p1.u.max()))
+    if fault is not None:
+        c.invalid = (p1.lam, fault)
+        s.ds *= 0.5
+        return Retried("the model is not valid at the step's end")
     c.analyse(p1)
+    if s.ds > 4 * o.ds_min and index_jump(c, p0, p1):
+        # more than one crossing of an eigenvalue in the step (or one that detect cannot locate): a
+        # smaller step separates them, so that the special points found do not depend on the step
+        s.ds *= 0.5
+        return Retried("the Morse index changes by more than one crossing in the step")
     out_of_range = p1.lam > lam_hi or p1.lam < lam_lo
     drop, enter = c.violations(p1)
     if drop.size or enter.size:
         got = _event(c, s, p1, drop, enter, lam_lo, lam_hi)
         if got is not None:
             return got
-    detect(c, p0, p1, s.ds, lam_lo, lam_hi, s.points, s.specials)
+    if not detect(c, p0, p1, s.ds, lam_lo, lam_hi, s.points, s.specials, strict=s.ds > 4 * o.ds_min):
+        s.ds *= 0.5
+        return Retried("a special point in the step could not be located to its tolerance")
     if out_of_range:
         bound = lam_hi if p1.lam > lam_hi else lam_lo
         q, _, _ = c.locate(p0, p1, s.ds, lambda r: r.lam - bound, tangent=True)
+        if abs(q.lam - bound) > TH.unlocated * o.locate_tol * max(1.0, abs(bound)) and s.ds > 4 * o.ds_min:
+            s.ds *= 0.5             # the corrector failed inside the step: the end is not where the range ends
+            return Retried("the end of the range could not be located in the step")
         c.analyse(q)
         s.points.append((q, "end", None))
-        return Ended(f"reached λ = {bound:g}")
+        note = c.clipped.get(bound)
+        return Ended(f"reached λ = {bound:g}" + (f"; {note}" if note else ""))
     s.points.append((p1, "regular", None))
     s.advance(p1, s.last_change)
     if p1.its <= o.fast:
@@ -343,13 +364,28 @@ def _passage(c: Continuer, s: BranchState, pe: Pt, out: list, inn: list, lam_lo:
     return Accepted("passage")
 
 
+def index_jump(c: Continuer, p0: Pt, p1: Pt) -> bool:
+    """Whether the step from p0 to p1 changes the Morse index on P or on the face by more than one: more
+    than one eigenvalue crossing in the step, which a smaller step separates (:func:`detect` locates one
+    crossing per index change)."""
+    s0, s1 = c.analyse(p0), c.analyse(p1)
+    return abs(s1.morse_index - s0.morse_index) > 1 or abs(s1.face_index - s0.face_index) > 1
+
+
 def detect(c: Continuer, p0: Pt, p1: Pt, ds: float, lam_lo: float, lam_hi: float, pts: list,
-            specials: list) -> None:
-    """Folds and bifurcation points between p0 and p1 (one active set), located and appended."""
+           specials: list, strict: bool = False) -> bool:
+    """Folds and bifurcation points between p0 and p1 (one active set), located and appended.
+
+    With `strict`, a point whose location stopped short of its tolerance (the corrector failing inside
+    the bracket: a step far too long) appends nothing and returns False: the step is to be retried
+    smaller.  Returns True otherwise."""
     fam = c.fam
+    lim = TH.unlocated * c.o.locate_tol
     s0, s1 = c.analyse(p0), c.analyse(p1)
     if p0.t[-1] != 0 and np.sign(p0.t[-1]) != np.sign(p1.t[-1]):
         q, err, _ = c.locate(p0, p1, ds, lambda r: float(r.t[-1]), tangent=True, kind="fold")
+        if strict and err > lim * max(1.0, abs(q.lam)):
+            return False
         c.analyse(q, vectors=True)
         mu, V = q.spec["P"]
         j = int(np.argmin(np.abs(mu))) if mu.size else 0
@@ -360,13 +396,13 @@ def detect(c: Continuer, p0: Pt, p1: Pt, ds: float, lam_lo: float, lam_hi: float
                 symmetry=mirror_class(fam.x, q.u, mode, fam.mass) if mode is not None else None,
                 eigenvalue=float(mu[j]) if mu.size else None, space="P", mode=mode))
             pts.append((q, "fold", len(specials) - 1))
-        return
+        return True
     if strong_weak_sets(p0) != strong_weak_sets(p1):
-        return
+        return True
     found = []
     for space, key, i0, i1 in (("P", "P", s0.morse_index, s1.morse_index),
                                ("face", "L", s0.face_index, s1.face_index)):
-        if i0 == i1 or (space == "face" and (s0.n_weak == 0 or s0.morse_index != s1.morse_index)):
+        if i0 == i1 or (space == "face" and s0.n_weak == 0 and s1.n_weak == 0):
             continue
         for idx in range(min(i0, i1), max(i0, i1)):
             if idx >= min(p0.spec["mu" + key].size, p1.spec["mu" + key].size):
@@ -378,6 +414,8 @@ def detect(c: Continuer, p0: Pt, p1: Pt, ds: float, lam_lo: float, lam_hi: float
             q, err, (qa, qb) = c.locate(p0, p1, ds, phi, tangent=True)
             if not lam_lo <= q.lam <= lam_hi:
                 continue
+            if strict and err > lim * max(1.0, abs(q.lam)):
+                return False
             c.analyse(q, vectors=True)
             mu, V = q.spec[key]
             mode = nodal_mode(V[:, idx])
@@ -388,6 +426,11 @@ def detect(c: Continuer, p0: Pt, p1: Pt, ds: float, lam_lo: float, lam_hi: float
                 detail=f"eigenvalue {idx} crosses zero on {'P' if space == 'P' else 'the face'} (index {i0} → {i1})",
                 symmetry=mirror_class(fam.x, q.u, mode, fam.mass), eigenvalue=float(mu[idx]), space=space,
                 mode=mode, old_tangent=qa.t if qa.t is not None else p0.t, new_A=new_A)))
+    # a crossing on P whose mode lies in the face changes both indices at one point: one bifurcation, on P
+    on_P = [sp_ for _, sp_ in found if sp_.space == "P"]
+    found = [(sq, sp_) for sq, sp_ in found if sp_.space == "P" or not any(
+        abs(sp_.pt.lam - q.pt.lam) <= max(10 * c.o.locate_tol, 2 * (sp_.error + q.error)) for q in on_P)]
     for _, sp_ in sorted(found, key=lambda x: x[0]):
         specials.append(sp_)
         pts.append((sp_.pt, "bifurcation", len(specials) - 1))
+    return True

@@ -158,6 +158,22 @@ class Thresholds:
     #: Two special points are one when λ and u agree to this (relative): a location's error bound
     #: is locate_tol = 1e-9, a different point differs at O(1).
     same_point: float = 1e-6
+    #: A fold or bifurcation whose location stopped with an error bound above this × locate_tol × max(1,
+    #: ``|λ|``) was not located (the corrector failed inside the bracket): the step is retried smaller.
+    unlocated: float = 1e3
+    #: a(u) and b(u) are sampled at this many u on a point's range of u to tell a valid model: a model
+    #: that is not valid there changes within the range (a sign of a, a pole of b), not between samples
+    #: at the scale of a step.
+    model_samples: int = 201
+    #: Bisections in λ for where the model stops being valid (from a range of O(1) to ~1e-12 of it).
+    model_bisections: int = 40
+    #: A branch escapes where a(u) or b(u) has grown by this factor over its values within 1 of the end
+    #: values (:func:`~rodopt.continuation.families.growth_bound`): twelve digits of the model's scale,
+    #: beyond which F_h and its derivatives are that model's rounding.
+    escape_growth: float = 1e12
+    #: The growth bound is only asked for past this distance in max ``|u|`` from the end values (a
+    #: bound nearer than that would be a scale of the model, not an escape).
+    escape_floor: float = 10.0
     #: A T this × CELL_EDGE·h from a cell boundary is at it (a frozen mesh); corrector points closer
     #: are refused (the rounding floor quadruples there, :data:`CELL_EDGE`).
     boundary_zone: float = 0.25

@@ -443,6 +443,9 @@ class ContinuationResult:
     resumed : int
         Points read back from the `journal` of :func:`follow_branch` (accepted by an earlier,
         interrupted run) rather than solved.
+    notes : tuple of str
+        What the user should know of the run beyond its branches: a range clipped where the model
+        stops being valid (a(u) ≤ 0 or a value not finite on the start's range of u).
     """
 
     branches: list
@@ -453,6 +456,7 @@ class ContinuationResult:
     options: ContinuationOptions
     seconds: float = 0.0
     resumed: int = 0
+    notes: tuple = ()
 
     def _of(self, kind: str) -> list:
         return [p for p in self.special_points if p.type == kind]

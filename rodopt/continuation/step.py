@@ -61,9 +61,42 @@ class Continuer:
     def __init__(self, fam: Family):
         self.fam, self.o = fam, fam.opts
         self.escaped = 0.0          # max |u| of the last corrector point refused as an escape
+        self.escape_limit = math.inf    # the bound it exceeded
         self.progress = None        # follow_branch's progress callback, or None
         self.done = [0, {}]         # points and special points (by type) of the halves finished
         self.branch = 0             # the branch being followed
+        self.invalid = None         # (λ, why) of the last corrector point where the model is not valid
+        self.clipped: dict = {}     # {bound: note} of a range clipped where the model stops being valid
+
+    def model_fault(self, lam: float, lo: float, hi: float) -> str | None:
+        """Why the model at λ is not valid on [lo, hi] of u (a(u) ≤ 0 or a value not finite), or None.
+
+        A KKT point of such a problem is no minimizer of anything (where a changes sign the energy is
+        unbounded below), so the walk goes no further than where the model is valid on the point's
+        range of u.  Sampled as :meth:`rodopt.models.Model.check` samples it."""
+        try:
+            self.fam.problem_at(float(lam)).model.check(lo, hi, samples=TH.model_samples)
+        except ModelError as exc:
+            return str(exc)
+        return None
+
+    def valid_bound(self, lam0: float, bound: float, u: np.ndarray) -> tuple[float, str | None]:
+        """`bound`, or the last λ between lam0 and it at which the model is valid on the range of `u`
+        (bisection), with a note saying why the range ends there."""
+        lo, hi = float(np.min(u)), float(np.max(u))
+        fault = self.model_fault(bound, lo, hi)
+        if fault is None:
+            return bound, None
+        good, bad = float(lam0), float(bound)
+        for _ in range(TH.model_bisections):
+            mid = 0.5 * (good + bad)
+            why = self.model_fault(mid, lo, hi)
+            if why is None:
+                good = mid
+            else:
+                bad, fault = mid, why
+        return good, (f"the range is clipped at λ = {good:.10g}: the model is not valid beyond it on the start's "
+                      f"range of u [{lo:.6g}, {hi:.6g}] ({fault}, at λ = {bad:.10g})")
 
     # -- the family of a point.  On a fixed mesh there is one; continuation in T (:class:`TContinuer`)
     # has one per cell of the mesh, and each point is analysed, certified and recorded on its own.
@@ -131,8 +164,10 @@ class Continuer:
             if not np.isfinite(size) or size > TH.newton_divergence * max(prev, 1.0):
                 return None
             if self.converged(full, g, n) and (it > 0 or size == 0.0):
-                if np.abs(u).max() > fam.u_max:
-                    self.escaped = float(np.abs(u).max())
+                u_abs = float(np.abs(u).max())
+                bound = fam.escape_bound(lam, u_abs)
+                if u_abs > bound:
+                    self.escaped, self.escape_limit = u_abs, bound
                     return None
                 if not fam.admits(lam):         # in T: beyond the part of the cell this family serves
                     return None

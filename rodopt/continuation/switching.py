@@ -138,6 +138,18 @@ def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: 
     c = make_continuer(problem_at, lam0, o)
     c.progress = progress
     p0 = start_point(c, float(lam0), start, solver)
+    # where the model stops being valid on the start's range of u, the range is clipped (with a note);
+    # along the branch, the walk refuses points where it is not valid on theirs
+    requested = (lam_min, lam_max)
+    notes: list = []
+    for d in (+1, -1):
+        if direction * d < 0:
+            continue
+        bound, note = c.valid_bound(lam0, lam_max if d > 0 else lam_min, p0.u)
+        if note:
+            notes.append(note)
+            c.clipped[bound] = note
+        lam_min, lam_max = (lam_min, bound) if d > 0 else (bound, lam_max)
     jr = Journal(journal) if journal is not None else None
     e_lam = np.zeros(p0.z.size)
     e_lam[-1] = 1.0
@@ -168,7 +180,10 @@ def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: 
     # processes, a batch at a time, and the loop consumes them in its own order.
     ahead: dict = {}
     while len(builder.branches) < max_branches:
-        todo = [k for k, s in enumerate(builder.specials) if s.type == "bifurcation" and k not in builder.tried]
+        # a branch that escapes (runs off to infinity) is switched at nowhere: its bifurcations are numbers
+        # of the rounding of a model far beyond its scale
+        todo = [k for k, s in enumerate(builder.specials) if s.type == "bifurcation" and k not in builder.tried
+                and k not in builder.escaped]
         if not todo:
             break
         k = todo[0]
@@ -190,7 +205,8 @@ def follow_branch(problem_at: Callable[[float], Problem], lam0: float, lam_min: 
         got = ahead.pop(k)
         if got is not None:
             builder.add_branch(*got, parent=builder.specials[k].branch, origin=k)
-    return builder.result(lam_min, lam_max, time.perf_counter() - t_start, jr.restored if jr is not None else 0)
+    return replace(builder.result(*requested, time.perf_counter() - t_start, jr.restored if jr is not None else 0),
+                   notes=tuple(notes))
 
 
 def switch_batch(c: Continuer, builder: "Builder", batch: list, lam_lo: float, lam_hi: float,
@@ -314,6 +330,7 @@ class Builder:
         self.specials: list = []      # SpecialPoint
         self.raw: list = []           # Located, in the same order
         self.tried: set = set()
+        self.escaped: set = set()     # special points on a half that escapes: not switched at
 
     def duplicate(self, k: int) -> bool:
         """Whether bifurcation k is one already switched at (same λ and u, reached from another branch)."""
@@ -330,20 +347,27 @@ class Builder:
         bid = len(self.branches)
         seq: list = []
         ends = ["start", "start"]
+        escaping = set()              # ids of the Located records on a half that ends in an escape
         if minus is not None:
             pts, specials, reason = minus
             for p, kind, si in reversed(pts[1:] if plus is not None else pts):
                 p.s = -abs(p.s)
                 seq.append((p, kind, specials[si] if si is not None else None))
             ends[0] = reason
+            if reason.startswith("escape"):
+                escaping.update(id(sp_) for sp_ in specials)
         if plus is not None:
             pts, specials, reason = plus
             seq += [(p, kind, specials[si] if si is not None else None) for p, kind, si in pts]
             ends[1] = reason
+            if reason.startswith("escape"):
+                escaping.update(id(sp_) for sp_ in specials)
         records = []
         for k, (p, kind, raw) in enumerate(seq):
             rec = self.c.record(p, kind)
             if raw is not None:
+                if id(raw) in escaping:
+                    self.escaped.add(len(self.specials))
                 rec = replace(rec, special=len(self.specials))
                 self.raw.append(raw)
                 self.specials.append(SpecialPoint(
