@@ -161,7 +161,8 @@ def _escaping_family():
 
 
 def test_a_branch_that_runs_off_to_infinity_ends_as_an_escape_and_is_switched_at_nowhere():
-    """Bratu's branch −u''/2 = λeᵘ from λ = 0: past its fold at λ ≈ 3.515 it runs off (u ~ ln(1/λ) as λ → 0).
+    """Bratu's branch −u''/2 = λeᵘ from λ = 0: past its fold at λ ≈ 3.515 it runs off (u ~ ln(1/λ) as
+    λ → 0).
     Before, it followed max |u| to 330 and λ to 1e-137 for its 400 steps and switched at a "bifurcation"
     at λ = 3.7e-26.  Now it ends where b has grown 1e12-fold over its values near the end values
     (max |u| = 1 + ln 1e12 = 28.6), with the reason "escape", and no branch is switched onto."""

@@ -106,6 +106,7 @@ from .options import DENSE_MAX, MAX_LOCATE, MIRROR_TOL, STRONG, ContinuationOpti
 from .records import Branch, BranchPoint, ContinuationResult, Event, SpecialPoint, Stability
 from .families import CELL_EDGE, EQUALITY_IN_T, DomainFamily, parameter_family
 from .stability import mirror_class, stability
+from .events import EVENT_TRIALS, FORK_TRIALS, NATURAL_HALVINGS, NATURAL_SHRINK, NATURAL_SLOPE  # noqa: F401
 from .loop import BranchState
 from .switching import follow_branch, switch_task
 

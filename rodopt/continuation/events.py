@@ -250,8 +250,9 @@ def other_sets(c: Continuer, pe: Pt, cands: list, rest: list, q0: Pt, A0: np.nda
 
 
 #: A non-regular event is passed by a natural-parameter step only where ``|dλ/ds|`` of the tangent
-#: exceeds this in the norm of (u, λ) (lumped mass on u; the multipliers left out): there λ parametrizes the branch, and a solve at fixed λ past the
-#: event finds it again; nearer a fold the solve at fixed λ may land on the other half or on nothing.
+#: exceeds this in the norm of (u, λ) (lumped mass on u; the multipliers left out): there λ
+#: parametrizes the branch, and a solve at fixed λ past the event finds it again; nearer a fold the
+#: solve at fixed λ may land on the other half or on nothing.
 NATURAL_SLOPE = 0.1
 
 #: Halvings of the natural-parameter step δ before the branch ends at the event.

@@ -1,4 +1,5 @@
-"""The families of problems along λ: a fixed mesh, the cells of the mesh in T (and the carry over a cell boundary), an integral constraint."""
+"""The families of problems along λ: a fixed mesh, the cells of the mesh in T (and the carry over a cell
+boundary), an integral constraint."""
 
 from __future__ import annotations
 

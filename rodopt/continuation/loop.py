@@ -342,7 +342,8 @@ def _passage(c: Continuer, s: BranchState, pe: Pt, out: list, inn: list, lam_lo:
     nat = natural_pass(c, pe, s.ds, lam_lo, lam_hi)
     if nat is None:
         at = c.starts(pe)
-        return Ended(f"a non-regular contact event at λ = {pe.lam:.10g} ({window_words(changes(at, out), changes(at, inn))}): "
+        words = window_words(changes(at, out), changes(at, inn))
+        return Ended(f"a non-regular contact event at λ = {pe.lam:.10g} ({words}): "
                      "no active set lets every window that changes go the right way")
     q, delta, jump_energy, across = nat
     s.points, s.specials = pts2, specials2

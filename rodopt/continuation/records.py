@@ -313,7 +313,8 @@ class Event:
                 "opened": [[int(k), float(x)] for k, x in self.opened],
                 "closed": [[int(k), float(x)] for k, x in self.closed], "passage": self.passage,
                 "bracket": [float(b) for b in self.bracket],
-                "forks": [[[[int(k), float(x)] for k, x in o], [[int(k), float(x)] for k, x in c]] for o, c in self.forks],
+                "forks": [[[[int(k), float(x)] for k, x in o], [[int(k), float(x)] for k, x in c]]
+                          for o, c in self.forks],
                 "turns_back": bool(self.turns_back), "located": self.located, "jump_energy": self.jump_energy,
                 "boundary": self.boundary, "reason": self.reason,
                 "across": None if self.across is None else self.across.to_dict(), "next_cell": bool(self.next_cell)}
@@ -335,7 +336,8 @@ def window_words(opened, closed) -> str:
 
 
 def jump_words(energy: float) -> str:
-    return f"the branch does not go on past it: a jump onto the KKT point there, energy {energy:+.3g} from the predictor's"
+    return (f"the branch does not go on past it: a jump onto the KKT point there, energy {energy:+.3g} from the "
+            "predictor's")
 
 
 def changes(at: np.ndarray, windows) -> tuple:

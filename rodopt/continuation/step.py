@@ -1,4 +1,5 @@
-"""A point under construction and the continuer: predictor, corrector, tangent, location, certificate; in T across the cells; with an integral constraint; the start."""
+"""A point under construction and the continuer: predictor, corrector, tangent, location, certificate; in T
+across the cells; with an integral constraint; the start."""
 
 from __future__ import annotations
 
@@ -67,6 +68,7 @@ class Continuer:
         self.branch = 0             # the branch being followed
         self.invalid = None         # (λ, why) of the last corrector point where the model is not valid
         self.clipped: dict = {}     # {bound: note} of a range clipped where the model stops being valid
+        self.valid_on: dict = {}    # {id(model): (model, lo, hi)}: a range of u the model is valid on
 
     def model_fault(self, lam: float, lo: float, hi: float) -> str | None:
         """Why the model at λ is not valid on [lo, hi] of u (a(u) ≤ 0 or a value not finite), or None.
@@ -74,10 +76,19 @@ class Continuer:
         A KKT point of such a problem is no minimizer of anything (where a changes sign the energy is
         unbounded below), so the walk goes no further than where the model is valid on the point's
         range of u.  Sampled as :meth:`rodopt.models.Model.check` samples it."""
+        model = self.fam.problem_at(float(lam)).model
+        known = self.valid_on.get(id(model))
+        if known is not None and known[0] is model and known[1] <= lo and hi <= known[2]:
+            return None             # the same model (in T, in the end values) on a range already checked
         try:
-            self.fam.problem_at(float(lam)).model.check(lo, hi, samples=TH.model_samples)
+            model.check(lo, hi, samples=TH.model_samples)
         except ModelError as exc:
             return str(exc)
+        if known is not None and known[0] is model and lo <= known[2] and known[1] <= hi:
+            lo, hi = min(lo, known[1]), max(hi, known[2])
+        if len(self.valid_on) > 64:
+            self.valid_on.clear()
+        self.valid_on[id(model)] = (model, lo, hi)
         return None
 
     def valid_bound(self, lam0: float, bound: float, u: np.ndarray) -> tuple[float, str | None]:
@@ -697,7 +708,8 @@ def start_point(c: Continuer, lam0: float, start, solver: SolverOptions | None) 
         f0 = np.asarray(start.force, float)
         if u.shape != fam.x.shape:
             raise ValueError("continuation start: the solution is on another mesh")
-        if fam.kind == ">=" and f0.size and np.any(f0 > 0) and not np.all((f0 == 0) | (f0 > TH.multiplier_tail * f0.max())):
+        tail = (f0 != 0) & (f0 <= TH.multiplier_tail * f0.max()) if f0.size else np.zeros(0, bool)
+        if fam.kind == ">=" and f0.size and np.any(f0 > 0) and tail.any():
             x = fam.x_at(lam0)
             prob = fam.polish_problem(lam0, start)
             kp = None if prob is None else polish(prob, u, f0, Tolerances.for_solution(c.o.tol, x, u, primitive(x, u),

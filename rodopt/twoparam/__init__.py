@@ -80,7 +80,8 @@ none, on a fixed mesh: neither λ nor μ may be T).  Limitations:
   the state moves) stops there (the arclength is measured in the plane only).
 """
 
-from .curves import EVENT_NAMES, KINDS, SEARCH_CHUNK, CurveOptions, EventCurve, trace_special_point
+from .curves import (EVENT_NAMES, KINDS, MODE_TOL, SEARCH_CHUNK, SYMMETRY_TOL, CurveOptions,  # noqa: F401
+                     EventCurve, trace_special_point)
 from .phase import PhaseDiagram, phase_diagram, plot_phase_diagram
 from .plane import contact_structure
 
