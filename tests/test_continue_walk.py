@@ -135,7 +135,7 @@ def _k_family():
 def test_a_branch_stops_before_the_model_stops_being_valid_and_the_range_is_clipped_with_a_note():
     """a = k/2 is no model for k ≤ 0 (a(u) must be positive).  Continued from k = 1 towards −1 the branch
     ends before k = 0, saying why, and the range is clipped where the model stops being valid on the
-    start's range of u (before: points at k = −0.00019, "stable")."""
+    start's range of u (before, the end reason named a contact event at k = 2.2e-11)."""
     fam = _k_family()
     res = follow_branch(fam, 1.0, -1.0, 1.0, direction=-1)
     (br,) = res.branches
@@ -163,9 +163,9 @@ def _escaping_family():
 def test_a_branch_that_runs_off_to_infinity_ends_as_an_escape_and_is_switched_at_nowhere():
     """Bratu's branch −u''/2 = λeᵘ from λ = 0: past its fold at λ ≈ 3.515 it runs off (u ~ ln(1/λ) as
     λ → 0).
-    Before, it followed max |u| to 330 and λ to 1e-137 for its 400 steps and switched at a "bifurcation"
-    at λ = 3.7e-26.  Now it ends where b has grown 1e12-fold over its values near the end values
-    (max |u| = 1 + ln 1e12 = 28.6), with the reason "escape", and no branch is switched onto."""
+    Before, it followed max |u| to 330 and λ to 4e-138 for its 400 steps.  Now it ends where b has grown
+    1e12-fold over its values near the end values (max |u| = 1 + ln 1e12 = 28.6), with the reason
+    "escape", and no branch is switched onto."""
     from rodopt.continuation.families import growth_bound
 
     fam = _escaping_family()
@@ -181,3 +181,35 @@ def test_a_branch_that_runs_off_to_infinity_ends_as_an_escape_and_is_switched_at
     # a bound of one's own is the bound
     own = follow_branch(fam, 0.0, 0.0, 4.0, np.zeros(51), direction=+1, options=ContinuationOptions(u_max=5.0))
     assert own.branches[0].ends[1].startswith("escape") and np.abs(own.branches[0].u).max() <= 5.0
+
+
+def test_no_branch_is_switched_onto_at_a_bifurcation_of_a_half_that_escapes():
+    """The assembly marks the special points of a half whose end reason is an escape; follow_branch's
+    switching skips them (their λ and mode are numbers of a model far beyond its scale)."""
+    from types import SimpleNamespace
+
+    from rodopt.continuation import BranchPoint, Stability
+    from rodopt.continuation.records import Located
+    from rodopt.continuation.switching import Builder
+
+    stab = Stability(np.zeros(1), 0, np.zeros(1), 0, 0.0, True, 0, 0, True)
+
+    class Recorder:
+        def record(self, p, kind):
+            return BranchPoint(param=p.lam, s=p.s, u=p.u, force=np.zeros(0), B=np.zeros(0),
+                               active=np.zeros(0, bool), energy=0.0, dparam_ds=1.0, stability=stab,
+                               certified=True, kind=kind)
+
+        def starts(self, p):
+            return np.zeros(0)
+
+    def half(reason):
+        pts = [SimpleNamespace(lam=lam, s=lam, u=np.full(3, lam)) for lam in (0.0, 1.0, 2.0)]
+        bif = Located("bifurcation", pts[1], 0.0)
+        return [(pts[0], "start", None), (pts[1], "bifurcation", 0), (pts[2], "regular", None)], [bif], reason
+
+    b = Builder(Recorder(), ContinuationOptions())
+    b.add_branch(None, half("reached λ = 2"), parent=None, origin=None)
+    b.add_branch(None, half("escape at λ = 2: the branch runs to max |u| = 30 > u_max = 28.8"), parent=None,
+                 origin=None)
+    assert [s.type for s in b.specials] == ["bifurcation", "bifurcation"] and b.escaped == {1}

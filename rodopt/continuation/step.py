@@ -76,7 +76,10 @@ class Continuer:
         A KKT point of such a problem is no minimizer of anything (where a changes sign the energy is
         unbounded below), so the walk goes no further than where the model is valid on the point's
         range of u.  Sampled as :meth:`rodopt.models.Model.check` samples it."""
-        model = self.fam.problem_at(float(lam)).model
+        try:
+            model = self.fam.problem_at(float(lam)).model
+        except ModelError as exc:           # the family refuses λ itself (a preset's parameter range)
+            return str(exc)
         known = self.valid_on.get(id(model))
         if known is not None and known[0] is model and known[1] <= lo and hi <= known[2]:
             return None             # the same model (in T, in the end values) on a range already checked
