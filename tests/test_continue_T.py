@@ -355,11 +355,6 @@ def rod_in_T():
     return follow_branch(DomainFamily(rod), T0, T0, T1, rodopt.solve(rod), direction=+1)
 
 
-def _fork_windows(detail: str) -> list[int]:
-    """The windows of the other admissible set(s) named in an event's detail ('… the branch forks …')."""
-    return [int(k) for k in re.findall(r"window (\d+) ", detail[detail.index("forks"):])] if "forks" in detail else []
-
-
 def test_every_contact_event_and_fork_of_the_rod_in_T_is_a_change_at_windows_at_zero_and_a_convex_problem_has_none(
         rod_in_T):
     """Whatever path rounding takes: every point of the rod's branch is a certified KKT point whose
@@ -385,13 +380,17 @@ def test_every_contact_event_and_fork_of_the_rod_in_T_is_a_change_at_windows_at_
     for e in events:
         pt = br.points[e.point]
         assert pt.param == pytest.approx(e.param, abs=1e-12) and T0 < e.param <= T1
-        changed = list(e.windows) + _fork_windows(e.detail)
+        ev = e.event
+        forks = [k for opened, closed in ev.forks for k, _ in opened + closed]
+        changed = list(ev.windows) + forks
         assert changed and np.abs(pt.B[changed]).max() <= 1e-7, e.detail
-        opening = [int(k) for k in re.findall(r"window (\d+) \([^)]*\) opens", e.detail.split("; the branch forks")[0])]
+        opening = [k for k, _ in ev.opened]
         assert np.abs(pt.force[opening]).max(initial=0.0) <= 1e-6 * scale, e.detail
+        # the words say what the record holds
+        assert ("forks" in e.detail) == bool(ev.forks)
     simple = Problem(make_model("simple"), make_mesh(2.6, 20), 1.0, 1.0)
     res = follow_branch(DomainFamily(simple), 2.6, 2.6, 3.2, rodopt.solve(simple), direction=+1)
-    assert res.events and not any("forks" in e.detail for e in res.events)
+    assert res.events and not any(e.event.forks for e in res.events if e.type == "event")
 
 
 def test_max_jump_takes_the_rod_past_where_its_piece_ends_by_recorded_jumps(tmp_path, capsys, rod_in_T):
