@@ -140,6 +140,19 @@ class Diagnostics:
         :func:`rodopt.theory.coil_stability` of the model.
     refine : dict or None
         Energy and atoms on the 2× refined mesh (``solver.refine_check``).
+    second_order : str or None
+        The second-order verdict (:func:`rodopt.kkt.second_order`): ``minimizer`` (a strict
+        local minimizer), ``saddle`` (a direction of negative curvature that no inequality
+        blocks: not a local minimizer) or ``inconclusive``; None without an analysis.
+    second_order_reason : str or None
+        The verdict in words: the eigenvalue, the rows it was computed on, and for
+        ``inconclusive`` what could block the direction.
+    morse_index : int or None
+        Negative eigenvalues of the reduced Hessian on the null space of the strongly active
+        windows (a lower bound past the few computed).
+    saddle_direction : ndarray or None
+        For a saddle, the direction v (max ``|v|`` = 1) along which F decreases; not written to
+        summary.json.
     """
 
     degenerate: bool
@@ -151,6 +164,15 @@ class Diagnostics:
     local_min: bool | None = None
     coil: dict = field(default_factory=dict)
     refine: dict | None = None
+    second_order: str | None = None
+    second_order_reason: str | None = None
+    morse_index: int | None = None
+    saddle_direction: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def saddle(self) -> bool:
+        """The point is a proven saddle (not a local minimizer)."""
+        return self.second_order == "saddle"
 
 
 @dataclass(frozen=True)
@@ -615,14 +637,21 @@ def certify(problem: Problem, sol: Solution, an: Analysis) -> Certificate:
         out["polish_distance"] = Check.not_applicable(
             "the polish did not converge" if not an.kkt.converged else "no polish (the multipliers were taken as given)")
     d = an.diagnostics
-    if d is not None and d.local_min:
+    if d is not None and d.second_order == "saddle":
+        eig = d.min_reduced_hessian_eig
+        out["second_order"] = Check(eig, "> 0", abs(eig), 0.0, False, True, None,
+                                    "the windows are linear in u: negative curvature along a direction that keeps "
+                                    "every active window feasible proves that the point is not a local minimizer; "
+                                    + (d.second_order_reason or ""))
+    elif d is not None and d.local_min:
         out["second_order"] = Check.of(d.min_reduced_hessian_eig, "> 0", 0.0, 0.0,
                                        "the Hessian of the Lagrangian is positive definite on the null space of "
                                        "the strongly active windows: a strict local minimizer")
     else:
         eig = None if d is None else d.min_reduced_hessian_eig
         out["second_order"] = Check.not_applicable(
-            "not computed" if d is None else
+            "not computed" if d is None or eig is None else
+            d.second_order_reason if d.second_order_reason and d.second_order == "inconclusive" else
             f"inconclusive: min eigenvalue {eig:.3g} on the null space of the strongly active windows (weakly "
-            "active windows may forbid that direction)" if eig is not None else "not computed")
+            "active windows may forbid that direction)")
     return Certificate(out)

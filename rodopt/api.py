@@ -38,7 +38,7 @@ from .transcribe import Problem
 from .workers import Words
 from .workers import run_tasks as run_tasks_on_workers
 
-__all__ = ["solve", "analyze", "crosscheck", "run", "check", "verify", "as_config", "continue_branch",
+__all__ = ["solve", "analyze", "crosscheck", "run", "leave_saddle", "check", "verify", "as_config", "continue_branch",
            "ContinuationRun", "ContinuationStartError", "trace_event", "TraceRun", "TraceError", "TRACE_EVENTS"]
 
 
@@ -271,13 +271,81 @@ def run(cfg: Config, out_dir: str | Path) -> tuple[Solution, Analysis | None]:
 
     Bad configurations raise :class:`ConfigError` before anything is written.
     A failed solve still writes both files, with ``success: false``, its diagnostics
-    and no analysis.
+    and no analysis.  A solution that the second-order check proves a saddle is left along
+    its direction of negative curvature (:func:`leave_saddle`); the minimizer reached is
+    written, with the saddle in ``summary.json`` (``saddle``).
     """
     setup = build(cfg)
     sol = _solve(cfg, setup.problem, setup.method, setup.options)
     an = analyze(sol, setup.problem) if sol.success else None
+    if an is not None and an.diagnostics is not None and an.diagnostics.saddle:
+        sol, an = leave_saddle(cfg, setup, sol, an)
     write_results(out_dir, sol, an, None if an is not None else diagnose(setup.problem, sol))
     return sol, an
+
+
+#: The step ε of a start u ± εv off a saddle, relative to max(1, max |u|) (v has max |v| = 1).
+SADDLE_STEP = 0.1
+
+#: At most this many saddles are left in a row (each minimizer reached may be a saddle again).
+MAX_SADDLE_ESCAPES = 3
+
+
+def _with_guess(method: Method, guess: np.ndarray) -> Method:
+    """The configured method started from `guess` where it takes one (Direct, Warm), else IPOPT from it."""
+    if "guess" in getattr(method, "__dataclass_fields__", {}):
+        return replace(method, guess=guess)
+    return Direct(guess)
+
+
+def _saddle_record(sol: Solution, an: Analysis) -> dict:
+    d = an.diagnostics
+    return {"energy": float(sol.energy), "u_max_abs": float(np.abs(sol.u).max()), "status": sol.status,
+            "min_eigenvalue": d.min_reduced_hessian_eig, "morse_index": d.morse_index,
+            "reason": d.second_order_reason}
+
+
+def leave_saddle(cfg: Config, setup, sol: Solution, an: Analysis) -> tuple[Solution, Analysis]:
+    """From a proven saddle, solve again from u ± εv (both signs) and keep the lower end state.
+
+    v is the direction of negative curvature of the second-order check (max ``|v|`` = 1,
+    every active window kept feasible), ε = :data:`SADDLE_STEP` · max(1, max ``|u|``), and
+    each start is solved by the configured method (:class:`~rodopt.methods.Direct` for one
+    that takes no start).  A trial counts only if it succeeds below the saddle's energy;
+    the lowest is analysed and, if it is a saddle again, left in turn (up to
+    :data:`MAX_SADDLE_ESCAPES`).
+
+    Returns
+    -------
+    (Solution, Analysis)
+        The solution reached, its ``saddle`` record saying where it came from
+        (``escaped``: True), or the saddle itself with ``escaped``: False when no trial
+        went below it.
+    """
+    first = sol
+    chain = []
+    while an.diagnostics is not None and an.diagnostics.saddle and len(chain) < MAX_SADDLE_ESCAPES:
+        v = an.diagnostics.saddle_direction
+        eps = SADDLE_STEP * max(1.0, float(np.abs(an.kkt.u).max()))
+        rec = {**_saddle_record(sol, an), "step": eps, "trials": []}
+        best = None
+        for sign in (1.0, -1.0):
+            trial = _solve(cfg, setup.problem, _with_guess(setup.method, an.kkt.u + sign * eps * v), setup.options)
+            rec["trials"].append({"sign": sign, "success": trial.success, "status": trial.status,
+                                  "energy": float(trial.energy), "u_max_abs": float(np.abs(trial.u).max())})
+            scale = max(1.0, abs(sol.energy))
+            if trial.success and trial.energy < sol.energy - 1e-9 * scale and \
+                    (best is None or trial.energy < best.energy):
+                best = trial
+        chain.append(rec)
+        if best is None:
+            break
+        sol, an = best, analyze(best, setup.problem)
+    escaped = sol is not first and not (an.diagnostics is not None and an.diagnostics.saddle)
+    # the first saddle's record, and those of any saddles reached after it
+    record = {**chain[0], "escaped": bool(escaped), "energy_reached": float(sol.energy),
+              "saddles_left": len(chain) if sol is not first else 0, "further": chain[1:]}
+    return replace(sol, saddle=record), an
 
 
 # ---------------------------------------------------------------------------

@@ -2,10 +2,13 @@
 ``continue``, ``check``, ``verify``, ``plot``.
 
 Thin by design: parse arguments, build a :class:`~rodopt.config.Config`, call the API.
-Exit codes: 0 solved; 1 solver failure (files written, success false) or an internal
-error (one line on stderr, the traceback in ``rodopt-error.log`` in the output folder);
-2 bad configuration or usage (nothing written); 3 constraints infeasible before
-solving; 4 (``rodopt check``) a theory check failed; 130 interrupted (Ctrl-C) and 143
+Exit codes: 0 solved and certified (``rodopt check``: every applicable check passed); 1 solver
+failure (files written, success false) or an internal error (one line on stderr, the traceback
+in ``rodopt-error.log`` in the output folder); 2 bad configuration or usage (nothing written);
+3 constraints infeasible before solving; 4 solved, but the certificate or a theory check failed
+(a thick rod: its distance check); 5 degenerate (an escape, a box bound, a mesh-dependent
+state): not a rod state, whatever the checks say; 6 a proven saddle that ``rodopt solve``
+could not leave (``rodopt check``: the point is a saddle); 130 interrupted (Ctrl-C) and 143
 terminated (SIGTERM), with nothing half-written.  ``rodopt continue`` also exits 1 when its
 start solve fails (one line naming the key and the value; nothing written), and with
 ``--event`` when no such event lies along KEY in [--from, --to].
@@ -23,6 +26,9 @@ import time
 from pathlib import Path
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INFEASIBLE, EXIT_CHECK_FAILED = 0, 1, 2, 3, 4
+#: A degenerate solution (an escape, a box bound, a mesh-dependent state) and a proven saddle
+#: (``rodopt solve``: one it could not leave)
+EXIT_DEGENERATE, EXIT_SADDLE = 5, 6
 #: 128 + the signal's number, as a shell reports a process stopped by it
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 #: Seconds between two heartbeat lines of a solve on a terminal.
@@ -176,16 +182,40 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _verdict(an) -> int:
+    """The exit code of an analysed solution: degenerate first, then a saddle, then a failed check."""
+    d = an.diagnostics
+    if d is not None and d.degenerate:
+        return EXIT_DEGENERATE
+    if d is not None and d.saddle:
+        return EXIT_SADDLE
+    ok = an.thickness["feasible"] if an.thickness is not None else an.passed
+    return EXIT_OK if ok else EXIT_CHECK_FAILED
+
+
+def _verdict_head(an) -> list[str]:
+    """What must be read first: a degenerate state or a proven saddle (no lines otherwise)."""
+    d = an.diagnostics
+    rows = []
+    if d is not None and d.degenerate:
+        rows.append("DEGENERATE: " + "; ".join(d.reasons) + " -- the checks below are about the discrete KKT "
+                    "point, they do not make it a rod state")
+    if d is not None and d.saddle:
+        rows.append(f"SADDLE: {d.second_order_reason}")
+    return rows
+
+
 def _check_table(an) -> str:
+    head = _verdict_head(an)
     if an.thickness is not None:
         t = an.thickness
-        return "\n".join([
+        return "\n".join(head + [
             f"thick rod, d = {t['d']:g} r ({t['model']} model): the thin-rod theorem and certificate do not apply",
             f"min distance between turns {t['min_distance']:.6g} (recomputed from u on a finer sampling), "
-            f"deficit {t['distance_deficit']:.3g}: {'feasible' if t['feasible'] else 'NOT FEASIBLE'}",
+            f"deficit {t['distance_deficit']:.3g}: {'feasible' if t['feasible'] else 'NOT FEASIBLE'}: {t['verdict']}",
             f"{t['atom_count']} contacts, spread fraction of the force {t['spread_fraction']:.3g}",
-            "all checks passed" if t["feasible"] else "SOME CHECKS FAILED: the distance between turns"])
-    rows = [f"{'check':<30} {'error':>11} {'tolerance':>11}  result"]
+            _final(an, "all checks passed" if t["feasible"] else "SOME CHECKS FAILED: the distance between turns")])
+    rows = head + [f"{'check':<30} {'error':>11} {'tolerance':>11}  result"]
 
     def table(checks):
         skipped = []
@@ -217,13 +247,24 @@ def _check_table(an) -> str:
     cert = an.certificate is None or an.certificate.passed
     theory = an.theory_passed
     if cert and theory:
-        rows.append("all checks passed: the certificate and every applicable theorem check")
+        last = "all checks passed: the certificate and every applicable theorem check"
     elif cert and theory is None:
-        rows.append("certificate passed; the theorem does not apply (see above)")
+        last = "certificate passed; the theorem does not apply (see above)"
     else:
-        rows.append("SOME CHECKS FAILED: " + ", ".join(
-            (["the certificate"] if not cert else []) + (["the theorem checks"] if theory is False else [])))
+        last = "SOME CHECKS FAILED: " + ", ".join(
+            (["the certificate"] if not cert else []) + (["the theorem checks"] if theory is False else []))
+    rows.append(_final(an, last))
     return "\n".join(rows)
+
+
+def _final(an, last: str) -> str:
+    """The last line of ``rodopt check``: a degenerate state or a saddle is named before any pass."""
+    code = _verdict(an)
+    if code == EXIT_DEGENERATE:
+        return f"NOT A ROD STATE (degenerate, exit {code}): {last}"
+    if code == EXIT_SADDLE:
+        return f"NOT A MINIMIZER (a saddle, exit {code}): {last}"
+    return last
 
 
 #: A thick rod's printout lists at most this many atoms (all are in summary.json).
@@ -328,8 +369,7 @@ def _check_or_plot(args) -> int:
     an = analyze(sol)
     if args.command == "check":
         print(_check_table(an))
-        ok = an.thickness["feasible"] if an.thickness is not None else an.passed
-        return EXIT_OK if ok else EXIT_CHECK_FAILED
+        return _verdict(an)
     if args.command == "verify":
         from .api import crosscheck
         from .io import write_json
@@ -445,12 +485,15 @@ def _solve(args) -> int:
         sol, an = run(cfg, out)
     if not args.quiet or not sol.success:
         print(_report(sol, out, an), file=sys.stdout if sol.success else sys.stderr)
+    if an is not None and not args.quiet:
+        for line in _verdict_head(an):
+            print(f"  {line}")
+        if sol.saddle is not None:
+            print(_saddle_line(sol.saddle))
     if an is not None and not args.quiet and an.thickness is not None:
         t = an.thickness
-        print(f"  {'feasible' if t['feasible'] else 'NOT feasible'}: the distance condition at every node "
-              f"(recomputed from u); between nodes min distance {t['min_distance']:.6g} r "
-              f"{'within' if t['feasible_between_nodes'] else 'BEYOND'} the pairing's discretization error "
-              f"{t['distance_tolerance']:.2g} r of d; the thin-rod theorem does not apply (rodopt check {out})")
+        print(f"  {'feasible' if t['feasible'] else 'NOT feasible'}: {t['verdict']}; the thin-rod theorem does not "
+              f"apply (rodopt check {out})")
     elif an is not None and not args.quiet:
         theory = an.theory_passed
         print(f"  certificate {'passed' if an.certificate.passed else 'FAILED'}; theory checks: "
@@ -458,7 +501,25 @@ def _solve(args) -> int:
                  "SOME FAILED") + (f" (rodopt check {out})" if not an.passed or theory is None else "")
               + f"; KKT residual {an.kkt.residual_before['max']:.1e} -> {an.kkt.residual_after['max']:.1e}")
         print(_diagnostics_line(an.diagnostics, sol))
-    return EXIT_OK if sol.success else EXIT_FAILED
+    if not sol.success:
+        return EXIT_FAILED
+    code = EXIT_OK if an is None else _verdict(an)
+    if code != EXIT_OK and not args.quiet:
+        print(f"  exit {code}: " + {EXIT_DEGENERATE: "degenerate, not a rod state",
+                                    EXIT_SADDLE: "a saddle that could not be left",
+                                    EXIT_CHECK_FAILED: "solved, but not certified (a check failed)"}[code])
+    return code
+
+
+def _saddle_line(rec: dict) -> str:
+    """Where the solve started from: the saddle it left (or could not leave)."""
+    tried = ", ".join(f"{'+' if t['sign'] > 0 else '-'}: {t['energy']:.10g}" if t["success"] else
+                      f"{'+' if t['sign'] > 0 else '-'}: {t['status']}" for t in rec["trials"])
+    head = (f"  left a saddle: energy {rec['energy']:.10g}, |u|max {rec['u_max_abs']:.4g}, min eigenvalue "
+            f"{rec['min_eigenvalue']:.4g}, Morse index {rec['morse_index']}; solved from u ± εv (ε = {rec['step']:g}): "
+            f"{tried}")
+    return head + ("" if rec["escaped"] else "\n  NOT escaped: the answer reported is still a saddle") + \
+        (f"; {rec['saddles_left']} saddles left in a row" if rec.get("saddles_left", 0) > 1 else "")
 
 
 def _internal_error(args) -> int:
@@ -566,9 +627,13 @@ def main(argv: list[str] | None = None) -> int:
 def _diagnostics_line(d, sol) -> str:
     """What the diagnostics say, in one or a few lines (the details are in summary.json)."""
     eig = d.min_reduced_hessian_eig
-    lines = [f"  {'DEGENERATE: ' + '; '.join(d.reasons) if d.degenerate else 'not degenerate'}; "
-             f"second order: {'strict local minimizer' if d.local_min else 'not certified'}"
+    verdict = {"minimizer": "strict local minimizer", "saddle": "SADDLE (not a local minimizer)"}.get(
+        d.second_order, "inconclusive" if d.second_order else "not certified")
+    lines = [f"  {'degenerate (see above)' if d.degenerate else 'not degenerate'}; "
+             f"second order: {verdict}"
              + (f" (min eigenvalue {eig:.4g})" if eig is not None else "")]
+    if d.second_order == "inconclusive" and d.second_order_reason:
+        lines.append(f"    {d.second_order_reason}")
     ms = sol.multistart
     if ms:
         lines.append(f"  multistart: {ms.starts} starts, {len(ms.minima)} distinct end states:")

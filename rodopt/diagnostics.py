@@ -100,13 +100,17 @@ def diagnose(problem, sol, an: Analysis | None = None, refine: bool = False,
                                f"{REFINE_TOL:g}·max(1, |F|)): the state depends on the mesh")
             if atoms1 is not None and atoms2 != atoms1:
                 reasons.append(f"the number of atoms changes {atoms1} → {atoms2} under 2× refinement")
-    eig, local = None, None
+    eig, local, so = None, None, None
     if an is not None:
         # the Lagrangian's Hessian is the effective problem's; the gradients of the other
         # equality constraints (a length) join the null-space rows
         grads = [g for g in (c.gradient(problem.mesh, an.kkt.u) for c in problem.constraints) if g is not None]
         so = second_order(problem.effective(sol.constraints), an.kkt.u, an.force,
-                          extra_rows=sp.vstack(grads).tocsr() if grads else None)
+                          extra_rows=sp.vstack(grads).tocsr() if grads else None, tol=sol.tol)
         eig, local = so.min_eig, so.local_min
     return Diagnostics(bool(reasons), reasons, umax, thr, max(box, 0), eig, local,
-                       coil_stability(problem.model), ref)
+                       coil_stability(problem.model), ref,
+                       second_order=None if so is None else so.verdict,
+                       second_order_reason=None if so is None else so.reason,
+                       morse_index=None if so is None else so.morse_index,
+                       saddle_direction=None if so is None else so.direction)

@@ -136,7 +136,8 @@ def _check_block(c) -> dict:
 
 
 def _diagnostics_block(d: Diagnostics) -> dict:
-    out = {k: getattr(d, k) for k in d.__dataclass_fields__}
+    # the saddle's direction is an array over the nodes: it belongs in no summary
+    out = {k: getattr(d, k) for k in d.__dataclass_fields__ if k != "saddle_direction"}
     out["escape_threshold"] = out["escape_threshold"] if np.isfinite(out["escape_threshold"]) else None
     return out
 

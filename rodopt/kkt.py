@@ -44,7 +44,7 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 from .contact import ATOM_GAP, contact_intervals, window_g
-from .mesh import window_integrals, window_matrix
+from .mesh import primitive, window_integrals, window_matrix
 from .tolerances import Tolerances
 from .transcribe import Problem, Transcription, cell_derivatives, transcribe
 
@@ -761,18 +761,64 @@ class SecondOrder:
         Strongly active windows in the null-space constraint.
     n_free : int
         Free nodal values.
+    verdict : {'minimizer', 'saddle', 'inconclusive'}
+        ``minimizer``: positive definite on P, the null space of the strongly active rows (it
+        contains the critical cone).  ``saddle``: a direction of negative curvature that no
+        inequality can block (in P with no weakly active window, on the opening side of every
+        weakly active window, or in the face L of all active windows): F decreases along
+        u + εv, which the windows allow since they are linear in u.  ``inconclusive``: see
+        `reason`.
+    reason : str
+        The verdict in words, with its numbers and assumptions.
+    direction : ndarray (N,) or None
+        For a saddle: the direction v of negative curvature on all nodes (zero at fixed
+        ones), max ``|v|`` = 1, signed so that the weakly active windows open along it.
+    curvature : float
+        The mass-normalized curvature of F along `direction` (NaN without one).
+    morse_index : int
+        Negative eigenvalues on P among the six smallest computed.
+    n_weak : int
+        Weakly active windows: B ≈ 0 with a multiplier at most the strong threshold.
+    negative_tol : float
+        An eigenvalue below −this is negative: :data:`EIG_TOL` · max(1, 2 max diag(M⁻¹H)).
     """
 
     min_eig: float
     local_min: bool
     n_active: int
     n_free: int
+    verdict: str = "inconclusive"
+    reason: str = ""
+    direction: np.ndarray | None = None
+    curvature: float = float("nan")
+    morse_index: int = 0
+    n_weak: int = 0
+    negative_tol: float = 0.0
+
+
+#: An eigenvalue below −EIG_TOL · max(1, 2 max diag(M⁻¹H)) is negative: the rule of the
+#: continuation's stability, so that the two verdicts agree.
+EIG_TOL = 1e-10
+
+
+def _smallest(H, m, C, k: int):
+    """The k smallest eigenpairs of (H, diag m) on {C v = 0} (dense up to DENSE_MAX, else sparse),
+    the vectors as columns on the free nodes; empty when the null space is {0}."""
+    n = H.shape[0]
+    if n <= DENSE_MAX:
+        Z = sla.null_space(C.toarray()) if C.shape[0] else np.eye(n)
+        if Z.shape[1] == 0:
+            return np.zeros(0), np.zeros((n, 0))
+        k = min(k, Z.shape[1])
+        lam, Y = sla.eigh(Z.T @ (H @ Z), Z.T @ (m[:, None] * Z), subset_by_index=[0, k - 1])
+        return lam, Z @ Y
+    return nullspace_smallest(H, m, C, min(k, max(n - C.shape[0] - 1, 1)), vectors=True)
 
 
 def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: float = 1e-6,
                  threshold: float = 1e-8, extra_hessian: sp.spmatrix | None = None,
-                 extra_rows: sp.spmatrix | None = None) -> SecondOrder:
-    """Smallest eigenvalue of the Hessian of the Lagrangian on the active null space.
+                 extra_rows: sp.spmatrix | None = None, tol: float = 1e-10) -> SecondOrder:
+    """The second-order verdict of a KKT point: the Hessian of the Lagrangian on the active null space.
 
     Parameters
     ----------
@@ -780,12 +826,16 @@ def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: flo
     u, force : ndarray
         A KKT point (the polished one gives a clean strongly active set).
     strong : float
-        A window is strongly active if its force exceeds ``strong · max(force)``.
+        A window is strongly active if its force exceeds ``strong · max(force)`` (and the
+        multiplier-sign tolerance 10·tol·max(1, max f)).
     threshold : float
         local_min needs min_eig > threshold.
     extra_hessian, extra_rows : sparse, optional
         Multiplier-weighted Hessian and gradient rows (in u) of further equality
         constraints, e.g. a length constraint.
+    tol : float
+        The solver tolerance: a window with B ≤ max(10 tol, 1e-12) · max(1, max ``|ζ|``) and
+        no strong multiplier is weakly active.
 
     Returns
     -------
@@ -797,8 +847,15 @@ def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: flo
     pencil (ZᵀHZ, ZᵀMZ).  Beyond: shift-invert Lanczos on (H, M) restricted to
     {C v = 0}, each application solving the saddle system [[H − σM, Cᵀ], [C, 0]] so
     no basis is formed; σ lies below the spectrum (a Gershgorin bound of
-    M^{-1/2} H M^{-1/2}).  If Lanczos does not converge, min_eig is NaN and
-    local_min False.
+    M^{-1/2} H M^{-1/2}).  If Lanczos does not converge, min_eig is NaN and the verdict
+    inconclusive.
+
+    The windows are linear in u, so a direction v with C v = 0 on the strongly active rows and
+    W v ≥ 0 on the weakly active ones keeps u + εv feasible for small ε > 0, and F changes by
+    ε² vᵀHv / 2 there (the first-order term is Σ f_i W_i v = 0): negative curvature along such
+    a direction proves that the point is not a local minimizer.  Only weakly active windows
+    that close along v and along −v can block it; then the face L of all active windows is
+    tried, and failing that the verdict is inconclusive, with the reason.
     """
     u = np.asarray(u, float)
     force = np.asarray(force, float)
@@ -807,13 +864,22 @@ def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: flo
         H = H + extra_hessian
     free = _free_nodes(problem, u)
     fmax = float(force.max()) if force.size else 0.0
-    rows = np.flatnonzero(force > strong * fmax) if fmax > 0 else np.zeros(0, int)
+    x = problem.mesh.x
+    t = Tolerances.for_solution(tol, x, u, primitive(x, u), h=problem.mesh.h)
+    eps_f = max(strong * fmax, t.multiplier_sign(fmax)) if fmax > 0 else 0.0
+    W = window_matrix(x, problem.windows) if problem.windows.shape[0] else sp.csr_matrix((0, problem.mesh.n))
     if problem.kind == "=":                     # equality windows are all in the null-space constraint
-        rows = np.arange(problem.windows.shape[0])
-    C = window_matrix(problem.mesh.x, problem.windows[rows])
+        rows, weak = np.arange(problem.windows.shape[0]), np.zeros(0, int)
+    elif problem.kind is None or not problem.windows.shape[0]:
+        rows = weak = np.zeros(0, int)
+    else:
+        rows = np.flatnonzero(force > eps_f) if fmax > 0 else np.zeros(0, int)
+        weak = np.flatnonzero((force <= eps_f) & (W @ u <= t.feasibility))
+    C = W[rows]
     if extra_rows is not None:
         C = sp.vstack([C, extra_rows]).tocsr()
-    C = C[:, free]
+    Cw = W[weak][:, free].tocsr()
+    C = C[:, free].tocsr()
     H = H[free][:, free].tocsc()
     n = H.shape[0]
     h = problem.mesh.cells
@@ -821,17 +887,62 @@ def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: flo
     m[:-1] += 0.5 * h
     m[1:] += 0.5 * h
     m = m[free]
-    if n <= DENSE_MAX:
-        # small: an orthonormal null-space basis and a dense generalized eigenproblem
-        # (robust when the spectrum is clustered, as for an escaped state where a ≈ 0)
-        Z = sla.null_space(C.toarray()) if C.shape[0] else np.eye(n)
-        if Z.shape[1] == 0:
-            return SecondOrder(np.inf, True, int(rows.size), n)
-        lam = float(sla.eigh(Z.T @ (H @ Z), Z.T @ (m[:, None] * Z), eigvals_only=True,
-                             subset_by_index=[0, 0])[0])
-        return SecondOrder(lam, bool(lam > threshold), int(rows.size), n)
+    diag = np.abs(H.diagonal() / m) if n else np.zeros(0)
+    neg = EIG_TOL * max(1.0, 2.0 * float(diag.max()) if diag.size else 1.0)
+    base = dict(n_active=int(rows.size), n_free=n, n_weak=int(weak.size), negative_tol=neg)
     try:
-        lam = float(nullspace_smallest(H, m, C, 1)[0][0])
+        lam, V = _smallest(H, m, C, 6)
     except (RuntimeError, spla.ArpackNoConvergence):     # dependent active rows, or no convergence
-        return SecondOrder(float("nan"), False, int(rows.size), n)
-    return SecondOrder(lam, bool(lam > threshold), int(rows.size), n)
+        return SecondOrder(float("nan"), False, verdict="inconclusive",
+                           reason="the reduced Hessian's smallest eigenvalue was not computed (dependent active "
+                                  "rows, or the sparse eigensolver did not converge)", **base)
+    if lam.size == 0:
+        return SecondOrder(np.inf, True, verdict="minimizer",
+                           reason="no free direction: the active windows fix every free node", **base)
+    lam0 = float(lam[0])
+    morse = int((lam < -neg).sum())
+    if lam0 > threshold:
+        return SecondOrder(lam0, True, verdict="minimizer",
+                           reason=f"min eigenvalue {lam0:.4g} > 0 on the null space of the strongly active windows "
+                                  "(it contains the critical cone): a strict local minimizer", **base)
+    if lam0 >= -neg:
+        return SecondOrder(lam0, False, verdict="inconclusive",
+                           reason=f"min eigenvalue {lam0:.3g} is zero to {neg:.1e} on the null space of the strongly "
+                                  "active windows: second order decides nothing (a degenerate critical point)",
+                           **base)
+    morse_text = f"{'at least ' if morse == lam.size else ''}{morse}"
+
+    def direction(vf):
+        v = np.zeros(problem.mesh.n)
+        v[free] = vf
+        scale = float(np.abs(v).max())
+        return v / scale if scale > 0 else v
+
+    v = V[:, 0]
+    s = Cw @ v
+    small = 1e-9 * float(np.abs(v).max()) * (float(abs(Cw).sum(axis=1).max()) if weak.size else 1.0)
+    if weak.size == 0 or np.all(s >= -small) or np.all(s <= small):
+        sign = 1.0 if weak.size == 0 or np.all(s >= -small) else -1.0
+        why = (f"no weakly active window (B ≈ 0 with f ≈ 0) can block it: the rows are "
+               f"{'equality windows' if problem.kind == '=' else 'strongly active windows' if rows.size else 'none'}"
+               + (" and the other equality constraints" if extra_rows is not None else "")
+               if weak.size == 0 else f"it opens or keeps all {weak.size} weakly active windows")
+        return SecondOrder(lam0, False, verdict="saddle", direction=direction(sign * v), curvature=lam0,
+                           morse_index=morse,
+                           reason=f"min eigenvalue {lam0:.4g} < 0 on the null space of the strongly active windows "
+                                  f"and {why}: a saddle (Morse index {morse_text}), F decreases along u ± εv", **base)
+    try:
+        lamL, VL = _smallest(H, m, sp.vstack([C, Cw]).tocsr(), 1)
+    except (RuntimeError, spla.ArpackNoConvergence):
+        lamL, VL = np.zeros(0), None
+    if lamL.size and float(lamL[0]) < -neg:
+        return SecondOrder(lam0, False, verdict="saddle", direction=direction(VL[:, 0]), curvature=float(lamL[0]),
+                           morse_index=morse,
+                           reason=f"min eigenvalue {float(lamL[0]):.4g} < 0 on the face of all {rows.size + weak.size} "
+                                  "active windows (no window moves along it): a saddle", **base)
+    faced = f"{float(lamL[0]):.4g}" if lamL.size else "not computed"
+    return SecondOrder(lam0, False, verdict="inconclusive", morse_index=morse,
+                       reason=f"min eigenvalue {lam0:.4g} < 0 on the null space of the strongly active windows, but "
+                              f"{weak.size} weakly active windows (B ≈ 0, f ≈ 0) of the critical cone close along it "
+                              f"in one sign or the other, and on the face of all active windows the min eigenvalue is "
+                              f"{faced}: whether a feasible direction descends is not decided", **base)

@@ -171,6 +171,10 @@ class Solution:
         The minima of a multistart.
     method : str
         The method that produced it (``direct``, ``warm``, ``homotopy``, ``multistart``, ``exact``).
+    saddle : dict or None
+        When ``rodopt solve`` (:func:`rodopt.api.run`) found a proven saddle and left it: the
+        saddle's energy, eigenvalue and Morse index, the steps u ± εv tried and whether the
+        minimizer reached is this solution (``escaped``).
     """
 
     x: np.ndarray
@@ -194,6 +198,7 @@ class Solution:
     start: HomotopyPath | None = None
     multistart: MultistartRecord | None = None
     method: str = "direct"
+    saddle: dict | None = None
 
     @property
     def success(self) -> bool:
@@ -240,4 +245,6 @@ class Solution:
             out["start"] = self.start.to_dict()
         if self.multistart is not None:
             out["multistart"] = self.multistart.to_dict()
+        if self.saddle is not None:
+            out["saddle"] = self.saddle
         return out

@@ -138,7 +138,7 @@ ANALYSIS_KEYS = ("thin_theorem", "d", "model", "radius", "diameter", "atoms", "a
                  "weight_per_turn", "force_per_turn", "total_weight", "total_force", "min_distance",
                  "min_distance_at", "min_distance_turns_apart", "min_distance_at_nodes", "distance_deficit",
                  "local_condition", "pitch", "feasible", "atom_test", "distance_tolerance",
-                 "feasible_between_nodes")
+                 "feasible_between_nodes", "feasible_at_nodes", "between_nodes_check", "verdict")
 
 #: Samples of t per band in :func:`closest_partners` before the golden-section refinement.
 BAND_SAMPLES = 64
@@ -360,9 +360,13 @@ def min_distance(x: np.ndarray, u: np.ndarray, delta: float, per_cell: int = 8,
     points x run over a sampling `per_cell` times finer than the mesh, nodes included.
     For each x and each k = 1, 2, … the distance D(x, y)/r is minimized over
     y ∈ [x + k − reach, x + k + reach] ∩ [0, T], by sampling and a golden-section
-    refinement.  The default reach is max(1.5 t*, 0.02).  Pairs outside these windows
-    are at least 2 sin(π reach) apart, reported as ``beyond``.  The check does not rely
-    on the band argument: k ≥ 2 is searched too.
+    refinement.  The default reach is max(1.5 t*, 0.02), never more than half a turn:
+    y = x + s is searched only on the turn that faces x (s nearest to k), since points with
+    s − k ≥ 1/2 belong to the next k, and a point on the same turn (s < 1/2) is a neighbour
+    along the rod, not a facing turn (with d = 1.99 r, s = 0.3 of one turn is 1.62 r
+    away while the facing turns are 1.99 r apart).  Pairs outside these windows are at
+    least 2 sin(π reach) apart, reported as ``beyond``.  The check does not rely on the
+    band argument: k ≥ 2 is searched too.
 
     Returns
     -------
@@ -378,7 +382,7 @@ def min_distance(x: np.ndarray, u: np.ndarray, delta: float, per_cell: int = 8,
     xs = np.concatenate([(x[:-1, None] + np.diff(x)[:, None] * frac[None, :]).ravel(), [T]])
     at_node = np.concatenate([np.tile(frac == 0, x.size - 1), [True]])
     zs = zeta_at(x, u, zeta, xs)
-    w = max(1.5 * band_half_width(delta), 0.02) if reach is None else float(reach)
+    w = min(max(1.5 * band_half_width(delta), 0.02) if reach is None else float(reach), 0.5)
     best = {"min_distance": math.inf, "at": None, "turns_apart": None, "per_turn_apart": {},
             "at_nodes": math.inf, "beyond": 2 * math.sin(math.pi * min(w, 0.5)), "samples": int(xs.size)}
     for k in range(1, int(math.floor(T + w)) + 1):
@@ -994,8 +998,8 @@ def analyze_thickness(problem: Problem, sol, test_atoms: bool = True) -> dict:
         raise ValueError("analyze_thickness: the problem has no constraint.thickness")
     rep = dict(sol.constraints.get("thickness", {}))
     mesh = problem.mesh
-    if "min_distance" not in rep:
-        rep.update(distance_report(mesh.x, sol.u, th.d, zeta=sol.zeta))
+    # always recomputed from u: a stored report may come from another version's search
+    rep.update(distance_report(mesh.x, sol.u, th.d, zeta=sol.zeta))
     total = rep.get("total_weight", 0.0) or 0.0
     tol = Tolerances.for_solution(sol.tol, sol.x, sol.u, sol.zeta).feasibility
     # the contacts and atoms with their geometry, recomputed from u (a solution file of an
@@ -1038,6 +1042,41 @@ def analyze_thickness(problem: Problem, sol, test_atoms: bool = True) -> dict:
     # discretization error, not the solver's): the recomputed distance is judged against it
     slope = float(np.abs(sol.u).max()) if sol.u.size else 0.0
     out["distance_tolerance"] = gap_bound(th.d, mesh.h, slope)
-    out["feasible_between_nodes"] = bool(rep["min_distance"] >= th.d - out["distance_tolerance"])
+    out.update(distance_verdict(th.d, rep["min_distance"], out["distance_tolerance"], out["feasible"]))
     out["atom_test"] = atom_test(problem, sol) if test_atoms and sol.success else None
     return out
+
+
+def distance_verdict(delta: float, distance: float, tolerance: float, at_nodes: bool) -> dict:
+    """The verdict on the distance between turns: at the nodes, then between them within `tolerance`.
+
+    The check between nodes asks min distance ≥ d − tolerance.  When the tolerance (the
+    pairing's discretization error, :func:`gap_bound`) is at least d, that holds for any
+    distance ≥ 0, so the check cannot fail: it is not applicable, with the reason (refine
+    the mesh until h ≪ d).  ``feasible`` is the condition at every node and, where the check
+    applies, between the nodes; ``feasible_at_nodes`` the first alone.
+
+    Returns
+    -------
+    dict
+        ``feasible``, ``feasible_at_nodes``, ``feasible_between_nodes`` (None when not
+        applicable), ``between_nodes_check`` ({applicable, passed, error, tolerance,
+        reason}) and ``verdict`` (one line).
+    """
+    deficit = float(delta - distance)
+    if not tolerance < delta:
+        reason = (f"the pairing's discretization error between nodes {tolerance:.2g} r is not below d = {delta:g} r: "
+                  "a min distance ≥ d − error holds for any rod, so the check cannot fail (refine the mesh: h ≪ d)")
+        between = None
+        check = {"applicable": False, "passed": None, "error": deficit, "tolerance": tolerance, "reason": reason}
+        words = (f"the condition holds at every node (recomputed from u); between nodes not applicable: {reason}"
+                 if at_nodes else "the condition FAILS at a node (recomputed from u)")
+    else:
+        between = bool(deficit <= tolerance)
+        check = {"applicable": True, "passed": between, "error": deficit, "tolerance": tolerance, "reason": None}
+        words = (("the condition holds at every node (recomputed from u)" if at_nodes else
+                  "the condition FAILS at a node (recomputed from u)")
+                 + f"; between nodes min distance {distance:.6g} r, deficit {deficit:.3g} "
+                 + ("within" if between else "BEYOND") + f" the pairing's discretization error {tolerance:.2g} r")
+    return {"feasible": bool(at_nodes and between is not False), "feasible_at_nodes": bool(at_nodes),
+            "feasible_between_nodes": between, "between_nodes_check": check, "verdict": words}
