@@ -392,7 +392,12 @@ def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True, kk
     pairs = problem.windows
     B = window_integrals(x, u, pairs)
     omega = contact_intervals(x[pairs[:, 0]], B, tols.run_gap, tols.polished_contact)
-    runs = contact_intervals(sol.window_start, sol.B, tols.run_gap, tols.piece_join)
+    # a window closed at the solver's iterate or at the polished point joins atoms: between the
+    # atoms the polished B is the discrete O(h³) (the rod coil r = 3 at 400 per turn: 2.4e-7),
+    # while the iterate's degenerate windows carry B ≈ μ/λ, which for the rod's small a(u) and
+    # light multipliers exceeds √tol (1.4e-5 there: one interval split into three pieces)
+    joined = np.minimum(sol.B, B) if sol.B.shape == B.shape else sol.B
+    runs = contact_intervals(sol.window_start, joined, tols.run_gap, tols.piece_join)
     pieces = _pieces(problem, x, g, atoms, runs, tols)
     if not pieces:
         x0 = x1 = G = math.nan
@@ -424,6 +429,26 @@ def _gap(pr: Prediction) -> float:
     """The distance between neighbouring atoms of a prediction (inf for a single point)."""
     z = np.sort(pr.atoms[:, 0])
     return float(np.diff(z).min()) if z.size > 1 else math.inf
+
+
+def slope_tolerance(x: np.ndarray, cell_slope: np.ndarray, cells: np.ndarray, h: float) -> float:
+    """The error model of ``slope_at_jumps``: 2h · max(1, max ``|u''|`` on the cells around the jumps).
+
+    A cell's slope is u' somewhere in the cell, so it differs from u' at the jump point by at
+    most h max ``|u''|`` there, and the jump point itself is placed from the atoms to about h
+    (one cell off): two slopes differ by up to 2h max ``|u''|`` where the theorem says they are
+    equal.  ``|u''|`` is read from the differences of neighbouring cell slopes within two cells
+    of each jump.  For the simple model ``|u''|`` ≤ 1 there and the bound is 2h (T = 20: spreads
+    3.7e-4 against 2e-2 at 100 per turn and 5e-3 at 400); the rod coil r = 3, whose a(u) is
+    small, has ``|u''|`` ≈ 10 at the jumps: spreads 1.9e-2, 1.9e-2 and 6.2e-3 at 100, 200 and
+    400 per turn against 0.20, 0.10 and 0.05 (the former fixed 2h failed at 200 and 400).
+    """
+    if cell_slope.size < 2:
+        return 2 * h
+    mid = 0.5 * (x[1:] + x[:-1])
+    second = np.abs(np.diff(cell_slope) / np.diff(mid))          # on the interior nodes 1 … N − 2
+    near = np.unique(np.clip((cells[:, None] + np.arange(-2, 2)[None, :]).ravel(), 0, second.size - 1))
+    return 2 * h * max(1.0, float(second[near].max()))
 
 
 def theory_reasons(problem: Problem, an: Analysis) -> list[str]:
@@ -578,9 +603,12 @@ def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float 
         pts = an.pieces[0].prediction.jumps
         pts = pts[pts <= mesh.T]
         cells = np.clip(np.searchsorted(x, pts) - 1, 0, x.size - 2)
-        slopes = np.abs(np.diff(u) / np.diff(x))[cells]
-        out["slope_at_jumps"] = Check.of(slopes.tolist(), float(slopes.mean()), float(np.ptp(slopes)), 2 * h,
-                                         "Theorem thm:symmetry (1): a stationary point with a single contact interval")
+        cell_slope = np.diff(u) / np.diff(x)
+        slopes = np.abs(cell_slope)[cells]
+        out["slope_at_jumps"] = Check.of(slopes.tolist(), float(slopes.mean()), float(np.ptp(slopes)),
+                                         slope_tolerance(x, cell_slope, cells, h),
+                                         "Theorem thm:symmetry (1): a stationary point with a single contact "
+                                         "interval; slopes of the cells holding the jump points")
     else:
         out["slope_at_jumps"] = Check.not_applicable(
             f"the contact set has {len(an.pieces)} pieces" if len(an.pieces) != 1 else

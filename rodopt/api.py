@@ -118,14 +118,29 @@ def _problem_of(sol: Solution, problem: Problem | None) -> Problem:
     return problem
 
 
-def unconstrained_min_window(problem: Problem, sol: Solution) -> float | None:
+def in_contact(an: Analysis) -> bool:
+    """The measured contact force has an atom above the polish's tolerance.
+
+    A multiplier of 1e-12 left by the solver is no contact (the simple model at T = 2, 20 per
+    turn: force 5e-10 in all, no atom): a check about contact is gated on this, not on
+    ``force.max() > 0``.
+    """
+    if not an.atoms.shape[0]:
+        return False
+    fmax = float(np.abs(an.force).max()) if an.force.size else 0.0
+    return bool(float(an.atoms[:, 1].max()) > an.tolerances.polish_exact_multiplier(fmax))
+
+
+def unconstrained_min_window(problem: Problem, sol: Solution, an: Analysis | None = None) -> float | None:
     """Most negative window B(u) of the unconstrained minimizer (for Corollary `cor:contact`).
 
-    Solved only when `sol` is in contact and the problem is convex (only then is the
-    unconstrained minimizer unique, so that it must violate a window); None otherwise or
-    when that solve fails.
+    Solved only when `sol` is in contact (with its analysis `an`: an atom above the polish's
+    tolerance, :func:`in_contact`; without it, any positive multiplier) and the problem is
+    convex (only then is the unconstrained minimizer unique, so that it must violate a
+    window); None otherwise or when that solve fails.
     """
-    if not (problem.constrained and problem.convex and sol.force.size and sol.force.max() > 0):
+    touching = in_contact(an) if an is not None else bool(sol.force.size and sol.force.max() > 0)
+    if not (problem.constrained and problem.convex and touching):
         return None
     free = problem.unconstrained()
     u = _quadratic_minimizer(free, sol.u) if getattr(problem.model, "quadratic", False) else None
@@ -222,7 +237,7 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
     # the tension on b (Problem.effective): the contact analysis runs on that problem
     eff = problem.effective(sol.constraints)
     an = measure_contact(eff, sol, polish_multipliers=sol.method != "exact")
-    B_free = unconstrained_min_window(problem, sol) if unconstrained else None
+    B_free = unconstrained_min_window(problem, sol, an) if unconstrained else None
     refine = bool(solver.get("refine_check", False)) if refine is None else refine
     diag = diagnose(problem, sol, an, refine=refine, options=SolverOptions(tol=sol.tol)) if diagnostics else None
     an = replace(an, theory=compare_with_theorem(eff, an, B_free), theory_reasons=theory_reasons(eff, an),
