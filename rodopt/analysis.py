@@ -474,11 +474,15 @@ def _mirror_symmetric(problem: Problem) -> str | None:
     return None
 
 
-def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float | None = None) -> dict:
+def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float | None = None,
+                         pieces: list | None = None) -> dict:
     """Hold the paper's statements against the measured contact force and solution.
 
     Each statement is checked only where its hypotheses hold, on the pieces of the contact
     set that satisfy them; elsewhere its :class:`Check` is not applicable, with the reason.
+
+    `pieces`, if given, is the contact set to judge (an exact solution's, from its structure);
+    by default the pieces are formed from the record's atoms.
 
     Returns
     -------
@@ -499,7 +503,8 @@ def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float 
     out = {}
     total = float(an.force.sum())
     # the pieces from the record's atoms and g (so that a planted atom or g is what is judged)
-    an = replace(an, pieces=_pieces(problem, x, an.g, an.atoms, an.runs, an.tolerances))
+    an = replace(an, pieces=_pieces(problem, x, an.g, an.atoms, an.runs, an.tolerances) if pieces is None else
+                 list(pieces))
     ok = [pc for pc in an.pieces if pc.isolated]
     bad = [pc for pc in an.pieces if not pc.isolated]
     if bad:
@@ -633,6 +638,43 @@ def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float 
     return out
 
 
+#: Why the discrete certificate does not apply to :class:`~rodopt.methods.Exact`'s solution.
+NOT_DISCRETE = ("not a discrete solution: the exact continuum minimizer sampled at the nodes (solver.method: exact), "
+                "its atoms split over neighbouring windows; the discrete problem's KKT conditions are not its own "
+                "(its continuum checks are)")
+
+
+def exact_structure(problem: Problem, sol: Solution):
+    """The :class:`~rodopt.exact.ExactSimple` behind an exact solution (None for any other method)."""
+    if sol.method != "exact":
+        return None
+    from .exact import exact_simple
+    return exact_simple(problem.mesh.T, problem.u_left)
+
+
+def exact_pieces(ex, window: float = 1.0) -> list[Piece]:
+    """The contact set of the exact solution as :class:`Piece` records, from its structure (not a mesh).
+
+    An interval shorter than a cell is still an interval (T = 3.6341, just past the point →
+    interval change at 3.6339158: length 3.8e-4).
+    """
+    if ex.regime == "none":
+        return []
+    x0 = float(ex.x0)
+    x1 = float(ex.T - 1.0 - x0) if ex.regime == "interval" else x0
+    atoms = np.column_stack([ex.atoms, np.zeros(ex.atoms.shape[0])])
+    # integer_tol 0: the structure's own length decides the case (a point has x1 = x0 exactly)
+    pr = predict(x0, x1, ex.G, integer_tol=1e-12 if ex.regime == "interval" else 0.0, window=window)
+    return [Piece(x0, x1, atoms, float(ex.G), pr, True)]
+
+
+def continuum_certificate(ex) -> dict:
+    """:func:`rodopt.exact.continuum_checks` as :class:`Check` records."""
+    from .exact import continuum_checks
+    return {k: Check.of(c["measured"], None, c["error"], c["tolerance"], c["assumes"])
+            for k, c in continuum_checks(ex).items()}
+
+
 def certify(problem: Problem, sol: Solution, an: Analysis) -> Certificate:
     """The KKT certificate of the solution as given: its u and its own multipliers, not the polished ones.
 
@@ -641,6 +683,13 @@ def certify(problem: Problem, sol: Solution, an: Analysis) -> Certificate:
     residual), how far the polished point lies from the given one, and the second-order
     result where it was computed.  Each with its tolerance (:class:`~rodopt.tolerances.Tolerances`).
     """
+    ex = exact_structure(problem, sol)
+    if ex is not None:
+        # the exact method's own certificate: the continuum conditions, not the discrete ones
+        out = {k: Check.not_applicable(NOT_DISCRETE) for k in
+               ("feasibility", "multiplier_signs", "complementarity", "stationarity", "polish_distance",
+                "second_order")}
+        return Certificate({**out, **continuum_certificate(ex)})
     t = an.tolerances
     r = kkt_residual(problem, sol.u, sol.force)
     fmax = float(np.abs(sol.force).max()) if sol.force.size else 0.0

@@ -21,7 +21,8 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from ._version import versions
-from .analysis import Analysis, certify, compare_with_theorem, measure, theory_reasons
+from .analysis import (Analysis, certify, compare_with_theorem, exact_pieces, exact_structure, measure,
+                       theory_reasons)
 from .build import build, build_problem
 from .bvp import solve_structured
 from .config import Config, ConfigError
@@ -240,8 +241,17 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
     B_free = unconstrained_min_window(problem, sol, an) if unconstrained else None
     refine = bool(solver.get("refine_check", False)) if refine is None else refine
     diag = diagnose(problem, sol, an, refine=refine, options=SolverOptions(tol=sol.tol)) if diagnostics else None
-    an = replace(an, theory=compare_with_theorem(eff, an, B_free), theory_reasons=theory_reasons(eff, an),
-                 diagnostics=diag)
+    ex = exact_structure(eff, sol)
+    if ex is not None:
+        # the contact set of an exact solution is its structure's, not the mesh measure's (at
+        # T = 3.6341 an interval of length 3.1e-4, which the mesh sees as a point)
+        pieces = exact_pieces(ex, problem.mesh.window)
+        pc = pieces[0] if pieces else None
+        an = replace(an, pieces=pieces, x0=pc.x0 if pc else np.nan, x1=pc.x1 if pc else np.nan,
+                     G=pc.G if pc else np.nan, prediction=pc.prediction if pc else None, atoms=pc.atoms if pc else
+                     np.zeros((0, 3)), diffuse_mass=0.0)
+    an = replace(an, theory=compare_with_theorem(eff, an, B_free, pieces=None if ex is None else an.pieces),
+                 theory_reasons=theory_reasons(eff, an), diagnostics=diag)
     return replace(an, certificate=certify(eff, sol, an))
 
 

@@ -233,8 +233,12 @@ def _check_table(an) -> str:
         rows.append("the paper's theorem")
     skipped += table(an.theory)
     k = an.kkt
-    rows.append(f"KKT residual of the discrete problem {k.residual_before['max']:.2e} (solver) -> {k.residual_after['max']:.2e} "
-                f"(polished{'' if k.converged else ', NOT converged'})")
+    if an.certificate is not None and "ode_residual" in an.certificate.checks:
+        rows.append("KKT residual of the discrete problem: not applicable (the exact continuum solution sampled "
+                    f"at the nodes: {k.residual_before['max']:.2e})")
+    else:
+        rows.append(f"KKT residual of the discrete problem {k.residual_before['max']:.2e} (solver) -> "
+                    f"{k.residual_after['max']:.2e} (polished{'' if k.converged else ', NOT converged'})")
     for pc in an.pieces:
         kind = "point" if pc.prediction.case == "point" else f"[{pc.x0:.6f}, {pc.x1:.6f}]"
         rows.append(f"contact {kind}, G = {pc.G:.6f}, {pc.atoms.shape[0]} atoms"
@@ -496,10 +500,13 @@ def _solve(args) -> int:
               f"apply (rodopt check {out})")
     elif an is not None and not args.quiet:
         theory = an.theory_passed
-        print(f"  certificate {'passed' if an.certificate.passed else 'FAILED'}; theory checks: "
+        exact = sol.method == "exact"
+        print(f"  {'continuum certificate' if exact else 'certificate'} {'passed' if an.certificate.passed else 'FAILED'}"
+              "; theory checks: "
               + ("all applicable passed" if theory else "the theorem does not apply" if theory is None else
                  "SOME FAILED") + (f" (rodopt check {out})" if not an.passed or theory is None else "")
-              + f"; KKT residual {an.kkt.residual_before['max']:.1e} -> {an.kkt.residual_after['max']:.1e}")
+              + ("; the discrete KKT certificate does not apply (not a discrete solution)" if exact else
+                 f"; KKT residual {an.kkt.residual_before['max']:.1e} -> {an.kkt.residual_after['max']:.1e}"))
         print(_diagnostics_line(an.diagnostics, sol))
     if not sol.success:
         return EXIT_FAILED

@@ -34,7 +34,7 @@ from scipy.optimize import brentq
 
 from .theory import predict
 
-__all__ = ["ExactSimple", "exact_simple", "regime_thresholds", "p_change_thresholds"]
+__all__ = ["ExactSimple", "exact_simple", "regime_thresholds", "p_change_thresholds", "continuum_checks"]
 
 _GRID = 4001          # sanity grid for B ≥ 0 on [0, T − 1]
 _SANITY = 1e-12       # roundoff allowance of that sanity check (never decides a boundary)
@@ -334,3 +334,142 @@ def p_change_thresholds(k_max: int, end: float = 1.0) -> np.ndarray:
         lo = brentq(lambda T: length(T) - k, lo, hi, xtol=1e-14, rtol=4 * np.finfo(float).eps, maxiter=200)
         out.append(lo)
     return np.array(out, float)
+
+
+#: Step of the second differences of the ODE residual (truncation δ²/12 ``|u''''|``, rounding
+#: 4 eps ``|u|``/δ²: 1e-7 and 1e-9 for ``|u|`` ≈ 1).
+ODE_STEP = 1e-3
+#: Samples of B on [0, T − 1] for its sign and zero set.
+B_SAMPLES = 20001
+
+
+def _piece_values(sol: ExactSimple, k: int, x):
+    """u and u' of piece k's closed form at x (also outside the piece: for the joins)."""
+    t = np.asarray(x, float) - 0.5 * (sol._breaks[k] + sol._breaks[k + 1])
+    return (sol._q[k] + sol._A[k] * np.cosh(t) + sol._B[k] * np.sinh(t),
+            sol._A[k] * np.sinh(t) + sol._B[k] * np.cosh(t))
+
+
+def continuum_checks(sol: ExactSimple) -> dict:
+    """The exact solution's own certificate: the conditions that make it the continuum minimizer.
+
+    Each entry is ``{measured, error, tolerance, assumes}``; an entry passes when error ≤
+    tolerance.  The checks, all on the closed form (nothing from a mesh):
+
+    * ``ode_residual`` — −u'' + u + 1 − g on each piece, u'' from second differences of the
+      closed form with step :data:`ODE_STEP` (tolerance: their truncation and rounding);
+    * ``c1_joins`` — u and u' continuous at every break, and the end values;
+    * ``force_signs`` — every atom of f has weight ≥ 0;
+    * ``B_nonnegative`` — min B on :data:`B_SAMPLES` points of [0, T − 1] and at the atoms;
+    * ``B_zero_set`` — B = 0 and B' = 0 on the contact set (at every atom, and on [x0, x1]
+      for an interval), B > 0 off it; the zero set of the samples is the regime's;
+    * ``g_values`` — g on the support of f takes the theorem's values (two values g1 < g2 on
+      an interval, the point's weight m on [x0, x0 + 1]) and ∫_x^{x+1} g = G there;
+    * ``first_integral`` — H = −u'²/2 + (u + 1)²/2 − g u is constant on each piece (the
+      energy identity: H' = u'(−u'' + u + 1 − g) = 0);
+    * ``energy`` — the closed-form F against Simpson's rule on each piece.
+    """
+    T, xs = sol.T, None
+    scale = max(1.0, float(np.abs(sol._q).max() + np.abs(sol._A).max() + np.abs(sol._B).max()))
+    eps = np.finfo(float).eps
+    out = {}
+    # ---- the ODE on each piece -------------------------------------------------------
+    d = ODE_STEP
+    res = []
+    for k in range(sol._q.size):
+        a, b = sol._breaks[k], sol._breaks[k + 1]
+        if b - a <= 2 * d:
+            continue
+        x = np.linspace(a + d, b - d, 9)
+        u0, _ = _piece_values(sol, k, x)
+        up, _ = _piece_values(sol, k, x + d)
+        um, _ = _piece_values(sol, k, x - d)
+        upp = (up - 2 * u0 + um) / d ** 2
+        res.append(float(np.abs(-upp + u0 + 1.0 - (sol._q[k] + 1.0)).max()))
+    out["ode_residual"] = {"measured": res, "error": max(res, default=0.0),
+                           "tolerance": d * d * scale + 100 * eps * scale / d ** 2,
+                           "assumes": "the Euler–Lagrange equation −u'' + u + 1 = g, g piecewise constant"}
+    # ---- C¹ joins and end values -------------------------------------------------------
+    jumps = [0.0]
+    for k in range(sol._q.size - 1):
+        z = sol._breaks[k + 1]
+        ul, dl = _piece_values(sol, k, z)
+        ur, dr = _piece_values(sol, k + 1, z)
+        jumps.append(float(max(abs(ul - ur), abs(dl - dr))))
+    ends = max(abs(float(_piece_values(sol, 0, 0.0)[0]) - sol.end),
+               abs(float(_piece_values(sol, sol._q.size - 1, T)[0]) - sol.end))
+    out["c1_joins"] = {"measured": {"joins": max(jumps), "ends": ends}, "error": max(max(jumps), ends),
+                       "tolerance": 1e3 * eps * scale * max(1.0, T),
+                       "assumes": "u is C¹ (g has jumps, no deltas) with u(0) = u(T) = the end value"}
+    w = sol.atoms[:, 1] if sol.atoms.size else np.zeros(0)
+    z = sol.atoms[:, 0] if sol.atoms.size else np.zeros(0)
+    out["force_signs"] = {"measured": float(w.min()) if w.size else None, "error": float(max(0.0, -w.min()))
+                          if w.size else 0.0, "tolerance": 0.0, "assumes": "f is a non-negative measure"}
+    # ---- B ≥ 0 and its zero set ---------------------------------------------------------
+    btol = 1e3 * eps * scale * max(1.0, T)
+    if T > 1.0:
+        xs = np.linspace(0.0, T - 1.0, B_SAMPLES)
+        Bs = sol.B(xs)
+        Bat = sol.B(z) if z.size else np.zeros(0)
+        out["B_nonnegative"] = {"measured": float(min(Bs.min(), Bat.min() if Bat.size else np.inf)),
+                                "error": float(max(0.0, -min(Bs.min(), Bat.min() if Bat.size else np.inf))),
+                                "tolerance": btol, "assumes": "the windows B(u)(x) = ∫_x^{x+1} u ≥ 0 on [0, T − 1]"}
+        if sol.regime == "none":
+            zero_err, zero_meas = float(max(0.0, btol - Bs.min())) if Bs.min() <= btol else 0.0, float(Bs.min())
+        else:
+            x0, x1 = float(sol.x0), float(T - 1.0 - sol.x0) if sol.regime == "interval" else float(sol.x0)
+            on = (xs >= x0) & (xs <= x1)
+            on_err = float(np.abs(Bs[on]).max()) if on.any() else 0.0
+            at_err = float(max(np.abs(Bat).max(), np.abs(sol.dB(z)).max())) if z.size else 0.0
+            # off the contact set B > 0: the samples at zero (to rounding) lie in [x0, x1]
+            zero = xs[Bs <= btol]
+            off = float(np.maximum(x0 - zero, zero - x1).max()) if zero.size else 0.0
+            # B grows like c d² or c d³ off the set: a sample within (btol/c)^(1/3) ~ 1e-4 is rounding
+            zero_meas = {"on_set": on_err, "at_atoms": at_err, "zero_samples_outside": off}
+            zero_err = max(on_err, at_err) + (off if off > 1e-3 else 0.0)
+        out["B_zero_set"] = {"measured": zero_meas, "error": zero_err, "tolerance": 10 * btol,
+                             "assumes": "complementarity: B = B' = 0 where f has atoms (and on the contact "
+                                        "interval), B > 0 elsewhere"}
+    # ---- g on the support of f ---------------------------------------------------------
+    if sol.regime != "none":
+        x0 = float(sol.x0)
+        x1 = float(T - 1.0 - x0) if sol.regime == "interval" else x0
+        pr = predict(x0, x1, sol.G, integer_tol=1e-12)
+        mid = 0.5 * (sol._breaks[1:] + sol._breaks[:-1])
+        inside = (mid > x0) & (mid < x1 + 1.0)
+        errs = np.abs(sol.g(mid[inside]) - pr.g(mid[inside])) if inside.any() else np.zeros(0)
+        xg = np.linspace(x0, x1, 7)
+        cum = sol._breaks
+        G_err = 0.0
+        for xv in xg:
+            # ∫_x^{x+1} g exactly: g is constant on each piece
+            lo, hi = xv, xv + 1.0
+            ell = np.clip(np.minimum(cum[1:], hi) - np.maximum(cum[:-1], lo), 0.0, None)
+            G_err = max(G_err, abs(float(ell @ (sol._q + 1.0)) - sol.G))
+        out["g_values"] = {"measured": {"g1": pr.g1, "g2": pr.g2, "G": sol.G},
+                           "error": float(max(errs.max() if errs.size else 0.0, G_err)),
+                           "tolerance": 1e3 * eps * max(1.0, abs(sol.G)) * max(1.0, T),
+                           "assumes": "the theorem's delta train: g takes the values g1, g2 (a point: m) on the "
+                                      "support and ∫_x^{x+1} g = G on the contact set"}
+    # ---- the energy identity and the energy ---------------------------------------------
+    spread, quad = [], 0.0
+    for k in range(sol._q.size):
+        a, b = sol._breaks[k], sol._breaks[k + 1]
+        x = np.linspace(a, b, 2 * 64 + 1)
+        u, du = _piece_values(sol, k, x)
+        g = sol._q[k] + 1.0
+        H = -0.5 * du ** 2 + 0.5 * (u + 1.0) ** 2 - g * u
+        spread.append(float(np.ptp(H)))
+        f = 0.5 * du ** 2 + 0.5 * (u + 1.0) ** 2
+        hh = (b - a) / 128
+        quad += hh / 3 * float(f[0] + f[-1] + 4 * f[1:-1:2].sum() + 2 * f[2:-1:2].sum())
+    out["first_integral"] = {"measured": spread, "error": max(spread, default=0.0),
+                             "tolerance": 1e3 * eps * scale ** 2,
+                             "assumes": "H = −a u'² + b − g u is constant where g is (a = 1/2, b = (u + 1)²/2)"}
+    # Simpson's error on a piece of length ℓ: ℓ (ℓ/128)⁴ max|f''''|/180, f'''' ≤ 16 (|A| + |B|)² cosh² …
+    ell = float(np.diff(sol._breaks).max())
+    out["energy"] = {"measured": {"closed_form": sol.energy, "quadrature": quad}, "error": abs(sol.energy - quad),
+                     "tolerance": T * (ell / 128) ** 4 * 16 * scale ** 2 * np.cosh(ell) ** 2 / 180 * 10
+                     + 1e3 * eps * max(1.0, abs(sol.energy)),
+                     "assumes": "F(u) = ∫ ½u'² + ½(u + 1)² in closed form"}
+    return out
