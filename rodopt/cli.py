@@ -214,7 +214,9 @@ def _check_table(an) -> str:
             f"min distance between turns {t['min_distance']:.6g} (recomputed from u on a finer sampling), "
             f"deficit {t['distance_deficit']:.3g}: {'feasible' if t['feasible'] else 'NOT FEASIBLE'}: {t['verdict']}",
             f"{t['atom_count']} contacts, spread fraction of the force {t['spread_fraction']:.3g}",
-            _final(an, "all checks passed" if t["feasible"] else "SOME CHECKS FAILED: the distance between turns")])
+            _final(an, ("SOME CHECKS FAILED: the distance between turns" if not t["feasible"] else
+                        "all checks passed" if t.get("feasible_between_nodes") is not None else
+                        "all applicable checks passed (the distance between nodes: not applicable, see above)"))])
     rows = head + [f"{'check':<30} {'error':>11} {'tolerance':>11}  result"]
 
     def table(checks):

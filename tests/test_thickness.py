@@ -549,5 +549,14 @@ def test_the_distance_between_nodes_is_judged_against_the_pairings_discretizatio
     h = 1.0 / 30
     bound = math.pi ** 2 * (1 + np.abs(sol.u).max() ** 2) * h ** 2 / (2 * 0.1)
     assert t["distance_tolerance"] == pytest.approx(bound)
-    assert t["feasible_between_nodes"] == (t["min_distance"] >= 0.1 - bound)
-    assert t["feasible_between_nodes"]
+    # the bound (0.55 r) exceeds d = 0.1 r here: d − bound < 0, a check that cannot fail, so it does
+    # not apply (with the reason) and neither passes nor fails
+    assert bound > 0.1
+    assert t["feasible_between_nodes"] is None
+    assert t["between_nodes_check"]["applicable"] is False and "cannot fail" in t["between_nodes_check"]["reason"]
+    # on a finer mesh the bound falls below d and the check applies
+    fine = solve_config(Config.from_dict({**cfg.to_dict(), "mesh": {"per_turn": 120}}))
+    tf = analyze(fine).thickness
+    assert tf["distance_tolerance"] < 0.1 and tf["between_nodes_check"]["applicable"]
+    assert tf["feasible_between_nodes"] == (tf["min_distance"] >= 0.1 - tf["distance_tolerance"])
+    assert tf["feasible_between_nodes"]
