@@ -81,6 +81,22 @@ def test_an_open_window_does_not_block_the_descent_of_the_inequality_double_well
     assert (W @ so.direction).min() >= 0 and np.abs(so.direction).max() == pytest.approx(1.0)
 
 
+def test_a_direction_the_weak_windows_can_block_is_inconclusive_with_the_reason():
+    # one strongly active window at x = 0.5 on [0, 2] (α = 10, u ≡ 0, the others weakly active):
+    # the negative mode of its null space, about sin πx (2π² − 40 < 0), closes the windows on one
+    # side in either sign, and on the face of all windows (1-periodic v) the curvature is
+    # 8π² − 40 > 0: nothing is proven
+    cfg = Config.from_yaml(DW, ["mesh.per_turn=20", "domain.T=2", "model.params.alpha=10"])
+    problem = build(cfg).problem
+    starts = problem.mesh.x[problem.windows[:, 0]]
+    f = np.zeros(starts.size)
+    f[np.argmin(np.abs(starts - 0.5))] = 1.0
+    so = second_order(problem, np.zeros(problem.mesh.n), f)
+    assert so.verdict == "inconclusive" and so.direction is None and not so.local_min
+    assert so.min_eig == pytest.approx(2 * math.pi ** 2 - 40, rel=0.05)
+    assert so.n_weak == starts.size - 1 and "weakly active" in so.reason and "face" in so.reason
+
+
 def test_no_windows_the_saddle_is_left_too(tmp_path):
     out = tmp_path / "free"
     code = main(["solve", DW, "--set", "constraint.kind=none", "--set", "mesh.per_turn=40", "--out", str(out),
