@@ -106,7 +106,11 @@ def diagnose(problem, sol, an: Analysis | None = None, refine: bool = False,
         # equality constraints (a length) join the null-space rows
         grads = [g for g in (c.gradient(problem.mesh, an.kkt.u) for c in problem.constraints) if g is not None]
         so = second_order(problem.effective(sol.constraints), an.kkt.u, an.force,
-                          extra_rows=sp.vstack(grads).tocsr() if grads else None, tol=sol.tol)
+                          extra_rows=sp.vstack(grads).tocsr() if grads else None, tol=sol.tol,
+                          # the verdict is about the given solution: the larger of its residual and
+                          # the polished point's bounds how far the exact KKT point may lie
+                          residual=max(float(an.kkt.residual_before["stationarity"]),
+                                       float(an.kkt.residual_after["stationarity"])))
         eig, local = so.min_eig, so.local_min
     return Diagnostics(bool(reasons), reasons, umax, thr, max(box, 0), eig, local,
                        coil_stability(problem.model), ref,

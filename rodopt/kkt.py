@@ -35,6 +35,7 @@ a window ``ζ_j − ζ_i ≥ 0`` is f = −y ≥ 0.
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -817,7 +818,7 @@ def _smallest(H, m, C, k: int):
 
 def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: float = 1e-6,
                  threshold: float = 1e-8, extra_hessian: sp.spmatrix | None = None,
-                 extra_rows: sp.spmatrix | None = None, tol: float = 1e-10) -> SecondOrder:
+                 extra_rows: sp.spmatrix | None = None, tol: float = 1e-10, residual: float = 0.0) -> SecondOrder:
     """The second-order verdict of a KKT point: the Hessian of the Lagrangian on the active null space.
 
     Parameters
@@ -836,6 +837,14 @@ def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: flo
     tol : float
         The solver tolerance: a window with B ≤ max(10 tol, 1e-12) · max(1, max ``|ζ|``) and
         no strong multiplier is weakly active.
+    residual : float
+        The stationarity residual of (u, force) per unit x (``kkt_residual(...)['stationarity']``).
+        A negative curvature λ along v proves a saddle only beyond the uncertainty the residual
+        leaves: the exact KKT point may lie δ away along v, with λ δ + c₃ δ²/2 = r_v, and its
+        curvature is λ + c₃ δ, so λ < −√(2 c₃ r_v) is required (c₃ the third derivative of F
+        along v, by a difference of Hessians; r_v the residual's component along v).  At a
+        fold located to a residual of 1e-12 (λ = −1.4e-6, √(2 c₃ r_v) ≈ 3e-6) this keeps the
+        verdict inconclusive; 0 (the default) skips it.
 
     Returns
     -------
@@ -918,6 +927,30 @@ def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: flo
         scale = float(np.abs(v).max())
         return v / scale if scale > 0 else v
 
+    def uncertainty(v):
+        """√(2 c₃ r_v): how far the curvature along v may move to the exact KKT point."""
+        if not residual > 0:
+            return 0.0
+        vf = v[free]
+        eps = 1e-4 * max(1.0, float(np.abs(u).max()))
+        with np.errstate(all="ignore"):
+            dH = energy_derivatives(problem, u + eps * v)[2] - energy_derivatives(problem, u - eps * v)[2]
+        mv = float(m @ vf ** 2)
+        c3 = abs(float(vf @ (dH[free][:, free] @ vf))) / (2 * eps * mv)
+        rv = residual * float(m @ np.abs(vf)) / mv
+        out = math.sqrt(2 * c3 * rv)
+        return out if math.isfinite(out) else math.inf
+
+    def proven(lam_v, v, verdict):
+        """The saddle's verdict, or inconclusive when its curvature is within the KKT point's uncertainty."""
+        du = uncertainty(v)
+        if lam_v < -du:
+            return verdict
+        return SecondOrder(lam0, False, verdict="inconclusive", morse_index=morse, curvature=lam_v,
+                           reason=f"min eigenvalue {lam_v:.4g} < 0 along a direction no window blocks, but within "
+                                  f"the uncertainty {du:.2g} that the KKT residual {residual:.1e} leaves (a fold, or "
+                                  "a critical point of the other index nearby): not proven a saddle", **base)
+
     v = V[:, 0]
     s = Cw @ v
     small = 1e-9 * float(np.abs(v).max()) * (float(abs(Cw).sum(axis=1).max()) if weak.size else 1.0)
@@ -927,19 +960,21 @@ def second_order(problem: Problem, u: np.ndarray, force: np.ndarray, strong: flo
                f"{'equality windows' if problem.kind == '=' else 'strongly active windows' if rows.size else 'none'}"
                + (" and the other equality constraints" if extra_rows is not None else "")
                if weak.size == 0 else f"it opens or keeps all {weak.size} weakly active windows")
-        return SecondOrder(lam0, False, verdict="saddle", direction=direction(sign * v), curvature=lam0,
-                           morse_index=morse,
-                           reason=f"min eigenvalue {lam0:.4g} < 0 on the null space of the strongly active windows "
-                                  f"and {why}: a saddle (Morse index {morse_text}), F decreases along u ± εv", **base)
+        d = direction(sign * v)
+        return proven(lam0, d, SecondOrder(
+            lam0, False, verdict="saddle", direction=d, curvature=lam0, morse_index=morse,
+            reason=f"min eigenvalue {lam0:.4g} < 0 on the null space of the strongly active windows "
+                   f"and {why}: a saddle (Morse index {morse_text}), F decreases along u ± εv", **base))
     try:
         lamL, VL = _smallest(H, m, sp.vstack([C, Cw]).tocsr(), 1)
     except (RuntimeError, spla.ArpackNoConvergence):
         lamL, VL = np.zeros(0), None
     if lamL.size and float(lamL[0]) < -neg:
-        return SecondOrder(lam0, False, verdict="saddle", direction=direction(VL[:, 0]), curvature=float(lamL[0]),
-                           morse_index=morse,
-                           reason=f"min eigenvalue {float(lamL[0]):.4g} < 0 on the face of all {rows.size + weak.size} "
-                                  "active windows (no window moves along it): a saddle", **base)
+        d = direction(VL[:, 0])
+        return proven(float(lamL[0]), d, SecondOrder(
+            lam0, False, verdict="saddle", direction=d, curvature=float(lamL[0]), morse_index=morse,
+            reason=f"min eigenvalue {float(lamL[0]):.4g} < 0 on the face of all {rows.size + weak.size} "
+                   "active windows (no window moves along it): a saddle", **base))
     faced = f"{float(lamL[0]):.4g}" if lamL.size else "not computed"
     return SecondOrder(lam0, False, verdict="inconclusive", morse_index=morse,
                        reason=f"min eigenvalue {lam0:.4g} < 0 on the null space of the strongly active windows, but "

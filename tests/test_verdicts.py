@@ -331,3 +331,39 @@ def test_the_d_199_rod_touches_at_its_diameter_and_passes(tmp_path, capsys):
     assert t["feasible"] and t["between_nodes_check"]["applicable"] and t["between_nodes_check"]["passed"]
     assert main(["check", str(out)]) == EXIT_OK
     assert capsys.readouterr().out.splitlines()[-1] == "all checks passed"
+
+
+BRATU_T = """model: {name: custom, params: {lam: 0.1}, a: "1", b: "-2*lam*exp(u)"}
+domain: {T: 5.6, u_left: 0, u_right: 0}
+constraint: {window: 1}
+mesh: {per_turn: 20}
+"""
+
+
+def test_past_the_fold_a_saddle_at_the_fold_only_what_the_residual_proves(tmp_path, capsys):
+    # the Bratu branch in T folds at 5.9278: beyond it the points have Morse index 1 (saddles, exit 6);
+    # at the located fold λ ≈ −1e-6 is within √(2 c₃ r) of zero, so second order proves nothing there
+    from rodopt.api import _problem_of
+    from rodopt.io import read_branches
+    from rodopt.kkt import kkt_residual
+    cfg = tmp_path / "b.yaml"
+    cfg.write_text(BRATU_T)
+    out = tmp_path / "o"
+    assert main(["continue", str(cfg), "--param", "domain.T", "--from", "5.6", "--to", "6.2", "--out", str(out),
+                 "--max-branches", "1"]) == 0
+    rows = read_branches(out)
+    k = next(i for i, r in enumerate(rows) if r["kind"] == "fold")
+    past = next(r for r in rows[k + 1:] if r["min_eig"] < -1e-3)
+    assert past["morse_index"] == 1 and not past["stable"]
+    capsys.readouterr()
+    assert main(["check", str(out / past["file"])]) == EXIT_SADDLE
+    fold = rodopt.load(out / rows[k]["file"])
+    problem = _problem_of(fold, None)
+    r = kkt_residual(problem, fold.u, fold.force)["stationarity"]
+    assert r > 0
+    lam = second_order(problem, fold.u, fold.force).min_eig
+    assert abs(lam) < 1e-4
+    if lam < 0:      # on the unstable side, by a hair: proven only without the residual's uncertainty
+        assert second_order(problem, fold.u, fold.force).verdict == "saddle"
+        assert second_order(problem, fold.u, fold.force, residual=100 * r).verdict == "inconclusive"
+    assert second_order(problem, fold.u, fold.force, residual=100 * r).verdict != "saddle"
