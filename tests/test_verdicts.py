@@ -367,3 +367,29 @@ def test_past_the_fold_a_saddle_at_the_fold_only_what_the_residual_proves(tmp_pa
         assert second_order(problem, fold.u, fold.force).verdict == "saddle"
         assert second_order(problem, fold.u, fold.force, residual=100 * r).verdict == "inconclusive"
     assert second_order(problem, fold.u, fold.force, residual=100 * r).verdict != "saddle"
+
+
+def test_a_saddle_that_cannot_be_left_exits_6_and_is_reported_as_such(tmp_path, monkeypatch, capsys):
+    # every trial start ends back at the saddle (a method that ignores its start): nothing below it
+    from dataclasses import dataclass
+
+    import rodopt.api as api
+
+    @dataclass(frozen=True)
+    class Stuck(rodopt.Method):
+        sol: object = None
+        name = "stuck"
+
+        def solve(self, problem, options=None):
+            return self.sol
+
+    saddle = rodopt.solve(Config.from_yaml(DW, ["constraint.kind==", "mesh.per_turn=30"]))
+    monkeypatch.setattr(api, "_with_guess", lambda method, guess: Stuck(saddle))
+    out = tmp_path / "s"
+    code = main(["solve", DW, "--set", "constraint.kind==", "--set", "mesh.per_turn=30", "--out", str(out)])
+    assert code == EXIT_SADDLE
+    text = capsys.readouterr().out
+    assert "NOT escaped" in text and "exit 6" in text
+    s = _summary(out)
+    assert s["saddle"]["escaped"] is False and s["saddle"]["saddles_left"] == 0
+    assert s["diagnostics"]["second_order"] == "saddle" and s["energy"] == pytest.approx(35.0)
