@@ -507,9 +507,19 @@ def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float 
                  list(pieces))
     ok = [pc for pc in an.pieces if pc.isolated]
     bad = [pc for pc in an.pieces if not pc.isolated]
+    # two predicted atoms closer than the mesh resolves share a run of windows, and a run of two
+    # atoms is no atom: its mass counts as diffuse (T = 20 at 10 per turn: 76 %)
+    merged = [pc for pc in ok if _gap(pc.prediction) < ATOM_RESOLUTION * h
+              and pc.atoms.shape[0] != pc.prediction.atoms.shape[0]]
     if bad:
         out["diffuse_mass"] = Check.not_applicable(
             f"{len(bad)} of {len(an.pieces)} contact pieces do not meet the theorem's hypothesis", _STRUCTURE)
+    elif merged:
+        gap = min(_gap(pc.prediction) for pc in merged)
+        out["diffuse_mass"] = Check.not_applicable(
+            f"the theorem's neighbouring atoms are {gap:.3g} apart, closer than the {ATOM_RESOLUTION:g} h "
+            f"= {ATOM_RESOLUTION * h:.3g} the discrete measure resolves (they share a run of windows, whose mass "
+            "is no atom's): refine the mesh", _STRUCTURE)
     else:
         out["diffuse_mass"] = Check.of(an.diffuse_mass, 0.0, an.diffuse_mass / total if total > 0 else 0.0, 1e-3,
                                        _STRUCTURE + ": f is a finite sum of atoms")

@@ -90,11 +90,46 @@ def _merge_satellites(runs: list, starts: np.ndarray, force: np.ndarray, h: floa
     return [runs[i] for i in keep], [core[i] for i in keep]
 
 
+#: Windows with force at most this fraction of the largest do not join two runs into one: they
+#: attach to a run within ATOM_GAP h of them, else form runs of their own.  On a coarse mesh the
+#: polished multipliers keep tails of 1e-8 of the largest between the X and Y atoms of a family
+#: (the simple model at T = 20, 20 per turn: an unbroken run of windows from 5.25 to 5.75
+#: joined the atoms at 5.31 and 5.69, and the middle of the interval, 53 % of the force, was
+#: counted diffuse; 16 atoms were found for the theorem's 34).
+BRIDGE_FRACTION = 1e-6
+
+
+def _runs(starts: np.ndarray, force: np.ndarray, idx: np.ndarray, h: float) -> list:
+    """The runs of the windows `idx`: starts at most ATOM_GAP h apart, light windows bridging none."""
+    heavy = idx[force[idx] > BRIDGE_FRACTION * force.max()]
+    light = np.setdiff1d(idx, heavy)
+    if heavy.size == 0:
+        return np.split(idx, np.flatnonzero(np.diff(starts[idx]) > ATOM_GAP * h) + 1)
+    runs = [list(r) for r in np.split(heavy, np.flatnonzero(np.diff(starts[heavy]) > ATOM_GAP * h) + 1)]
+    lo = np.array([starts[r[0]] for r in runs])
+    hi = np.array([starts[r[-1]] for r in runs])
+    alone = []
+    for k in light:
+        x = starts[k]
+        dist = np.maximum(np.maximum(lo - x, x - hi), 0.0)
+        j = int(np.argmin(dist))
+        if dist[j] <= ATOM_GAP * h:
+            runs[j].append(k)
+        else:
+            alone.append(k)
+    out = [np.sort(np.array(r, int)) for r in runs]
+    if alone:
+        a = np.array(alone, int)
+        out += np.split(a, np.flatnonzero(np.diff(starts[a]) > ATOM_GAP * h) + 1)
+    return sorted(out, key=lambda r: starts[r[0]])
+
+
 def find_atoms(starts: np.ndarray, force: np.ndarray, h: float, rel_zero: float = 1e-12):
     """Group a discrete measure into atoms by the gaps where it vanishes.
 
     A run is a maximal set of windows with force > rel_zero · max force whose starts
-    follow each other at most ATOM_GAP · h apart (h the nominal spacing).  A Dirac between
+    follow each other at most ATOM_GAP · h apart (h the nominal spacing); windows lighter
+    than BRIDGE_FRACTION of the largest join the run they are next to but never link two.  A Dirac between
     two nodes spreads over the two to four windows around it, and on a two-family mesh
     (T not a multiple of h) over windows of one family, h apart with a node of the other
     family between them: so the gap is measured in x, not in index.  A light run joins a
@@ -115,7 +150,7 @@ def find_atoms(starts: np.ndarray, force: np.ndarray, h: float, rel_zero: float 
     if force.size == 0 or force.max() <= 0:
         return np.zeros((0, 3)), float(np.abs(force).sum())
     idx = np.flatnonzero(force > rel_zero * force.max())
-    runs = np.split(idx, np.flatnonzero(np.diff(starts[idx]) > ATOM_GAP * h) + 1)
+    runs = _runs(starts, force, idx, h)
     spread = [np.sqrt(max(np.average((starts[r] - np.average(starts[r], weights=force[r])) ** 2,
                                      weights=force[r]), 0.0)) if r.size > 1 else 0.0 for r in runs]
     runs, core = _merge_satellites(runs, starts, force, h)

@@ -393,3 +393,20 @@ def test_a_saddle_that_cannot_be_left_exits_6_and_is_reported_as_such(tmp_path, 
     s = _summary(out)
     assert s["saddle"]["escaped"] is False and s["saddle"]["saddles_left"] == 0
     assert s["diagnostics"]["second_order"] == "saddle" and s["energy"] == pytest.approx(35.0)
+
+
+@pytest.mark.parametrize("per_turn", [10, 20, 50])
+def test_a_long_interval_on_a_coarse_mesh_is_not_failed(tmp_path, per_turn):
+    # T = 20: 34 atoms, X and Y 0.34 apart. At 20 per turn (6.7 h apart) the polished tails of 1e-8
+    # no longer link them (all 34 found, no diffuse mass); at 10 per turn (3.4 h) they share runs
+    # of windows, so the atom checks and the diffuse mass do not apply, with the reason
+    out = tmp_path / "c"
+    assert main(["solve", str(CONFIGS / "simple.yaml"), "--set", f"mesh.per_turn={per_turn}",
+                 "--out", str(out), "--quiet"]) == EXIT_OK
+    assert main(["check", str(out)]) == EXIT_OK
+    th = _summary(out)["theory"]
+    if per_turn >= 20:
+        assert th["atom_count"]["passed"] and th["atom_count"]["measured"] == [34]
+        assert th["diffuse_mass"]["passed"] and th["diffuse_mass"]["error"] < 1e-3
+    else:
+        assert not th["diffuse_mass"]["applicable"] and "refine the mesh" in th["diffuse_mass"]["reason"]
