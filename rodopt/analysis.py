@@ -140,6 +140,19 @@ class Diagnostics:
         :func:`rodopt.theory.coil_stability` of the model.
     refine : dict or None
         Energy and atoms on the 2× refined mesh (``solver.refine_check``).
+    second_order : str or None
+        The second-order verdict (:func:`rodopt.kkt.second_order`): ``minimizer`` (a strict
+        local minimizer), ``saddle`` (a direction of negative curvature that no inequality
+        blocks: not a local minimizer) or ``inconclusive``; None without an analysis.
+    second_order_reason : str or None
+        The verdict in words: the eigenvalue, the rows it was computed on, and for
+        ``inconclusive`` what could block the direction.
+    morse_index : int or None
+        Negative eigenvalues of the reduced Hessian on the null space of the strongly active
+        windows (a lower bound past the few computed).
+    saddle_direction : ndarray or None
+        For a saddle, the direction v (max ``|v|`` = 1) along which F decreases; not written to
+        summary.json.
     """
 
     degenerate: bool
@@ -151,6 +164,15 @@ class Diagnostics:
     local_min: bool | None = None
     coil: dict = field(default_factory=dict)
     refine: dict | None = None
+    second_order: str | None = None
+    second_order_reason: str | None = None
+    morse_index: int | None = None
+    saddle_direction: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def saddle(self) -> bool:
+        """The point is a proven saddle (not a local minimizer)."""
+        return self.second_order == "saddle"
 
 
 @dataclass(frozen=True)
@@ -370,7 +392,12 @@ def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True, kk
     pairs = problem.windows
     B = window_integrals(x, u, pairs)
     omega = contact_intervals(x[pairs[:, 0]], B, tols.run_gap, tols.polished_contact)
-    runs = contact_intervals(sol.window_start, sol.B, tols.run_gap, tols.piece_join)
+    # a window closed at the solver's iterate or at the polished point joins atoms: between the
+    # atoms the polished B is the discrete O(h³) (the rod coil r = 3 at 400 per turn: 2.4e-7),
+    # while the iterate's degenerate windows carry B ≈ μ/λ, which for the rod's small a(u) and
+    # light multipliers exceeds √tol (1.4e-5 there: one interval split into three pieces)
+    joined = np.minimum(sol.B, B) if sol.B.shape == B.shape else sol.B
+    runs = contact_intervals(sol.window_start, joined, tols.run_gap, tols.piece_join)
     pieces = _pieces(problem, x, g, atoms, runs, tols)
     if not pieces:
         x0 = x1 = G = math.nan
@@ -404,6 +431,26 @@ def _gap(pr: Prediction) -> float:
     return float(np.diff(z).min()) if z.size > 1 else math.inf
 
 
+def slope_tolerance(x: np.ndarray, cell_slope: np.ndarray, cells: np.ndarray, h: float) -> float:
+    """The error model of ``slope_at_jumps``: 2h · max(1, max ``|u''|`` on the cells around the jumps).
+
+    A cell's slope is u' somewhere in the cell, so it differs from u' at the jump point by at
+    most h max ``|u''|`` there, and the jump point itself is placed from the atoms to about h
+    (one cell off): two slopes differ by up to 2h max ``|u''|`` where the theorem says they are
+    equal.  ``|u''|`` is read from the differences of neighbouring cell slopes within two cells
+    of each jump.  For the simple model ``|u''|`` ≤ 1 there and the bound is 2h (T = 20: spreads
+    3.7e-4 against 2e-2 at 100 per turn and 5e-3 at 400); the rod coil r = 3, whose a(u) is
+    small, has ``|u''|`` ≈ 10 at the jumps: spreads 1.9e-2, 1.9e-2 and 6.2e-3 at 100, 200 and
+    400 per turn against 0.20, 0.10 and 0.05 (the former fixed 2h failed at 200 and 400).
+    """
+    if cell_slope.size < 2:
+        return 2 * h
+    mid = 0.5 * (x[1:] + x[:-1])
+    second = np.abs(np.diff(cell_slope) / np.diff(mid))          # on the interior nodes 1 … N − 2
+    near = np.unique(np.clip((cells[:, None] + np.arange(-2, 2)[None, :]).ravel(), 0, second.size - 1))
+    return 2 * h * max(1.0, float(second[near].max()))
+
+
 def theory_reasons(problem: Problem, an: Analysis) -> list[str]:
     """Why the theorem does not apply, to the whole solution or to a piece of its contact set."""
     if not problem.constrained:
@@ -427,11 +474,15 @@ def _mirror_symmetric(problem: Problem) -> str | None:
     return None
 
 
-def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float | None = None) -> dict:
+def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float | None = None,
+                         pieces: list | None = None) -> dict:
     """Hold the paper's statements against the measured contact force and solution.
 
     Each statement is checked only where its hypotheses hold, on the pieces of the contact
     set that satisfy them; elsewhere its :class:`Check` is not applicable, with the reason.
+
+    `pieces`, if given, is the contact set to judge (an exact solution's, from its structure);
+    by default the pieces are formed from the record's atoms.
 
     Returns
     -------
@@ -452,12 +503,23 @@ def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float 
     out = {}
     total = float(an.force.sum())
     # the pieces from the record's atoms and g (so that a planted atom or g is what is judged)
-    an = replace(an, pieces=_pieces(problem, x, an.g, an.atoms, an.runs, an.tolerances))
+    an = replace(an, pieces=_pieces(problem, x, an.g, an.atoms, an.runs, an.tolerances) if pieces is None else
+                 list(pieces))
     ok = [pc for pc in an.pieces if pc.isolated]
     bad = [pc for pc in an.pieces if not pc.isolated]
+    # two predicted atoms closer than the mesh resolves share a run of windows, and a run of two
+    # atoms is no atom: its mass counts as diffuse (T = 20 at 10 per turn: 76 %)
+    merged = [pc for pc in ok if _gap(pc.prediction) < ATOM_RESOLUTION * h
+              and pc.atoms.shape[0] != pc.prediction.atoms.shape[0]]
     if bad:
         out["diffuse_mass"] = Check.not_applicable(
             f"{len(bad)} of {len(an.pieces)} contact pieces do not meet the theorem's hypothesis", _STRUCTURE)
+    elif merged:
+        gap = min(_gap(pc.prediction) for pc in merged)
+        out["diffuse_mass"] = Check.not_applicable(
+            f"the theorem's neighbouring atoms are {gap:.3g} apart, closer than the {ATOM_RESOLUTION:g} h "
+            f"= {ATOM_RESOLUTION * h:.3g} the discrete measure resolves (they share a run of windows, whose mass "
+            "is no atom's): refine the mesh", _STRUCTURE)
     else:
         out["diffuse_mass"] = Check.of(an.diffuse_mass, 0.0, an.diffuse_mass / total if total > 0 else 0.0, 1e-3,
                                        _STRUCTURE + ": f is a finite sum of atoms")
@@ -556,9 +618,12 @@ def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float 
         pts = an.pieces[0].prediction.jumps
         pts = pts[pts <= mesh.T]
         cells = np.clip(np.searchsorted(x, pts) - 1, 0, x.size - 2)
-        slopes = np.abs(np.diff(u) / np.diff(x))[cells]
-        out["slope_at_jumps"] = Check.of(slopes.tolist(), float(slopes.mean()), float(np.ptp(slopes)), 2 * h,
-                                         "Theorem thm:symmetry (1): a stationary point with a single contact interval")
+        cell_slope = np.diff(u) / np.diff(x)
+        slopes = np.abs(cell_slope)[cells]
+        out["slope_at_jumps"] = Check.of(slopes.tolist(), float(slopes.mean()), float(np.ptp(slopes)),
+                                         slope_tolerance(x, cell_slope, cells, h),
+                                         "Theorem thm:symmetry (1): a stationary point with a single contact "
+                                         "interval; slopes of the cells holding the jump points")
     else:
         out["slope_at_jumps"] = Check.not_applicable(
             f"the contact set has {len(an.pieces)} pieces" if len(an.pieces) != 1 else
@@ -583,6 +648,43 @@ def compare_with_theorem(problem: Problem, an: Analysis, unconstrained_B: float 
     return out
 
 
+#: Why the discrete certificate does not apply to :class:`~rodopt.methods.Exact`'s solution.
+NOT_DISCRETE = ("not a discrete solution: the exact continuum minimizer sampled at the nodes (solver.method: exact), "
+                "its atoms split over neighbouring windows; the discrete problem's KKT conditions are not its own "
+                "(its continuum checks are)")
+
+
+def exact_structure(problem: Problem, sol: Solution):
+    """The :class:`~rodopt.exact.ExactSimple` behind an exact solution (None for any other method)."""
+    if sol.method != "exact":
+        return None
+    from .exact import exact_simple
+    return exact_simple(problem.mesh.T, problem.u_left)
+
+
+def exact_pieces(ex, window: float = 1.0) -> list[Piece]:
+    """The contact set of the exact solution as :class:`Piece` records, from its structure (not a mesh).
+
+    An interval shorter than a cell is still an interval (T = 3.6341, just past the point →
+    interval change at 3.6339158: length 3.8e-4).
+    """
+    if ex.regime == "none":
+        return []
+    x0 = float(ex.x0)
+    x1 = float(ex.T - 1.0 - x0) if ex.regime == "interval" else x0
+    atoms = np.column_stack([ex.atoms, np.zeros(ex.atoms.shape[0])])
+    # integer_tol 0: the structure's own length decides the case (a point has x1 = x0 exactly)
+    pr = predict(x0, x1, ex.G, integer_tol=1e-12 if ex.regime == "interval" else 0.0, window=window)
+    return [Piece(x0, x1, atoms, float(ex.G), pr, True)]
+
+
+def continuum_certificate(ex) -> dict:
+    """:func:`rodopt.exact.continuum_checks` as :class:`Check` records."""
+    from .exact import continuum_checks
+    return {k: Check.of(c["measured"], None, c["error"], c["tolerance"], c["assumes"])
+            for k, c in continuum_checks(ex).items()}
+
+
 def certify(problem: Problem, sol: Solution, an: Analysis) -> Certificate:
     """The KKT certificate of the solution as given: its u and its own multipliers, not the polished ones.
 
@@ -591,6 +693,13 @@ def certify(problem: Problem, sol: Solution, an: Analysis) -> Certificate:
     residual), how far the polished point lies from the given one, and the second-order
     result where it was computed.  Each with its tolerance (:class:`~rodopt.tolerances.Tolerances`).
     """
+    ex = exact_structure(problem, sol)
+    if ex is not None:
+        # the exact method's own certificate: the continuum conditions, not the discrete ones
+        out = {k: Check.not_applicable(NOT_DISCRETE) for k in
+               ("feasibility", "multiplier_signs", "complementarity", "stationarity", "polish_distance",
+                "second_order")}
+        return Certificate({**out, **continuum_certificate(ex)})
     t = an.tolerances
     r = kkt_residual(problem, sol.u, sol.force)
     fmax = float(np.abs(sol.force).max()) if sol.force.size else 0.0
@@ -615,14 +724,21 @@ def certify(problem: Problem, sol: Solution, an: Analysis) -> Certificate:
         out["polish_distance"] = Check.not_applicable(
             "the polish did not converge" if not an.kkt.converged else "no polish (the multipliers were taken as given)")
     d = an.diagnostics
-    if d is not None and d.local_min:
+    if d is not None and d.second_order == "saddle":
+        eig = d.min_reduced_hessian_eig
+        out["second_order"] = Check(eig, "> 0", abs(eig), 0.0, False, True, None,
+                                    "the windows are linear in u: negative curvature along a direction that keeps "
+                                    "every active window feasible proves that the point is not a local minimizer; "
+                                    + (d.second_order_reason or ""))
+    elif d is not None and d.local_min:
         out["second_order"] = Check.of(d.min_reduced_hessian_eig, "> 0", 0.0, 0.0,
                                        "the Hessian of the Lagrangian is positive definite on the null space of "
                                        "the strongly active windows: a strict local minimizer")
     else:
         eig = None if d is None else d.min_reduced_hessian_eig
         out["second_order"] = Check.not_applicable(
-            "not computed" if d is None else
+            "not computed" if d is None or eig is None else
+            d.second_order_reason if d.second_order_reason and d.second_order == "inconclusive" else
             f"inconclusive: min eigenvalue {eig:.3g} on the null space of the strongly active windows (weakly "
-            "active windows may forbid that direction)" if eig is not None else "not computed")
+            "active windows may forbid that direction)")
     return Certificate(out)

@@ -21,7 +21,8 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from ._version import versions
-from .analysis import Analysis, certify, compare_with_theorem, measure, theory_reasons
+from .analysis import (Analysis, certify, compare_with_theorem, exact_pieces, exact_structure, measure,
+                       theory_reasons)
 from .build import build, build_problem
 from .bvp import solve_structured
 from .config import Config, ConfigError
@@ -38,7 +39,7 @@ from .transcribe import Problem
 from .workers import Words
 from .workers import run_tasks as run_tasks_on_workers
 
-__all__ = ["solve", "analyze", "crosscheck", "run", "check", "verify", "as_config", "continue_branch",
+__all__ = ["solve", "analyze", "crosscheck", "run", "leave_saddle", "check", "verify", "as_config", "continue_branch",
            "ContinuationRun", "ContinuationStartError", "trace_event", "TraceRun", "TraceError", "TRACE_EVENTS"]
 
 
@@ -118,14 +119,29 @@ def _problem_of(sol: Solution, problem: Problem | None) -> Problem:
     return problem
 
 
-def unconstrained_min_window(problem: Problem, sol: Solution) -> float | None:
+def in_contact(an: Analysis) -> bool:
+    """The measured contact force has an atom above the polish's tolerance.
+
+    A multiplier of 1e-12 left by the solver is no contact (the simple model at T = 2, 20 per
+    turn: force 5e-10 in all, no atom): a check about contact is gated on this, not on
+    ``force.max() > 0``.
+    """
+    if not an.atoms.shape[0]:
+        return False
+    fmax = float(np.abs(an.force).max()) if an.force.size else 0.0
+    return bool(float(an.atoms[:, 1].max()) > an.tolerances.polish_exact_multiplier(fmax))
+
+
+def unconstrained_min_window(problem: Problem, sol: Solution, an: Analysis | None = None) -> float | None:
     """Most negative window B(u) of the unconstrained minimizer (for Corollary `cor:contact`).
 
-    Solved only when `sol` is in contact and the problem is convex (only then is the
-    unconstrained minimizer unique, so that it must violate a window); None otherwise or
-    when that solve fails.
+    Solved only when `sol` is in contact (with its analysis `an`: an atom above the polish's
+    tolerance, :func:`in_contact`; without it, any positive multiplier) and the problem is
+    convex (only then is the unconstrained minimizer unique, so that it must violate a
+    window); None otherwise or when that solve fails.
     """
-    if not (problem.constrained and problem.convex and sol.force.size and sol.force.max() > 0):
+    touching = in_contact(an) if an is not None else bool(sol.force.size and sol.force.max() > 0)
+    if not (problem.constrained and problem.convex and touching):
         return None
     free = problem.unconstrained()
     u = _quadratic_minimizer(free, sol.u) if getattr(problem.model, "quadratic", False) else None
@@ -222,11 +238,20 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
     # the tension on b (Problem.effective): the contact analysis runs on that problem
     eff = problem.effective(sol.constraints)
     an = measure_contact(eff, sol, polish_multipliers=sol.method != "exact")
-    B_free = unconstrained_min_window(problem, sol) if unconstrained else None
+    B_free = unconstrained_min_window(problem, sol, an) if unconstrained else None
     refine = bool(solver.get("refine_check", False)) if refine is None else refine
     diag = diagnose(problem, sol, an, refine=refine, options=SolverOptions(tol=sol.tol)) if diagnostics else None
-    an = replace(an, theory=compare_with_theorem(eff, an, B_free), theory_reasons=theory_reasons(eff, an),
-                 diagnostics=diag)
+    ex = exact_structure(eff, sol)
+    if ex is not None:
+        # the contact set of an exact solution is its structure's, not the mesh measure's (at
+        # T = 3.6341 an interval of length 3.1e-4, which the mesh sees as a point)
+        pieces = exact_pieces(ex, problem.mesh.window)
+        pc = pieces[0] if pieces else None
+        an = replace(an, pieces=pieces, x0=pc.x0 if pc else np.nan, x1=pc.x1 if pc else np.nan,
+                     G=pc.G if pc else np.nan, prediction=pc.prediction if pc else None, atoms=pc.atoms if pc else
+                     np.zeros((0, 3)), diffuse_mass=0.0)
+    an = replace(an, theory=compare_with_theorem(eff, an, B_free, pieces=None if ex is None else an.pieces),
+                 theory_reasons=theory_reasons(eff, an), diagnostics=diag)
     return replace(an, certificate=certify(eff, sol, an))
 
 
@@ -271,13 +296,81 @@ def run(cfg: Config, out_dir: str | Path) -> tuple[Solution, Analysis | None]:
 
     Bad configurations raise :class:`ConfigError` before anything is written.
     A failed solve still writes both files, with ``success: false``, its diagnostics
-    and no analysis.
+    and no analysis.  A solution that the second-order check proves a saddle is left along
+    its direction of negative curvature (:func:`leave_saddle`); the minimizer reached is
+    written, with the saddle in ``summary.json`` (``saddle``).
     """
     setup = build(cfg)
     sol = _solve(cfg, setup.problem, setup.method, setup.options)
     an = analyze(sol, setup.problem) if sol.success else None
+    if an is not None and an.diagnostics is not None and an.diagnostics.saddle:
+        sol, an = leave_saddle(cfg, setup, sol, an)
     write_results(out_dir, sol, an, None if an is not None else diagnose(setup.problem, sol))
     return sol, an
+
+
+#: The step ε of a start u ± εv off a saddle, relative to max(1, max |u|) (v has max |v| = 1).
+SADDLE_STEP = 0.1
+
+#: At most this many saddles are left in a row (each minimizer reached may be a saddle again).
+MAX_SADDLE_ESCAPES = 3
+
+
+def _with_guess(method: Method, guess: np.ndarray) -> Method:
+    """The configured method started from `guess` where it takes one (Direct, Warm), else IPOPT from it."""
+    if "guess" in getattr(method, "__dataclass_fields__", {}):
+        return replace(method, guess=guess)
+    return Direct(guess)
+
+
+def _saddle_record(sol: Solution, an: Analysis) -> dict:
+    d = an.diagnostics
+    return {"energy": float(sol.energy), "u_max_abs": float(np.abs(sol.u).max()), "status": sol.status,
+            "min_eigenvalue": d.min_reduced_hessian_eig, "morse_index": d.morse_index,
+            "reason": d.second_order_reason}
+
+
+def leave_saddle(cfg: Config, setup, sol: Solution, an: Analysis) -> tuple[Solution, Analysis]:
+    """From a proven saddle, solve again from u ± εv (both signs) and keep the lower end state.
+
+    v is the direction of negative curvature of the second-order check (max ``|v|`` = 1,
+    every active window kept feasible), ε = :data:`SADDLE_STEP` · max(1, max ``|u|``), and
+    each start is solved by the configured method (:class:`~rodopt.methods.Direct` for one
+    that takes no start).  A trial counts only if it succeeds below the saddle's energy;
+    the lowest is analysed and, if it is a saddle again, left in turn (up to
+    :data:`MAX_SADDLE_ESCAPES`).
+
+    Returns
+    -------
+    (Solution, Analysis)
+        The solution reached, its ``saddle`` record saying where it came from
+        (``escaped``: True), or the saddle itself with ``escaped``: False when no trial
+        went below it.
+    """
+    first = sol
+    chain = []
+    while an.diagnostics is not None and an.diagnostics.saddle and len(chain) < MAX_SADDLE_ESCAPES:
+        v = an.diagnostics.saddle_direction
+        eps = SADDLE_STEP * max(1.0, float(np.abs(an.kkt.u).max()))
+        rec = {**_saddle_record(sol, an), "step": eps, "trials": []}
+        best = None
+        for sign in (1.0, -1.0):
+            trial = _solve(cfg, setup.problem, _with_guess(setup.method, an.kkt.u + sign * eps * v), setup.options)
+            rec["trials"].append({"sign": sign, "success": trial.success, "status": trial.status,
+                                  "energy": float(trial.energy), "u_max_abs": float(np.abs(trial.u).max())})
+            scale = max(1.0, abs(sol.energy))
+            if trial.success and trial.energy < sol.energy - 1e-9 * scale and \
+                    (best is None or trial.energy < best.energy):
+                best = trial
+        chain.append(rec)
+        if best is None:
+            break
+        sol, an = best, analyze(best, setup.problem)
+    escaped = sol is not first and not (an.diagnostics is not None and an.diagnostics.saddle)
+    # the first saddle's record, and those of any saddles reached after it
+    record = {**chain[0], "escaped": bool(escaped), "energy_reached": float(sol.energy),
+              "saddles_left": len(chain) if sol is not first else 0, "further": chain[1:]}
+    return replace(sol, saddle=record), an
 
 
 # ---------------------------------------------------------------------------
