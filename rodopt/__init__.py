@@ -29,6 +29,7 @@ from .config import Config, ConfigError  # noqa: E402
 from .constraints import Constraint, Length, Shortening, Windows  # noqa: E402
 from .continuation import ContinuationResult, follow_branch, parameter_family, stability  # noqa: E402
 from .corrector import Corrector, FromCoarse  # noqa: E402
+from .fitted import Fitted, FitError, FittedPiece, fit  # noqa: E402
 from .io import load, write_results, write_solution  # noqa: E402
 from .kkt import KKTPoint  # noqa: E402
 from .mesh import Mesh, make_mesh  # noqa: E402
@@ -56,4 +57,4 @@ __all__ = ["solve", "run", "analyze", "check", "crosscheck", "verify", "load", "
            "Solution", "Result", "HomotopyPath", "Minimum", "MultistartRecord",
            "Analysis", "Check", "Diagnostics", "KKTPoint", "Prediction", "Tolerances", "__version__",
            "ContinuationResult", "follow_branch", "parameter_family", "stability", "continue_branch",
-           "trace_event"]
+           "trace_event", "fit", "Fitted", "FittedPiece", "FitError"]

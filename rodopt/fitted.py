@@ -1,0 +1,510 @@
+"""A structure-fitted discretization: the atoms of f on nodes that move with the solution.
+
+Why.  On a fixed shift-closed mesh the atoms of f sit on nodes (or split over two), so as T or
+a parameter moves, each atom hops from node to node and every hop changes the discrete active
+set although nothing happens to the rod; the positions it reports are O(h) quantized (or O(h²)
+only on average, erratic in h).  The structure theorem says where the atoms are: for a contact
+piece [x0, x1] (first and last window start in contact) with L = x1 − x0 and P = ⌈L⌉, on the
+two lattices X_i = x0 + i and Y_i = x1 − i (i = 0 … P − 1); a single contact point is one atom
+at x0.  A piece's atoms are fixed by two numbers.
+
+What.  :func:`fit` takes a solution on the uniform shift-closed mesh (the discovery solve),
+identifies its pieces and their lattices, and *moves* the nearest shift chain of the mesh (all
+nodes c + j·w, so every window pair stays exact) onto each lattice: no node is added, and the
+mesh stays shift-closed.  The unknowns are then u, one force per lattice atom (the chain windows
+are the active set, as equalities B = 0) and the chain offsets; besides the KKT equations of
+"min F_h subject to B = 0 on the chain windows", each chain has one equation of its own,
+
+    Σ_i f_i · (u(s_i + w) − u(s_i)) = 0         (s_i the chain's atoms, w the window),
+
+the discrete form of B'(s) = u(s + w) − u(s) = 0 at the atoms (the continuum's B' vanishes on the
+contact set; for P1 elements on a chain node this derivative is exact).  It is the window part of
+the Lagrangian's derivative in the offset at fixed (u, f).  Measured on the simple model against
+its exact solution (T = 6.1 and 7.3, chains moved by d around the exact x0): the root of this
+equation is 2.3e-5, 5.7e-6, 1.4e-6 off at 25 … 200 per turn (order 2.0); the full envelope
+derivative (the energy's dependence on the moved cells included: the maximum of the
+equality-constrained energy in the offset) puts it 1.3e-3, 4.4e-4, 4.3e-5 off (T = 6.1) and
+9.5e-3 … 6.7e-5 (T = 7.3), because the energy also measures how well the moved cells interpolate
+u; a centred difference of B beside the atom, 5e-4 … 5e-5.  The equations are solved by Newton in
+the offsets (finite-difference Jacobian, one sparse KKT solve per evaluation).
+
+The fitted point is not the minimizer of the discrete inequality problem on the moved mesh: the
+windows between the atoms are left free, and the certificate reports how far they dip below zero
+(``violation``, O(h³) on the simple model) and the smallest atom weight (``min_weight``; negative
+means the structure guessed is not the solution's, e.g. past an event).  Between the continuum's
+structure changes the fitted point depends smoothly on T and on the model's parameters (one base
+chain per lattice, moved continuously), so the events of a sweep are located on it
+(:mod:`rodopt.sweep`).
+
+Scope: Problem (A) with ``>=`` windows, no box bounds active, no length or shortening constraint,
+pieces whose lattices do not share a chain (a piece with L within a cell of an integer is
+near a change of P: ``fit`` refuses it and says so).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .analysis import measure
+from .kkt import energy_derivatives
+from .mesh import Mesh, primitive, window_matrix
+from .solution import Result, Solution
+from .transcribe import Problem
+
+__all__ = ["FittedPiece", "Fitted", "FitError", "fit", "fit_pieces", "chains", "fitted_mesh", "pieces_of"]
+
+#: Newton steps on the offsets, and on the KKT system of one offset vector (non-quadratic energies).
+MAX_OFFSET_STEPS, MAX_KKT_STEPS = 12, 30
+
+#: Finite-difference step of the offsets' Jacobian, in units of the window.
+FD_STEP = 1e-7
+
+#: A lattice closer than this many cells to another lattice (or to an end chain) shares its chain.
+MIN_CHAIN_GAP = 0.5
+
+
+class FitError(ValueError):
+    """The fitted discretization does not apply (or did not converge); the message says why."""
+
+
+@dataclass(frozen=True)
+class FittedPiece:
+    """One contact piece on the fitted mesh.
+
+    Attributes
+    ----------
+    x0, x1 : float
+        First and last atom (window starts; equal for a single contact point).
+    P : int
+        Atoms per lattice (⌈x1 − x0⌉; 1 for a point).
+    atoms : ndarray (n, 2)
+        (position, weight) of its atoms in increasing x: X_i = x0 + i and Y_i = x1 − i.
+    kind : {'point', 'interval'}
+    """
+
+    x0: float
+    x1: float
+    P: int
+    atoms: np.ndarray
+    kind: str
+
+    @property
+    def L(self) -> float:
+        """Length x1 − x0 of the contact set (0 for a point)."""
+        return self.x1 - self.x0
+
+    @property
+    def p(self) -> float:
+        """L − (P − 1) ∈ (0, 1] (the theorem's p; 0 for a point)."""
+        return self.L - (self.P - 1) if self.kind == "interval" else 0.0
+
+
+@dataclass(frozen=True)
+class Fitted:
+    """A solution on the structure-fitted mesh (:func:`fit`).
+
+    Attributes
+    ----------
+    solution : Solution
+        u, ζ, B and the window forces on the fitted mesh (``method='fitted'``).
+    problem : Problem
+        The problem on the fitted mesh.
+    pieces : list of FittedPiece
+    atoms : ndarray (n, 2)
+        All atoms (position, weight), increasing x.
+    energy : float
+        F_h on the fitted mesh.
+    violation : float
+        max(0, −min B) over all windows (the windows between atoms are not imposed).
+    min_weight : float
+        Smallest atom weight (< 0: the structure is not the solution's).
+    residual : dict
+        Infinity norms: ``stationarity`` (per unit length), ``windows`` (the chain windows' B),
+        ``offsets`` (the chains' own equations).
+    offset_steps, kkt_solves : int
+    seconds : float
+        Wall time of the fit (the discovery solve not included).
+    """
+
+    solution: Solution
+    problem: Problem
+    pieces: list
+    atoms: np.ndarray
+    energy: float
+    violation: float
+    min_weight: float
+    residual: dict = field(default_factory=dict)
+    offset_steps: int = 0
+    kkt_solves: int = 0
+    seconds: float = 0.0
+
+    @property
+    def T(self) -> float:
+        return self.problem.mesh.T
+
+    def structure(self) -> list[tuple[str, int]]:
+        """(kind, P) of each piece: what changes at an event."""
+        return [(pc.kind, pc.P) for pc in self.pieces]
+
+
+# ---- the mesh ----------------------------------------------------------------------
+
+def chains(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """Label the shift chains of `mesh`: (label per node, residue x mod w per label).
+
+    A chain is a maximal set of nodes c, c + w, c + 2w, … linked by window pairs; on a
+    shift-closed mesh every node is on exactly one.
+    """
+    N = mesh.n
+    lab = np.arange(N)
+    i, j = mesh.pairs[:, 0], mesh.pairs[:, 1]
+    for _ in range(int(math.ceil(mesh.T / mesh.window)) + 2):
+        new = lab.copy()
+        np.minimum.at(new, j, lab[i])
+        if np.array_equal(new, lab):
+            break
+        lab = new
+    roots, lab = np.unique(lab, return_inverse=True)
+    return lab, np.mod(mesh.x[roots], mesh.window)
+
+
+def _circ(a, b, w):
+    """Signed circular difference a − b in (−w/2, w/2]."""
+    d = np.mod(np.asarray(a) - b + 0.5 * w, w) - 0.5 * w
+    return d
+
+
+def _choose_chains(mesh: Mesh, targets: list[float]) -> list[int]:
+    """One base chain per target residue: a neighbour of the target on the circle whose move
+    crosses no other chain and that is neither an end chain nor taken by another target."""
+    lab, res = chains(mesh)
+    w = mesh.window
+    fixed = {int(lab[0]), int(lab[-1])}
+    res = res.copy()
+    taken: list[int] = []
+    for s in targets:
+        d = _circ(res, s, w)
+        left = np.flatnonzero(d <= 0)
+        right = np.flatnonzero(d > 0)
+        cands = []
+        if left.size:
+            cands.append(int(left[np.argmax(d[left])]))
+        if right.size:
+            cands.append(int(right[np.argmin(d[right])]))
+        cands = [c for c in cands if c not in fixed and c not in taken]
+        if not cands:
+            raise FitError(f"no free shift chain next to the lattice at residue {s:.6g} (it lies between "
+                           f"an end chain and another lattice's chain)")
+        c = min(cands, key=lambda c: abs(d[c]))
+        taken.append(c)
+        res[c] = s % w
+    return taken
+
+
+def fitted_mesh(base: Mesh, chain_ids: list[int], offsets: np.ndarray, labels: np.ndarray | None = None) -> Mesh:
+    """`base` with chain ``chain_ids[k]`` moved so that its residue is ``offsets[k]`` (mod the window).
+
+    The node order and the window pairs of `base` are kept (a move never crosses another
+    node: it is checked), so every window stays exact.
+    """
+    lab, res = chains(base) if labels is None else (labels, None)
+    if res is None:
+        res = np.mod(base.x[np.unique(lab, return_index=True)[1]], base.window)
+    x = base.x.copy()
+    for c, s in zip(chain_ids, offsets):
+        x[lab == c] += _circ(s, res[c], base.window)
+    if not np.all(np.diff(x) > 0):
+        raise FitError("a lattice moved its chain across another node (the discovery solve is too far "
+                       "from the fitted one)")
+    return Mesh(x=x, pairs=base.pairs, T=base.T, window=base.window, h=base.h, per_turn=base.per_turn)
+
+
+# ---- pieces from a discovery solve -------------------------------------------------
+
+@dataclass(frozen=True)
+class _Layout:
+    """Unknown offsets θ and how the atoms of each piece hang on them."""
+
+    kinds: list        # per piece: 'point' or 'interval'
+    P: list            # per piece
+    slots: list        # per piece: (index of x0 in θ, index of x1 in θ or None)
+
+
+def pieces_of(solution: Solution, problem: Problem) -> list[tuple[float, float, int, str]]:
+    """(x0, x1, P, kind) of each contact piece of a uniform-mesh solution (its analysis' pieces)."""
+    an = measure(problem, solution)
+    h, w = problem.mesh.h, problem.mesh.window
+    out = []
+    for pc in an.pieces:
+        L = pc.x1 - pc.x0
+        if L <= 1.5 * h:
+            out.append((0.5 * (pc.x0 + pc.x1), 0.5 * (pc.x0 + pc.x1), 1, "point"))
+            continue
+        near = abs(L / w - round(L / w)) * w
+        if near < 1.5 * h and round(L / w) > 0:
+            raise FitError(f"the contact piece [{pc.x0:.6g}, {pc.x1:.6g}] has length {L:.6g}, within "
+                           f"{near:.2g} of a multiple of the window: it is at a change of P, where the "
+                           f"two lattices share a chain")
+        out.append((pc.x0, pc.x1, int(math.ceil(L / w)), "interval"))
+    return out
+
+
+def _layout(pieces) -> tuple[_Layout, np.ndarray]:
+    theta, kinds, P, slots = [], [], [], []
+    for x0, x1, p, kind in pieces:
+        kinds.append(kind)
+        P.append(int(p))
+        if kind == "point":
+            slots.append((len(theta), None))
+            theta.append(x0)
+        else:
+            slots.append((len(theta), len(theta) + 1))
+            theta += [x0, x1]
+    return _Layout(kinds, P, slots), np.array(theta, float)
+
+
+def _atom_starts(layout: _Layout, theta: np.ndarray, w: float):
+    """Per atom: (position, index in θ of its lattice, piece)."""
+    pos, lat, piece = [], [], []
+    for k, (kind, P, (a, b)) in enumerate(zip(layout.kinds, layout.P, layout.slots)):
+        if kind == "point":
+            pos.append(theta[a]); lat.append(a); piece.append(k)
+            continue
+        for i in range(P):
+            pos.append(theta[a] + i * w); lat.append(a); piece.append(k)
+            pos.append(theta[b] - i * w); lat.append(b); piece.append(k)
+    pos = np.array(pos)
+    o = np.argsort(pos, kind="stable")
+    return pos[o], np.array(lat)[o], np.array(piece)[o]
+
+
+# ---- the fitted system -------------------------------------------------------------
+
+class _System:
+    """Evaluate the fitted system at offsets θ: KKT solve on the moved mesh, then the chains' equations."""
+
+    def __init__(self, problem: Problem, layout: _Layout, theta0: np.ndarray, u0_x: np.ndarray,
+                 u0: np.ndarray, tol: float):
+        self.problem, self.layout, self.tol = problem, layout, tol
+        self.base = problem.mesh
+        self.labels, _ = chains(self.base)
+        self.w = self.base.window
+        self.chain_ids = _choose_chains(self.base, [float(t) for t in theta0])
+        self.u_start = (u0_x, u0)
+        self.kkt_solves = 0
+        self.cache = None
+
+    def atoms(self, theta):
+        pos, lat, piece = _atom_starts(self.layout, theta, self.w)
+        return pos, lat, piece
+
+    def evaluate(self, theta, u=None, f=None):
+        mesh = fitted_mesh(self.base, self.chain_ids, theta, self.labels)
+        prob = replace(self.problem, mesh=mesh)
+        pos, lat, piece = self.atoms(theta)
+        starts = mesh.x[mesh.pairs[:, 0]]
+        idx = np.searchsorted(starts, pos - 1e-9 * self.w)
+        idx = np.minimum(idx, len(starts) - 1)
+        bad = np.abs(starts[idx] - pos) > 1e-9 * self.w
+        if np.any(bad):
+            raise FitError(f"an atom at {pos[bad][0]:.6g} has no window on the fitted mesh (it is past the "
+                           f"last window start {starts[-1]:.6g})")
+        if np.unique(idx).size != idx.size:
+            raise FitError("two atoms on one window: the lattices of a piece coincide (a change of P)")
+        if u is None:
+            u = np.interp(mesh.x, *self.u_start)
+        u, f, e = self._kkt(prob, u, idx, f)
+        pairs = mesh.pairs[idx]
+        du = u[pairs[:, 1]] - u[pairs[:, 0]]
+        r = np.zeros(theta.size)
+        norm = np.zeros(theta.size)
+        np.add.at(r, lat, f * du)
+        np.add.at(norm, lat, np.abs(f))
+        r = r / np.maximum(norm, 1e-300)
+        return dict(theta=theta.copy(), mesh=mesh, problem=prob, u=u, f=f, idx=idx, pos=pos, lat=lat,
+                    piece=piece, r=r, energy=e)
+
+    def _kkt(self, prob, u, idx, f):
+        mesh = prob.mesh
+        W = window_matrix(mesh.x, mesh.pairs[idx]).tocsr()
+        Wf = W[:, 1:-1]
+        N = mesh.n
+        f = np.zeros(idx.size) if f is None or f.size != idx.size else f.copy()
+        u = u.copy()
+        scale = self.base.h
+        step = np.inf
+        for it in range(MAX_KKT_STEPS):
+            e, g, H = energy_derivatives(prob, u)
+            r1 = g[1:-1] - Wf.T @ f
+            r2 = W @ u
+            size = 1.0 + np.abs(u).max() + np.abs(f).max(initial=0)
+            if it > 0 and (max(np.abs(r1).max(initial=0) / scale, np.abs(r2).max(initial=0)) < self.tol * size
+                           or step < 1e-14 * size):
+                break
+            K = sp.bmat([[H[1:-1, 1:-1], -Wf.T], [-Wf, None]], format="csc")
+            self.kkt_solves += 1
+            try:
+                d = spla.splu(K).solve(np.concatenate([-r1, r2]))
+            except RuntimeError as exc:
+                raise FitError(f"the fitted KKT matrix is singular ({exc})") from None
+            if not np.all(np.isfinite(d)):
+                raise FitError("the fitted KKT solve returned non-finite values")
+            u[1:-1] += d[: N - 2]
+            f = f + d[N - 2:]
+            step = float(np.abs(d).max())
+        else:
+            raise FitError(f"Newton on the fitted KKT system did not converge in {MAX_KKT_STEPS} steps")
+        return u, f, e
+
+
+def _solve_offsets(system: _System, theta: np.ndarray, tol: float):
+    """Newton on the chains' equations r(θ) = 0 (finite-difference Jacobian)."""
+    cur = system.evaluate(theta)
+    steps = 0
+    for steps in range(1, MAX_OFFSET_STEPS + 1):
+        if np.abs(cur["r"]).max(initial=0) < tol:
+            return cur, steps - 1
+        n = theta.size
+        J = np.empty((n, n))
+        for k in range(n):
+            t = cur["theta"].copy()
+            t[k] += FD_STEP * system.w
+            J[:, k] = (system.evaluate(t, cur["u"], cur["f"])["r"] - cur["r"]) / (FD_STEP * system.w)
+        try:
+            step = -np.linalg.solve(J, cur["r"])
+        except np.linalg.LinAlgError:
+            raise FitError("the offsets' Jacobian is singular") from None
+        # never move a lattice by more than a third of a cell at once (its chain must not cross a node)
+        lim = system.base.h / 3
+        if np.abs(step).max() > lim:
+            step *= lim / np.abs(step).max()
+        cur = system.evaluate(cur["theta"] + step, cur["u"], cur["f"])
+    if np.abs(cur["r"]).max(initial=0) < tol:
+        return cur, steps
+    raise FitError(f"the offsets did not converge in {MAX_OFFSET_STEPS} Newton steps "
+                   f"(residual {np.abs(cur['r']).max():.3g})")
+
+
+def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray], *, tol: float = 1e-11) -> Fitted:
+    """The fitted solution of `problem` for a given structure, from a guess.
+
+    Parameters
+    ----------
+    problem : Problem
+        On the uniform shift-closed mesh (the chains to move are chosen on it).
+    pieces : list of (x0, x1, P, kind)
+        The structure and first guesses of its lattices (``kind`` 'point' or 'interval';
+        for a point x1 = x0 and P = 1).
+    u_guess : (x, u)
+        A guess of u, interpolated onto the fitted mesh.
+    tol : float
+        On the KKT residuals and on the chains' equations.
+
+    Returns
+    -------
+    Fitted
+
+    Raises
+    ------
+    FitError
+        When the structure cannot be fitted here (lattices sharing a chain, an atom past the
+        window range, no convergence); the message says which.
+    """
+    t0 = time.perf_counter()
+    _check_scope(problem)
+    layout, theta = _layout(pieces)
+    system = _System(problem, layout, theta, np.asarray(u_guess[0], float), np.asarray(u_guess[1], float), tol)
+    cur, steps = _solve_offsets(system, theta, tol)
+    return _record(system, cur, steps, time.perf_counter() - t0)
+
+
+def fit(solution: Solution, problem: Problem | None = None, *, tol: float = 1e-11) -> Fitted:
+    """Refit a uniform-mesh solution on the structure-fitted mesh.
+
+    The pieces and lattices come from the solution's analysis (its polished atoms); the
+    chain of the uniform mesh nearest each lattice is moved onto it, and the offsets solve
+    their own equations (module docstring).  Cost: a few sparse KKT solves (one per
+    evaluation; a quadratic energy takes one Newton step each).
+
+    Parameters
+    ----------
+    solution : Solution
+        A solution of Problem (A) on its uniform shift-closed mesh.
+    problem : Problem, optional
+        Its problem (default: rebuilt from ``solution.config``).
+    tol : float
+
+    Returns
+    -------
+    Fitted
+
+    Raises
+    ------
+    FitError
+        When it does not apply (no contact, a piece at a change of P, a constraint other
+        than the windows); the message says why.
+
+    Examples
+    --------
+    >>> import rodopt
+    >>> p = rodopt.Problem(rodopt.make_model("simple"), rodopt.make_mesh(6.1, 50))
+    >>> fd = rodopt.fit(rodopt.solve(p), p)
+    >>> [(pc.kind, pc.P) for pc in fd.pieces], round(fd.pieces[0].x0, 4)
+    ([('interval', 3)], 1.282)
+    """
+    if problem is None:
+        from .api import _problem_of            # the API rebuilds a stored solution's problem
+        problem = _problem_of(solution, None)
+    _check_scope(problem)
+    if not solution.success:
+        raise FitError(f"the discovery solve was not successful ({solution.status})")
+    pieces = pieces_of(solution, problem)
+    if not pieces:
+        raise FitError("the solution has no contact: there is nothing to fit")
+    return fit_pieces(problem, pieces, (solution.x, solution.u), tol=tol)
+
+
+def _check_scope(problem: Problem) -> None:
+    if problem.kind != ">=":
+        raise FitError("the fitted discretization needs the window constraint B(u) >= 0")
+    others = [c.name for c in problem.constraints if c.name != "windows"]
+    if others:
+        raise FitError(f"the fitted discretization handles the windows alone, not {others}")
+    if problem.symmetric:
+        raise FitError("the fitted discretization solves the full problem: drop solver.symmetric")
+
+
+def _record(system: _System, cur: dict, steps: int, seconds: float) -> Fitted:
+    prob, mesh, u, f = cur["problem"], cur["mesh"], cur["u"], cur["f"]
+    pairs = mesh.pairs
+    f_all = np.zeros(len(pairs))
+    f_all[cur["idx"]] = f
+    zeta = primitive(mesh.x, u)
+    B = zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
+    e, g, _ = energy_derivatives(prob, u)
+    W = window_matrix(mesh.x, pairs[cur["idx"]]).tocsr()
+    stat = np.abs(g[1:-1] - W[:, 1:-1].T @ f).max() / mesh.h
+    layout = system.layout
+    pieces = []
+    for k, (kind, P, (a, b)) in enumerate(zip(layout.kinds, layout.P, layout.slots)):
+        sel = cur["piece"] == k
+        at = np.stack([cur["pos"][sel], f[sel]], 1)
+        x0 = float(cur["theta"][a])
+        x1 = x0 if b is None else float(cur["theta"][b])
+        pieces.append(FittedPiece(x0, x1, P, at, kind))
+    atoms = np.stack([cur["pos"], f], 1)
+    sol = Solution(x=mesh.x, u=u, zeta=zeta, window_start=mesh.x[pairs[:, 0]], window_end=mesh.x[pairs[:, 1]],
+                   B=B, force=f_all, energy=float(e), result=Result.SUCCESS, status="Fitted_Succeeded",
+                   iterations=system.kkt_solves, build_seconds=0.0, solve_seconds=seconds, tol=system.tol,
+                   per_turn=mesh.per_turn, method="fitted")
+    residual = {"stationarity": float(stat), "windows": float(np.abs(B[cur["idx"]]).max()),
+                "offsets": float(np.abs(cur["r"]).max(initial=0))}
+    return Fitted(solution=sol, problem=prob, pieces=pieces, atoms=atoms, energy=float(e),
+                  violation=float(max(0.0, -B.min())), min_weight=float(f.min()), residual=residual,
+                  offset_steps=steps, kkt_solves=system.kkt_solves, seconds=seconds)
