@@ -8,11 +8,15 @@ piece [x0, x1] (first and last window start in contact) with L = x1 − x0 and P
 two lattices X_i = x0 + i and Y_i = x1 − i (i = 0 … P − 1); a single contact point is one atom
 at x0.  A piece's atoms are fixed by two numbers.
 
-What.  :func:`fit` takes a solution on the uniform shift-closed mesh (the discovery solve),
-identifies its pieces and their lattices, and *moves* the nearest shift chain of the mesh (all
-nodes c + j·w, so every window pair stays exact) onto each lattice: no node is added, and the
-mesh stays shift-closed.  The unknowns are then u, one force per lattice atom (the chain windows
-are the active set, as equalities B = 0) and the chain offsets; besides the KKT equations of
+What.  :func:`fit` takes a solution on the uniform shift-closed mesh (the discovery solve) and
+identifies its pieces and their lattices.  The fitted mesh (:func:`rodopt.mesh.lattice_mesh`) is
+made of shift chains r + j·w only (so every window pair is exact): the end chains (residues 0 and
+T mod w), one chain per lattice (residue x0 mod w, x1 mod w), and between each two of these on the
+circle [0, w) evenly spaced chains at about the nominal h.  Lattice nodes are never added beside
+uniform ones (that splits an atom between a node and its near twin); the neighbouring chains
+move with the lattice instead.  The unknowns are then u, one force per lattice atom (the chain
+windows are the active set, as equalities B = 0) and the lattice offsets; besides the KKT
+equations of
 "min F_h subject to B = 0 on the chain windows", each chain has one equation of its own,
 
     Σ_i f_i · (u(s_i + w) − u(s_i)) = 0         (s_i the chain's atoms, w the window),
@@ -32,9 +36,11 @@ The fitted point is not the minimizer of the discrete inequality problem on the 
 windows between the atoms are left free, and the certificate reports how far they dip below zero
 (``violation``, O(h³) on the simple model) and the smallest atom weight (``min_weight``; negative
 means the structure guessed is not the solution's, e.g. past an event).  Between the continuum's
-structure changes the fitted point depends smoothly on T and on the model's parameters (one base
-chain per lattice, moved continuously), so the events of a sweep are located on it
-(:mod:`rodopt.sweep`).
+structure changes the fitted point depends smoothly on T and on the model's parameters as long as
+the division of the arcs is kept (``counts``; a chain of fits in T keeps it until a cell leaves
+[h/1.5, 1.5 h], then re-divides: a jump of a few per cent of the O(h²) error, measured on the
+simple model in T ∈ [6, 6.2], against jumps of the whole O(h²) error at every step on the uniform
+mesh), so the events of a sweep are located on it (:mod:`rodopt.sweep`).
 
 Scope: Problem (A) with ``>=`` windows, no box bounds active, no length or shortening constraint,
 pieces whose lattices do not share a chain (a piece with L within a cell of an integer is
@@ -53,20 +59,17 @@ import scipy.sparse.linalg as spla
 
 from .analysis import measure
 from .kkt import energy_derivatives
-from .mesh import Mesh, primitive, window_matrix
+from .mesh import lattice_arcs, lattice_mesh, primitive, window_matrix
 from .solution import Result, Solution
 from .transcribe import Problem
 
-__all__ = ["FittedPiece", "Fitted", "FitError", "fit", "fit_pieces", "chains", "fitted_mesh", "pieces_of"]
+__all__ = ["FittedPiece", "Fitted", "FitError", "fit", "fit_pieces", "pieces_of"]
 
 #: Newton steps on the offsets, and on the KKT system of one offset vector (non-quadratic energies).
 MAX_OFFSET_STEPS, MAX_KKT_STEPS = 12, 30
 
 #: Finite-difference step of the offsets' Jacobian, in units of the window.
 FD_STEP = 1e-7
-
-#: A lattice closer than this many cells to another lattice (or to an end chain) shares its chain.
-MIN_CHAIN_GAP = 0.5
 
 
 class FitError(ValueError):
@@ -130,6 +133,11 @@ class Fitted:
     offset_steps, kkt_solves : int
     seconds : float
         Wall time of the fit (the discovery solve not included).
+    counts : tuple
+        (circular order of the chains, cells per arc) of the fitted mesh: pass it to the next
+        :func:`fit_pieces` of a chain in T.
+    remeshed : bool
+        The counts given could not be kept (a lattice passed an end chain): the mesh was re-divided.
     """
 
     solution: Solution
@@ -143,6 +151,8 @@ class Fitted:
     offset_steps: int = 0
     kkt_solves: int = 0
     seconds: float = 0.0
+    counts: tuple = ()
+    remeshed: bool = False
 
     @property
     def T(self) -> float:
@@ -155,74 +165,17 @@ class Fitted:
 
 # ---- the mesh ----------------------------------------------------------------------
 
-def chains(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
-    """Label the shift chains of `mesh`: (label per node, residue x mod w per label).
-
-    A chain is a maximal set of nodes c, c + w, c + 2w, … linked by window pairs; on a
-    shift-closed mesh every node is on exactly one.
-    """
-    N = mesh.n
-    lab = np.arange(N)
-    i, j = mesh.pairs[:, 0], mesh.pairs[:, 1]
-    for _ in range(int(math.ceil(mesh.T / mesh.window)) + 2):
-        new = lab.copy()
-        np.minimum.at(new, j, lab[i])
-        if np.array_equal(new, lab):
-            break
-        lab = new
-    roots, lab = np.unique(lab, return_inverse=True)
-    return lab, np.mod(mesh.x[roots], mesh.window)
-
-
 def _circ(a, b, w):
-    """Signed circular difference a − b in (−w/2, w/2]."""
-    d = np.mod(np.asarray(a) - b + 0.5 * w, w) - 0.5 * w
-    return d
+    """Signed circular difference a − b in [−w/2, w/2)."""
+    return np.mod(np.asarray(a) - b + 0.5 * w, w) - 0.5 * w
 
 
-def _choose_chains(mesh: Mesh, targets: list[float]) -> list[int]:
-    """One base chain per target residue: a neighbour of the target on the circle whose move
-    crosses no other chain and that is neither an end chain nor taken by another target."""
-    lab, res = chains(mesh)
-    w = mesh.window
-    fixed = {int(lab[0]), int(lab[-1])}
-    res = res.copy()
-    taken: list[int] = []
-    for s in targets:
-        d = _circ(res, s, w)
-        left = np.flatnonzero(d <= 0)
-        right = np.flatnonzero(d > 0)
-        cands = []
-        if left.size:
-            cands.append(int(left[np.argmax(d[left])]))
-        if right.size:
-            cands.append(int(right[np.argmin(d[right])]))
-        cands = [c for c in cands if c not in fixed and c not in taken]
-        if not cands:
-            raise FitError(f"no free shift chain next to the lattice at residue {s:.6g} (it lies between "
-                           f"an end chain and another lattice's chain)")
-        c = min(cands, key=lambda c: abs(d[c]))
-        taken.append(c)
-        res[c] = s % w
-    return taken
-
-
-def fitted_mesh(base: Mesh, chain_ids: list[int], offsets: np.ndarray, labels: np.ndarray | None = None) -> Mesh:
-    """`base` with chain ``chain_ids[k]`` moved so that its residue is ``offsets[k]`` (mod the window).
-
-    The node order and the window pairs of `base` are kept (a move never crosses another
-    node: it is checked), so every window stays exact.
-    """
-    lab, res = chains(base) if labels is None else (labels, None)
-    if res is None:
-        res = np.mod(base.x[np.unique(lab, return_index=True)[1]], base.window)
-    x = base.x.copy()
-    for c, s in zip(chain_ids, offsets):
-        x[lab == c] += _circ(s, res[c], base.window)
-    if not np.all(np.diff(x) > 0):
-        raise FitError("a lattice moved its chain across another node (the discovery solve is too far "
-                       "from the fitted one)")
-    return Mesh(x=x, pairs=base.pairs, T=base.T, window=base.window, h=base.h, per_turn=base.per_turn)
+def _order(T: float, theta: np.ndarray, w: float) -> tuple:
+    """The circular order of the special residues (0, T mod w, the lattices): fixed while the counts are."""
+    t = np.mod(T, w)
+    ends = [0.0] if min(t, w - t) < 1e-12 * w else [0.0, t]
+    special = np.concatenate([ends, np.mod(theta, w)])
+    return tuple(np.argsort(special, kind="stable"))
 
 
 # ---- pieces from a discovery solve -------------------------------------------------
@@ -290,22 +243,40 @@ class _System:
     """Evaluate the fitted system at offsets θ: KKT solve on the moved mesh, then the chains' equations."""
 
     def __init__(self, problem: Problem, layout: _Layout, theta0: np.ndarray, u0_x: np.ndarray,
-                 u0: np.ndarray, tol: float):
+                 u0: np.ndarray, tol: float, counts: tuple | None = None):
         self.problem, self.layout, self.tol = problem, layout, tol
         self.base = problem.mesh
-        self.labels, _ = chains(self.base)
         self.w = self.base.window
-        self.chain_ids = _choose_chains(self.base, [float(t) for t in theta0])
+        T, n = self.base.T, self.base.per_turn
+        gap = _min_gap(T, theta0, self.w)
+        if gap < 1e-6 * self.base.h:
+            raise FitError(f"a lattice coincides with another chain (residues {gap:.2g} apart): "
+                           f"the fitted mesh would have a cell of length 0")
+        self.order = _order(T, theta0, self.w)
+        # the previous fit's counts while the chains keep their circular order (no node appears
+        # or vanishes along a chain of fits), else new ones
+        given = counts is not None and tuple(counts[0]) == self.order
+        if given:
+            # ... and while every cell stays within a factor 1.5 of h (an arc that grew by a
+            # cell gets a new division: a jump of the solution of a few per cent of its O(h²) error)
+            arcs = lattice_arcs(T, theta0, self.w)[1]
+            m = np.asarray(counts[1], float)
+            cell = arcs / m if arcs.size == m.size else np.array([np.inf])
+            given = bool(np.all(cell <= 1.5 * self.base.h) and np.all((m == 1) | (cell >= self.base.h / 1.5)))
+        _, c = lattice_mesh(T, n, theta0, self.w, tuple(counts[1]) if given else None)
+        self.counts = (self.order, c)
+        self.remeshed = counts is not None and not given
         self.u_start = (u0_x, u0)
         self.kkt_solves = 0
-        self.cache = None
 
     def atoms(self, theta):
         pos, lat, piece = _atom_starts(self.layout, theta, self.w)
         return pos, lat, piece
 
     def evaluate(self, theta, u=None, f=None):
-        mesh = fitted_mesh(self.base, self.chain_ids, theta, self.labels)
+        if _order(self.base.T, theta, self.w) != self.order:
+            raise FitError("a lattice passed another chain (an end chain or another lattice) while fitting")
+        mesh, _ = lattice_mesh(self.base.T, self.base.per_turn, theta, self.w, self.counts[1])
         prob = replace(self.problem, mesh=mesh)
         pos, lat, piece = self.atoms(theta)
         starts = mesh.x[mesh.pairs[:, 0]]
@@ -380,7 +351,7 @@ def _solve_offsets(system: _System, theta: np.ndarray, tol: float):
             step = -np.linalg.solve(J, cur["r"])
         except np.linalg.LinAlgError:
             raise FitError("the offsets' Jacobian is singular") from None
-        # never move a lattice by more than a third of a cell at once (its chain must not cross a node)
+        # never move a lattice by more than a third of a cell at once (it must not pass another chain)
         lim = system.base.h / 3
         if np.abs(step).max() > lim:
             step *= lim / np.abs(step).max()
@@ -391,7 +362,17 @@ def _solve_offsets(system: _System, theta: np.ndarray, tol: float):
                    f"(residual {np.abs(cur['r']).max():.3g})")
 
 
-def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray], *, tol: float = 1e-11) -> Fitted:
+def _min_gap(T: float, theta: np.ndarray, w: float) -> float:
+    """Smallest circular distance from a lattice's residue to any other special residue."""
+    t = np.mod(theta, w)
+    others = np.concatenate([[0.0, np.mod(T, w)], t])
+    d = np.abs(_circ(t[:, None], others[None, :], w))
+    d[np.arange(t.size), 2 + np.arange(t.size)] = np.inf
+    return float(d.min()) if d.size else np.inf
+
+
+def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray], *, tol: float = 1e-11,
+               counts: tuple | None = None) -> Fitted:
     """The fitted solution of `problem` for a given structure, from a guess.
 
     Parameters
@@ -405,6 +386,10 @@ def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray],
         A guess of u, interpolated onto the fitted mesh.
     tol : float
         On the KKT residuals and on the chains' equations.
+    counts : tuple, optional
+        ``Fitted.counts`` of the previous fit of a chain in T: its cells per arc of the fitted
+        mesh (:func:`rodopt.mesh.lattice_mesh`) are kept while the chains keep their circular
+        order, so that no node appears or vanishes (``Fitted.remeshed`` says when they could not be).
 
     Returns
     -------
@@ -419,7 +404,8 @@ def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray],
     t0 = time.perf_counter()
     _check_scope(problem)
     layout, theta = _layout(pieces)
-    system = _System(problem, layout, theta, np.asarray(u_guess[0], float), np.asarray(u_guess[1], float), tol)
+    system = _System(problem, layout, theta, np.asarray(u_guess[0], float), np.asarray(u_guess[1], float), tol,
+                     counts)
     cur, steps = _solve_offsets(system, theta, tol)
     return _record(system, cur, steps, time.perf_counter() - t0)
 
@@ -428,8 +414,8 @@ def fit(solution: Solution, problem: Problem | None = None, *, tol: float = 1e-1
     """Refit a uniform-mesh solution on the structure-fitted mesh.
 
     The pieces and lattices come from the solution's analysis (its polished atoms); the
-    chain of the uniform mesh nearest each lattice is moved onto it, and the offsets solve
-    their own equations (module docstring).  Cost: a few sparse KKT solves (one per
+    fitted mesh is built through the lattices (:func:`rodopt.mesh.lattice_mesh`) and the
+    offsets solve their own equations (module docstring).  Cost: a few sparse KKT solves (one per
     evaluation; a quadratic energy takes one Newton step each).
 
     Parameters
@@ -507,4 +493,5 @@ def _record(system: _System, cur: dict, steps: int, seconds: float) -> Fitted:
                 "offsets": float(np.abs(cur["r"]).max(initial=0))}
     return Fitted(solution=sol, problem=prob, pieces=pieces, atoms=atoms, energy=float(e),
                   violation=float(max(0.0, -B.min())), min_weight=float(f.min()), residual=residual,
-                  offset_steps=steps, kkt_solves=system.kkt_solves, seconds=seconds)
+                  offset_steps=steps, kkt_solves=system.kkt_solves, seconds=seconds, counts=system.counts,
+                  remeshed=system.remeshed)

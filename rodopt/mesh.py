@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["Mesh", "make_mesh", "primitive", "window_integrals", "window_matrix", "gauss2", "MERGE_TOL"]
+__all__ = ["Mesh", "make_mesh", "lattice_mesh", "lattice_arcs", "primitive", "window_integrals", "window_matrix", "gauss2", "MERGE_TOL"]
 
 #: Nodes of the two families closer than MERGE_TOL * h are one node.  This only
 #: catches floating-point twins (T a multiple of h up to rounding); a true small
@@ -161,3 +161,73 @@ def make_mesh(T: float, per_turn: int, window: float = 1.0) -> Mesh:
     x = 0.5 * (x + (T - x[::-1]))     # exact mirror symmetry of the stored values
     return Mesh(x=x, pairs=pairs.astype(np.int64), T=float(T), window=float(window), h=h,
                 per_turn=int(per_turn))
+
+
+def lattice_arcs(T: float, residues, window: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The special residues of :func:`lattice_mesh` (sorted, from 0) and the arcs between them."""
+    w = float(window)
+    special = np.concatenate([[0.0, np.mod(T, w)], np.mod(np.asarray(residues, float), w)])
+    special = np.where(special > w * (1 - 1e-15), 0.0, special)
+    special = np.unique(special)
+    special = special[np.concatenate([[True], np.diff(special) > 1e-13 * w])]
+    return special, np.diff(np.concatenate([special, [w]]))
+
+
+def lattice_mesh(T: float, per_turn: int, residues, window: float = 1.0,
+                 counts: tuple | None = None) -> tuple[Mesh, tuple]:
+    """A shift-closed grid through given shift chains: the mesh of the structure-fitted discretization.
+
+    Every node lies on a chain r + j·w (j = 0, 1, …) with a residue r ∈ [0, w).  The
+    residues are the *special* ones, 0 (node 0), T mod w (node T) and the given `residues`
+    (the atoms' lattices), and between each two consecutive special residues on the circle
+    [0, w) the arc is divided evenly into ``counts[k]`` cells (default: the nearest integer to
+    arc / h, at least 1).  Window pairs link (r, j) to (r, j + 1), so every window is exact by
+    construction, and with the counts held fixed the nodes depend smoothly (piecewise
+    linearly) on T and on the residues, with no node appearing or vanishing.
+
+    Parameters
+    ----------
+    T : float
+    per_turn : int
+        Nominal nodes per unit of x.
+    residues : sequence of float
+        Chains that must be in the mesh (taken mod w).
+    window : float
+    counts : tuple of int, optional
+        Cells per arc, in the order of the sorted special residues starting at 0 (as returned).
+
+    Returns
+    -------
+    (Mesh, counts)
+        ``Mesh.h`` is the nominal w / n (cells lie within a factor of about 1.5 of it unless two
+        special residues are closer than h); `counts` as used.
+    """
+    w = float(window)
+    n = max(1, int(round(per_turn * w)))
+    h = w / n
+    special, arcs = lattice_arcs(T, residues, w)
+    if counts is None:
+        counts = tuple(int(max(1, round(a / h))) for a in arcs)
+    if len(counts) != arcs.size:
+        raise ValueError(f"lattice_mesh: {len(counts)} counts for {arcs.size} arcs")
+    res = np.concatenate([s + a * np.arange(m) / m for s, a, m in zip(special, arcs, counts)])
+    # nodes r + j w in [0, T]; T itself is the chain of residue T mod w
+    jmax = np.floor((T - res) / w + 1e-12).astype(int)
+    rid = np.repeat(np.arange(res.size), jmax + 1)
+    j = np.concatenate([np.arange(m + 1) for m in jmax])
+    x = res[rid] + j * w
+    order = np.argsort(x, kind="stable")
+    x, rid, j = x[order], rid[order], j[order]
+    x[0], x[-1] = 0.0, float(T)
+    if not np.all(np.diff(x) > 0):
+        raise ValueError("lattice_mesh: two chains coincide (special residues closer than rounding)")
+    # pair (r, j) -> (r, j + 1): the node ids of each chain are consecutive in j
+    key = rid.astype(np.int64) * (int(jmax.max()) + 2) + j
+    pos = np.argsort(key)
+    k_sorted = key[pos]
+    nxt = np.searchsorted(k_sorted, key + 1)
+    ok = (nxt < k_sorted.size) & (k_sorted[np.minimum(nxt, k_sorted.size - 1)] == key + 1)
+    i = np.flatnonzero(ok)
+    pairs = np.stack([i, pos[nxt[ok]]], 1)
+    pairs = pairs[np.argsort(pairs[:, 0])]
+    return Mesh(x=x, pairs=pairs.astype(np.int64), T=float(T), window=w, h=h, per_turn=int(per_turn)), tuple(counts)
