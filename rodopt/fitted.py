@@ -63,7 +63,7 @@ from .mesh import lattice_arcs, lattice_mesh, primitive, window_matrix
 from .solution import Result, Solution
 from .transcribe import Problem
 
-__all__ = ["FittedPiece", "Fitted", "FitError", "fit", "fit_pieces", "pieces_of"]
+__all__ = ["FittedPiece", "Fitted", "FitError", "fit", "fit_pieces", "fit_event", "pieces_of"]
 
 #: Newton steps on the offsets, and on the KKT system of one offset vector (non-quadratic energies).
 MAX_OFFSET_STEPS, MAX_KKT_STEPS = 12, 30
@@ -208,12 +208,22 @@ def pieces_of(solution: Solution, problem: Problem) -> list[tuple[float, float, 
     return out
 
 
+def _nudged(theta: np.ndarray, T: float, w: float, h: float) -> np.ndarray:
+    """A guess with no lattice on another chain (there it could not move): off by 0.05 h if so."""
+    theta = np.asarray(theta, float).copy()
+    for k in range(theta.size):
+        if _min_gap(T, theta, w) >= 0.01 * h:
+            break
+        theta[k] += 0.05 * h
+    return theta
+
+
 def _layout(pieces) -> tuple[_Layout, np.ndarray]:
     theta, kinds, P, slots = [], [], [], []
     for x0, x1, p, kind in pieces:
         kinds.append(kind)
         P.append(int(p))
-        if kind == "point":
+        if kind in ("point", "integer"):
             slots.append((len(theta), None))
             theta.append(x0)
         else:
@@ -229,6 +239,10 @@ def _atom_starts(layout: _Layout, theta: np.ndarray, w: float):
         if kind == "point":
             pos.append(theta[a]); lat.append(a); piece.append(k)
             continue
+        if kind == "integer":               # L = P exactly: one lattice, P + 1 atoms
+            for i in range(P + 1):
+                pos.append(theta[a] + i * w); lat.append(a); piece.append(k)
+            continue
         for i in range(P):
             pos.append(theta[a] + i * w); lat.append(a); piece.append(k)
             pos.append(theta[b] - i * w); lat.append(b); piece.append(k)
@@ -243,8 +257,8 @@ class _System:
     """Evaluate the fitted system at offsets θ: KKT solve on the moved mesh, then the chains' equations."""
 
     def __init__(self, problem: Problem, layout: _Layout, theta0: np.ndarray, u0_x: np.ndarray,
-                 u0: np.ndarray, tol: float, counts: tuple | None = None):
-        self.problem, self.layout, self.tol = problem, layout, tol
+                 u0: np.ndarray, tol: float, counts: tuple | None = None, event: str | None = None):
+        self.problem, self.layout, self.tol, self.event = problem, layout, tol, event
         self.base = problem.mesh
         self.w = self.base.window
         T, n = self.base.T, self.base.per_turn
@@ -252,6 +266,7 @@ class _System:
         if gap < 1e-6 * self.base.h:
             raise FitError(f"a lattice coincides with another chain (residues {gap:.2g} apart): "
                            f"the fitted mesh would have a cell of length 0")
+        self.theta0 = theta0
         self.order = _order(T, theta0, self.w)
         # the previous fit's counts while the chains keep their circular order (no node appears
         # or vanishes along a chain of fits), else new ones
@@ -268,17 +283,26 @@ class _System:
         self.remeshed = counts is not None and not given
         self.u_start = (u0_x, u0)
         self.kkt_solves = 0
+        self.quadratic = bool(getattr(problem.model, "quadratic", False))
 
-    def atoms(self, theta):
-        pos, lat, piece = _atom_starts(self.layout, theta, self.w)
-        return pos, lat, piece
+    def remesh(self, theta, T):
+        """New circular order and division of the arcs (a lattice passed another chain)."""
+        self.order = _order(T, theta, self.w)
+        self.counts = (self.order, lattice_mesh(T, self.base.per_turn, theta, self.w)[1])
+        self.remeshed = True
 
-    def evaluate(self, theta, u=None, f=None):
-        if _order(self.base.T, theta, self.w) != self.order:
+    def split(self, z):
+        """(offsets, T) of an unknown vector z (T its last entry when an event is located)."""
+        z = np.asarray(z, float)
+        return (z[:-1], float(z[-1])) if self.event else (z, self.base.T)
+
+    def evaluate(self, z, u=None, f=None, x_prev=None):
+        theta, T = self.split(z)
+        if _order(T, theta, self.w) != self.order:
             raise FitError("a lattice passed another chain (an end chain or another lattice) while fitting")
-        mesh, _ = lattice_mesh(self.base.T, self.base.per_turn, theta, self.w, self.counts[1])
+        mesh, _ = lattice_mesh(T, self.base.per_turn, theta, self.w, self.counts[1])
         prob = replace(self.problem, mesh=mesh)
-        pos, lat, piece = self.atoms(theta)
+        pos, lat, piece = _atom_starts(self.layout, theta, self.w)
         starts = mesh.x[mesh.pairs[:, 0]]
         idx = np.searchsorted(starts, pos - 1e-9 * self.w)
         idx = np.minimum(idx, len(starts) - 1)
@@ -290,16 +314,25 @@ class _System:
             raise FitError("two atoms on one window: the lattices of a piece coincide (a change of P)")
         if u is None:
             u = np.interp(mesh.x, *self.u_start)
+        elif x_prev is not None and (x_prev.size != mesh.n or T != x_prev[-1]):
+            u = np.interp(mesh.x, x_prev, u)
         u, f, e = self._kkt(prob, u, idx, f)
         pairs = mesh.pairs[idx]
         du = u[pairs[:, 1]] - u[pairs[:, 0]]
-        r = np.zeros(theta.size)
-        norm = np.zeros(theta.size)
-        np.add.at(r, lat, f * du)
-        np.add.at(norm, lat, np.abs(f))
-        r = r / np.maximum(norm, 1e-300)
-        return dict(theta=theta.copy(), mesh=mesh, problem=prob, u=u, f=f, idx=idx, pos=pos, lat=lat,
-                    piece=piece, r=r, energy=e)
+        if self.event is None:
+            # each lattice: its atoms' B' weighted by their forces (the window part of ∂L/∂offset)
+            r = np.zeros(theta.size)
+            norm = np.zeros(theta.size)
+            np.add.at(r, lat, f * du)
+            np.add.at(norm, lat, np.abs(f))
+            r = r / np.maximum(norm, 1e-300)
+        elif self.event == "p_change":
+            # L = P exactly (one lattice of P + 1 atoms): B' = 0 at the first and at the last atom
+            r = np.array([du[0], du[-1]])
+        else:                                # "onset": a contact point of weight 0, B' = 0 there
+            r = np.array([du[0], f[0]])
+        return dict(z=np.asarray(z, float).copy(), theta=theta.copy(), T=T, mesh=mesh, problem=prob, u=u, f=f,
+                    idx=idx, pos=pos, lat=lat, piece=piece, r=r, energy=e)
 
     def _kkt(self, prob, u, idx, f):
         mesh = prob.mesh
@@ -308,9 +341,12 @@ class _System:
         N = mesh.n
         f = np.zeros(idx.size) if f is None or f.size != idx.size else f.copy()
         u = u.copy()
+        u[0], u[-1] = prob.u_left, prob.u_right          # the ends are data (the guess may come from another T)
         scale = self.base.h
         step = np.inf
         for it in range(MAX_KKT_STEPS):
+            if it == 1 and self.quadratic:
+                break                        # one Newton step solves a quadratic energy's KKT system
             e, g, H = energy_derivatives(prob, u)
             r1 = g[1:-1] - Wf.T @ f
             r2 = W @ u
@@ -334,28 +370,39 @@ class _System:
         return u, f, e
 
 
-def _solve_offsets(system: _System, theta: np.ndarray, tol: float):
-    """Newton on the chains' equations r(θ) = 0 (finite-difference Jacobian)."""
-    cur = system.evaluate(theta)
+def _solve_offsets(system: _System, z: np.ndarray, tol: float):
+    """Newton on the chains' equations r(z) = 0 (finite-difference Jacobian)."""
+    cur = system.evaluate(z)
     steps = 0
     for steps in range(1, MAX_OFFSET_STEPS + 1):
         if np.abs(cur["r"]).max(initial=0) < tol:
             return cur, steps - 1
-        n = theta.size
+        n = cur["z"].size
         J = np.empty((n, n))
         for k in range(n):
-            t = cur["theta"].copy()
+            t = cur["z"].copy()
             t[k] += FD_STEP * system.w
-            J[:, k] = (system.evaluate(t, cur["u"], cur["f"])["r"] - cur["r"]) / (FD_STEP * system.w)
+            J[:, k] = (system.evaluate(t, cur["u"], cur["f"], cur["mesh"].x)["r"] - cur["r"]) / (FD_STEP * system.w)
         try:
             step = -np.linalg.solve(J, cur["r"])
         except np.linalg.LinAlgError:
             raise FitError("the offsets' Jacobian is singular") from None
-        # never move a lattice by more than a third of a cell at once (it must not pass another chain)
-        lim = system.base.h / 3
-        if np.abs(step).max() > lim:
-            step *= lim / np.abs(step).max()
-        cur = system.evaluate(cur["theta"] + step, cur["u"], cur["f"])
+        # a full step unless it makes a lattice pass another chain (or T mod w pass a lattice):
+        # then halve it; never more than a tenth of a window at once
+        big = float(np.abs(step).max())
+        if big > 0.1 * system.w:
+            step *= 0.1 * system.w / big
+        for _ in range(20):
+            nxt = cur["z"] + step
+            theta, T = system.split(nxt)
+            if _min_gap(T, theta, system.w) > 0.01 * system.base.h:
+                break
+            step *= 0.5
+        else:
+            raise FitError("no Newton step on the offsets keeps the lattices off the other chains")
+        if _order(T, theta, system.w) != system.order:
+            system.remesh(theta, T)          # a lattice passed a chain: divide the arcs anew
+        cur = system.evaluate(nxt, cur["u"], cur["f"], cur["mesh"].x)
     if np.abs(cur["r"]).max(initial=0) < tol:
         return cur, steps
     raise FitError(f"the offsets did not converge in {MAX_OFFSET_STEPS} Newton steps "
@@ -404,9 +451,51 @@ def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray],
     t0 = time.perf_counter()
     _check_scope(problem)
     layout, theta = _layout(pieces)
+    theta = _nudged(theta, problem.mesh.T, problem.mesh.window, problem.mesh.h)
     system = _System(problem, layout, theta, np.asarray(u_guess[0], float), np.asarray(u_guess[1], float), tol,
                      counts)
     cur, steps = _solve_offsets(system, theta, tol)
+    return _record(system, cur, steps, time.perf_counter() - t0)
+
+
+def fit_event(problem: Problem, event: str, x0: float, P: int, T: float, u_guess: tuple[np.ndarray, np.ndarray], *,
+              tol: float = 1e-11) -> Fitted:
+    """The T of a structure change of the continuum, solved for on the fitted system itself.
+
+    At a change of P of a contact interval (``event='p_change'``) the length x1 − x0 is the
+    integer P: the two lattices are one, x0 + i (i = 0 … P), and both ends of the contact set
+    have B' = 0; at the onset of contact (``'onset'``) the single contact point has weight 0
+    and B' = 0.  Either way T is one more unknown and the system stays square: two
+    equations, (x0, T) unknown, the KKT system inside (:func:`fit_pieces`).  No trial
+    solves and no bracket: the discretization's own event, O(h²) from the continuum's.
+
+    Parameters
+    ----------
+    problem : Problem
+        Any problem of the family (its model, ends and window; its mesh gives per_turn).
+    event : {'p_change', 'onset'}
+    x0, P, T : float, int, float
+        Guesses of the first atom and of T; P the integer length at a change of P (1 at an onset).
+    u_guess : (x, u)
+
+    Returns
+    -------
+    Fitted
+        At the event: ``Fitted.T`` is its T; one piece, kind ``'integer'`` (P + 1 atoms) or
+        ``'point'`` (weight 0).
+    """
+    from .mesh import make_mesh
+    if event not in ("p_change", "onset"):
+        raise ValueError(f"fit_event: event must be 'p_change' or 'onset', got {event!r}")
+    t0 = time.perf_counter()
+    _check_scope(problem)
+    prob = replace(problem, mesh=make_mesh(T, problem.mesh.per_turn, problem.mesh.window))
+    kind = "integer" if event == "p_change" else "point"
+    layout, theta = _layout([(x0, x0 + P * problem.mesh.window, int(P) if event == "p_change" else 1, kind)])
+    theta = _nudged(theta, T, prob.mesh.window, prob.mesh.h)
+    system = _System(prob, layout, theta, np.asarray(u_guess[0], float), np.asarray(u_guess[1], float), tol,
+                     event=event)
+    cur, steps = _solve_offsets(system, np.concatenate([theta, [T]]), tol)
     return _record(system, cur, steps, time.perf_counter() - t0)
 
 
@@ -482,7 +571,7 @@ def _record(system: _System, cur: dict, steps: int, seconds: float) -> Fitted:
         sel = cur["piece"] == k
         at = np.stack([cur["pos"][sel], f[sel]], 1)
         x0 = float(cur["theta"][a])
-        x1 = x0 if b is None else float(cur["theta"][b])
+        x1 = x0 + P * system.w if kind == "integer" else x0 if b is None else float(cur["theta"][b])
         pieces.append(FittedPiece(x0, x1, P, at, kind))
     atoms = np.stack([cur["pos"], f], 1)
     sol = Solution(x=mesh.x, u=u, zeta=zeta, window_start=mesh.x[pairs[:, 0]], window_end=mesh.x[pairs[:, 1]],
