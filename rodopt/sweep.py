@@ -49,6 +49,8 @@ from .config import Config, ConfigError, UsageError, check_output_dir
 from .io import (SWEEP_COLUMNS, analysis_summary, jsonable, load, load_point, write_events, write_json,
                  write_solution, write_sweep_table)
 from .corrector import Corrector
+from .fitted import FitError, fit_event
+from .mesh import make_mesh
 from .solve import deferred
 from .workers import (DASK_NO_WORKERS_SECONDS, LOCK_FILE, MAX_POOL_LOSSES, FolderBusy,  # noqa: F401 (re-exported)
                       WorkersLost, folder_lock as _folder_lock, run_tasks as _run_tasks)
@@ -516,6 +518,72 @@ def _hint(br: dict, located: list[tuple[tuple[int, int], float]], ends: dict | N
     return out
 
 
+#: Version of the fitted locator (part of the events' input key: a new one locates again).
+FITTED_LOCATOR = 1
+
+
+def _fitted_kind(br: dict) -> tuple[str, int, str] | None:
+    """(fit_event's event, P at the event, side of the bracket whose point starts it) for the
+    structure changes the fitted system solves for directly, else None."""
+    if br["kind"] != "structure":
+        return None
+    klo, khi = _key(br["a"]), _key(br["b"])
+    if klo[0] == khi[0] == "interval" and None not in (klo[1], khi[1]) and abs(klo[1] - khi[1]) == 1:
+        return "p_change", int(min(klo[1], khi[1])), "a" if klo[1] < khi[1] else "b"
+    if {klo[0], khi[0]} == {"none", "point"}:
+        return "onset", 1, "b" if khi[0] == "point" else "a"
+    return None
+
+
+def _locate_fitted(br: dict, out_dir: str) -> dict | None:
+    """A change of P or the onset (or loss) of contact solved for on the fitted system, or None.
+
+    The event is one solve of :func:`rodopt.fitted.fit_event` (T an unknown, the structure at
+    the event imposed) started from the bracket's point with the smaller P (the contact point
+    at an onset): O(h²) from the continuum's event, with no trial solves.  Its error is
+    estimated by the same solve on half the resolution, ``error`` = |T − T_coarse| / 3 (the
+    order 2 measured on the simple model: 1.1e-5 and 4.5e-5 at 100 and 50 per turn, ratio 4.0);
+    the record's T_low and T_high are T ∓ 2·error, ``T_richardson`` = T + (T − T_coarse)/3.  None when it does not apply (no change
+    of that kind, a problem the fitted discretization does not handle, a solve that failed or
+    landed outside the bracket): the caller bisects instead.
+    """
+    spec = _fitted_kind(br)
+    if spec is None:
+        return None
+    event, P, side = spec
+    row = br[side]
+    base = br["config"]
+    try:
+        cfg = Config.from_dict({**base, "domain": {**base["domain"], "T": row["T"]}})
+        problem = build(cfg).problem
+        sol = load(Path(out_dir) / "points" / f"{row['id']}.nc")
+        x0, x1, T = row.get("x0"), row.get("x1"), float(row["T"])
+        if x0 is None or not sol.success:
+            return None
+        x0 = float(x0)
+        # the event's T from the anchors: x0 stays, the right margin T − x1 stays
+        T_guess = x0 + P * problem.mesh.window + (T - float(x1)) if event == "p_change" else T
+        fine = fit_event(problem, event, x0, P, T_guess, (sol.x, sol.u))
+        n_c = max(2, problem.mesh.per_turn // 2)
+        coarse = fit_event(replace(problem, mesh=make_mesh(fine.T, n_c, problem.mesh.window)), event,
+                           fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u))
+    except (FitError, ValueError, OSError, ConfigError, np.linalg.LinAlgError, RuntimeError):
+        return None
+    lo, hi = br["a"]["T"], br["b"]["T"]
+    if not (lo < fine.T < hi) or (event == "p_change" and fine.min_weight <= 0):
+        return None
+    err = abs(fine.T - coarse.T) / 3.0          # Richardson's estimate of the fine solve's error
+    klo, khi = _key(br["a"]), _key(br["b"])
+    kind = _EVENT_NAMES.get((klo[0], khi[0])) or f"P {klo[1]} → {khi[1]}"
+    # the bracket: twice the estimate (measured on the 80-point sweep at 100 per turn: the
+    # largest |T − exact| / estimate over its 39 changes of P is 1.09)
+    return {"event": kind, "T_low": fine.T - 2 * err, "T_high": fine.T + 2 * err, "T": fine.T, "before": list(klo),
+            "after": list(khi), "params": br["a"]["params"], "per_turn": br["a"]["per_turn"], "failed_trials": [],
+            "trials": 0, "located_by": "fitted", "error": err, "T_coarse": coarse.T, "per_turn_coarse": n_c,
+            "T_richardson": fine.T + (fine.T - coarse.T) / 3.0, "x0": fine.pieces[0].x0,
+            "fitted_solves": 2, "T_bracket": [lo, hi]}
+
+
 def _locate_chain(brackets: list[dict], out_dir: str, warm: bool = True,
                   tol: float = EVENT_TOL) -> list[tuple[dict | None, int]]:
     """:func:`_locate` for the brackets of one chain in order of T, each change of P predicted from those before.
@@ -525,6 +593,10 @@ def _locate_chain(brackets: list[dict], out_dir: str, warm: bool = True,
     out, located, ends = [], [], None
     for br in sorted(brackets, key=lambda b: b["a"]["T"]):
         window = float(br["config"].get("constraint", {}).get("window", 1.0))
+        ev = _locate_fitted(br, out_dir)
+        if ev is not None:
+            out.append((ev, 0))
+            continue
         hint = _hint(br, located, ends, window)
         ev, n, new_ends = _locate_from(br, out_dir, warm, tol, hint)
         out.append((ev, n))
@@ -751,7 +823,7 @@ def _events_key(rows: list[dict], warm: bool, tol: float) -> str:
     """Hash of what the events are located from: the rows (ids hash the configs), warm, tolerance."""
     # through jsonable: a fresh row holds NumPy numbers, a stored one (read back) plain ones
     canon = json.dumps(jsonable({"rows": [{k: r.get(k) for k in _EVENT_INPUTS} for r in rows], "warm": warm,
-                                 "tol": tol, "rodopt": __version__}), sort_keys=True)
+                                 "tol": tol, "rodopt": __version__, "locator": FITTED_LOCATOR}), sort_keys=True)
     return hashlib.sha256(canon.encode()).hexdigest()
 
 

@@ -193,17 +193,53 @@ def test_the_events_root_extrapolates_each_side_and_takes_the_secant_across_a_na
     assert _root([], 1.0, 2.0) is None
 
 
-def test_a_change_of_P_is_located_from_the_branch_in_a_few_trials(tmp_path):
+def test_a_change_of_P_is_solved_for_on_the_fitted_system_within_1e_4(tmp_path):
     import json
     from rodopt.exact import p_change_thresholds
+    run_sweep({"mesh": {"per_turn": 50}, "sweep": {"T": [4.0, 4.5, 5.0, 5.5]}}, tmp_path / "p", log=lambda s: None)
+    (e,) = json.loads((tmp_path / "p" / "events.json").read_text())["events"]
+    exact = p_change_thresholds(1)[0]                        # T_c + 1 = 4.63392
+    assert e["event"] == "P 1 → 2" and e["located_by"] == "fitted" and e["T_bracket"] == [4.5, 5.0]
+    # O(h^2) on the fitted system (measured 4.5e-5 at h = 0.02), not O(h) after it as on the uniform mesh
+    assert abs(e["T"] - exact) < 1e-4
+    # the error estimate from half the resolution is honest: the bracket holds the exact event
+    assert e["T_low"] <= exact <= e["T_high"] and abs(e["T"] - exact) <= 2 * e["error"]
+    assert abs(e["T_richardson"] - exact) < 0.5 * abs(e["T"] - exact)
+    # no trial solves: one fitted solve at each resolution
+    assert e["trials"] == 0 and not list((tmp_path / "p" / "trials").glob("*.nc"))
+
+
+def test_changes_of_P_on_the_fitted_system_converge_like_h2_one_window_apart(tmp_path):
+    import json
+    from rodopt.exact import p_change_thresholds
+    Ts = [4.0 + 0.5 * k for k in range(15)]                       # P 1 -> 2 ... P 7 -> 8
+    exact = p_change_thresholds(7)
+    err = {}
+    for n in (25, 50):
+        run_sweep({"mesh": {"per_turn": n}, "sweep": {"T": Ts}}, tmp_path / str(n), log=lambda s: None)
+        ev = json.loads((tmp_path / str(n) / "events.json").read_text())["events"]
+        assert [e["event"] for e in ev] == [f"P {p} → {p + 1}" for p in range(1, 8)]
+        assert all(e["located_by"] == "fitted" for e in ev)
+        err[n] = np.array([e["T"] for e in ev]) - exact
+        # the structure theorem: the changes one window apart
+        assert np.allclose(np.diff([e["T"] for e in ev]), 1.0, atol=1e-4)
+    assert np.abs(err[50]).max() < 1e-4
+    ratio = np.abs(err[25]) / np.abs(err[50])
+    assert 3.0 < np.median(ratio) < 5.5, ratio
+
+
+def test_the_bisection_still_locates_a_change_of_P_where_the_fitted_system_does_not_apply(tmp_path, monkeypatch):
+    import json
+    import rodopt.sweep as sweep
+    from rodopt.exact import p_change_thresholds
+    monkeypatch.setattr(sweep, "_locate_fitted", lambda br, out_dir: None)
     run_sweep({"mesh": {"per_turn": 50}, "sweep": {"T": [4.0, 4.5, 5.0, 5.5]}}, tmp_path / "p", log=lambda s: None)
     (e,) = json.loads((tmp_path / "p" / "events.json").read_text())["events"]
     assert e["event"] == "P 1 → 2" and e["T_high"] - e["T_low"] <= 1e-3 and e["T_low"] <= e["T"] <= e["T_high"]
     # bisection from a bracket of 0.5 to 1e-3 takes 9 trials; the indicator's estimates 5
     assert e["trials"] <= 5 == len(list((tmp_path / "p" / "trials").glob("*.nc")))
-    # the discrete event sits O(h) after the exact one (h = 0.02)
-    exact = p_change_thresholds(1)[0]                        # T_c + 1 = 4.63392
-    assert 0 <= e["T"] - exact <= 2 * 0.02
+    # the discrete event on the uniform mesh sits O(h) after the exact one (h = 0.02)
+    assert 0 <= e["T"] - p_change_thresholds(1)[0] <= 2 * 0.02
 
 
 def test_the_next_change_of_P_is_predicted_from_the_ones_before():
@@ -225,9 +261,11 @@ def test_the_next_change_of_P_is_predicted_from_the_ones_before():
     assert _hint({**br(2, 5.5), "kind": "jump"}, [((1, 2), 4.64)], None, 1.0) is None
 
 
-def test_the_changes_of_P_of_a_chain_take_two_trials_each_once_predicted(tmp_path):
+def test_the_changes_of_P_of_a_chain_take_two_trials_each_once_predicted_by_the_bisection(tmp_path, monkeypatch):
     import json
+    import rodopt.sweep as sweep
     from rodopt.io import load_point
+    monkeypatch.setattr(sweep, "_locate_fitted", lambda br, out_dir: None)
     Ts = [4.0 + 0.5 * k for k in range(15)]                       # P 1 -> 2 ... P 7 -> 8
     run_sweep({"mesh": {"per_turn": 50}, "sweep": {"T": Ts}}, tmp_path / "p", log=lambda s: None)
     ev = json.loads((tmp_path / "p" / "events.json").read_text())["events"]
