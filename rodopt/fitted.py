@@ -138,6 +138,8 @@ class Fitted:
         :func:`fit_pieces` of a chain in T.
     remeshed : bool
         The counts given could not be kept (a lattice passed an end chain): the mesh was re-divided.
+    jacobian : ndarray or None
+        The last Jacobian of the offsets' equations (pass it to the next fit of a chain).
     """
 
     solution: Solution
@@ -153,6 +155,7 @@ class Fitted:
     seconds: float = 0.0
     counts: tuple = ()
     remeshed: bool = False
+    jacobian: np.ndarray | None = None
 
     @property
     def T(self) -> float:
@@ -284,6 +287,7 @@ class _System:
         self.u_start = (u0_x, u0)
         self.kkt_solves = 0
         self.quadratic = bool(getattr(problem.model, "quadratic", False))
+        self.jacobian = None
 
     def remesh(self, theta, T):
         """New circular order and division of the arcs (a lattice passed another chain)."""
@@ -370,19 +374,26 @@ class _System:
         return u, f, e
 
 
-def _solve_offsets(system: _System, z: np.ndarray, tol: float):
-    """Newton on the chains' equations r(z) = 0 (finite-difference Jacobian)."""
+def _solve_offsets(system: _System, z: np.ndarray, tol: float, jacobian: np.ndarray | None = None):
+    """Newton on the chains' equations r(z) = 0: a finite-difference Jacobian, or a given one
+    (the previous fit's) updated by Broyden while the residual falls by half a step."""
     cur = system.evaluate(z)
     steps = 0
+    J = None if jacobian is None or np.shape(jacobian) != (cur["z"].size,) * 2 else np.array(jacobian, float)
+    last = np.inf
     for steps in range(1, MAX_OFFSET_STEPS + 1):
-        if np.abs(cur["r"]).max(initial=0) < tol:
+        res = float(np.abs(cur["r"]).max(initial=0))
+        if res < tol:
+            system.jacobian = J
             return cur, steps - 1
         n = cur["z"].size
-        J = np.empty((n, n))
-        for k in range(n):
-            t = cur["z"].copy()
-            t[k] += FD_STEP * system.w
-            J[:, k] = (system.evaluate(t, cur["u"], cur["f"], cur["mesh"].x)["r"] - cur["r"]) / (FD_STEP * system.w)
+        if J is None or res > 0.5 * last:
+            J = np.empty((n, n))
+            for k in range(n):
+                t = cur["z"].copy()
+                t[k] += FD_STEP * system.w
+                J[:, k] = (system.evaluate(t, cur["u"], cur["f"], cur["mesh"].x)["r"] - cur["r"]) / (FD_STEP * system.w)
+        last = res
         try:
             step = -np.linalg.solve(J, cur["r"])
         except np.linalg.LinAlgError:
@@ -402,8 +413,12 @@ def _solve_offsets(system: _System, z: np.ndarray, tol: float):
             raise FitError("no Newton step on the offsets keeps the lattices off the other chains")
         if _order(T, theta, system.w) != system.order:
             system.remesh(theta, T)          # a lattice passed a chain: divide the arcs anew
-        cur = system.evaluate(nxt, cur["u"], cur["f"], cur["mesh"].x)
+        new = system.evaluate(nxt, cur["u"], cur["f"], cur["mesh"].x)
+        s = new["z"] - cur["z"]
+        J = J + np.outer(new["r"] - cur["r"] - J @ s, s) / (s @ s)      # Broyden's update
+        cur = new
     if np.abs(cur["r"]).max(initial=0) < tol:
+        system.jacobian = J
         return cur, steps
     raise FitError(f"the offsets did not converge in {MAX_OFFSET_STEPS} Newton steps "
                    f"(residual {np.abs(cur['r']).max():.3g})")
@@ -419,7 +434,7 @@ def _min_gap(T: float, theta: np.ndarray, w: float) -> float:
 
 
 def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray], *, tol: float = 1e-11,
-               counts: tuple | None = None) -> Fitted:
+               counts: tuple | None = None, jacobian: np.ndarray | None = None) -> Fitted:
     """The fitted solution of `problem` for a given structure, from a guess.
 
     Parameters
@@ -437,6 +452,8 @@ def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray],
         ``Fitted.counts`` of the previous fit of a chain in T: its cells per arc of the fitted
         mesh (:func:`rodopt.mesh.lattice_mesh`) are kept while the chains keep their circular
         order, so that no node appears or vanishes (``Fitted.remeshed`` says when they could not be).
+    jacobian : ndarray, optional
+        ``Fitted.jacobian`` of the previous fit of a chain (Newton updates it by Broyden).
 
     Returns
     -------
@@ -454,12 +471,12 @@ def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray],
     theta = _nudged(theta, problem.mesh.T, problem.mesh.window, problem.mesh.h)
     system = _System(problem, layout, theta, np.asarray(u_guess[0], float), np.asarray(u_guess[1], float), tol,
                      counts)
-    cur, steps = _solve_offsets(system, theta, tol)
+    cur, steps = _solve_offsets(system, theta, tol, jacobian)
     return _record(system, cur, steps, time.perf_counter() - t0)
 
 
 def fit_event(problem: Problem, event: str, x0: float, P: int, T: float, u_guess: tuple[np.ndarray, np.ndarray], *,
-              tol: float = 1e-11) -> Fitted:
+              tol: float = 1e-11, jacobian: np.ndarray | None = None) -> Fitted:
     """The T of a structure change of the continuum, solved for on the fitted system itself.
 
     At a change of P of a contact interval (``event='p_change'``) the length x1 − x0 is the
@@ -477,6 +494,9 @@ def fit_event(problem: Problem, event: str, x0: float, P: int, T: float, u_guess
     x0, P, T : float, int, float
         Guesses of the first atom and of T; P the integer length at a change of P (1 at an onset).
     u_guess : (x, u)
+    jacobian : ndarray, optional
+        ``Fitted.jacobian`` of a nearby event (the previous change of P of a chain): Newton starts
+        with it and updates it (Broyden) instead of differencing.
 
     Returns
     -------
@@ -495,7 +515,7 @@ def fit_event(problem: Problem, event: str, x0: float, P: int, T: float, u_guess
     theta = _nudged(theta, T, prob.mesh.window, prob.mesh.h)
     system = _System(prob, layout, theta, np.asarray(u_guess[0], float), np.asarray(u_guess[1], float), tol,
                      event=event)
-    cur, steps = _solve_offsets(system, np.concatenate([theta, [T]]), tol)
+    cur, steps = _solve_offsets(system, np.concatenate([theta, [T]]), tol, jacobian)
     return _record(system, cur, steps, time.perf_counter() - t0)
 
 
@@ -583,4 +603,4 @@ def _record(system: _System, cur: dict, steps: int, seconds: float) -> Fitted:
     return Fitted(solution=sol, problem=prob, pieces=pieces, atoms=atoms, energy=float(e),
                   violation=float(max(0.0, -B.min())), min_weight=float(f.min()), residual=residual,
                   offset_steps=steps, kkt_solves=system.kkt_solves, seconds=seconds, counts=system.counts,
-                  remeshed=system.remeshed)
+                  remeshed=system.remeshed, jacobian=system.jacobian)

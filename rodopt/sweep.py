@@ -535,7 +535,7 @@ def _fitted_kind(br: dict) -> tuple[str, int, str] | None:
     return None
 
 
-def _locate_fitted(br: dict, out_dir: str) -> dict | None:
+def _locate_fitted(br: dict, out_dir: str, previous: dict | None = None) -> dict | None:
     """A change of P or the onset (or loss) of contact solved for on the fitted system, or None.
 
     The event is one solve of :func:`rodopt.fitted.fit_event` (T an unknown, the structure at
@@ -545,7 +545,9 @@ def _locate_fitted(br: dict, out_dir: str) -> dict | None:
     order 2 measured on the simple model: 1.1e-5 and 4.5e-5 at 100 and 50 per turn, ratio 4.0);
     the record's T_low and T_high are T ∓ 2·error, ``T_richardson`` = T + (T − T_coarse)/3.  None when it does not apply (no change
     of that kind, a problem the fitted discretization does not handle, a solve that failed or
-    landed outside the bracket): the caller bisects instead.
+    landed outside the bracket): the caller bisects instead.  `previous`, the last fitted
+    change of P of the chain (one less), predicts this one: T one window on, the same x0, and
+    its Jacobians (Broyden from there: 3–4 KKT solves per event instead of 7–13).
     """
     spec = _fitted_kind(br)
     if spec is None:
@@ -561,12 +563,17 @@ def _locate_fitted(br: dict, out_dir: str) -> dict | None:
         if x0 is None or not sol.success:
             return None
         x0 = float(x0)
-        # the event's T from the anchors: x0 stays, the right margin T − x1 stays
+        # the event's T from the anchors: x0 stays, the right margin T − x1 stays; or one
+        # window after the chain's last change of P
         T_guess = x0 + P * problem.mesh.window + (T - float(x1)) if event == "p_change" else T
-        fine = fit_event(problem, event, x0, P, T_guess, (sol.x, sol.u))
+        J = Jc = None
+        if previous is not None and event == "p_change" and previous["P"] == P - 1:
+            T_guess, x0 = previous["T"] + problem.mesh.window, previous["x0"]
+            J, Jc = previous["jacobian"], previous["jacobian_coarse"]
+        fine = fit_event(problem, event, x0, P, T_guess, (sol.x, sol.u), jacobian=J)
         n_c = max(2, problem.mesh.per_turn // 2)
         coarse = fit_event(replace(problem, mesh=make_mesh(fine.T, n_c, problem.mesh.window)), event,
-                           fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u))
+                           fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u), jacobian=Jc)
     except (FitError, ValueError, OSError, ConfigError, np.linalg.LinAlgError, RuntimeError):
         return None
     lo, hi = br["a"]["T"], br["b"]["T"]
@@ -581,7 +588,9 @@ def _locate_fitted(br: dict, out_dir: str) -> dict | None:
             "after": list(khi), "params": br["a"]["params"], "per_turn": br["a"]["per_turn"], "failed_trials": [],
             "trials": 0, "located_by": "fitted", "error": err, "T_coarse": coarse.T, "per_turn_coarse": n_c,
             "T_richardson": fine.T + (fine.T - coarse.T) / 3.0, "x0": fine.pieces[0].x0,
-            "fitted_solves": 2, "T_bracket": [lo, hi]}
+            "fitted_solves": 2, "kkt_solves": fine.kkt_solves + coarse.kkt_solves, "T_bracket": [lo, hi],
+            "_next": {"P": P, "T": fine.T, "x0": fine.pieces[0].x0, "jacobian": fine.jacobian,
+                      "jacobian_coarse": coarse.jacobian}}
 
 
 def _locate_chain(brackets: list[dict], out_dir: str, warm: bool = True,
@@ -590,13 +599,15 @@ def _locate_chain(brackets: list[dict], out_dir: str, warm: bool = True,
 
     See :func:`_hint`.  Returns one (event, trials solved) per bracket.
     """
-    out, located, ends = [], [], None
+    out, located, ends, previous = [], [], None, None
     for br in sorted(brackets, key=lambda b: b["a"]["T"]):
         window = float(br["config"].get("constraint", {}).get("window", 1.0))
-        ev = _locate_fitted(br, out_dir)
+        ev = _locate_fitted(br, out_dir, previous)
         if ev is not None:
+            previous = ev.pop("_next")
             out.append((ev, 0))
             continue
+        previous = None
         hint = _hint(br, located, ends, window)
         ev, n, new_ends = _locate_from(br, out_dir, warm, tol, hint)
         out.append((ev, n))

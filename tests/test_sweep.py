@@ -232,7 +232,7 @@ def test_the_bisection_still_locates_a_change_of_P_where_the_fitted_system_does_
     import json
     import rodopt.sweep as sweep
     from rodopt.exact import p_change_thresholds
-    monkeypatch.setattr(sweep, "_locate_fitted", lambda br, out_dir: None)
+    monkeypatch.setattr(sweep, "_locate_fitted", lambda br, out_dir, previous=None: None)
     run_sweep({"mesh": {"per_turn": 50}, "sweep": {"T": [4.0, 4.5, 5.0, 5.5]}}, tmp_path / "p", log=lambda s: None)
     (e,) = json.loads((tmp_path / "p" / "events.json").read_text())["events"]
     assert e["event"] == "P 1 → 2" and e["T_high"] - e["T_low"] <= 1e-3 and e["T_low"] <= e["T"] <= e["T_high"]
@@ -265,7 +265,7 @@ def test_the_changes_of_P_of_a_chain_take_two_trials_each_once_predicted_by_the_
     import json
     import rodopt.sweep as sweep
     from rodopt.io import load_point
-    monkeypatch.setattr(sweep, "_locate_fitted", lambda br, out_dir: None)
+    monkeypatch.setattr(sweep, "_locate_fitted", lambda br, out_dir, previous=None: None)
     Ts = [4.0 + 0.5 * k for k in range(15)]                       # P 1 -> 2 ... P 7 -> 8
     run_sweep({"mesh": {"per_turn": 50}, "sweep": {"T": Ts}}, tmp_path / "p", log=lambda s: None)
     ev = json.loads((tmp_path / "p" / "events.json").read_text())["events"]
