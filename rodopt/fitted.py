@@ -66,7 +66,7 @@ from .transcribe import Problem
 __all__ = ["FittedPiece", "Fitted", "FitError", "fit", "fit_pieces", "fit_event", "pieces_of"]
 
 #: Newton steps on the offsets, and on the KKT system of one offset vector (non-quadratic energies).
-MAX_OFFSET_STEPS, MAX_KKT_STEPS = 12, 30
+MAX_OFFSET_STEPS, MAX_KKT_STEPS = 25, 30
 
 #: Finite-difference step of the offsets' Jacobian, in units of the window.
 FD_STEP = 1e-7
@@ -214,10 +214,15 @@ def pieces_of(solution: Solution, problem: Problem) -> list[tuple[float, float, 
 def _nudged(theta: np.ndarray, T: float, w: float, h: float) -> np.ndarray:
     """A guess with no lattice on another chain (there it could not move): off by 0.05 h if so."""
     theta = np.asarray(theta, float).copy()
-    for k in range(theta.size):
-        if _min_gap(T, theta, w) >= 0.01 * h:
+    for _ in range(4):
+        t = np.mod(theta, w)
+        others = np.concatenate([[0.0, np.mod(T, w)], t])
+        d = np.abs(_circ(t[:, None], others[None, :], w))
+        d[np.arange(t.size), 2 + np.arange(t.size)] = np.inf
+        near = d.min(axis=1) < 0.01 * h
+        if not near.any():
             break
-        theta[k] += 0.05 * h
+        theta[near] += 0.037 * h          # (not a multiple of the 0.05 h by which T may be nudged)
     return theta
 
 
@@ -295,6 +300,17 @@ class _System:
         self.counts = (self.order, lattice_mesh(T, self.base.per_turn, theta, self.w)[1])
         self.remeshed = True
 
+    def distorted(self, z) -> bool:
+        """Whether the kept division leaves a cell outside [h/1.5, 1.5 h] at z."""
+        theta, T = self.split(z)
+        arcs = lattice_arcs(T, theta, self.w)[1]
+        m = np.asarray(self.counts[1], float)
+        if arcs.size != m.size:
+            return True
+        cell = arcs / m
+        h = self.base.h
+        return not bool(np.all(cell <= 1.5 * h) and np.all((m == 1) | (cell >= h / 1.5)))
+
     def split(self, z):
         """(offsets, T) of an unknown vector z (T its last entry when an event is located)."""
         z = np.asarray(z, float)
@@ -333,8 +349,10 @@ class _System:
         elif self.event == "p_change":
             # L = P exactly (one lattice of P + 1 atoms): B' = 0 at the first and at the last atom
             r = np.array([du[0], du[-1]])
-        else:                                # "onset": a contact point of weight 0, B' = 0 there
+        elif self.event == "onset":          # a contact point of weight 0, B' = 0 there
             r = np.array([du[0], f[0]])
+        else:                                # "split": a contact point with B' = B'' = 0 there
+            r = np.array([du[0], _curvature(mesh.x, u, pairs[0])])
         return dict(z=np.asarray(z, float).copy(), theta=theta.copy(), T=T, mesh=mesh, problem=prob, u=u, f=f,
                     idx=idx, pos=pos, lat=lat, piece=piece, r=r, energy=e)
 
@@ -374,6 +392,21 @@ class _System:
         return u, f, e
 
 
+def _curvature(x: np.ndarray, u: np.ndarray, pair) -> float:
+    """B''(s+) = u'(s + w) − u'(s) at a window (s, s + w), each u' the second-order one-sided
+    difference over the two cells after the node (equal cells: both arcs are divided evenly;
+    the cells after s and after s + w have the same lengths on a shift-closed mesh)."""
+    def d(i):
+        h1, h2 = x[i + 1] - x[i], x[i + 2] - x[i + 1]
+        # derivative at x[i] of the parabola through the three nodes
+        return (-(2 * h1 + h2) / (h1 * (h1 + h2)) * u[i] + (h1 + h2) / (h1 * h2) * u[i + 1]
+                - h1 / (h2 * (h1 + h2)) * u[i + 2])
+    i, j = int(pair[0]), int(pair[1])
+    if j + 2 >= x.size:
+        raise FitError("the contact point is within two cells of the end of the window range")
+    return d(j) - d(i)
+
+
 def _solve_offsets(system: _System, z: np.ndarray, tol: float, jacobian: np.ndarray | None = None):
     """Newton on the chains' equations r(z) = 0: a finite-difference Jacobian, or a given one
     (the previous fit's) updated by Broyden while the residual falls by half a step."""
@@ -381,8 +414,16 @@ def _solve_offsets(system: _System, z: np.ndarray, tol: float, jacobian: np.ndar
     steps = 0
     J = None if jacobian is None or np.shape(jacobian) != (cur["z"].size,) * 2 else np.array(jacobian, float)
     last = np.inf
+    redivided = 0
     for steps in range(1, MAX_OFFSET_STEPS + 1):
         res = float(np.abs(cur["r"]).max(initial=0))
+        if res < tol and redivided < 3 and system.distorted(cur["z"]):
+            # converged on arcs stretched beyond [h/1.5, 1.5 h] on the way (an event's T far from
+            # its guess): divide them anew and converge again
+            system.remesh(*system.split(cur["z"]))
+            cur = system.evaluate(cur["z"], cur["u"], cur["f"], cur["mesh"].x)
+            redivided += 1
+            res = float(np.abs(cur["r"]).max(initial=0))
         if res < tol:
             system.jacobian = J
             return cur, steps - 1
@@ -482,15 +523,17 @@ def fit_event(problem: Problem, event: str, x0: float, P: int, T: float, u_guess
     At a change of P of a contact interval (``event='p_change'``) the length x1 − x0 is the
     integer P: the two lattices are one, x0 + i (i = 0 … P), and both ends of the contact set
     have B' = 0; at the onset of contact (``'onset'``) the single contact point has weight 0
-    and B' = 0.  Either way T is one more unknown and the system stays square: two
-    equations, (x0, T) unknown, the KKT system inside (:func:`fit_pieces`).  No trial
+    and B' = 0; where a contact point becomes an interval (``'split'``) the point has
+    B' = 0 and B'' = 0 (B'' by second-order one-sided differences of u at s and s + w).
+    Either way T is one more unknown and the system stays square: two equations, (x0, T)
+    unknown, the KKT system inside (:func:`fit_pieces`).  No trial
     solves and no bracket: the discretization's own event, O(h²) from the continuum's.
 
     Parameters
     ----------
     problem : Problem
         Any problem of the family (its model, ends and window; its mesh gives per_turn).
-    event : {'p_change', 'onset'}
+    event : {'p_change', 'onset', 'split'}
     x0, P, T : float, int, float
         Guesses of the first atom and of T; P the integer length at a change of P (1 at an onset).
     u_guess : (x, u)
@@ -505,13 +548,17 @@ def fit_event(problem: Problem, event: str, x0: float, P: int, T: float, u_guess
         ``'point'`` (weight 0).
     """
     from .mesh import make_mesh
-    if event not in ("p_change", "onset"):
-        raise ValueError(f"fit_event: event must be 'p_change' or 'onset', got {event!r}")
+    if event not in ("p_change", "onset", "split"):
+        raise ValueError(f"fit_event: event must be 'p_change', 'onset' or 'split', got {event!r}")
     t0 = time.perf_counter()
     _check_scope(problem)
+    w, h = problem.mesh.window, problem.mesh.h
+    if min(T % w, w - T % w) < 0.01 * h:
+        T += 0.05 * h                     # T on a multiple of the window: the end chains would merge
     prob = replace(problem, mesh=make_mesh(T, problem.mesh.per_turn, problem.mesh.window))
     kind = "integer" if event == "p_change" else "point"
-    layout, theta = _layout([(x0, x0 + P * problem.mesh.window, int(P) if event == "p_change" else 1, kind)])
+    layout, theta = _layout([(x0, x0 + P * problem.mesh.window if kind == "integer" else x0,
+                              int(P) if event == "p_change" else 1, kind)])
     theta = _nudged(theta, T, prob.mesh.window, prob.mesh.h)
     system = _System(prob, layout, theta, np.asarray(u_guess[0], float), np.asarray(u_guess[1], float), tol,
                      event=event)

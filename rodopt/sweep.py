@@ -532,15 +532,18 @@ def _fitted_kind(br: dict) -> tuple[str, int, str] | None:
         return "p_change", int(min(klo[1], khi[1])), "a" if klo[1] < khi[1] else "b"
     if {klo[0], khi[0]} == {"none", "point"}:
         return "onset", 1, "b" if khi[0] == "point" else "a"
+    if {klo[0], khi[0]} == {"point", "interval"}:
+        return "split", 1, "a" if klo[0] == "point" else "b"
     return None
 
 
 def _locate_fitted(br: dict, out_dir: str, previous: dict | None = None) -> dict | None:
-    """A change of P or the onset (or loss) of contact solved for on the fitted system, or None.
+    """A change of P, the onset (or loss) of contact, or a point becoming an interval (or back)
+    solved for on the fitted system, or None.
 
     The event is one solve of :func:`rodopt.fitted.fit_event` (T an unknown, the structure at
     the event imposed) started from the bracket's point with the smaller P (the contact point
-    at an onset): O(h²) from the continuum's event, with no trial solves.  Its error is
+    at an onset or a split): O(h²) from the continuum's event, with no trial solves.  Its error is
     estimated by the same solve on half the resolution, ``error`` = |T − T_coarse| / 3 (the
     order 2 measured on the simple model: 1.1e-5 and 4.5e-5 at 100 and 50 per turn, ratio 4.0);
     the record's T_low and T_high are T ∓ 2·error, ``T_richardson`` = T + (T − T_coarse)/3.  None when it does not apply (no change
@@ -577,7 +580,7 @@ def _locate_fitted(br: dict, out_dir: str, previous: dict | None = None) -> dict
     except (FitError, ValueError, OSError, ConfigError, np.linalg.LinAlgError, RuntimeError):
         return None
     lo, hi = br["a"]["T"], br["b"]["T"]
-    if not (lo < fine.T < hi) or (event == "p_change" and fine.min_weight <= 0):
+    if not (lo < fine.T < hi) or (event != "onset" and fine.min_weight <= 0):
         return None
     err = abs(fine.T - coarse.T) / 3.0          # Richardson's estimate of the fine solve's error
     klo, khi = _key(br["a"]), _key(br["b"])

@@ -109,3 +109,33 @@ def test_refusals_name_the_reason():
     pe = Problem(SIMPLE, make_mesh(6.0, 20), constraints=(rodopt.Windows("="),))
     with pytest.raises(FitError, match=">= 0"):
         fit(solve(pe), pe)
+
+
+@pytest.mark.parametrize("event, k", [("p_change", 1), ("p_change", 6), ("onset", 0), ("split", 0)])
+def test_the_continuum_events_are_solved_for_to_O_h2(event, k):
+    from rodopt.exact import p_change_thresholds, regime_thresholds
+    from rodopt.fitted import fit_event
+    onset, tc = regime_thresholds()
+    exact = {"p_change": p_change_thresholds(6)[k - 1] if k else None, "onset": onset, "split": tc}[event]
+    start = {"p_change": exact - 0.3, "onset": 3.1, "split": 3.3}[event]
+    ns, err = np.array([25, 50, 100]), []
+    for n in ns:
+        p = Problem(SIMPLE, make_mesh(start, n))
+        s = solve(p)
+        x0 = measure(p, s).x0
+        # the event's T from the anchors (x0 and the right margin T - x1 stay); the point's own T
+        T0 = x0 + k + (start - measure(p, s).x1) if event == "p_change" else start
+        ev = fit_event(p, event, x0, max(k, 1), T0, (s.x, s.u))
+        err.append(ev.T - exact)
+        if event == "p_change":
+            # at a change of P the structure theorem's integer case: P + 1 atoms one window apart,
+            # all of weight G = 1 (the simple model's G)
+            assert ev.atoms.shape[0] == k + 1 and np.allclose(ev.atoms[:, 1], 1.0, atol=1e-3)
+            assert np.allclose(np.diff(ev.atoms[:, 0]), 1.0, atol=1e-12)
+        elif event == "onset":
+            assert abs(ev.atoms[0, 1]) < 1e-9
+        else:
+            assert ev.atoms[0, 1] == pytest.approx(1.0, abs=1e-3)     # the two atoms of weight g1 = 1/2 merged
+    err = np.abs(err)
+    assert err[-1] < 1e-4, err
+    assert 1.5 < _slope(ns, err) < 2.6, err

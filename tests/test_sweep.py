@@ -74,11 +74,13 @@ def test_events_contact_onset_and_point_to_interval(tmp_path):
     kinds = [e["event"] for e in ev]
     assert kinds == ["onset of contact", "single point → interval"]
     onset, split = ev
-    assert onset["T_high"] - onset["T_low"] <= 1e-3
-    assert onset["T_low"] - 1e-3 <= t1 <= onset["T_high"] + 1e-3          # 2.72872, to the tolerance
-    # the discrete point → interval change is resolved only to O(h): two atoms closer than
-    # about h are one atom (measured: 3.6665 at 50, 3.6392 at 200 per turn against 3.6342)
-    assert abs(split["T"] - tc) <= 2 / 100
+    # both solved for on the fitted system (a point of weight 0; a point with B' = B'' = 0):
+    # O(h^2), measured 9.3e-5 and 2.1e-5 at 100 per turn (on the uniform mesh the split was
+    # resolved only to O(h): 3.6392 at 200 per turn against 3.6339)
+    assert onset["located_by"] == split["located_by"] == "fitted"
+    assert abs(onset["T"] - t1) < 2e-4 and abs(split["T"] - tc) < 5e-5
+    for e, exact in ((onset, t1), (split, tc)):
+        assert e["T_low"] <= exact <= e["T_high"] and e["T_high"] - e["T_low"] <= 1e-3
 
 
 def test_dask_local_cluster_gives_the_same_table_and_survives_a_killed_worker(tmp_path):
