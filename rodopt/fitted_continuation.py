@@ -1,0 +1,258 @@
+"""Continuation in T on the structure-fitted system: the rod's events only (a prototype for convex problems).
+
+Why.  On a fixed shift-closed mesh every atom of f hops from node to node as T moves, and each
+hop is a change of the discrete active set; a continuation there meets tens of events per unit
+of T where the continuum has one.  On the fitted system (:mod:`rodopt.fitted`) the atoms are
+nodes that move with the solution, so between the continuum's structure changes the fitted
+point moves smoothly, and each structure change is solved for directly
+(:func:`rodopt.fitted.fit_event`, T an unknown, O(h²)).
+
+What.  :func:`follow_T` steps in T (natural parameter: a convex problem has one point per T, so
+there is no fold to go around) with the structure held, each step one :func:`fit_pieces`
+started from the previous point (its arcs' division and its offsets' Jacobian kept).  The next
+structure change is predicted from the last two points — the contact length L against the
+next integer (a change of P), the curvature B''(x0) of a single contact point against 0 (the
+point becomes an interval) — and, when it falls within the next step, solved for at once, at
+this resolution and at half of it (the error estimate |T − T_coarse| / 3).  Before the contact
+sets in the points are plain solves of the uniform mesh (no atom to fit); the first one in
+contact gives the onset, solved for the same way.  Every point is checked after the fact
+(weights positive, windows not violated beyond the discretization's O(h³), L within (P − 1, P]):
+a structure the predictor missed ends the run with the reason, it is never stepped over.
+
+Scope: Problem (A) of a convex model (one KKT point per T) with equal end values, windows only,
+one contact piece, T increasing; the structures none → point → interval with P growing.  Built
+on the public API only (:func:`rodopt.solve`, :func:`rodopt.fit`, :func:`rodopt.fitted.fit_pieces`,
+:func:`rodopt.fitted.fit_event`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .fitted import FitError, Fitted, fit, fit_event, fit_pieces
+from .mesh import make_mesh
+from .transcribe import Problem
+
+__all__ = ["FittedBranch", "follow_T"]
+
+#: A window integral below −VIOLATION · h³ · max(1, |u|) is a violated window (the fitted point
+#: leaves the windows between atoms free; they dip by O(h³) at most, measured ≤ 1e-12 here).
+VIOLATION = 1.0
+
+
+@dataclass
+class FittedBranch:
+    """The points and events of :func:`follow_T`.
+
+    Attributes
+    ----------
+    points : list of dict
+        Per point: ``T``, ``structure`` ('none', 'point', 'interval'), ``P``, ``x0``, ``x1``,
+        ``L``, ``energy``, ``min_weight``, ``violation``.
+    events : list of dict
+        Per event: ``event`` ('onset of contact', 'single point → interval', 'P k → k+1'), ``T``,
+        ``T_coarse`` (half the resolution), ``error`` (|T − T_coarse| / 3), ``T_richardson``.
+    reason : str
+        Why the run ended ('reached T_stop' or what went wrong).
+    seconds : float
+    """
+
+    points: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+    reason: str = ""
+    seconds: float = 0.0
+
+    @property
+    def reached(self) -> float:
+        """The last T reached."""
+        return self.points[-1]["T"] if self.points else float("nan")
+
+
+def _record(T: float, fd: Fitted | None, energy: float | None = None) -> dict:
+    if fd is None:
+        return {"T": T, "structure": "none", "P": 0, "x0": None, "x1": None, "L": None, "energy": energy,
+                "min_weight": None, "violation": None}
+    pc = fd.pieces[0]
+    return {"T": fd.T, "structure": pc.kind, "P": pc.P, "x0": pc.x0, "x1": pc.x1, "L": pc.L, "energy": fd.energy,
+            "min_weight": fd.min_weight, "violation": fd.violation}
+
+
+def _curvature(fd: Fitted) -> float:
+    """B''(x0+) of a single contact point on the fitted mesh (the split's indicator)."""
+    from .fitted import _curvature as curv        # the same differences as fit_event's 'split'
+    sol = fd.solution
+    k = int(np.flatnonzero(sol.force)[0])
+    pair = fd.problem.mesh.pairs[k]
+    return curv(fd.problem.mesh.x, sol.u, pair)
+
+
+def _event(problem: Problem, kind: str, x0: float, P: int, T_guess: float, guess, name: str,
+           jac: dict) -> tuple[dict, Fitted]:
+    """Solve for one event at the problem's resolution and at half of it."""
+    fine = fit_event(problem, kind, x0, P, T_guess, guess, jacobian=jac.get((kind, "fine")))
+    n_c = max(2, problem.mesh.per_turn // 2)
+    coarse = fit_event(replace(problem, mesh=make_mesh(fine.T, n_c, problem.mesh.window)), kind,
+                       fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u),
+                       jacobian=jac.get((kind, "coarse")))
+    jac[(kind, "fine")], jac[(kind, "coarse")] = fine.jacobian, coarse.jacobian
+    err = abs(fine.T - coarse.T) / 3.0
+    return ({"event": name, "T": fine.T, "T_coarse": coarse.T, "per_turn_coarse": n_c, "error": err,
+             "T_richardson": fine.T + (fine.T - coarse.T) / 3.0, "x0": fine.pieces[0].x0}, fine)
+
+
+def _clear(T: float, pieces, w: float, h: float) -> bool:
+    """Whether every lattice of `pieces` is at least h/2 from the end chains (residues 0, T mod w)."""
+    ends = np.array([0.0, T % w])
+    for x0, x1, _, _ in pieces:
+        for s in {x0 % w, x1 % w}:
+            d = np.abs((s - ends + 0.5 * w) % w - 0.5 * w)
+            if d.min() < 0.5 * h:
+                return False
+    return True
+
+
+def _violated(fd: Fitted) -> bool:
+    h = fd.problem.mesh.h
+    return fd.violation > VIOLATION * h ** 3 * max(1.0, float(np.abs(fd.solution.u).max()))
+
+
+def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *,
+             max_points: int = 5000) -> FittedBranch:
+    """Follow the minimizer of a convex Problem (A) in T on the structure-fitted system.
+
+    Parameters
+    ----------
+    problem : Problem
+        At any T: its model, ends, window and nodes per turn are used (its mesh is rebuilt per T).
+    T_start, T_stop : float
+        T_start < T_stop.
+    dT : float
+        The step in T between points (events are solved for wherever they fall, not at steps).
+    max_points : int
+
+    Returns
+    -------
+    FittedBranch
+
+    Examples
+    --------
+    >>> import rodopt
+    >>> from rodopt.fitted_continuation import follow_T
+    >>> p = rodopt.Problem(rodopt.make_model("simple"), rodopt.make_mesh(2.5, 50))
+    >>> br = follow_T(p, 2.5, 5.0, 0.1)
+    >>> [e["event"] for e in br.events]
+    ['onset of contact', 'single point → interval', 'P 1 → 2']
+    """
+    from .api import solve                      # the discovery solves (uniform mesh)
+    if not T_stop > T_start:
+        raise ValueError(f"follow_T: needs T_start < T_stop, got {T_start!r} and {T_stop!r}")
+    if not problem.convex:
+        raise FitError("follow_T is a natural-parameter continuation: it needs a convex problem")
+    t0 = time.perf_counter()
+    n, w = problem.mesh.per_turn, problem.mesh.window
+    at = lambda T: replace(problem, mesh=make_mesh(T, n, w))       # noqa: E731
+    br = FittedBranch()
+    jac: dict = {}
+    T = T_start
+    # ---- no contact: plain solves of the uniform mesh until the first one in contact
+    fd = None
+    while True:
+        p = at(T)
+        sol = solve(p)
+        if not sol.success:
+            br.reason = f"the uniform solve failed at T = {T:.6g} ({sol.status})"
+            return _done(br, t0)
+        if sol.force.size and sol.force.max() > 0:
+            break
+        br.points.append(_record(T, None, sol.energy))
+        if T >= T_stop:
+            br.reason = "reached T_stop"
+            return _done(br, t0)
+        T = min(T + dT, T_stop)
+    first = fit(sol, p)
+    kind, P = first.pieces[0].kind, first.pieces[0].P
+    if br.points and kind == "point":
+        ev, _ = _event(p, "onset", first.pieces[0].x0, 1, T, (sol.x, sol.u), "onset of contact", jac)
+        if not br.points[-1]["T"] < ev["T"] < T:
+            br.reason = f"the onset solved for at {ev['T']:.6g} is outside its bracket"
+            return _done(br, t0)
+        br.events.append(ev)
+    fd, prev = first, None
+    br.points.append(_record(T, fd))
+    while T < T_stop and len(br.points) < max_points:
+        T_next = min(T + dT, T_stop)
+        pc = fd.pieces[0]
+        event = None
+        # predict the next structure change from the last two points
+        if kind == "interval" and prev is not None:
+            slope = (pc.L - prev.pieces[0].L) / (fd.T - prev.T)
+            # solved for once the next step would bring the two lattices within 3 cells of each
+            # other (there the fitted mesh has a cell of the lattices' distance)
+            if slope > 0 and pc.L + slope * (T_next - fd.T) >= P * w - 3 * problem.mesh.h:
+                event = ("p_change", fd.T + (P * w - pc.L) / slope)
+        elif kind == "point" and prev is not None:
+            c, c_prev = _curvature(fd), _curvature(prev)
+            slope = (c - c_prev) / (fd.T - prev.T)
+            if slope < 0 and c + slope * (T_next - fd.T) <= 0:
+                event = ("split", fd.T - c / slope)
+        if event is not None:
+            name = "single point → interval" if event[0] == "split" else f"P {P} → {P + 1}"
+            try:
+                ev, at_ev = _event(at(fd.T), event[0], pc.x0, P if event[0] == "p_change" else 1, event[1],
+                                   (fd.solution.x, fd.solution.u), name, jac)
+            except FitError as exc:
+                br.reason = f"{name} near T = {event[1]:.6g} could not be solved for: {exc}"
+                return _done(br, t0)
+            if not fd.T < ev["T"] < T_next + dT:
+                br.reason = f"{name} solved for at {ev['T']:.6g}, outside [{fd.T:.6g}, {T_next + dT:.6g}]"
+                return _done(br, t0)
+            br.events.append(ev)
+            # the new structure just past the event: x0 keeps its place, the right margin T − x1 too
+            T_new = ev["T"] + 3 * problem.mesh.h
+            margin = ev["T"] - (ev["x0"] + (P * w if event[0] == "p_change" else 0.0))
+            P = P + 1 if event[0] == "p_change" else 1
+            kind = "interval"
+            pieces = [(ev["x0"], T_new - margin, P, "interval")]
+            try:
+                fd, prev = fit_pieces(at(T_new), pieces, (at_ev.solution.x, at_ev.solution.u)), None
+            except FitError as exc:
+                br.reason = f"the structure after {name} could not be fitted at T = {T_new:.6g}: {exc}"
+                return _done(br, t0)
+            T = T_new
+            br.points.append(_record(T, fd))
+            continue
+        # a step with the structure held: x0 keeps its place, T − x1 too (a point moves by dT/2);
+        # not onto a T where a lattice would sit on an end chain (it could not move there): a
+        # cell further on
+        for _ in range(4):
+            d = T_next - fd.T
+            if kind == "point":
+                pieces = [(pc.x0 + d / 2, pc.x0 + d / 2, 1, "point")]
+            else:
+                pieces = [(pc.x0, pc.x1 + d, P, "interval")]
+            if _clear(T_next, pieces, w, problem.mesh.h) or T_next >= T_stop:
+                break
+            T_next = min(T_next + problem.mesh.h, T_stop)
+        try:
+            nxt = fit_pieces(at(T_next), pieces, (fd.solution.x, fd.solution.u), counts=fd.counts,
+                             jacobian=fd.jacobian)
+        except FitError as exc:
+            br.reason = f"the fitted step to T = {T_next:.6g} failed: {exc}"
+            return _done(br, t0)
+        npc = nxt.pieces[0]
+        if nxt.min_weight <= 0 or _violated(nxt) or (kind == "interval" and not (P - 1) * w < npc.L <= P * w):
+            br.reason = (f"the structure ({kind}, P = {P}) does not hold at T = {T_next:.6g} and no event was "
+                         f"predicted (min weight {nxt.min_weight:.3g}, violation {nxt.violation:.2g}, L = {npc.L:.6g})")
+            return _done(br, t0)
+        prev, fd, T = fd, nxt, T_next
+        br.points.append(_record(T, fd))
+    br.reason = "reached T_stop" if T >= T_stop else f"max_points ({max_points}) reached"
+    return _done(br, t0)
+
+
+def _done(br: FittedBranch, t0: float) -> FittedBranch:
+    br.seconds = time.perf_counter() - t0
+    return br
