@@ -290,6 +290,7 @@ class _System:
         self.counts = (self.order, c)
         self.remeshed = counts is not None and not given
         self.u_start = (u0_x, u0)
+        self.f_start = None
         self.kkt_solves = 0
         self.quadratic = bool(getattr(problem.model, "quadratic", False))
         self.jacobian = None
@@ -333,9 +334,10 @@ class _System:
         if np.unique(idx).size != idx.size:
             raise FitError("two atoms on one window: the lattices of a piece coincide (a change of P)")
         if u is None:
-            u = np.interp(mesh.x, *self.u_start)
+            u = _mapped(self.u_start[1], self.u_start[0], mesh.x)
+            f = self.f_start
         elif x_prev is not None and (x_prev.size != mesh.n or T != x_prev[-1]):
-            u = np.interp(mesh.x, x_prev, u)
+            u = _mapped(u, x_prev, mesh.x)
         u, f, e = self._kkt(prob, u, idx, f)
         pairs = mesh.pairs[idx]
         du = u[pairs[:, 1]] - u[pairs[:, 0]]
@@ -373,8 +375,8 @@ class _System:
             r1 = g[1:-1] - Wf.T @ f
             r2 = W @ u
             size = 1.0 + np.abs(u).max() + np.abs(f).max(initial=0)
-            if it > 0 and (max(np.abs(r1).max(initial=0) / scale, np.abs(r2).max(initial=0)) < self.tol * size
-                           or step < 1e-14 * size):
+            res = max(np.abs(r1).max(initial=0) / scale, np.abs(r2).max(initial=0))
+            if it > 0 and (res < self.tol * size or step < 1e-12 * size):
                 break
             K = sp.bmat([[H[1:-1, 1:-1], -Wf.T], [-Wf, None]], format="csc")
             self.kkt_solves += 1
@@ -384,12 +386,35 @@ class _System:
                 raise FitError(f"the fitted KKT matrix is singular ({exc})") from None
             if not np.all(np.isfinite(d)):
                 raise FitError("the fitted KKT solve returned non-finite values")
-            u[1:-1] += d[: N - 2]
-            f = f + d[N - 2:]
-            step = float(np.abs(d).max())
+            alpha = 1.0
+            if not self.quadratic:
+                # damped: halve the step while the KKT residual grows (a guess from another T
+                # can be far for a nonconvex energy)
+                res0 = max(np.abs(r1).max(initial=0) / scale, np.abs(r2).max(initial=0))
+                for _ in range(8):
+                    u_t = u.copy()
+                    u_t[1:-1] += alpha * d[: N - 2]
+                    f_t = f + alpha * d[N - 2:]
+                    _, g_t, _ = energy_derivatives(prob, u_t)
+                    res_t = max(np.abs(g_t[1:-1] - Wf.T @ f_t).max(initial=0) / scale, np.abs(W @ u_t).max(initial=0))
+                    if np.isfinite(res_t) and res_t < res0:
+                        break
+                    alpha *= 0.5
+            u[1:-1] += alpha * d[: N - 2]
+            f = f + alpha * d[N - 2:]
+            step = float(alpha * np.abs(d).max())
         else:
             raise FitError(f"Newton on the fitted KKT system did not converge in {MAX_KKT_STEPS} steps")
         return u, f, e
+
+
+def _mapped(u: np.ndarray, x_old: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """u from the nodes x_old onto x (another T): each half measured from its own end, so the
+    boundary layers stay at the ends."""
+    T_old, T = float(x_old[-1]), float(x[-1])
+    left = np.interp(np.minimum(x, 0.5 * T_old), x_old, u)
+    right = np.interp(T_old - (T - np.maximum(x, T - 0.5 * T_old)), x_old, u)
+    return np.where(x <= 0.5 * T, left, right)
 
 
 def _curvature(x: np.ndarray, u: np.ndarray, pair) -> float:
@@ -440,10 +465,15 @@ def _solve_offsets(system: _System, z: np.ndarray, tol: float, jacobian: np.ndar
         except np.linalg.LinAlgError:
             raise FitError("the offsets' Jacobian is singular") from None
         # a full step unless it makes a lattice pass another chain (or T mod w pass a lattice):
-        # then halve it; never more than a tenth of a window at once
-        big = float(np.abs(step).max())
-        if big > 0.1 * system.w:
-            step *= 0.1 * system.w / big
+        # then halve it
+        # at most 3 cells for a lattice (the previous u is a good start for the next KKT solve
+        # only nearby: a nonconvex energy's Newton wanders from far), a tenth of a window for T
+        lim = np.full(step.size, 3 * system.base.h)
+        if system.event:
+            lim[-1] = 0.1 * system.w
+        scale_down = float(np.min(lim / np.maximum(np.abs(step), 1e-300)))
+        if scale_down < 1:
+            step *= scale_down
         for _ in range(20):
             nxt = cur["z"] + step
             theta, T = system.split(nxt)
@@ -485,8 +515,9 @@ def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray],
     pieces : list of (x0, x1, P, kind)
         The structure and first guesses of its lattices (``kind`` 'point' or 'interval';
         for a point x1 = x0 and P = 1).
-    u_guess : (x, u)
-        A guess of u, interpolated onto the fitted mesh.
+    u_guess : (x, u) or (x, u, f)
+        A guess of u, mapped onto the fitted mesh (each half from its own end), and optionally
+        of the atoms' forces in increasing x (a previous fit's ``atoms[:, 1]``).
     tol : float
         On the KKT residuals and on the chains' equations.
     counts : tuple, optional
@@ -512,6 +543,8 @@ def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray],
     theta = _nudged(theta, problem.mesh.T, problem.mesh.window, problem.mesh.h)
     system = _System(problem, layout, theta, np.asarray(u_guess[0], float), np.asarray(u_guess[1], float), tol,
                      counts)
+    if len(u_guess) > 2 and u_guess[2] is not None:
+        system.f_start = np.asarray(u_guess[2], float)       # the atoms' forces, in increasing x
     cur, steps = _solve_offsets(system, theta, tol, jacobian)
     return _record(system, cur, steps, time.perf_counter() - t0)
 
