@@ -66,7 +66,7 @@ from .transcribe import Problem
 __all__ = ["FittedPiece", "Fitted", "FitError", "fit", "fit_pieces", "fit_event", "pieces_of"]
 
 #: Newton steps on the offsets, and on the KKT system of one offset vector (non-quadratic energies).
-MAX_OFFSET_STEPS, MAX_KKT_STEPS = 25, 30
+MAX_OFFSET_STEPS, MAX_KKT_STEPS = 25, 80
 
 #: Finite-difference step of the offsets' Jacobian, in units of the window.
 FD_STEP = 1e-7

@@ -13,7 +13,7 @@ started from the previous point (its arcs' division and its offsets' Jacobian ke
 structure change is predicted from the last two points — the contact length L against the
 next integer (a change of P), the curvature B''(x0) of a single contact point against 0 (the
 point becomes an interval) — and, when it falls within the next step, solved for at once, at
-this resolution and at half of it (the error estimate |T − T_coarse| / 3).  Before the contact
+this resolution and at half of it (the error estimate abs(T − T_coarse) / 3).  Before the contact
 sets in the points are plain solves of the uniform mesh (no atom to fit); the first one in
 contact gives the onset, solved for the same way.  Every point is checked after the fact
 (weights positive, windows not violated beyond the discretization's O(h³), L within (P − 1, P]):
@@ -54,16 +54,19 @@ class FittedBranch:
         ``L``, ``energy``, ``min_weight``, ``violation``.
     events : list of dict
         Per event: ``event`` ('onset of contact', 'single point → interval', 'P k → k+1'), ``T``,
-        ``T_coarse`` (half the resolution), ``error`` (|T − T_coarse| / 3), ``T_richardson``.
+        ``T_coarse`` (half the resolution), ``error`` (abs(T − T_coarse) / 3), ``T_richardson``.
     reason : str
         Why the run ended ('reached T_stop' or what went wrong).
     seconds : float
+    kkt_solves : int
+        KKT solves of the fitted steps and events.
     """
 
     points: list = field(default_factory=list)
     events: list = field(default_factory=list)
     reason: str = ""
     seconds: float = 0.0
+    kkt_solves: int = 0
 
     @property
     def reached(self) -> float:
@@ -100,7 +103,8 @@ def _event(problem: Problem, kind: str, x0: float, P: int, T_guess: float, guess
     jac[(kind, "fine")], jac[(kind, "coarse")] = fine.jacobian, coarse.jacobian
     err = abs(fine.T - coarse.T) / 3.0
     return ({"event": name, "T": fine.T, "T_coarse": coarse.T, "per_turn_coarse": n_c, "error": err,
-             "T_richardson": fine.T + (fine.T - coarse.T) / 3.0, "x0": fine.pieces[0].x0}, fine)
+             "T_richardson": fine.T + (fine.T - coarse.T) / 3.0, "x0": fine.pieces[0].x0,
+             "kkt_solves": fine.kkt_solves + coarse.kkt_solves}, fine)
 
 
 def _clear(T: float, pieces, w: float, h: float) -> bool:
@@ -120,7 +124,8 @@ def _violated(fd: Fitted) -> bool:
 
 
 def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *,
-             max_points: int = 5000) -> FittedBranch:
+             max_points: int = 5000, start: Fitted | None = None, max_events: int | None = None,
+             convex_only: bool = True) -> FittedBranch:
     """Follow the minimizer of a convex Problem (A) in T on the structure-fitted system.
 
     Parameters
@@ -132,6 +137,13 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
     dT : float
         The step in T between points (events are solved for wherever they fall, not at steps).
     max_points : int
+    start : Fitted, optional
+        A fitted point at T_start to start from (no discovery solve); its structure is followed.
+    max_events : int, optional
+        Stop after this many events (the sweep's locator asks for one).
+    convex_only : bool
+        Refuse a nonconvex problem (default).  A caller that follows one branch inside a short
+        bracket of T, where the branch has no fold (the sweeps' chains), may pass False.
 
     Returns
     -------
@@ -149,7 +161,7 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
     from .api import solve                      # the discovery solves (uniform mesh)
     if not T_stop > T_start:
         raise ValueError(f"follow_T: needs T_start < T_stop, got {T_start!r} and {T_stop!r}")
-    if not problem.convex:
+    if convex_only and not problem.convex:
         raise FitError("follow_T is a natural-parameter continuation: it needs a convex problem")
     t0 = time.perf_counter()
     n, w = problem.mesh.per_turn, problem.mesh.window
@@ -157,9 +169,11 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
     br = FittedBranch()
     jac: dict = {}
     T = T_start
-    # ---- no contact: plain solves of the uniform mesh until the first one in contact
     fd = None
-    while True:
+    if start is not None:
+        first, T, p, sol = start, start.T, start.problem, None
+    # ---- no contact: plain solves of the uniform mesh until the first one in contact
+    while start is None:
         p = at(T)
         sol = solve(p)
         if not sol.success:
@@ -172,7 +186,8 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
             br.reason = "reached T_stop"
             return _done(br, t0)
         T = min(T + dT, T_stop)
-    first = fit(sol, p)
+    if start is None:
+        first = fit(sol, p)
     kind, P = first.pieces[0].kind, first.pieces[0].P
     if br.points and kind == "point":
         ev, _ = _event(p, "onset", first.pieces[0].x0, 1, T, (sol.x, sol.u), "onset of contact", jac)
@@ -180,9 +195,10 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
             br.reason = f"the onset solved for at {ev['T']:.6g} is outside its bracket"
             return _done(br, t0)
         br.events.append(ev)
+        br.kkt_solves += ev["kkt_solves"]
     fd, prev = first, None
     br.points.append(_record(T, fd))
-    while T < T_stop and len(br.points) < max_points:
+    while T < T_stop and len(br.points) < max_points and (max_events is None or len(br.events) < max_events):
         T_next = min(T + dT, T_stop)
         pc = fd.pieces[0]
         event = None
@@ -200,8 +216,11 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
                 event = ("split", fd.T - c / slope)
         if event is not None:
             name = "single point → interval" if event[0] == "split" else f"P {P} → {P + 1}"
+            x0_guess = pc.x0
+            if prev is not None:
+                x0_guess += (pc.x0 - prev.pieces[0].x0) / (fd.T - prev.T) * (event[1] - fd.T)
             try:
-                ev, at_ev = _event(at(fd.T), event[0], pc.x0, P if event[0] == "p_change" else 1, event[1],
+                ev, at_ev = _event(at(fd.T), event[0], x0_guess, P if event[0] == "p_change" else 1, event[1],
                                    (fd.solution.x, fd.solution.u), name, jac)
             except FitError as exc:
                 br.reason = f"{name} near T = {event[1]:.6g} could not be solved for: {exc}"
@@ -210,6 +229,7 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
                 br.reason = f"{name} solved for at {ev['T']:.6g}, outside [{fd.T:.6g}, {T_next + dT:.6g}]"
                 return _done(br, t0)
             br.events.append(ev)
+            br.kkt_solves += ev["kkt_solves"]
             # the new structure just past the event: x0 keeps its place, the right margin T − x1 too
             T_new = ev["T"] + 3 * problem.mesh.h
             margin = ev["T"] - (ev["x0"] + (P * w if event[0] == "p_change" else 0.0))
@@ -229,7 +249,12 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
         # cell further on
         for _ in range(4):
             d = T_next - fd.T
-            if kind == "point":
+            if prev is not None:
+                # the lattices' secant from the last two points (x0 drifts with T for the rod)
+                q = prev.pieces[0]
+                v0, v1 = (pc.x0 - q.x0) / (fd.T - prev.T), (pc.x1 - q.x1) / (fd.T - prev.T)
+                pieces = [(pc.x0 + v0 * d, pc.x1 + v1 * d, P, kind)]
+            elif kind == "point":
                 pieces = [(pc.x0 + d / 2, pc.x0 + d / 2, 1, "point")]
             else:
                 pieces = [(pc.x0, pc.x1 + d, P, "interval")]
@@ -247,9 +272,12 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
             br.reason = (f"the structure ({kind}, P = {P}) does not hold at T = {T_next:.6g} and no event was "
                          f"predicted (min weight {nxt.min_weight:.3g}, violation {nxt.violation:.2g}, L = {npc.L:.6g})")
             return _done(br, t0)
+        br.kkt_solves += nxt.kkt_solves
         prev, fd, T = fd, nxt, T_next
         br.points.append(_record(T, fd))
-    br.reason = "reached T_stop" if T >= T_stop else f"max_points ({max_points}) reached"
+    br.reason = "reached T_stop" if T >= T_stop else \
+        f"max_events ({max_events}) reached" if max_events is not None and len(br.events) >= max_events else \
+        f"max_points ({max_points}) reached"
     return _done(br, t0)
 
 

@@ -49,7 +49,8 @@ from .config import Config, ConfigError, UsageError, check_output_dir
 from .io import (SWEEP_COLUMNS, analysis_summary, jsonable, load, load_point, write_events, write_json,
                  write_solution, write_sweep_table)
 from .corrector import Corrector
-from .fitted import FitError, fit_event
+from .fitted import FitError, fit, fit_event
+from .fitted_continuation import follow_T
 from .mesh import make_mesh
 from .solve import deferred
 from .workers import (DASK_NO_WORKERS_SECONDS, LOCK_FILE, MAX_POOL_LOSSES, FolderBusy,  # noqa: F401 (re-exported)
@@ -537,6 +538,19 @@ def _fitted_kind(br: dict) -> tuple[str, int, str] | None:
     return None
 
 
+@dataclass(frozen=True)
+class _Located:
+    """What a fitted event keeps for its record and for the next change of P."""
+
+    T: float
+    x0: float
+    min_weight: float
+    T_coarse: float
+    jacobian: np.ndarray | None
+    jacobian_coarse: np.ndarray | None
+    kkt_solves: int
+
+
 def _locate_fitted(br: dict, out_dir: str, previous: dict | None = None) -> dict | None:
     """A change of P, the onset (or loss) of contact, or a point becoming an interval (or back)
     solved for on the fitted system, or None.
@@ -544,7 +558,7 @@ def _locate_fitted(br: dict, out_dir: str, previous: dict | None = None) -> dict
     The event is one solve of :func:`rodopt.fitted.fit_event` (T an unknown, the structure at
     the event imposed) started from the bracket's point with the smaller P (the contact point
     at an onset or a split): O(h²) from the continuum's event, with no trial solves.  Its error is
-    estimated by the same solve on half the resolution, ``error`` = |T − T_coarse| / 3 (the
+    estimated by the same solve on half the resolution, ``error`` = abs(T − T_coarse) / 3 (the
     order 2 measured on the simple model: 1.1e-5 and 4.5e-5 at 100 and 50 per turn, ratio 4.0);
     the record's T_low and T_high are T ∓ 2·error, ``T_richardson`` = T + (T − T_coarse)/3.  None when it does not apply (no change
     of that kind, a problem the fitted discretization does not handle, a solve that failed or
@@ -573,27 +587,45 @@ def _locate_fitted(br: dict, out_dir: str, previous: dict | None = None) -> dict
         if previous is not None and event == "p_change" and previous["P"] == P - 1:
             T_guess, x0 = previous["T"] + problem.mesh.window, previous["x0"]
             J, Jc = previous["jacobian"], previous["jacobian_coarse"]
-        fine = fit_event(problem, event, x0, P, T_guess, (sol.x, sol.u), jacobian=J)
         n_c = max(2, problem.mesh.per_turn // 2)
-        coarse = fit_event(replace(problem, mesh=make_mesh(fine.T, n_c, problem.mesh.window)), event,
-                           fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u), jacobian=Jc)
+        try:
+            fine = fit_event(problem, event, x0, P, T_guess, (sol.x, sol.u), jacobian=J)
+            coarse = fit_event(replace(problem, mesh=make_mesh(fine.T, n_c, problem.mesh.window)), event,
+                               fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u), jacobian=Jc)
+        except FitError:
+            if event != "p_change" or side != "a":
+                raise
+            # from too far for a nonconvex energy's Newton (the rod: the lattices drift with T):
+            # walk the bracket on the fitted system with the structure held, and solve for the
+            # event from next to it (follow_T inside one bracket of one branch)
+            walk = follow_T(problem, T, br["b"]["T"], 0.1, start=fit(sol, problem), max_events=1,
+                            convex_only=False)
+            if not walk.events:
+                return None
+            e = walk.events[0]
+            fine = _Located(e["T"], e["x0"], walk.points[-1]["min_weight"], e["T_coarse"], None, None,
+                            walk.kkt_solves)
+            coarse = None
     except (FitError, ValueError, OSError, ConfigError, np.linalg.LinAlgError, RuntimeError):
         return None
+    if coarse is not None:
+        fine = _Located(fine.T, fine.pieces[0].x0, fine.min_weight, coarse.T, fine.jacobian, coarse.jacobian,
+                        fine.kkt_solves + coarse.kkt_solves)
     lo, hi = br["a"]["T"], br["b"]["T"]
     if not (lo < fine.T < hi) or (event != "onset" and fine.min_weight <= 0):
         return None
-    err = abs(fine.T - coarse.T) / 3.0          # Richardson's estimate of the fine solve's error
+    err = abs(fine.T - fine.T_coarse) / 3.0          # Richardson's estimate of the fine solve's error
     klo, khi = _key(br["a"]), _key(br["b"])
     kind = _EVENT_NAMES.get((klo[0], khi[0])) or f"P {klo[1]} → {khi[1]}"
     # the bracket: twice the estimate (measured on the 80-point sweep at 100 per turn: the
     # largest |T − exact| / estimate over its 39 changes of P is 1.09)
     return {"event": kind, "T_low": fine.T - 2 * err, "T_high": fine.T + 2 * err, "T": fine.T, "before": list(klo),
             "after": list(khi), "params": br["a"]["params"], "per_turn": br["a"]["per_turn"], "failed_trials": [],
-            "trials": 0, "located_by": "fitted", "error": err, "T_coarse": coarse.T, "per_turn_coarse": n_c,
-            "T_richardson": fine.T + (fine.T - coarse.T) / 3.0, "x0": fine.pieces[0].x0,
-            "fitted_solves": 2, "kkt_solves": fine.kkt_solves + coarse.kkt_solves, "T_bracket": [lo, hi],
-            "_next": {"P": P, "T": fine.T, "x0": fine.pieces[0].x0, "jacobian": fine.jacobian,
-                      "jacobian_coarse": coarse.jacobian}}
+            "trials": 0, "located_by": "fitted", "error": err, "T_coarse": fine.T_coarse, "per_turn_coarse": n_c,
+            "T_richardson": fine.T + (fine.T - fine.T_coarse) / 3.0, "x0": fine.x0,
+            "fitted_solves": 2, "kkt_solves": fine.kkt_solves, "T_bracket": [lo, hi],
+            "_next": {"P": P, "T": fine.T, "x0": fine.x0, "jacobian": fine.jacobian,
+                      "jacobian_coarse": fine.jacobian_coarse}}
 
 
 def _locate_chain(brackets: list[dict], out_dir: str, warm: bool = True,
