@@ -291,6 +291,7 @@ class _System:
         self.remeshed = counts is not None and not given
         self.u_start = (u0_x, u0)
         self.f_start = None
+        self.pos_start = None
         self.kkt_solves = 0
         self.quadratic = bool(getattr(problem.model, "quadratic", False))
         self.jacobian = None
@@ -334,7 +335,10 @@ class _System:
         if np.unique(idx).size != idx.size:
             raise FitError("two atoms on one window: the lattices of a piece coincide (a change of P)")
         if u is None:
-            u = _mapped(self.u_start[1], self.u_start[0], mesh.x)
+            if self.pos_start is not None and self.pos_start.size == pos.size:
+                u = _mapped_by_lattice(self.u_start[1], self.u_start[0], self.pos_start, mesh.x, pos)
+            else:
+                u = _mapped(self.u_start[1], self.u_start[0], mesh.x)
             f = self.f_start
         elif x_prev is not None and (x_prev.size != mesh.n or T != x_prev[-1]):
             u = _mapped(u, x_prev, mesh.x)
@@ -415,6 +419,22 @@ def _mapped(u: np.ndarray, x_old: np.ndarray, x: np.ndarray) -> np.ndarray:
     left = np.interp(np.minimum(x, 0.5 * T_old), x_old, u)
     right = np.interp(T_old - (T - np.maximum(x, T - 0.5 * T_old)), x_old, u)
     return np.where(x <= 0.5 * T, left, right)
+
+
+def _mapped_by_lattice(u: np.ndarray, x_old: np.ndarray, pos_old: np.ndarray, x: np.ndarray,
+                       pos: np.ndarray) -> np.ndarray:
+    """u from x_old onto x by the piecewise-linear map that takes the old atoms (and their window
+    ends, s + w) onto the new ones and the ends onto the ends: the structure moves with its lattices."""
+    T_old, T = float(x_old[-1]), float(x[-1])
+    a = np.concatenate([[0.0], pos_old, pos_old + 1.0, [T_old]])
+    b = np.concatenate([[0.0], pos, pos + 1.0, [T]])
+    o = np.argsort(a, kind="stable")
+    a, b = a[o], b[o]
+    keep = (a >= 0) & (a <= T_old) & (b >= 0) & (b <= T)
+    a, b = a[keep], b[keep]
+    if not (np.all(np.diff(a) > 0) and np.all(np.diff(b) > 0)):
+        return _mapped(u, x_old, x)
+    return np.interp(np.interp(x, b, a), x_old, u)
 
 
 def _curvature(x: np.ndarray, u: np.ndarray, pair) -> float:
@@ -515,9 +535,11 @@ def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray],
     pieces : list of (x0, x1, P, kind)
         The structure and first guesses of its lattices (``kind`` 'point' or 'interval';
         for a point x1 = x0 and P = 1).
-    u_guess : (x, u) or (x, u, f)
-        A guess of u, mapped onto the fitted mesh (each half from its own end), and optionally
-        of the atoms' forces in increasing x (a previous fit's ``atoms[:, 1]``).
+    u_guess : (x, u), (x, u, f) or (x, u, f, positions)
+        A guess of u, mapped onto the fitted mesh (each half from its own end), optionally of
+        the atoms' forces in increasing x (a previous fit's ``atoms[:, 1]``) and of their
+        positions (``atoms[:, 0]``): u is then mapped piecewise linearly with the atoms (and
+        the ends of their windows), as the structure moves.
     tol : float
         On the KKT residuals and on the chains' equations.
     counts : tuple, optional
@@ -545,6 +567,8 @@ def fit_pieces(problem: Problem, pieces, u_guess: tuple[np.ndarray, np.ndarray],
                      counts)
     if len(u_guess) > 2 and u_guess[2] is not None:
         system.f_start = np.asarray(u_guess[2], float)       # the atoms' forces, in increasing x
+    if len(u_guess) > 3 and u_guess[3] is not None:
+        system.pos_start = np.asarray(u_guess[3], float)     # and their positions: u is mapped with them
     cur, steps = _solve_offsets(system, theta, tol, jacobian)
     return _record(system, cur, steps, time.perf_counter() - t0)
 

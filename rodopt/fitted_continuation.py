@@ -74,6 +74,10 @@ class FittedBranch:
         return self.points[-1]["T"] if self.points else float("nan")
 
 
+#: A nonconvex problem's event is solved for from at most this far in T (closer steps first).
+APPROACH = 0.05
+
+
 def _record(T: float, fd: Fitted | None, energy: float | None = None) -> dict:
     if fd is None:
         return {"T": T, "structure": "none", "P": 0, "x0": None, "x1": None, "L": None, "energy": energy,
@@ -125,7 +129,7 @@ def _violated(fd: Fitted) -> bool:
 
 def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *,
              max_points: int = 5000, start: Fitted | None = None, max_events: int | None = None,
-             convex_only: bool = True) -> FittedBranch:
+             convex_only: bool = True, start_uniform=None) -> FittedBranch:
     """Follow the minimizer of a convex Problem (A) in T on the structure-fitted system.
 
     Parameters
@@ -141,6 +145,9 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
         A fitted point at T_start to start from (no discovery solve); its structure is followed.
     max_events : int, optional
         Stop after this many events (the sweep's locator asks for one).
+    start_uniform : Solution, optional
+        The uniform-mesh solution `start` was fitted from (a nonconvex problem's steps continue it
+        with the corrector and refit).
     convex_only : bool
         Refuse a nonconvex problem (default).  A caller that follows one branch inside a short
         bracket of T, where the branch has no fold (the sweeps' chains), may pass False.
@@ -159,6 +166,7 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
     ['onset of contact', 'single point → interval', 'P 1 → 2']
     """
     from .api import solve                      # the discovery solves (uniform mesh)
+    from .corrector import Corrector
     if not T_stop > T_start:
         raise ValueError(f"follow_T: needs T_start < T_stop, got {T_start!r} and {T_stop!r}")
     if convex_only and not problem.convex:
@@ -169,9 +177,10 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
     br = FittedBranch()
     jac: dict = {}
     T = T_start
-    fd = None
+    fd, uniform = None, None
     if start is not None:
         first, T, p, sol = start, start.T, start.problem, None
+        uniform = start_uniform
     # ---- no contact: plain solves of the uniform mesh until the first one in contact
     while start is None:
         p = at(T)
@@ -187,7 +196,7 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
             return _done(br, t0)
         T = min(T + dT, T_stop)
     if start is None:
-        first = fit(sol, p)
+        first, uniform = fit(sol, p), sol
     kind, P = first.pieces[0].kind, first.pieces[0].P
     if br.points and kind == "point":
         ev, _ = _event(p, "onset", first.pieces[0].x0, 1, T, (sol.x, sol.u), "onset of contact", jac)
@@ -214,6 +223,10 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
             slope = (c - c_prev) / (fd.T - prev.T)
             if slope < 0 and c + slope * (T_next - fd.T) <= 0:
                 event = ("split", fd.T - c / slope)
+        if event is not None and not problem.convex and event[1] - fd.T > APPROACH and \
+                (event[0] != "p_change" or P * w - pc.L > 5 * problem.mesh.h):
+            # a nonconvex energy's event system has a small basin: step closer first
+            T_next, event = fd.T + 0.6 * (event[1] - fd.T), None
         if event is not None:
             name = "single point → interval" if event[0] == "split" else f"P {P} → {P + 1}"
             x0_guess = pc.x0
@@ -262,8 +275,18 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
                 break
             T_next = min(T_next + problem.mesh.h, T_stop)
         try:
-            nxt = fit_pieces(at(T_next), pieces, (fd.solution.x, fd.solution.u), counts=fd.counts,
-                             jacobian=fd.jacobian)
+            if problem.convex:
+                nxt = fit_pieces(at(T_next), pieces, (fd.solution.x, fd.solution.u), counts=fd.counts,
+                                 jacobian=fd.jacobian)
+            else:
+                # a nonconvex energy's fitted system is steep in the offsets (the rod at T = 3.8, 100
+                # per turn: dr/dx0 ≈ 250–550, Newton fails 1e-4 from the root): each step is the
+                # uniform mesh's corrector from the last uniform point, then its refit
+                uni = Corrector(uniform).solve(at(T_next)) if uniform is not None else solve(at(T_next))
+                if not uni.success:
+                    raise FitError(f"the uniform corrector failed ({uni.status})")
+                nxt = fit(uni, at(T_next))
+                uniform = uni
         except FitError as exc:
             br.reason = f"the fitted step to T = {T_next:.6g} failed: {exc}"
             return _done(br, t0)

@@ -599,7 +599,7 @@ def _locate_fitted(br: dict, out_dir: str, previous: dict | None = None) -> dict
             # walk the bracket on the fitted system with the structure held, and solve for the
             # event from next to it (follow_T inside one bracket of one branch)
             walk = follow_T(problem, T, br["b"]["T"], 0.1, start=fit(sol, problem), max_events=1,
-                            convex_only=False)
+                            convex_only=False, start_uniform=sol)
             if not walk.events:
                 return None
             e = walk.events[0]

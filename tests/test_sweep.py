@@ -280,3 +280,19 @@ def test_the_changes_of_P_of_a_chain_take_two_trials_each_once_predicted_by_the_
     assert all(n == 2 for n in trials[3:]), trials
     # no trial fell back to IPOPT (the corrector's rounds for trials: TRIAL_ROUNDS)
     assert {load_point(f)[0].method for f in (tmp_path / "p" / "trials").glob("*.nc")} == {"corrector"}
+
+
+def test_the_rod_s_change_of_P_is_solved_for_on_the_fitted_system_and_converges(tmp_path):
+    import json
+    ev = {}
+    for n in (50, 100):
+        run_sweep({"model": {"name": "rod", "params": {"r": 2.0, "alpha": 0.5}}, "mesh": {"per_turn": n},
+                   "sweep": {"T": [4.5, 5.0]}}, tmp_path / str(n), log=lambda s: None)
+        (e,) = json.loads((tmp_path / str(n) / "events.json").read_text())["events"]
+        assert e["event"] == "P 3 → 4" and e["located_by"] == "fitted"
+        ev[n] = e
+    # O(h^2): the coarse estimate predicts the change between the two resolutions
+    # (measured: T = 4.8693406 at 50, 4.8691913 at 100, error estimates 2.1e-4 and 5.0e-5)
+    d = abs(ev[50]["T"] - ev[100]["T"])
+    assert d < 4e-4 and ev[100]["error"] < 1e-4
+    assert abs(ev[50]["T_richardson"] - ev[100]["T_richardson"]) < 0.1 * d
