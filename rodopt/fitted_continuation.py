@@ -205,7 +205,7 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
             return _done(br, t0)
         br.events.append(ev)
         br.kkt_solves += ev["kkt_solves"]
-    fd, prev = first, None
+    fd, prev, retries = first, None, 0
     br.points.append(_record(T, fd))
     while T < T_stop and len(br.points) < max_points and (max_events is None or len(br.events) < max_events):
         T_next = min(T + dT, T_stop)
@@ -236,8 +236,14 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
                 ev, at_ev = _event(at(fd.T), event[0], x0_guess, P if event[0] == "p_change" else 1, event[1],
                                    (fd.solution.x, fd.solution.u), name, jac)
             except FitError as exc:
-                br.reason = f"{name} near T = {event[1]:.6g} could not be solved for: {exc}"
-                return _done(br, t0)
+                room = event[0] != "p_change" or P * w - pc.L > 3 * problem.mesh.h
+                if problem.convex or retries >= 3 or not room:
+                    br.reason = f"{name} near T = {event[1]:.6g} could not be solved for: {exc}"
+                    return _done(br, t0)
+                # a nonconvex energy's event system from too far: one step halfway closer, then again
+                retries += 1
+                T_next, event = fd.T + 0.5 * (event[1] - fd.T), None
+        if event is not None:
             if not fd.T < ev["T"] < T_next + dT:
                 br.reason = f"{name} solved for at {ev['T']:.6g}, outside [{fd.T:.6g}, {T_next + dT:.6g}]"
                 return _done(br, t0)
@@ -249,8 +255,16 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
             P = P + 1 if event[0] == "p_change" else 1
             kind = "interval"
             pieces = [(ev["x0"], T_new - margin, P, "interval")]
+            retries = 0
             try:
-                fd, prev = fit_pieces(at(T_new), pieces, (at_ev.solution.x, at_ev.solution.u)), None
+                if problem.convex:
+                    fd, prev = fit_pieces(at(T_new), pieces, (at_ev.solution.x, at_ev.solution.u)), None
+                else:
+                    T_new = ev["T"] + 5 * problem.mesh.h      # (the refit refuses L within 1.5 h of P)
+                    uni = Corrector(uniform).solve(at(T_new)) if uniform is not None else solve(at(T_new))
+                    if not uni.success:
+                        raise FitError(f"the uniform corrector failed ({uni.status})")
+                    fd, prev, uniform = fit(uni, at(T_new)), None, uni
             except FitError as exc:
                 br.reason = f"the structure after {name} could not be fitted at T = {T_new:.6g}: {exc}"
                 return _done(br, t0)
