@@ -1056,7 +1056,8 @@ def _events(rows: list[dict], points: list[SweepPoint], out: Path, warm: bool, w
         return 0
     brackets = _brackets(rows, points)
     if brackets:
-        log(f"locating {len(brackets)} event(s) by bisection in T (to {EVENT_TOL:g})")
+        log(f"locating {len(brackets)} event(s): on the fitted system where it applies, else by "
+            f"bisection in T (to {EVENT_TOL:g})")
     evs, solved, k = [], 0, 0
     tasks = [(grp, str(out), warm) for grp in _event_groups(brackets, workers)]
     with closing(_run_tasks(_locate_chain, tasks, workers, scheduler, log, lambda: _stored_count(out))) as results:
@@ -1066,8 +1067,12 @@ def _events(rows: list[dict], points: list[SweepPoint], out: Path, warm: bool, w
                 solved += n
                 if e is not None:
                     evs.append(e)
-                    log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.4f} "
-                        f"(between {e['T_low']:.4f} and {e['T_high']:.4f})")
+                    if e.get("located_by") == "fitted":
+                        log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.7f} ± {e['error']:.1e} "
+                            f"(fitted; Richardson {e['T_richardson']:.7f})")
+                    else:
+                        log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.4f} "
+                            f"(between {e['T_low']:.4f} and {e['T_high']:.4f})")
     evs.sort(key=lambda e: (e["params"], e["per_turn"], e["T"]))
     write_events(out / "events.json", EVENT_TOL, evs)
     digest = hashlib.sha256((out / "events.json").read_bytes()).hexdigest()

@@ -395,7 +395,9 @@ def test_rerun_of_a_finished_sweep_solves_nothing(tmp_path, monkeypatch):
     first = run_sweep(spec, out, log=lambda s: None)
     first_seconds = time.perf_counter() - t0
     events = (out / "events.json").read_bytes()
-    assert len(json.loads(events)["events"]) == 2 and list((out / "trials").glob("*.nc"))
+    evs = json.loads(events)["events"]
+    # each event either solved for on the fitted system (no trial solve) or bisected (stored trials)
+    assert len(evs) == 2 and all(e.get("located_by") == "fitted" for e in evs) or list((out / "trials").glob("*.nc"))
     solves = []
     real = sweep._solve_point
     monkeypatch.setattr(sweep, "_solve_point", lambda *a: solves.append(a) or real(*a))
@@ -408,7 +410,8 @@ def test_rerun_of_a_finished_sweep_solves_nothing(tmp_path, monkeypatch):
     assert "0 point(s) and 0 event trial(s) solved" in lines[-1]
     assert (out / "events.json").read_bytes() == events
     assert rerun_seconds <= 0.05 * first_seconds + 1.0, (rerun_seconds, first_seconds)
-    # events.json gone (or its inputs record): the bisection replays its stored trials
+    # events.json gone (or its inputs record): located again (the bisection replays its stored
+    # trials; the fitted system solves again, the same numbers), no point solved
     (out / "events.json").unlink()
     lines.clear()
     run_sweep(spec, out, log=lines.append)
