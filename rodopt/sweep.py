@@ -522,6 +522,10 @@ def _hint(br: dict, located: list[tuple[tuple[int, int], float]], ends: dict | N
 #: Version of the fitted locator (part of the events' input key: a new one locates again).
 FITTED_LOCATOR = 1
 
+#: A fitted event whose windows dip below −FITTED_VIOLATION is not taken (measured at the
+#: events of the simple model and the rod: 1e-13 to 4e-13): the caller bisects.
+FITTED_VIOLATION = 1e-8
+
 
 def _fitted_kind(br: dict) -> tuple[str, int, str] | None:
     """(fit_event's event, P at the event, side of the bracket whose point starts it) for the
@@ -549,6 +553,7 @@ class _Located:
     jacobian: np.ndarray | None
     jacobian_coarse: np.ndarray | None
     kkt_solves: int
+    violation: float | None = None
 
 
 def _locate_fitted(br: dict, out_dir: str, previous: dict | None = None) -> dict | None:
@@ -610,9 +615,10 @@ def _locate_fitted(br: dict, out_dir: str, previous: dict | None = None) -> dict
         return None
     if coarse is not None:
         fine = _Located(fine.T, fine.pieces[0].x0, fine.min_weight, coarse.T, fine.jacobian, coarse.jacobian,
-                        fine.kkt_solves + coarse.kkt_solves)
+                        fine.kkt_solves + coarse.kkt_solves, fine.violation)
     lo, hi = br["a"]["T"], br["b"]["T"]
-    if not (lo < fine.T < hi) or (event != "onset" and fine.min_weight <= 0):
+    if not (lo < fine.T < hi) or (event != "onset" and fine.min_weight <= 0) or \
+            (fine.violation is not None and fine.violation > FITTED_VIOLATION):
         return None
     err = abs(fine.T - fine.T_coarse) / 3.0          # Richardson's estimate of the fine solve's error
     klo, khi = _key(br["a"]), _key(br["b"])
@@ -623,7 +629,7 @@ def _locate_fitted(br: dict, out_dir: str, previous: dict | None = None) -> dict
             "after": list(khi), "params": br["a"]["params"], "per_turn": br["a"]["per_turn"], "failed_trials": [],
             "trials": 0, "located_by": "fitted", "error": err, "T_coarse": fine.T_coarse, "per_turn_coarse": n_c,
             "T_richardson": fine.T + (fine.T - fine.T_coarse) / 3.0, "x0": fine.x0,
-            "fitted_solves": 2, "kkt_solves": fine.kkt_solves, "T_bracket": [lo, hi],
+            "fitted_solves": 2, "kkt_solves": fine.kkt_solves, "T_bracket": [lo, hi], "violation": fine.violation,
             "_next": {"P": P, "T": fine.T, "x0": fine.x0, "jacobian": fine.jacobian,
                       "jacobian_coarse": fine.jacobian_coarse}}
 
