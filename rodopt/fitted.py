@@ -593,7 +593,8 @@ def fit_event(problem: Problem, event: str, x0: float, P: int, T: float, u_guess
     event : {'p_change', 'onset', 'split'}
     x0, P, T : float, int, float
         Guesses of the first atom and of T; P the integer length at a change of P (1 at an onset).
-    u_guess : (x, u)
+    u_guess : (x, u) or (x, u, f)
+        A guess of u (and of the event's atoms' forces, in increasing x).
     jacobian : ndarray, optional
         ``Fitted.jacobian`` of a nearby event (the previous change of P of a chain): Newton starts
         with it and updates it (Broyden) instead of differencing.
@@ -619,6 +620,8 @@ def fit_event(problem: Problem, event: str, x0: float, P: int, T: float, u_guess
     theta = _nudged(theta, T, prob.mesh.window, prob.mesh.h)
     system = _System(prob, layout, theta, np.asarray(u_guess[0], float), np.asarray(u_guess[1], float), tol,
                      event=event)
+    if len(u_guess) > 2 and u_guess[2] is not None:
+        system.f_start = np.asarray(u_guess[2], float)       # the event's atoms' forces, increasing x
     cur, steps = _solve_offsets(system, np.concatenate([theta, [T]]), tol, jacobian)
     return _record(system, cur, steps, time.perf_counter() - t0)
 

@@ -232,9 +232,23 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
             x0_guess = pc.x0
             if prev is not None:
                 x0_guess += (pc.x0 - prev.pieces[0].x0) / (fd.T - prev.T) * (event[1] - fd.T)
+            last = br.events[-1] if br.events else None
+            if event[0] == "p_change" and last is not None and last["event"] == f"P {P - 1} → {P}" and \
+                    abs(last["T"] + w - event[1]) < 0.05:
+                # the structure theorem: the next change of P one window on, x0 where it was (the
+                # rod's and the simple model's to 1e-7): a far better guess than the secant
+                event, x0_guess = (event[0], last["T"] + w), last["x0"]
+            # u from the last fit; a nonconvex energy's from the uniform corrector's point, whose
+            # boundary layers are the solution's own
+            guess = (fd.solution.x, fd.solution.u) if problem.convex or uniform is None else (uniform.x, uniform.u)
+            if event[0] == "p_change" and not problem.convex:
+                # the merged atoms' forces: each event atom x0 + i takes the fit's atoms nearest it
+                s = x0_guess + w * np.arange(P + 1)
+                near = np.argmin(np.abs(fd.atoms[:, 0][:, None] - s[None, :]), axis=1)
+                guess = guess + (np.bincount(near, weights=fd.atoms[:, 1], minlength=P + 1),)
             try:
                 ev, at_ev = _event(at(fd.T), event[0], x0_guess, P if event[0] == "p_change" else 1, event[1],
-                                   (fd.solution.x, fd.solution.u), name, jac)
+                                   guess, name, jac)
             except FitError as exc:
                 room = event[0] != "p_change" or P * w - pc.L > 3 * problem.mesh.h
                 if problem.convex or retries >= 3 or not room:
