@@ -49,6 +49,9 @@ from .config import Config, ConfigError, UsageError, check_output_dir
 from .io import (SWEEP_COLUMNS, analysis_summary, jsonable, load, load_point, write_events, write_json,
                  write_solution, write_sweep_table)
 from .corrector import Corrector
+from .fitted import FitError, fit, fit_event
+from .fitted_continuation import follow_T
+from .mesh import make_mesh
 from .solve import deferred
 from .workers import (DASK_NO_WORKERS_SECONDS, LOCK_FILE, MAX_POOL_LOSSES, FolderBusy,  # noqa: F401 (re-exported)
                       WorkersLost, folder_lock as _folder_lock, run_tasks as _run_tasks)
@@ -516,15 +519,136 @@ def _hint(br: dict, located: list[tuple[tuple[int, int], float]], ends: dict | N
     return out
 
 
+#: Version of the fitted locator (part of the events' input key: a new one locates again).
+FITTED_LOCATOR = 1
+
+#: A fitted event whose windows dip below −FITTED_VIOLATION is not taken (measured at the
+#: events of the simple model and the rod: 1e-13 to 4e-13): the caller bisects.
+FITTED_VIOLATION = 1e-8
+
+
+def _fitted_kind(br: dict) -> tuple[str, int, str] | None:
+    """(fit_event's event, P at the event, side of the bracket whose point starts it) for the
+    structure changes the fitted system solves for directly, else None."""
+    if br["kind"] != "structure":
+        return None
+    klo, khi = _key(br["a"]), _key(br["b"])
+    if klo[0] == khi[0] == "interval" and None not in (klo[1], khi[1]) and abs(klo[1] - khi[1]) == 1:
+        return "p_change", int(min(klo[1], khi[1])), "a" if klo[1] < khi[1] else "b"
+    if {klo[0], khi[0]} == {"none", "point"}:
+        return "onset", 1, "b" if khi[0] == "point" else "a"
+    if {klo[0], khi[0]} == {"point", "interval"}:
+        return "split", 1, "a" if klo[0] == "point" else "b"
+    return None
+
+
+@dataclass(frozen=True)
+class _Located:
+    """What a fitted event keeps for its record and for the next change of P."""
+
+    T: float
+    x0: float
+    min_weight: float
+    T_coarse: float
+    jacobian: np.ndarray | None
+    jacobian_coarse: np.ndarray | None
+    kkt_solves: int
+    violation: float | None = None
+
+
+def _locate_fitted(br: dict, out_dir: str, previous: dict | None = None) -> dict | None:
+    """A change of P, the onset (or loss) of contact, or a point becoming an interval (or back)
+    solved for on the fitted system, or None.
+
+    The event is one solve of :func:`rodopt.fitted.fit_event` (T an unknown, the structure at
+    the event imposed) started from the bracket's point with the smaller P (the contact point
+    at an onset or a split): O(h²) from the continuum's event, with no trial solves.  Its error is
+    estimated by the same solve on half the resolution, ``error`` = abs(T − T_coarse) / 3 (the
+    order 2 measured on the simple model: 1.1e-5 and 4.5e-5 at 100 and 50 per turn, ratio 4.0);
+    the record's T_low and T_high are T ∓ 2·error, ``T_richardson`` = T + (T − T_coarse)/3.  None when it does not apply (no change
+    of that kind, a problem the fitted discretization does not handle, a solve that failed or
+    landed outside the bracket): the caller bisects instead.  `previous`, the last fitted
+    change of P of the chain (one less), predicts this one: T one window on, the same x0, and
+    its Jacobians (Broyden from there: 3–4 KKT solves per event instead of 7–13).
+    """
+    spec = _fitted_kind(br)
+    if spec is None:
+        return None
+    event, P, side = spec
+    row = br[side]
+    base = br["config"]
+    try:
+        cfg = Config.from_dict({**base, "domain": {**base["domain"], "T": row["T"]}})
+        problem = build(cfg).problem
+        sol = load(Path(out_dir) / "points" / f"{row['id']}.nc")
+        x0, x1, T = row.get("x0"), row.get("x1"), float(row["T"])
+        if x0 is None or not sol.success:
+            return None
+        x0 = float(x0)
+        # the event's T from the anchors: x0 stays, the right margin T − x1 stays; or one
+        # window after the chain's last change of P
+        T_guess = x0 + P * problem.mesh.window + (T - float(x1)) if event == "p_change" else T
+        J = Jc = None
+        if previous is not None and event == "p_change" and previous["P"] == P - 1:
+            T_guess, x0 = previous["T"] + problem.mesh.window, previous["x0"]
+            J, Jc = previous["jacobian"], previous["jacobian_coarse"]
+        n_c = max(2, problem.mesh.per_turn // 2)
+        try:
+            fine = fit_event(problem, event, x0, P, T_guess, (sol.x, sol.u), jacobian=J)
+            coarse = fit_event(replace(problem, mesh=make_mesh(fine.T, n_c, problem.mesh.window)), event,
+                               fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u), jacobian=Jc)
+        except FitError:
+            if event != "p_change" or side != "a":
+                raise
+            # from too far for a nonconvex energy's Newton (the rod: the lattices drift with T):
+            # walk the bracket on the fitted system with the structure held, and solve for the
+            # event from next to it (follow_T inside one bracket of one branch)
+            walk = follow_T(problem, T, br["b"]["T"], 0.1, start=fit(sol, problem), max_events=1,
+                            convex_only=False, start_uniform=sol)
+            if not walk.events:
+                return None
+            e = walk.events[0]
+            fine = _Located(e["T"], e["x0"], walk.points[-1]["min_weight"], e["T_coarse"], None, None,
+                            walk.kkt_solves)
+            coarse = None
+    except (FitError, ValueError, OSError, ConfigError, np.linalg.LinAlgError, RuntimeError):
+        return None
+    if coarse is not None:
+        fine = _Located(fine.T, fine.pieces[0].x0, fine.min_weight, coarse.T, fine.jacobian, coarse.jacobian,
+                        fine.kkt_solves + coarse.kkt_solves, fine.violation)
+    lo, hi = br["a"]["T"], br["b"]["T"]
+    if not (lo < fine.T < hi) or (event != "onset" and fine.min_weight <= 0) or \
+            (fine.violation is not None and fine.violation > FITTED_VIOLATION):
+        return None
+    err = abs(fine.T - fine.T_coarse) / 3.0          # Richardson's estimate of the fine solve's error
+    klo, khi = _key(br["a"]), _key(br["b"])
+    kind = _EVENT_NAMES.get((klo[0], khi[0])) or f"P {klo[1]} → {khi[1]}"
+    # the bracket: twice the estimate (measured on the 80-point sweep at 100 per turn: the
+    # largest |T − exact| / estimate over its 39 changes of P is 1.09)
+    return {"event": kind, "T_low": fine.T - 2 * err, "T_high": fine.T + 2 * err, "T": fine.T, "before": list(klo),
+            "after": list(khi), "params": br["a"]["params"], "per_turn": br["a"]["per_turn"], "failed_trials": [],
+            "trials": 0, "located_by": "fitted", "error": err, "T_coarse": fine.T_coarse, "per_turn_coarse": n_c,
+            "T_richardson": fine.T + (fine.T - fine.T_coarse) / 3.0, "x0": fine.x0,
+            "fitted_solves": 2, "kkt_solves": fine.kkt_solves, "T_bracket": [lo, hi], "violation": fine.violation,
+            "_next": {"P": P, "T": fine.T, "x0": fine.x0, "jacobian": fine.jacobian,
+                      "jacobian_coarse": fine.jacobian_coarse}}
+
+
 def _locate_chain(brackets: list[dict], out_dir: str, warm: bool = True,
                   tol: float = EVENT_TOL) -> list[tuple[dict | None, int]]:
     """:func:`_locate` for the brackets of one chain in order of T, each change of P predicted from those before.
 
     See :func:`_hint`.  Returns one (event, trials solved) per bracket.
     """
-    out, located, ends = [], [], None
+    out, located, ends, previous = [], [], None, None
     for br in sorted(brackets, key=lambda b: b["a"]["T"]):
         window = float(br["config"].get("constraint", {}).get("window", 1.0))
+        ev = _locate_fitted(br, out_dir, previous)
+        if ev is not None:
+            previous = ev.pop("_next")
+            out.append((ev, 0))
+            continue
+        previous = None
         hint = _hint(br, located, ends, window)
         ev, n, new_ends = _locate_from(br, out_dir, warm, tol, hint)
         out.append((ev, n))
@@ -751,7 +875,7 @@ def _events_key(rows: list[dict], warm: bool, tol: float) -> str:
     """Hash of what the events are located from: the rows (ids hash the configs), warm, tolerance."""
     # through jsonable: a fresh row holds NumPy numbers, a stored one (read back) plain ones
     canon = json.dumps(jsonable({"rows": [{k: r.get(k) for k in _EVENT_INPUTS} for r in rows], "warm": warm,
-                                 "tol": tol, "rodopt": __version__}), sort_keys=True)
+                                 "tol": tol, "rodopt": __version__, "locator": FITTED_LOCATOR}), sort_keys=True)
     return hashlib.sha256(canon.encode()).hexdigest()
 
 
@@ -938,7 +1062,8 @@ def _events(rows: list[dict], points: list[SweepPoint], out: Path, warm: bool, w
         return 0
     brackets = _brackets(rows, points)
     if brackets:
-        log(f"locating {len(brackets)} event(s) by bisection in T (to {EVENT_TOL:g})")
+        log(f"locating {len(brackets)} event(s): on the fitted system where it applies, else by "
+            f"bisection in T (to {EVENT_TOL:g})")
     evs, solved, k = [], 0, 0
     tasks = [(grp, str(out), warm) for grp in _event_groups(brackets, workers)]
     with closing(_run_tasks(_locate_chain, tasks, workers, scheduler, log, lambda: _stored_count(out))) as results:
@@ -948,8 +1073,12 @@ def _events(rows: list[dict], points: list[SweepPoint], out: Path, warm: bool, w
                 solved += n
                 if e is not None:
                     evs.append(e)
-                    log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.4f} "
-                        f"(between {e['T_low']:.4f} and {e['T_high']:.4f})")
+                    if e.get("located_by") == "fitted":
+                        log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.7f} ± {e['error']:.1e} "
+                            f"(fitted; Richardson {e['T_richardson']:.7f})")
+                    else:
+                        log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.4f} "
+                            f"(between {e['T_low']:.4f} and {e['T_high']:.4f})")
     evs.sort(key=lambda e: (e["params"], e["per_turn"], e["T"]))
     write_events(out / "events.json", EVENT_TOL, evs)
     digest = hashlib.sha256((out / "events.json").read_bytes()).hexdigest()

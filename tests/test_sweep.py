@@ -74,11 +74,13 @@ def test_events_contact_onset_and_point_to_interval(tmp_path):
     kinds = [e["event"] for e in ev]
     assert kinds == ["onset of contact", "single point → interval"]
     onset, split = ev
-    assert onset["T_high"] - onset["T_low"] <= 1e-3
-    assert onset["T_low"] - 1e-3 <= t1 <= onset["T_high"] + 1e-3          # 2.72872, to the tolerance
-    # the discrete point → interval change is resolved only to O(h): two atoms closer than
-    # about h are one atom (measured: 3.6665 at 50, 3.6392 at 200 per turn against 3.6342)
-    assert abs(split["T"] - tc) <= 2 / 100
+    # both solved for on the fitted system (a point of weight 0; a point with B' = B'' = 0):
+    # O(h^2), measured 9.3e-5 and 2.1e-5 at 100 per turn (on the uniform mesh the split was
+    # resolved only to O(h): 3.6392 at 200 per turn against 3.6339)
+    assert onset["located_by"] == split["located_by"] == "fitted"
+    assert abs(onset["T"] - t1) < 2e-4 and abs(split["T"] - tc) < 5e-5
+    for e, exact in ((onset, t1), (split, tc)):
+        assert e["T_low"] <= exact <= e["T_high"] and e["T_high"] - e["T_low"] <= 1e-3
 
 
 def test_dask_local_cluster_gives_the_same_table_and_survives_a_killed_worker(tmp_path):
@@ -193,17 +195,53 @@ def test_the_events_root_extrapolates_each_side_and_takes_the_secant_across_a_na
     assert _root([], 1.0, 2.0) is None
 
 
-def test_a_change_of_P_is_located_from_the_branch_in_a_few_trials(tmp_path):
+def test_a_change_of_P_is_solved_for_on_the_fitted_system_within_1e_4(tmp_path):
     import json
     from rodopt.exact import p_change_thresholds
+    run_sweep({"mesh": {"per_turn": 50}, "sweep": {"T": [4.0, 4.5, 5.0, 5.5]}}, tmp_path / "p", log=lambda s: None)
+    (e,) = json.loads((tmp_path / "p" / "events.json").read_text())["events"]
+    exact = p_change_thresholds(1)[0]                        # T_c + 1 = 4.63392
+    assert e["event"] == "P 1 → 2" and e["located_by"] == "fitted" and e["T_bracket"] == [4.5, 5.0]
+    # O(h^2) on the fitted system (measured 4.5e-5 at h = 0.02), not O(h) after it as on the uniform mesh
+    assert abs(e["T"] - exact) < 1e-4
+    # the error estimate from half the resolution is honest: the bracket holds the exact event
+    assert e["T_low"] <= exact <= e["T_high"] and abs(e["T"] - exact) <= 2 * e["error"]
+    assert abs(e["T_richardson"] - exact) < 0.5 * abs(e["T"] - exact)
+    # no trial solves: one fitted solve at each resolution
+    assert e["trials"] == 0 and not list((tmp_path / "p" / "trials").glob("*.nc"))
+
+
+def test_changes_of_P_on_the_fitted_system_converge_like_h2_one_window_apart(tmp_path):
+    import json
+    from rodopt.exact import p_change_thresholds
+    Ts = [4.0 + 0.5 * k for k in range(15)]                       # P 1 -> 2 ... P 7 -> 8
+    exact = p_change_thresholds(7)
+    err = {}
+    for n in (25, 50):
+        run_sweep({"mesh": {"per_turn": n}, "sweep": {"T": Ts}}, tmp_path / str(n), log=lambda s: None)
+        ev = json.loads((tmp_path / str(n) / "events.json").read_text())["events"]
+        assert [e["event"] for e in ev] == [f"P {p} → {p + 1}" for p in range(1, 8)]
+        assert all(e["located_by"] == "fitted" for e in ev)
+        err[n] = np.array([e["T"] for e in ev]) - exact
+        # the structure theorem: the changes one window apart
+        assert np.allclose(np.diff([e["T"] for e in ev]), 1.0, atol=1e-4)
+    assert np.abs(err[50]).max() < 1e-4
+    ratio = np.abs(err[25]) / np.abs(err[50])
+    assert 3.0 < np.median(ratio) < 5.5, ratio
+
+
+def test_the_bisection_still_locates_a_change_of_P_where_the_fitted_system_does_not_apply(tmp_path, monkeypatch):
+    import json
+    import rodopt.sweep as sweep
+    from rodopt.exact import p_change_thresholds
+    monkeypatch.setattr(sweep, "_locate_fitted", lambda br, out_dir, previous=None: None)
     run_sweep({"mesh": {"per_turn": 50}, "sweep": {"T": [4.0, 4.5, 5.0, 5.5]}}, tmp_path / "p", log=lambda s: None)
     (e,) = json.loads((tmp_path / "p" / "events.json").read_text())["events"]
     assert e["event"] == "P 1 → 2" and e["T_high"] - e["T_low"] <= 1e-3 and e["T_low"] <= e["T"] <= e["T_high"]
     # bisection from a bracket of 0.5 to 1e-3 takes 9 trials; the indicator's estimates 5
     assert e["trials"] <= 5 == len(list((tmp_path / "p" / "trials").glob("*.nc")))
-    # the discrete event sits O(h) after the exact one (h = 0.02)
-    exact = p_change_thresholds(1)[0]                        # T_c + 1 = 4.63392
-    assert 0 <= e["T"] - exact <= 2 * 0.02
+    # the discrete event on the uniform mesh sits O(h) after the exact one (h = 0.02)
+    assert 0 <= e["T"] - p_change_thresholds(1)[0] <= 2 * 0.02
 
 
 def test_the_next_change_of_P_is_predicted_from_the_ones_before():
@@ -225,9 +263,11 @@ def test_the_next_change_of_P_is_predicted_from_the_ones_before():
     assert _hint({**br(2, 5.5), "kind": "jump"}, [((1, 2), 4.64)], None, 1.0) is None
 
 
-def test_the_changes_of_P_of_a_chain_take_two_trials_each_once_predicted(tmp_path):
+def test_the_changes_of_P_of_a_chain_take_two_trials_each_once_predicted_by_the_bisection(tmp_path, monkeypatch):
     import json
+    import rodopt.sweep as sweep
     from rodopt.io import load_point
+    monkeypatch.setattr(sweep, "_locate_fitted", lambda br, out_dir, previous=None: None)
     Ts = [4.0 + 0.5 * k for k in range(15)]                       # P 1 -> 2 ... P 7 -> 8
     run_sweep({"mesh": {"per_turn": 50}, "sweep": {"T": Ts}}, tmp_path / "p", log=lambda s: None)
     ev = json.loads((tmp_path / "p" / "events.json").read_text())["events"]
@@ -240,3 +280,19 @@ def test_the_changes_of_P_of_a_chain_take_two_trials_each_once_predicted(tmp_pat
     assert all(n == 2 for n in trials[3:]), trials
     # no trial fell back to IPOPT (the corrector's rounds for trials: TRIAL_ROUNDS)
     assert {load_point(f)[0].method for f in (tmp_path / "p" / "trials").glob("*.nc")} == {"corrector"}
+
+
+def test_the_rod_s_change_of_P_is_solved_for_on_the_fitted_system_and_converges(tmp_path):
+    import json
+    ev = {}
+    for n in (50, 100):
+        run_sweep({"model": {"name": "rod", "params": {"r": 2.0, "alpha": 0.5}}, "mesh": {"per_turn": n},
+                   "sweep": {"T": [4.5, 5.0]}}, tmp_path / str(n), log=lambda s: None)
+        (e,) = json.loads((tmp_path / str(n) / "events.json").read_text())["events"]
+        assert e["event"] == "P 3 → 4" and e["located_by"] == "fitted"
+        ev[n] = e
+    # O(h^2): the coarse estimate predicts the change between the two resolutions
+    # (measured: T = 4.8693406 at 50, 4.8691913 at 100, error estimates 2.1e-4 and 5.0e-5)
+    d = abs(ev[50]["T"] - ev[100]["T"])
+    assert d < 4e-4 and ev[100]["error"] < 1e-4
+    assert abs(ev[50]["T_richardson"] - ev[100]["T_richardson"]) < 0.1 * d
