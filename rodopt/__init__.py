@@ -23,13 +23,13 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from ._version import __version__  # noqa: E402
 
 from .analysis import Analysis, Check, Diagnostics  # noqa: E402
-from .api import analyze, check, continue_branch, crosscheck, run, solve, trace_event, verify  # noqa: E402
+from .api import analyze, check, continue_branch, crosscheck, fit, run, solve, trace_event, verify  # noqa: E402
 from .build import Setup, build, build_problem  # noqa: E402
 from .config import Config, ConfigError  # noqa: E402
 from .constraints import Constraint, Length, Shortening, Windows  # noqa: E402
 from .continuation import ContinuationResult, follow_branch, parameter_family, stability  # noqa: E402
 from .corrector import Corrector, FromCoarse  # noqa: E402
-from .fitted import Fitted, FitError, FittedPiece, fit  # noqa: E402
+from .fitted import Fitted, FitError, FittedPiece  # noqa: E402
 from .io import load, write_results, write_solution  # noqa: E402
 from .kkt import KKTPoint  # noqa: E402
 from .mesh import Mesh, make_mesh  # noqa: E402

@@ -1188,3 +1188,23 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
             if log is not None:
                 log(f"  wrote {out / 'curve.csv'}, {out / 'curve.json'}")
         return TraceRun(curve, table, record, out, True, problem_at2)
+
+
+def fit(solution: Solution, problem: Problem | None = None, *, tol: float = 1e-11):
+    """Refit a uniform-mesh solution on the structure-fitted mesh (:func:`rodopt.fitted.fit`).
+
+    Parameters
+    ----------
+    solution : Solution
+        A solution of Problem (A) on its uniform shift-closed mesh, e.g. ``rodopt.load(path)``.
+    problem : Problem, optional
+        Its problem; by default rebuilt from ``solution.config``.
+    tol : float
+        Passed on.
+
+    Returns
+    -------
+    rodopt.fitted.Fitted
+    """
+    from .fitted import fit as fit_on_lattices
+    return fit_on_lattices(solution, _problem_of(solution, problem), tol=tol)

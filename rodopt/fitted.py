@@ -358,7 +358,7 @@ class _System:
         elif self.event == "onset":          # a contact point of weight 0, B' = 0 there
             r = np.array([du[0], f[0]])
         else:                                # "split": a contact point with B' = B'' = 0 there
-            r = np.array([du[0], _curvature(mesh.x, u, pairs[0])])
+            r = np.array([du[0], window_curvature(mesh.x, u, pairs[0])])
         return dict(z=np.asarray(z, float).copy(), theta=theta.copy(), T=T, mesh=mesh, problem=prob, u=u, f=f,
                     idx=idx, pos=pos, lat=lat, piece=piece, r=r, energy=e)
 
@@ -437,7 +437,7 @@ def _mapped_by_lattice(u: np.ndarray, x_old: np.ndarray, pos_old: np.ndarray, x:
     return np.interp(np.interp(x, b, a), x_old, u)
 
 
-def _curvature(x: np.ndarray, u: np.ndarray, pair) -> float:
+def window_curvature(x: np.ndarray, u: np.ndarray, pair) -> float:
     """B''(s+) = u'(s + w) − u'(s) at a window (s, s + w), each u' the second-order one-sided
     difference over the two cells after the node (equal cells: both arcs are divided evenly;
     the cells after s and after s + w have the same lengths on a shift-closed mesh)."""
@@ -626,7 +626,7 @@ def fit_event(problem: Problem, event: str, x0: float, P: int, T: float, u_guess
     return _record(system, cur, steps, time.perf_counter() - t0)
 
 
-def fit(solution: Solution, problem: Problem | None = None, *, tol: float = 1e-11) -> Fitted:
+def fit(solution: Solution, problem: Problem, *, tol: float = 1e-11) -> Fitted:
     """Refit a uniform-mesh solution on the structure-fitted mesh.
 
     The pieces and lattices come from the solution's analysis (its polished atoms); the
@@ -638,8 +638,8 @@ def fit(solution: Solution, problem: Problem | None = None, *, tol: float = 1e-1
     ----------
     solution : Solution
         A solution of Problem (A) on its uniform shift-closed mesh.
-    problem : Problem, optional
-        Its problem (default: rebuilt from ``solution.config``).
+    problem : Problem
+        Its problem (:func:`rodopt.fit` rebuilds it from ``solution.config`` when not given).
     tol : float
 
     Returns
@@ -660,9 +660,6 @@ def fit(solution: Solution, problem: Problem | None = None, *, tol: float = 1e-1
     >>> [(pc.kind, pc.P) for pc in fd.pieces], round(fd.pieces[0].x0, 4)
     ([('interval', 3)], 1.282)
     """
-    if problem is None:
-        from .api import _problem_of            # the API rebuilds a stored solution's problem
-        problem = _problem_of(solution, None)
     _check_scope(problem)
     if not solution.success:
         raise FitError(f"the discovery solve was not successful ({solution.status})")

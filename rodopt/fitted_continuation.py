@@ -89,7 +89,7 @@ def _record(T: float, fd: Fitted | None, energy: float | None = None) -> dict:
 
 def _curvature(fd: Fitted) -> float:
     """B''(x0+) of a single contact point on the fitted mesh (the split's indicator)."""
-    from .fitted import _curvature as curv        # the same differences as fit_event's 'split'
+    from .fitted import window_curvature as curv        # the same differences as fit_event's 'split'
     sol = fd.solution
     k = int(np.flatnonzero(sol.force)[0])
     pair = fd.problem.mesh.pairs[k]
