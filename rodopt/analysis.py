@@ -215,6 +215,9 @@ class Analysis:
     thickness : dict or None
         For a thick rod (``constraint.thickness``): its contacts, atoms, force per turn and
         the minimal distance between turns recomputed from u (:mod:`rodopt.thickness`).
+    fitted : dict or None
+        The structure-fitted refit's atoms, contact set and error estimate
+        (:func:`rodopt.fitted_report.fitted_contact`; ``rodopt solve`` fills it in).
     """
 
     kkt: KKTPoint
@@ -236,6 +239,7 @@ class Analysis:
     theory_reasons: list = field(default_factory=list)
     certificate: Certificate | None = None
     thickness: dict | None = None
+    fitted: dict | None = None
 
     @property
     def theory_applicable(self) -> bool:

@@ -27,6 +27,7 @@ from .build import build, build_problem
 from .bvp import solve_structured
 from .config import Config, ConfigError
 from .diagnostics import diagnose
+from .fitted_report import fitted_contact
 from .io import write_results
 from .corrector import correct, default_method
 from .kkt import KKTPoint, energy_derivatives, kkt_residual
@@ -298,13 +299,15 @@ def run(cfg: Config, out_dir: str | Path) -> tuple[Solution, Analysis | None]:
     A failed solve still writes both files, with ``success: false``, its diagnostics
     and no analysis.  A solution that the second-order check proves a saddle is left along
     its direction of negative curvature (:func:`leave_saddle`); the minimizer reached is
-    written, with the saddle in ``summary.json`` (``saddle``).
+    written, with the saddle in ``summary.json`` (``saddle``); ``contact.fitted``: the refit.
     """
     setup = build(cfg)
     sol = _solve(cfg, setup.problem, setup.method, setup.options)
     an = analyze(sol, setup.problem) if sol.success else None
     if an is not None and an.diagnostics is not None and an.diagnostics.saddle:
         sol, an = leave_saddle(cfg, setup, sol, an)
+    if an is not None and an.thickness is None:     # the atoms again, O(h²), on the fitted mesh
+        an = replace(an, fitted=fitted_contact(setup.problem, sol))
     write_results(out_dir, sol, an, None if an is not None else diagnose(setup.problem, sol))
     return sol, an
 
@@ -1033,8 +1036,8 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
         ``'p-change'`` (the P of an interval changes), ``'fold'`` or ``'bifurcation'``.
     key, key2 : str
         The continuation keys (:func:`rodopt.build.continuation_keys`): KEY along which the
-        event is located, KEY2 along which it is followed; different, neither one that changes
-        the mesh (:func:`rodopt.build.check_continuation_keys2`).
+        event is located, KEY2 along which it is followed; different; ``domain.T`` as either runs
+        on the fitted system (:func:`rodopt.fitted_curves.trace_config_curve`).
     range2 : (float, float)
         ``(--from2, --to2)``: the range of KEY2; the configured value of KEY2 must lie in it.
     range : (float, float), optional
@@ -1091,7 +1094,9 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
         raise ConfigError(f"--event {event}: unknown event; expected one of {', '.join(TRACE_EVENTS)}")
     if method not in ("auto", "extended", "relocate"):
         raise ConfigError(f"--method {method}: expected auto, extended or relocate")
-    check_continuation_keys2(cfg, key, key2)
+    from .fitted_curves import check_fitted_keys, fitted_family2, trace_config_curve
+    fitted = "domain.T" in (key, key2)        # on the structure-fitted system (rodopt.fitted_curves)
+    check_fitted_keys(cfg, key, key2, event, method) if fitted else check_continuation_keys2(cfg, key, key2)
     try:
         lo2, hi2 = range2
     except (TypeError, ValueError):
@@ -1119,7 +1124,7 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
             with_value(cfg_a, k, v)
         except ConfigError as exc:
             raise ConfigError(f"{exc} (at {name} {v:g}, the end of the range of {k})") from None
-    problem_at2 = continuation_family2(cfg_a, key, key2)
+    problem_at2 = (fitted_family2 if fitted else continuation_family2)(cfg_a, key, key2)
     setup = build(cfg_a)
     data = cfg_a.to_dict()
     data["output"]["dir"] = None
@@ -1153,7 +1158,8 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
                 f"towards {b:g}, then following it over {key2} ∈ [{lo2:g}, {hi2:g}]")
         from .continuation import ContinuationOptions
         try:
-            curve = trace_special_point(problem_at2, event, (min(a, b), max(a, b)), (lo2, hi2), lam0=a, mu0=mu0,
+            curve = trace_config_curve(problem_at2, event, key, key2, (a, b), (lo2, hi2), mu0, opts) if fitted else \
+                trace_special_point(problem_at2, event, (min(a, b), max(a, b)), (lo2, hi2), lam0=a, mu0=mu0,
                                         start=sol, direction=1 if b > a else -1, key=key, key2=key2,
                                         method=method, options=opts,
                                         continuation=ContinuationOptions(locate_tol=opts.locate_tol,
@@ -1165,8 +1171,8 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
         summary = {"kind": curve.kind, "method": curve.method, "points": len(curve),
                    "tolerance": curve.tolerance, "max_error": float(np.max(curve.error)),
                    "cost": curve.cost.tolist(), "cost_total": int(curve.cost.sum()),
-                   "cost_unit": ("Newton iterations" if curve.method == "extended" else
-                                 "corrector points and solves"),
+                   "cost_unit": {"extended": "Newton iterations", "fitted": "fitted KKT solves"}.get(
+                       curve.method, "corrector points and solves"),
                    "windows": curve.windows.tolist(), "start": curve.start,
                    "ends": [e.replace("μ", key2).replace("λ", key) for e in curve.ends],
                    "detail": curve.detail.replace("μ₀", key2).replace("λ", key), "start_solve": {"status": sol.status, "method": sol.method,

@@ -522,6 +522,9 @@ def _solve(args) -> int:
               + ("; the discrete KKT certificate does not apply (not a discrete solution)" if exact else
                  f"; KKT residual {an.kkt.residual_before['max']:.1e} -> {an.kkt.residual_after['max']:.1e}"))
         print(_diagnostics_line(an.diagnostics, sol))
+        if an.fitted is not None:
+            from .fitted_report import fitted_line
+            print(fitted_line(an.fitted))
     if not sol.success:
         return EXIT_FAILED
     code = EXIT_OK if an is None else _verdict(an)

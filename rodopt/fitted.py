@@ -437,7 +437,7 @@ def _mapped_by_lattice(u: np.ndarray, x_old: np.ndarray, pos_old: np.ndarray, x:
     return np.interp(np.interp(x, b, a), x_old, u)
 
 
-def _curvature(x: np.ndarray, u: np.ndarray, pair) -> float:
+def window_curvature(x: np.ndarray, u: np.ndarray, pair) -> float:
     """B''(s+) = u'(s + w) − u'(s) at a window (s, s + w), each u' the second-order one-sided
     difference over the two cells after the node (equal cells: both arcs are divided evenly;
     the cells after s and after s + w have the same lengths on a shift-closed mesh)."""
@@ -450,6 +450,9 @@ def _curvature(x: np.ndarray, u: np.ndarray, pair) -> float:
     if j + 2 >= x.size:
         raise FitError("the contact point is within two cells of the end of the window range")
     return d(j) - d(i)
+
+
+_curvature = window_curvature
 
 
 def _solve_offsets(system: _System, z: np.ndarray, tol: float, jacobian: np.ndarray | None = None):
@@ -661,8 +664,13 @@ def fit(solution: Solution, problem: Problem | None = None, *, tol: float = 1e-1
     ([('interval', 3)], 1.282)
     """
     if problem is None:
-        from .api import _problem_of            # the API rebuilds a stored solution's problem
-        problem = _problem_of(solution, None)
+        # rebuilt from the stored configuration here, not through the API (which imports this
+        # module's callers: the two-parameter curves in T)
+        from .build import build_problem
+        from .config import Config
+        if not solution.config:
+            raise FitError("this solution carries no config (solved from a Problem); pass the problem")
+        problem = build_problem(Config.from_dict(solution.config))
     _check_scope(problem)
     if not solution.success:
         raise FitError(f"the discovery solve was not successful ({solution.status})")

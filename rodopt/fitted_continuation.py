@@ -89,7 +89,7 @@ def _record(T: float, fd: Fitted | None, energy: float | None = None) -> dict:
 
 def _curvature(fd: Fitted) -> float:
     """B''(x0+) of a single contact point on the fitted mesh (the split's indicator)."""
-    from .fitted import _curvature as curv        # the same differences as fit_event's 'split'
+    from .fitted import window_curvature as curv   # the same differences as fit_event's 'split'
     sol = fd.solution
     k = int(np.flatnonzero(sol.force)[0])
     pair = fd.problem.mesh.pairs[k]
@@ -165,7 +165,10 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
     >>> [e["event"] for e in br.events]
     ['onset of contact', 'single point → interval', 'P 1 → 2']
     """
-    from .api import solve                      # the discovery solves (uniform mesh)
+    from .corrector import default_method       # the discovery solves (uniform mesh), as rodopt.solve's
+
+    def solve(p):
+        return default_method(p).solve(p)
     from .corrector import Corrector
     if not T_stop > T_start:
         raise ValueError(f"follow_T: needs T_start < T_stop, got {T_start!r} and {T_stop!r}")

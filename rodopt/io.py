@@ -174,6 +174,7 @@ def analysis_summary(an: Analysis) -> dict:
             "case": "pieces" if many else pr.case if pr else _no_piece_case(an),
             "g1": pr.g1 if pr else None, "g2": pr.g2 if pr else None,
             "P": pr.P if pr else None, "p": pr.p if pr else None,
+            **({"fitted": an.fitted} if an.fitted is not None else {}),
         },
         "kkt": {"residual_before": an.kkt.residual_before["max"],
                 "residual_after": an.kkt.residual_after["max"],
@@ -941,11 +942,11 @@ CURVE_VALUE_COLUMNS = ("error", "energy")
 
 def write_curve_table(path: str | os.PathLike, table: dict) -> None:
     """Write ``curve.csv``: the columns of :meth:`rodopt.twoparam.EventCurve.table` in its order
-    (KEY2, KEY, ``error``, ``energy``), one row per curve point in arclength order; floats to
-    full precision, non-finite as empty; atomically."""
+    (KEY2, KEY, ``error``, ``energy``, then any further columns of the curve), one row per curve
+    point in arclength order; floats to full precision, non-finite as empty; atomically."""
     import csv
     cols = list(table)
-    if len(cols) != 4 or tuple(cols[2:]) != CURVE_VALUE_COLUMNS:
+    if len(cols) < 4 or tuple(cols[2:4]) != CURVE_VALUE_COLUMNS:
         raise ValueError(f"curve table: expected the columns KEY2, KEY, error, energy, got {cols}")
     n = {len(np.asarray(v)) for v in table.values()}
     if len(n) != 1:
@@ -959,12 +960,13 @@ def write_curve_table(path: str | os.PathLike, table: dict) -> None:
 
 
 def read_curve_table(path: str | os.PathLike) -> dict:
-    """``curve.csv`` (a file or the curve folder) as columns: {KEY2: array, KEY: array, ``'error'``, ``'energy'``}.
+    """``curve.csv`` (a file or the curve folder) as columns: {KEY2: array, KEY: array, ``'error'``,
+    ``'energy'``, and any further columns (a fitted curve's ``x0``, ``T_coarse``, …)}.
 
     Raises
     ------
     ValueError
-        If the file is missing or not a curve table (four columns ending in ``error``, ``energy``).
+        If the file is missing or not a curve table (KEY2, KEY, ``error``, ``energy`` first).
     """
     import csv
     path = _folder_file(path, CURVE_FILE)
@@ -973,10 +975,11 @@ def read_curve_table(path: str | os.PathLike) -> dict:
             rows = list(csv.reader(fh))
     except OSError as exc:
         raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
-    if not rows or len(rows[0]) != 4 or tuple(rows[0][2:]) != CURVE_VALUE_COLUMNS or rows[0][0] == rows[0][1]:
+    if not rows or len(rows[0]) < 4 or tuple(rows[0][2:4]) != CURVE_VALUE_COLUMNS or rows[0][0] == rows[0][1]:
         raise ValueError(f"{str(path)!r} is not a rodopt curve table (columns KEY2, KEY, error, energy)")
     try:
-        data = np.array([[float(v) if v != "" else np.nan for v in r] for r in rows[1:]], float).reshape(-1, 4)
+        data = np.array([[float(v) if v != "" else np.nan for v in r] for r in rows[1:]],
+                        float).reshape(-1, len(rows[0]))
     except ValueError as exc:
         raise ValueError(f"{str(path)!r}: not a number in the curve table ({exc})") from None
     return {c: data[:, i].copy() for i, c in enumerate(rows[0])}
@@ -1030,7 +1033,8 @@ def read_curve(path: str | os.PathLike):
                       tolerance=float(s.get("tolerance", np.nan)), method=str(s.get("method", "")), cost=cost,
                       windows=windows, u=np.zeros((n, 0)), start=int(s.get("start", 0)),
                       ends=tuple(s.get("ends", ("", ""))), detail=str(s.get("detail", "")),
-                      seconds=float(s.get("curve_seconds", 0.0)))
+                      seconds=float(s.get("curve_seconds", 0.0)),
+                      extra={c: v for c, v in list(table.items())[4:]})
 
 
 def is_curve_dir(path: str | os.PathLike) -> bool:

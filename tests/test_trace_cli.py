@@ -127,7 +127,8 @@ def test_a_rerun_solves_nothing(onset_run, capsys, monkeypatch):
 
 
 @pytest.mark.parametrize("change, words", [
-    (["--param2", "domain.T"], ["--param2 domain.T", "not supported", "mesh"]),
+    # domain.T is a key of the fitted curves (tests/test_fitted_twoparam.py): its range is checked
+    (["--param2", "domain.T"], ["--param2 domain.T", "outside"]),
     (["--param2", "model.params.nope"], ["--param2 model.params.nope", "no parameter 'nope'"]),
     (["--param2", "domain.ends"], ["--param2 domain.ends", "same key"]),
     (["--param2", "domain.u_left"], ["--param2 domain.u_left", "domain.ends"]),

@@ -116,6 +116,14 @@ class EventCurve:
     detail : str
         The special point as located at μ₀, and the symmetry used.
     seconds : float
+    extra : dict
+        Further columns of ``curve.csv``, after the four (name → array, one value per point):
+        a curve on the structure-fitted system (``method='fitted'``) adds ``x0``,
+        ``T_coarse``, ``per_turn_coarse``, ``T_richardson`` and ``error_T``
+        (:mod:`rodopt.fitted_curves`).
+    fitted : tuple
+        The :class:`rodopt.fitted.Fitted` event solutions of a fitted curve (their meshes
+        differ from point to point, so ``u`` has no columns there).
     """
 
     kind: str
@@ -134,17 +142,22 @@ class EventCurve:
     ends: tuple = ("", "")
     detail: str = ""
     seconds: float = 0.0
+    extra: dict = field(default_factory=dict, repr=False)
+    fitted: tuple = field(default=(), repr=False)
 
     def __len__(self) -> int:
         return int(self.mu.size)
 
     def table(self) -> dict:
-        """The columns of ``curve.csv``: μ and λ under their keys, then ``error`` and ``energy``."""
-        if self.key == self.key2 or {self.key, self.key2} & {"error", "energy"}:
+        """The columns of ``curve.csv``: μ and λ under their keys, then ``error`` and ``energy``
+        (and the :attr:`extra` columns after them)."""
+        if self.key == self.key2 or {self.key, self.key2} & ({"error", "energy"} | set(self.extra)):
             raise ValueError(f"curve table: the keys {self.key!r} and {self.key2!r} must differ from each other "
-                             "and from 'error' and 'energy'")
-        return {self.key2: self.mu.copy(), self.key: self.lam.copy(), "error": self.error.copy(),
-                "energy": self.energy.copy()}
+                             f"and from {['error', 'energy', *self.extra]}")
+        out = {self.key2: self.mu.copy(), self.key: self.lam.copy(), "error": self.error.copy(),
+               "energy": self.energy.copy()}
+        out.update({k: np.asarray(v, float).copy() for k, v in self.extra.items()})
+        return out
 
     def lam_at(self, mu: float) -> float:
         """λ* at `mu` by linear interpolation between the curve's points (the curve must be a graph over μ)."""
