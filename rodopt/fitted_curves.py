@@ -58,12 +58,15 @@ _FOLLOW_NAMES = {"onset": "onset of contact", "interval": "single point → inte
 VIOLATION, WEIGHT_TOL = 1.0, 1e-8
 
 
-def _located(problem_at: Callable, event: str, p0: float, T_from: float, T_to: float, dT: float):
-    """The first `event` along T from T_from towards T_to at p₀ (follow_T's event record) or None."""
+def _located(problem_at: Callable, event: str, p0: float, T_from: float, T_to: float, dT: float,
+             name: str | None = None, convex_only: bool = True):
+    """The first `event` along T from T_from towards T_to at p₀ (follow_T's event record) or None;
+    with `name` the event of that follow_T name (e.g. ``'P 3 → 4'``)."""
     lo, hi = min(T_from, T_to), max(T_from, T_to)
-    want = {"onset": 1, "interval": 2, "p-change": 3}[event]
-    br = follow_T(problem_at(p0, lo), lo, hi, dT, max_events=None if T_to < T_from else want)
-    match = [e for e in br.events if (e["event"].startswith("P ") if event == "p-change" else
+    want = None if name is not None or T_to < T_from else {"onset": 1, "interval": 2, "p-change": 3}[event]
+    br = follow_T(problem_at(p0, lo), lo, hi, dT, max_events=want, convex_only=convex_only)
+    match = [e for e in br.events if (e["event"] == name if name is not None else
+                                      e["event"].startswith("P ") if event == "p-change" else
                                       e["event"] == _FOLLOW_NAMES[event])]
     if not match:
         return None, br
@@ -75,14 +78,32 @@ def _event_P(record: dict, event: str) -> int:
 
 
 def _solve_point(problem_at, kind: str, p: float, T: float, x0: float, P: int, guess, jac: dict, tol: float):
-    """fit_event at p (from T, x0 and `guess`) at the problem's resolution and at half of it."""
+    """fit_event at p (from T, x0 and `guess`) at the problem's resolution and at a coarser one
+    (half, else two thirds of it: the rod's KKT Newton fails at 25 per turn beyond α = 0.5148)."""
+    from .corrector import default_method
     fine_p = problem_at(p, T)
+    n = fine_p.mesh.per_turn
     fine = fit_event(fine_p, kind, x0, P, T, guess, tol=tol, jacobian=jac.get("fine"))
-    n_c = max(2, fine_p.mesh.per_turn // 2)
-    coarse_p = replace(problem_at(p, fine.T), mesh=make_mesh(fine.T, n_c, fine_p.mesh.window))
-    coarse = fit_event(coarse_p, kind, fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u),
-                       tol=tol, jacobian=jac.get("coarse"))
-    jac["fine"], jac["coarse"] = fine.jacobian, coarse.jacobian
+    for k, n_c in enumerate(dict.fromkeys((max(2, n // 2), max(2, (2 * n) // 3)))):
+        coarse_p = replace(problem_at(p, fine.T), mesh=make_mesh(fine.T, n_c, fine_p.mesh.window))
+        try:
+            coarse = fit_event(coarse_p, kind, fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u),
+                               tol=tol, jacobian=jac.get("coarse") if k == 0 else None)
+            break
+        except FitError:
+            # from the fine solution the coarse KKT Newton may fail for a nonconvex energy: u
+            # from the coarse uniform mesh's own solve
+            uni = default_method(coarse_p).solve(coarse_p)
+            try:
+                if not uni.success:
+                    raise FitError(f"the coarse uniform solve failed ({uni.status})")
+                coarse = fit_event(coarse_p, kind, fine.pieces[0].x0, P, fine.T, (uni.x, uni.u), tol=tol)
+                break
+            except FitError:
+                if n_c == max(2, (2 * n) // 3):
+                    raise
+    jac["fine"] = fine.jacobian
+    jac["coarse"] = coarse.jacobian if n_c == max(2, n // 2) else None
     return fine, coarse, n_c
 
 
@@ -99,7 +120,7 @@ def _bad(fd, kind: str) -> str:
 def trace_fitted_event(problem_at: Callable[[float, float], Problem], event: str, p_range, T_range, p0: float,
                        T_from: float, T_to: float, *, key: str = "domain.T", key2: str = "mu",
                        T_is_key: bool = True, options: CurveOptions | None = None, dT: float = 0.1,
-                       tol: float = 1e-11) -> EventCurve:
+                       tol: float = 1e-11, name: str | None = None, convex_only: bool = True) -> EventCurve:
     """Trace a contact event in the (p, T) plane on the structure-fitted system.
 
     Parameters
@@ -125,6 +146,13 @@ def trace_fitted_event(problem_at: Callable[[float, float], Problem], event: str
         follow_T's step in T while locating.
     tol : float
         Of the fitted system's equations (:func:`rodopt.fitted.fit_event`).
+    name : str, optional
+        Take the located event of this follow_T name (``'P 3 → 4'``) instead of the first of its kind.
+    convex_only : bool
+        follow_T's: False lets a nonconvex problem be located (follow_T's steps are then the
+        uniform corrector's, refitted); the located event is solved again from a uniform solve
+        at its T and must come back to the same T (within 10 times its error estimate), else the
+        location fails.
 
     Returns
     -------
@@ -161,7 +189,7 @@ def trace_fitted_event(problem_at: Callable[[float, float], Problem], event: str
     T_lo, T_hi = sorted(map(float, T_range))
     M = p_hi - p_lo
     try:
-        rec, br = _located(problem_at, event, p0, T_from, T_to, dT)
+        rec, br = _located(problem_at, event, p0, T_from, T_to, dT, name, convex_only)
     except FitError as exc:
         raise RuntimeError(f"the {event} could not be located along T from {T_from:g} to {T_to:g} at {p0:g}: "
                            f"{exc}") from None
@@ -179,6 +207,11 @@ def trace_fitted_event(problem_at: Callable[[float, float], Problem], event: str
         fine, coarse, n_c = _solve_point(problem_at, kind, p0, rec["T"], rec["x0"], P, (sol.x, sol.u), jac, tol)
     except FitError as exc:
         raise RuntimeError(f"the fitted {event} at {p0:g} did not converge from T = {rec['T']:.8g}: {exc}") from None
+    if abs(fine.T - rec["T"]) > max(10 * rec["error"], 1e-8):
+        # a nonconvex problem's uniform solve may be on another branch (the same event comes back
+        # within O(h²), not exactly: the fitted mesh's arcs are divided as at the T guess)
+        raise RuntimeError(f"the fitted {event} at {p0:g} came back at T = {fine.T:.10g}, not at the located "
+                           f"{rec['T']:.10g}")
     first = _row(p0, fine, coarse, n_c)
     detail = (f"{rec['event']} at T = {fine.T:.10g} ({key2 if T_is_key else key} = {p0:g}), fitted at "
               f"{fine.problem.mesh.per_turn} and {n_c} per turn; located by follow_T")
@@ -208,11 +241,24 @@ def trace_fitted_event(problem_at: Callable[[float, float], Problem], event: str
             x0_pred = last["x0"] + slope_x * (p - last["p"])
             fd = last["fitted"]
             guess = (fd.solution.x, fd.solution.u, fd.atoms[:, 1])
-            try:
-                f_, c_, n_c = _solve_point(problem_at, kind, p, T_pred, x0_pred, P, guess, local, tol)
-                why = _bad(f_, kind)
-            except FitError as exc:
-                f_, why = None, str(exc)
+            f_ = None
+            for attempt in ("chain", "uniform"):
+                try:
+                    if attempt == "uniform":
+                        # the last point's u failed as a guess (a nonconvex energy's KKT Newton has a
+                        # small basin: the rod at α = 0.5148, P 2 → 3): u from a solve of the uniform
+                        # mesh at the predicted T
+                        from .corrector import default_method
+                        pp = problem_at(p, T_pred)
+                        uni = default_method(pp).solve(pp)
+                        if not uni.success:
+                            break
+                        guess, local = (uni.x, uni.u), {}
+                    f_, c_, n_c = _solve_point(problem_at, kind, p, T_pred, x0_pred, P, guess, local, tol)
+                    why = _bad(f_, kind)
+                    break
+                except FitError as exc:
+                    f_, why = None, str(exc)
             if f_ is None:
                 dp *= 0.5
                 local = dict(jac)
@@ -253,11 +299,11 @@ def trace_fitted_event(problem_at: Callable[[float, float], Problem], event: str
 
 
 def _row(p: float, fine, coarse, n_c: int) -> dict:
-    err = abs(fine.T - coarse.T) / 3.0
+    # O(h²): T_h = T + C h², so T − T* ≈ (T − T_coarse) / ((n / n_c)² − 1) (3 at half the resolution)
+    q = (fine.problem.mesh.per_turn / n_c) ** 2 - 1.0
     return {"p": float(p), "T": fine.T, "x0": fine.pieces[0].x0, "T_coarse": coarse.T, "per_turn_coarse": n_c,
-            "error": err, "T_richardson": fine.T + (fine.T - coarse.T) / 3.0, "energy": fine.energy,
-            "cost": fine.kkt_solves + coarse.kkt_solves, "fitted": fine}
-
+            "error": abs(fine.T - coarse.T) / q, "T_richardson": fine.T + (fine.T - coarse.T) / q,
+            "energy": fine.energy, "cost": fine.kkt_solves + coarse.kkt_solves, "fitted": fine}
 
 
 # ---- the configuration's curves (rodopt.api.trace_event with domain.T as a key) --------------
