@@ -13,7 +13,9 @@ natural continuation in that parameter: each point one ``fit_event`` started fro
 prediction (T and x0 from the last two points; u, the atoms' forces and the offsets' Jacobian
 from the last point), and the same solve at half the resolution, from which the error estimate
 against the continuum, ``abs(T − T_coarse) / 3`` (the measured order is 2), and Richardson's value
-``T + (T − T_coarse) / 3``.  The step grows by ``CurveOptions.grow`` after a success and halves
+``T + (T − T_coarse) / 3`` (where the half-resolution solve does not converge, two thirds or twice
+the resolution, with the factor 1 / ((n / n_c)² − 1); a point whose guess from the last point
+fails is tried again from a uniform solve at its predicted T).  The step grows by ``CurveOptions.grow`` after a success and halves
 after a failure, down to ``ds_min``.  Every point is checked after the fact: atoms' weights not
 negative (the onset's, 0 by construction, aside), the windows between the atoms not violated
 beyond O(h³).
@@ -78,13 +80,15 @@ def _event_P(record: dict, event: str) -> int:
 
 
 def _solve_point(problem_at, kind: str, p: float, T: float, x0: float, P: int, guess, jac: dict, tol: float):
-    """fit_event at p (from T, x0 and `guess`) at the problem's resolution and at a coarser one
-    (half, else two thirds of it: the rod's KKT Newton fails at 25 per turn beyond α = 0.5148)."""
+    """fit_event at p (from T, x0 and `guess`) at the problem's resolution and at a second one:
+    half of it, else two thirds, else twice it (the rod's fitted KKT Newton fails at 25 and 33
+    per turn for α ∈ [0.515, 0.54], P 2 → 3, and converges at 50)."""
     from .corrector import default_method
     fine_p = problem_at(p, T)
     n = fine_p.mesh.per_turn
     fine = fit_event(fine_p, kind, x0, P, T, guess, tol=tol, jacobian=jac.get("fine"))
-    for k, n_c in enumerate(dict.fromkeys((max(2, n // 2), max(2, (2 * n) // 3)))):
+    tries = tuple(dict.fromkeys((max(2, n // 2), max(2, (2 * n) // 3), 2 * n)))
+    for k, n_c in enumerate(tries):
         coarse_p = replace(problem_at(p, fine.T), mesh=make_mesh(fine.T, n_c, fine_p.mesh.window))
         try:
             coarse = fit_event(coarse_p, kind, fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u),
@@ -100,7 +104,7 @@ def _solve_point(problem_at, kind: str, p: float, T: float, x0: float, P: int, g
                 coarse = fit_event(coarse_p, kind, fine.pieces[0].x0, P, fine.T, (uni.x, uni.u), tol=tol)
                 break
             except FitError:
-                if n_c == max(2, (2 * n) // 3):
+                if n_c == tries[-1]:
                     raise
     jac["fine"] = fine.jacobian
     jac["coarse"] = coarse.jacobian if n_c == max(2, n // 2) else None
@@ -299,10 +303,11 @@ def trace_fitted_event(problem_at: Callable[[float, float], Problem], event: str
 
 
 def _row(p: float, fine, coarse, n_c: int) -> dict:
-    # O(h²): T_h = T + C h², so T − T* ≈ (T − T_coarse) / ((n / n_c)² − 1) (3 at half the resolution)
+    # O(h²): T_h = T* + C h², so T − T* ≈ (T − T_coarse) / ((n / n_c)² − 1): 3 at half the
+    # resolution, −3/4 at twice it (the second solve is then the finer one)
     q = (fine.problem.mesh.per_turn / n_c) ** 2 - 1.0
     return {"p": float(p), "T": fine.T, "x0": fine.pieces[0].x0, "T_coarse": coarse.T, "per_turn_coarse": n_c,
-            "error": abs(fine.T - coarse.T) / q, "T_richardson": fine.T + (fine.T - coarse.T) / q,
+            "error": abs(fine.T - coarse.T) / abs(q), "T_richardson": fine.T + (fine.T - coarse.T) / q,
             "energy": fine.energy, "cost": fine.kkt_solves + coarse.kkt_solves, "fitted": fine}
 
 

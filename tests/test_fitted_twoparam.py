@@ -128,3 +128,27 @@ def test_trace_event_with_T_as_key2_traces_the_parameter_over_T():
 def test_what_the_fitted_system_does_not_trace_is_refused_by_name(event, method, words):
     with pytest.raises(ConfigError, match=words):
         trace_event(CFG, event, "domain.T", "model.params.c", (0.5, 2.0), (2.0, 6.0), method=method)
+
+
+def test_the_rod_s_change_of_P_is_followed_in_alpha_when_asked():
+    """A nonconvex problem, on request (convex_only=False): the rod r = 2, P 2 → 3, at 50 per turn,
+    located along T from 3 at α = ½ and followed over α ∈ [0.46, 0.5].  At α = ½ it is the sweep
+    locator's k + 0.8693406 (another path to the same discrete event: within 3e-5, where the
+    error estimate is 2.1e-4 and the uniform mesh's bisection was 1.1e-2 off); each point is the
+    fitted event of an independent solve at its α (from a cold uniform solve there), within 3e-5;
+    T falls with α and every atom's weight is positive."""
+    at = lambda a, T: Problem(make_model("rod", {"r": 2.0, "alpha": a}), make_mesh(T, 50))     # noqa: E731
+    from rodopt import solve
+    from rodopt.fitted import fit_event
+    from rodopt.twoparam import CurveOptions
+    cu = trace_fitted_event(at, "p-change", (0.46, 0.5), (3.0, 10.0), 0.5, 3.0, 4.2, key2="alpha",
+                            name="P 2 → 3", convex_only=False, options=CurveOptions(ds=0.5, ds_max=0.5))
+    assert cu.mu.min() == 0.46 and cu.mu.max() == 0.5 and len(cu) >= 2
+    assert cu.lam[cu.mu == 0.5][0] == pytest.approx(3.8693406, abs=3e-5)
+    assert np.all(np.diff(cu.lam) < 0) and np.all(np.diff(cu.mu) > 0)
+    assert all(fd.min_weight > 0 for fd in cu.fitted)
+    assert np.all(cu.error < 5e-4)
+    a, T, x0 = cu.mu[0], cu.lam[0], cu.extra["x0"][0]
+    p = at(a, T)
+    s = solve(p)
+    assert fit_event(p, "p_change", x0, 2, T, (s.x, s.u)).T == pytest.approx(T, abs=3e-5)
