@@ -37,7 +37,7 @@ def main(argv=None):
         for k in a.k:
             t0 = time.perf_counter()
             try:
-                cu = trace_fitted_event(at, "p-change", tuple(a.alpha), (3.0, 10.0), 0.5, 3.0, k + 1.5,
+                cu = trace_fitted_event(at, "p-change", tuple(a.alpha), (3.0, 10.0), 0.5, 3.0, k + 2.5,
                                         key2="alpha", name=f"P {k} → {k + 1}", convex_only=False,
                                         options=CurveOptions(ds=0.02, ds_max=0.05))
             except RuntimeError as exc:

@@ -143,7 +143,7 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("config", help="YAML configuration file")
     k.add_argument("--param", required=True, metavar="KEY",
                    help="the key continued in: model.params.NAME, domain.u_left, domain.u_right, domain.ends or "
-                        "domain.T (a new mesh for each T, followed cell by cell; not with --event), or "
+                        "domain.T (a new mesh for each T, followed cell by cell; with --event on the fitted system), or "
                         "constraint.length / constraint.shortening when the configuration sets it (its "
                         "tension is continued too; not with domain.T or --event)")
     k.add_argument("--from", dest="start", type=float, metavar="A",
