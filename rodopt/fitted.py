@@ -452,8 +452,6 @@ def window_curvature(x: np.ndarray, u: np.ndarray, pair) -> float:
     return d(j) - d(i)
 
 
-
-
 def _solve_offsets(system: _System, z: np.ndarray, tol: float, jacobian: np.ndarray | None = None):
     """Newton on the chains' equations r(z) = 0: a finite-difference Jacobian, or a given one
     (the previous fit's) updated by Broyden while the residual falls by half a step."""
