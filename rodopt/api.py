@@ -332,6 +332,16 @@ class ContinuationRun:
     out: Path | None = None
     solved: bool = True
 
+    @property
+    def reached(self) -> bool:
+        """Whether every branch ended at the ends of the range (or its start), not at a limit or a
+        failure: the point limit (``--max-points``), the step limit, an escape, an invalid model, a
+        non-regular event.  Each branch's ``reached`` and ``reason`` are in
+        ``record['summary']['branch_ends']`` (for a run written before these keys, from its ends)."""
+        from .continuation import reached_end
+        ends = self.record.get("summary", {}).get("branch_ends", [])
+        return all(e.get("reached", all(reached_end(x) for x in e.get("ends", ()))) for e in ends)
+
 
 def _finite(name: str, value) -> float:
     if isinstance(value, bool):
@@ -439,13 +449,23 @@ def _special_records(res, files: bool) -> list[dict]:
     return out
 
 
+def _reached(branch) -> dict:
+    """``reached`` (both ends of the branch are ends of the range, or its start) and ``reason``
+    (None when reached, else why it stopped short: its ends that are a limit or a failure)."""
+    from .continuation import reached_end
+    short = [e for e in branch.ends if not reached_end(e)]
+    return {"reached": not short, "reason": " / ".join(short) if short else None}
+
+
 def _summary(res, rows: list[dict], start_solve: dict, seconds: float) -> dict:
+    from .continuation import reached_end
     types = {t: sum(s.type == t for s in res.special_points) for t in ("fold", "bifurcation", "event")}
-    return {"branches": len(res.branches), "points": len(rows), "special_points": types,
+    return {"reached": all(reached_end(e) for b in res.branches for e in b.ends),
+            "branches": len(res.branches), "points": len(rows), "special_points": types,
             "uncertified_points": sum(not r["certified"] for r in rows),
             "branch_ends": [{"branch": b.id, "parent": b.parent, "origin": b.origin, "points": len(b.points),
                              "param_min": float(b.param.min()), "param_max": float(b.param.max()),
-                             "ends": list(b.ends)} for b in res.branches],
+                             "ends": list(b.ends), **_reached(b)} for b in res.branches],
             "start_solve": dict(start_solve), "continuation_seconds": res.seconds, "seconds": seconds,
             "resumed_points": int(res.resumed)}
 
@@ -842,6 +862,11 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
                           "scheduler": scheduler}}
     if log is not None:
         n = record["summary"]["special_points"]
+        for e in record["summary"]["branch_ends"]:
+            if not e["reached"]:        # said first: the run is not what --to asked for
+                log(f"continue: STOPPED SHORT of {key} = {b:g}: branch {e['branch']} ends over "
+                    f"[{e['param_min']:.6g}, {e['param_max']:.6g}]: {e['reason'].replace('λ', key)}"
+                    + (" (--max-points N raises the limit)" if "point limit" in e["reason"] else ""))
         log(f"continue: {len(res.branches)} branch(es), {len(rows)} points, {n['fold']} fold(s), "
             f"{n['bifurcation']} bifurcation(s), {n['event']} contact event(s) in {res.seconds:.1f} s")
         for s in specials:
@@ -858,6 +883,39 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
             log(f"  wrote {out / 'branches.csv'}, {out / 'special_points.json'}, {out / 'continuation.json'}"
                 + (f" ({res.resumed} point(s) read back from the interrupted run)" if res.resumed else ""))
     return ContinuationRun(key, (a, b), rows, specials, record, res, out, True)
+
+
+def _structure_name(case: str, P: int) -> str:
+    """A region's name from :func:`rodopt.twoparam.contact_structure`'s (case, P)."""
+    return {"none": "no contact", "point": "contact at a point"}.get(case, f"contact, P = {P}" if case == "interval"
+                                                                    else f"contact in {P} pieces")
+
+
+def _curve_sides(cfg_a, key, key2, a, b, mu0, sol, curve, problem_at2) -> dict | None:
+    """The contact structure on each side of a curve at KEY2 = μ₀: at the start (KEY = `a`, solved
+    already) and a little past the curve towards `b` (one solve at a twentieth of the way from the
+    curve to `b`): what :func:`rodopt.plot.figure_curve` names its regions by.  None when the
+    solve past the curve fails or the problem has no windows."""
+    from .twoparam import contact_structure
+    from .build import with_value
+    if len(curve) == 0:
+        return None
+    lam_c = float(np.interp(mu0, *(np.asarray(v)[np.argsort(curve.mu)] for v in (curve.mu, curve.lam))))
+    past = lam_c + 0.05 * (b - lam_c)
+    tol = cfg_a.solver.tol
+    try:
+        here = contact_structure(problem_at2(a, mu0), sol.u, sol.force, tol)
+        cfg_p = with_value(cfg_a, key, past)
+        setup = build(cfg_p)
+        other = _solve(cfg_p, setup.problem, setup.method, setup.options)
+        if not other.success:
+            return None
+        there = contact_structure(problem_at2(past, mu0), other.u, other.force, tol)
+    except (ConfigError, RuntimeError, ValueError):
+        return None
+    return {"key2": float(mu0), "start": {"key": float(a), "case": here[0], "P": int(here[1]),
+                                           "name": _structure_name(*here)},
+            "past": {"key": float(past), "case": there[0], "P": int(there[1]), "name": _structure_name(*there)}}
 
 
 # ---------------------------------------------------------------------------
@@ -1069,7 +1127,8 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
             raise TraceError(str(exc).replace("λ₀", key).replace("λ", key).replace("μ₀", key2)
                              .replace("μ", key2)) from None
         table = curve.table()
-        summary = {"kind": curve.kind, "method": curve.method, "points": len(curve),
+        sides = _curve_sides(cfg_a, key, key2, a, b, mu0, sol, curve, problem_at2)
+        summary = {"sides": sides, "kind": curve.kind, "method": curve.method, "points": len(curve),
                    "tolerance": curve.tolerance, "max_error": float(np.max(curve.error)),
                    "cost": curve.cost.tolist(), "cost_total": int(curve.cost.sum()),
                    "cost_unit": ("Newton iterations" if curve.method == "extended" else

@@ -8,7 +8,10 @@ error (one line on stderr, the traceback in ``rodopt-error.log`` in the output f
 solving; 4 (``rodopt check``) a theory check failed; 130 interrupted (Ctrl-C) and 143
 terminated (SIGTERM), with nothing half-written.  ``rodopt continue`` also exits 1 when its
 start solve fails (one line naming the key and the value; nothing written), and with
-``--event`` when no such event lies along KEY in [--from, --to].
+``--event`` when no such event lies along KEY in [--from, --to]; it exits 5 when the run is written but
+a branch stopped short of the range's end (the point limit ``--max-points``, the step limit, an escape,
+an invalid model, a non-regular event): said first in its summary, and ``reached: false`` with the
+``reason`` for that branch in continuation.json.
 
 A closed stdout or stderr (``rodopt sweep … | head``) never stops a run: output to it
 is dropped from then on.
@@ -23,6 +26,9 @@ import time
 from pathlib import Path
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INFEASIBLE, EXIT_CHECK_FAILED = 0, 1, 2, 3, 4
+#: ``rodopt continue``: the run was written but a branch stopped short of the range's end (the
+#: point limit, the step limit, an escape, an invalid model, a non-regular event)
+EXIT_SHORT = 5
 #: 128 + the signal's number, as a shell reports a process stopped by it
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 #: Seconds between two heartbeat lines of a solve on a terminal.
@@ -183,6 +189,10 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("dir", help="folder with solution.nc, a solution file, a sweep folder (sweep.csv), a "
                    "continuation folder (branches.csv: bifurcation.png/pdf) or a curve folder (curve.csv: "
                    "curve.png/pdf)")
+    q.add_argument("--measure", default=None, metavar="M",
+                   help="on a continuation folder, the y axis of the bifurcation diagram: energy, max_u, l2 (the L2 "
+                        "norm of u), x0, contact_length, energy_minus_T/2, u_mid or contact_mass (default: "
+                        "energy_minus_T/2 for the simple model in domain.T, else l2)")
     q.add_argument("--3d", dest="three_d", action="store_true",
                    help="also the centre line on its cylinder (front, back) with the forces per turn: rod3d.png/pdf")
     return p
@@ -315,18 +325,22 @@ def _load_dir(d: str):
 
 def _check_or_plot(args) -> int:
     from .api import analyze
+    from .io import is_continuation_dir, is_curve_dir
+    if getattr(args, "measure", None) is not None and not is_continuation_dir(args.dir):
+        from .config import UsageError
+        raise UsageError(f"plot: --measure {args.measure} applies to a continuation folder (branches.csv) only")
     if args.command == "plot" and (Path(args.dir) / "sweep.csv").is_file():
         from .plot import plot_sweep
         for path in plot_sweep(args.dir):
             print(f"wrote {path}")
         return EXIT_OK
-    from .io import is_continuation_dir, is_curve_dir
     if args.command == "plot" and not (Path(args.dir) / "solution.nc").exists():
         from .config import UsageError
         from .plot import plot_bifurcation, plot_curve
         # a two-parameter curve folder, then a continuation folder (an unreadable or foreign
         # curve.csv / curve.json or branches.csv / special_points.json is a usage error)
-        for is_kind, draw in ((is_curve_dir, plot_curve), (is_continuation_dir, plot_bifurcation)):
+        for is_kind, draw in ((is_curve_dir, plot_curve),
+                              (is_continuation_dir, lambda d: plot_bifurcation(d, args.measure))):
             if is_kind(args.dir):
                 try:
                     paths = draw(args.dir)
@@ -437,7 +451,7 @@ def _continue(args) -> int:
         if bad:
             print(f"  note: {bad} point(s) did not pass the KKT certificate (certified false in branches.csv)")
     print(f"  rodopt plot {out} draws the bifurcation diagram (bifurcation.png)")
-    return EXIT_OK
+    return EXIT_OK if run.reached else EXIT_SHORT
 
 
 def _solve(args) -> int:

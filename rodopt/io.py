@@ -668,6 +668,7 @@ BRANCH_COLUMNS: dict[str, type] = {
     "n_active": int, "n_weak": int, "contact_mass": float, "u_max_abs": float, "u_mid": float,
     "dparam_ds": float, "certified": bool, "kind": str, "special": int, "newton_iterations": int, "file": str,
     "tension": float,       # τ of a length or shortening constraint (empty without one)
+    "u_l2": float,          # the L2 norm (∫₀ᵀ u² dx)^½ of the P1 interpolant, the bifurcation diagram's measure
 }
 
 #: The files of a continuation folder.

@@ -273,7 +273,7 @@ def test_the_bifurcation_diagram_draws_stable_solid_unstable_dashed_and_labels_t
     _, out, code = bratu
     assert code == 0
     rows = read_branches(out)
-    fig = figure_bifurcation(out)
+    fig = figure_bifurcation(out, "energy")
     segs = _segments(fig)
     assert {ls for _, ls, _ in segs} == {"-", "--"}
     seen = set()
@@ -287,7 +287,8 @@ def test_the_bifurcation_diagram_draws_stable_solid_unstable_dashed_and_labels_t
     assert len(seen) >= len(rows) - 2              # every point drawn (ends of runs aside)
     labels = [t.get_text() for t in fig.axes[0].texts]
     assert labels == ["LP"]
-    assert fig.axes[0].get_xlabel() == "model.params.lam"
+    assert fig.axes[0].get_xlabel() == "λ (model.params.lam)"
+    assert fig.axes[0].get_ylabel() == "energy F"
     with pytest.raises(ValueError, match="measure"):
         figure_bifurcation(out, "nope")
     # rodopt plot recognizes the folder
@@ -331,6 +332,9 @@ def test_the_gallery_double_well_matches_the_discrete_closed_forms(gallery):
     fig = figure_bifurcation(ge, "u_max_abs")
     assert [t.get_text() for t in fig.axes[0].texts] == ["BP"] * 4
     assert gallery["fig"].axes[0].get_ylabel() == "max |u|"
+    # the default measure is the L2 norm (AUTO's), and it separates the branches the energy puts on one line
+    fig = figure_bifurcation(ge)
+    assert fig.axes[0].get_ylabel().startswith("‖u‖₂")
 
 
 def test_continuation_family_rebuilds_custom_models_and_checks_the_configuration():
@@ -366,3 +370,52 @@ def test_special_points_json_is_a_list_of_plain_objects(bratu):
     _, out, _ = bratu
     data = json.loads((out / "special_points.json").read_text())
     assert isinstance(data, list) and all({"type", "param", "branch", "symmetry", "file"} <= set(d) for d in data)
+
+
+K_ENDS = """model: {name: custom, params: {k: 2}, a: "1/2", b: "k*(u+1)^2/2"}
+domain: {T: 4}
+mesh: {per_turn: 30}
+"""
+
+
+def test_a_run_stopped_by_the_point_limit_says_so_first_and_exits_5(tmp_path, capsys):
+    """The issue's case (b = k(u+1)²/2, T = 4, 30 per turn, domain.ends from 1 towards −3) with a
+    point limit of 40: the run is written, its first summary line says it stopped short and why, it
+    exits 5, and continuation.json records reached false with the reason per branch."""
+    cfg = _config(tmp_path, K_ENDS, "k.yaml")
+    out = tmp_path / "short"
+    code = main(["continue", str(cfg), "--param", "domain.ends", "--from", "1", "--to", "-3", "--max-points", "40",
+                 "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 5
+    summary = [ln for ln in text.splitlines() if ln.startswith("continue: ") and "solving the start" not in ln]
+    assert summary[0].startswith("continue: STOPPED SHORT of domain.ends = -3: branch 0")
+    assert "40 steps (the point limit" in summary[0] and "--max-points" in summary[0]
+    rec = read_continuation(out)
+    assert rec["summary"]["reached"] is False
+    (end,) = rec["summary"]["branch_ends"]
+    assert end["reached"] is False and end["reason"].startswith("40 steps (the point limit")
+    assert end["ends"][1] == "start" and end["param_min"] > -3        # the half towards --to, short of it
+    assert len(read_branches(out)) >= 41                              # the points it did follow are written
+
+
+def test_a_run_that_reaches_its_range_records_reached_true(tmp_path, capsys):
+    cfg = _config(tmp_path, SIMPLE, "simple.yaml")
+    out = tmp_path / "full"
+    assert main(["continue", str(cfg), *SIMPLE_ARGS, "--out", str(out)]) == 0
+    assert "STOPPED SHORT" not in capsys.readouterr().out
+    rec = read_continuation(out)
+    assert rec["summary"]["reached"] is True
+    assert all(e["reached"] and e["reason"] is None for e in rec["summary"]["branch_ends"])
+    assert rodopt.api.ContinuationRun("domain.ends", (2, 1), [], [], rec).reached
+
+
+@pytest.mark.parametrize("reason, reached", [
+    ("reached λ = 4", True), ("start", True), ("λ₀ is the end of the range", True),
+    ("400 steps (the point limit, max_steps) at λ = 0.05", False),
+    ("the step fell below ds_min = 1e-06 at λ = 0.1", False), ("escape at λ = 0.2: the branch runs to ...", False),
+    ("reached λ = 2.3e-07; the range is clipped where the model stops being valid", False),
+    ("more than 200 contact events", False), ("", False)])
+def test_which_end_reasons_reach_the_range(reason, reached):
+    from rodopt.continuation import reached_end
+    assert reached_end(reason) is reached

@@ -9,6 +9,7 @@ L = 1: P from 1 to 2).
 """
 
 import functools
+import json
 import math
 import runpy
 import shutil
@@ -195,7 +196,16 @@ def test_plot_command_and_the_curve_figure(onset_run, capsys, tmp_path):
     (line,) = [ln for ln in ax.lines if ln.get_gid() == "curve"]
     np.testing.assert_array_equal(line.get_xdata(), curve.mu)
     np.testing.assert_array_equal(line.get_ydata(), curve.lam)
-    assert ax.get_xlabel() == "model.params.k" and ax.get_ylabel() == "domain.ends"
+    assert ax.get_xlabel() == "k (model.params.k)" and ax.get_ylabel() == "end values u(0) = u(T) (domain.ends)"
+    assert "discrete location error" in ax.get_title() and "not of the continuum" in ax.get_title()
+    # the sides named from the record's two solves: no contact at the start (ends = 4, above the onset),
+    # contact just below the curve (the closed form's onset at k = 1 is 0.99)
+    sides = json.loads((out / "curve.json").read_text())["summary"]["sides"]
+    assert sides["start"]["case"] == "none" and sides["past"]["case"] != "none"
+    assert sides["past"]["key"] < onset(1.0) < sides["start"]["key"]
+    regions = {t.get_text(): t.get_position()[1] for t in ax.texts if t.get_gid() == "region"}
+    assert set(regions) == {"no contact", sides["past"]["name"]} and sides["past"]["name"].startswith("contact")
+    assert regions["no contact"] > curve.lam.max() and regions[sides["past"]["name"]] < curve.lam.min()
     # errors of 1e-14: no visible band
     assert not [c for c in ax.collections if c.get_gid() == "error band"]
     # a curve with errors of 5 % of its extent gets one
@@ -250,7 +260,7 @@ def test_the_gallery_phase_diagram_matches_the_closed_forms(gallery):
     (closed,) = [ln for ln in ax.lines if ln.get_gid() == "closed form"]
     np.testing.assert_allclose(closed.get_ydata(), [onset(k) for k in closed.get_xdata()])
     assert sorted(t.get_text() for t in ax.texts if t.get_gid() == "region") == sorted(d.regions)
-    assert ax.get_xlabel() == "model.params.k" and ax.get_ylabel() == "domain.ends"
+    assert ax.get_xlabel() == "k (model.params.k)" and ax.get_ylabel() == "end values u(0) = u(T) (domain.ends)"
 
 
 def test_figure_phase_from_curve_folders_builds_the_family(onset_run):

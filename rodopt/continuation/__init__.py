@@ -107,9 +107,9 @@ from .records import Branch, BranchPoint, ContinuationResult, Event, SpecialPoin
 from .families import CELL_EDGE, EQUALITY_IN_T, DomainFamily, parameter_family
 from .stability import mirror_class, stability
 from .events import EVENT_TRIALS, FORK_TRIALS, NATURAL_HALVINGS, NATURAL_SHRINK, NATURAL_SLOPE  # noqa: F401
-from .loop import BranchState
+from .loop import BranchState, reached_end
 from .switching import follow_branch, switch_task
 
 __all__ = ["ContinuationOptions", "Stability", "BranchPoint", "Branch", "SpecialPoint", "Event", "ContinuationResult",
            "follow_branch", "stability", "parameter_family", "mirror_class", "DENSE_MAX", "DomainFamily",
-           "switch_task", "BranchState", "CELL_EDGE", "EQUALITY_IN_T", "STRONG", "MIRROR_TOL", "MAX_LOCATE"]
+           "switch_task", "BranchState", "reached_end", "CELL_EDGE", "EQUALITY_IN_T", "STRONG", "MIRROR_TOL", "MAX_LOCATE"]

@@ -122,6 +122,25 @@ class Retried:
     why: str
 
 
+#: End reasons of a half that walked to where it was meant to: the boundary of the range (possibly
+#: clipped, which its note says) or nowhere (the start is the range's end in that direction).
+REACHED_PREFIX, NOT_WALKED = "reached λ = ", ("start", "λ₀ is the end of the range")
+
+
+def reached_end(reason: str) -> bool:
+    """Whether a half's end reason (:attr:`Branch.ends`) is the end of its range, not a limit or a failure.
+
+    A half that reached the range's boundary (``'reached λ = …'``) or did not walk (``'start'``: the
+    start is that end of the range) reached it; one that stopped at the point limit, the step limit,
+    an escape, an invalid model (also a range clipped before an invalid model: ``'reached λ = …; the
+    range …'``), a non-regular event or a stall did not.
+    """
+    reason = str(reason or "")
+    if reason in NOT_WALKED:
+        return True
+    return reason.startswith(REACHED_PREFIX) and ";" not in reason
+
+
 @dataclass(frozen=True)
 class Ended:
     """The walk ends, for `reason` (the branch's end reason)."""
@@ -147,7 +166,7 @@ def iterate(c: Continuer, state: BranchState, lam_lo: float, lam_hi: float,
         if state.events > o.max_events:
             yield Ended(f"more than {o.max_events} contact events")
             return
-    yield Ended(f"{o.max_steps} steps")
+    yield Ended(f"{o.max_steps} steps (the point limit, max_steps) at λ = {state.point.lam:.10g}")
 
 
 def follow(c: Continuer, p0: Pt | None, lam_lo: float, lam_hi: float, half: "Half | None" = None):

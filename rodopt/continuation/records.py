@@ -329,6 +329,14 @@ class Event:
                    across=None if d["across"] is None else cls.from_dict(d["across"]), next_cell=d["next_cell"])
 
 
+def l2_norm(x: np.ndarray, u: np.ndarray) -> float:
+    """(∫ u² dx)^½ of the P1 interpolant of nodal values `u` on nodes `x`, exactly:
+    each cell contributes h (a² + ab + b²)/3 for its end values a, b."""
+    x, u = np.asarray(x, float), np.asarray(u, float)
+    a, b = u[:-1], u[1:]
+    return float(math.sqrt(max(0.0, float(np.sum(np.diff(x) * (a * a + a * b + b * b)) / 3.0))))
+
+
 def window_words(opened, closed) -> str:
     """``'window 12 (x = 1.1) opens; window 14 (x = 1.2) closes'`` for (index, x) pairs."""
     return "; ".join([f"window {k} (x = {x:.6g}) opens" for k, x in opened] +
@@ -493,7 +501,8 @@ class ContinuationResult:
                 "certified": col(lambda b, k, p: p.certified, bool),
                 "kind": col(lambda b, k, p: p.kind, object),
                 # NaN without a length or shortening constraint (written as an empty cell)
-                "tension": col(lambda b, k, p: math.nan if p.tension is None else p.tension)}
+                "tension": col(lambda b, k, p: math.nan if p.tension is None else p.tension),
+                "u_l2": col(lambda b, k, p: l2_norm((p.mesh if p.mesh is not None else self.mesh).x, p.u))}
 
     def solution(self, point: BranchPoint) -> Solution:
         """A point as a :class:`~rodopt.solution.Solution` (to analyse or write it like any solve)."""
