@@ -915,10 +915,10 @@ def figure_bifurcation(source, measure: str | None = None, ax=None):
     if measure not in BIFURCATION_MEASURES:
         raise ValueError(f"figure_bifurcation: measure {measure!r}; valid: {', '.join(BIFURCATION_MEASURES)}")
     col = _MEASURE_COLUMN.get(measure)
-    if col is not None and rows and all(r.get(col) is None for r in rows):
+    if col == "u_l2" and rows and all(r.get(col) is None for r in rows):
         raise ValueError(f"figure_bifurcation: measure {measure!r} needs the column {col!r}, which this "
-                         f"continuation's branches.csv does not have (written by an older rodopt, or no contact "
-                         f"analysis); choose another measure")
+                         f"continuation's branches.csv does not have (written by an older rodopt); choose another "
+                         f"measure")
     if ax is None:
         fig = _figure(figsize=(7.5, 4.8))
         ax = fig.subplots()
@@ -935,6 +935,9 @@ def figure_bifurcation(source, measure: str | None = None, ax=None):
         for r, y in zip(rs, ys[bid]):
             by_point[(bid, int(r["point"]))] = (r, y)
     order = sorted(branches)
+    if ys and all(np.all(np.isnan(y)) for y in ys.values()):
+        ax.text(0.5, 0.5, f"{measure}: undefined at every point (no contact)" if measure == "x0" else
+                f"{measure}: no values", transform=ax.transAxes, ha="center", va="center", color="0.3", gid="status")
     for rank, bid in enumerate(order):
         rs = branches[bid]
         colour = f"C{bid % 10}"

@@ -138,3 +138,84 @@ def test_plot_sweep_without_events_and_of_another_model(tmp_path):
     assert len(figs["FvsT"].axes) == 1 and figs["FvsT"].axes[0].get_ylabel() == "F (energy)"
     assert all(not _event_lines(f.axes[0]) for f in figs.values())
     assert {p.name for p in plot_sweep(out)} >= {"x0T.png", "FvsT.png", "atom_map.png"}
+
+
+# ---------------------------------------------------------------------------
+# the bifurcation diagram: measures, labels, branches that lie on one another
+# ---------------------------------------------------------------------------
+
+def _run(rows, key="model.params.alpha", model="double-well", T=1.0, specials=()):
+    return SimpleNamespace(rows=rows, special_points=list(specials), key=key,
+                           record={"config": {"model": {"name": model}, "domain": {"T": T}}})
+
+
+def _row(branch, point, param, energy, stable=True, s=None, **kw):
+    row = {"branch": branch, "point": point, "param": param, "energy": energy, "stable": stable,
+           "s": float(point) if s is None else s, "u_max_abs": abs(energy), "u_l2": 0.1 * energy, "x0": None,
+           "x1": None, "u_mid": 0.0, "contact_mass": 0.0}
+    row.update(kw)
+    return row
+
+
+def _branch_lines(ax, bid):
+    return [ln for ln in ax.get_lines() if (ln.get_gid() or "").startswith(f"branch {bid} ")
+            and not ln.get_gid().endswith("start")]
+
+
+def test_overlapping_branches_stay_apart():
+    """Branch 1 lies on branch 0 over its first half (as branch 3 of the double well on branch 0
+    from 40.4 to 44.4): it is drawn on top, thinner, with another marker, its first point marked."""
+    from rodopt.plot import BRANCH_MARKERS, figure_bifurcation
+    xs = np.linspace(40, 50, 11)
+    rows = [_row(0, k, x, x, stable=False) for k, x in enumerate(xs)]
+    rows += [_row(1, k, x, x + (0 if x <= 45 else x - 45), stable=False) for k, x in enumerate(xs[:])]
+    specials = [{"type": "bifurcation", "branch": 0, "point": 0, "param": 40.0}]
+    ax = figure_bifurcation(_run(rows, specials=specials), "energy").axes[0]
+    (l0,), (l1,) = _branch_lines(ax, 0), _branch_lines(ax, 1)
+    assert l0.get_marker() != l1.get_marker() and {l0.get_marker(), l1.get_marker()} <= set(BRANCH_MARKERS)
+    assert l1.get_zorder() > l0.get_zorder() and l1.get_linewidth() < l0.get_linewidth()
+    assert l0.get_linestyle() == l1.get_linestyle() == "--"          # unstable, each its own dash pattern
+    (start,) = [ln for ln in ax.get_lines() if ln.get_gid() == "branch 1 start"]
+    assert tuple(start.get_xydata()[0]) == (40.0, 40.0) and start.get_zorder() > l1.get_zorder()
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend[:2] == ["branch 0", "branch 1"] and "stable" in legend and "unstable" in legend
+    assert [t.get_text() for t in ax.texts] == ["BP"]
+
+
+def test_measures_and_axis_labels():
+    from rodopt.plot import figure_bifurcation
+    rows = [_row(0, k, x, 2 * x, x0=0.5 + 0.1 * k, x1=1.5 + 0.3 * k, case="interval") for k, x in enumerate([1, 2, 3])]
+    run = _run(rows)
+    ax = figure_bifurcation(run).axes[0]                  # default: the L2 norm (AUTO's measure)
+    assert ax.get_xlabel() == "α (model.params.alpha)" and ax.get_ylabel().startswith("‖u‖₂")
+    np.testing.assert_allclose(_branch_lines(ax, 0)[0].get_ydata(), [0.2, 0.4, 0.6])
+    ax = figure_bifurcation(run, "contact_length").axes[0]
+    np.testing.assert_allclose(_branch_lines(ax, 0)[0].get_ydata(), [1.0, 1.2, 1.4])
+    assert "contact length" in ax.get_ylabel()
+    ax = figure_bifurcation(run, "max_u").axes[0]
+    assert ax.get_ylabel() == "max |u|"
+    np.testing.assert_allclose(_branch_lines(ax, 0)[0].get_ydata(), [2, 4, 6])
+    # the simple model in T: F − T/2 by default, T read per point
+    inT = _run([_row(0, k, T, T / 2 + 2.1 + 0.01 * k) for k, T in enumerate([3.0, 3.5, 4.0])], key="domain.T",
+               model="simple")
+    ax = figure_bifurcation(inT).axes[0]
+    assert ax.get_xlabel() == "T, length in turns (domain.T)" and ax.get_ylabel().startswith("F − T/2")
+    np.testing.assert_allclose(_branch_lines(ax, 0)[0].get_ydata(), [2.1, 2.11, 2.12])
+    # a folder of an older rodopt has no u_l2: the default falls back to the energy, l2 is refused
+    old = _run([{k: v for k, v in r.items() if k != "u_l2"} for r in rows])
+    assert figure_bifurcation(old).axes[0].get_ylabel() == "energy F"
+    with pytest.raises(ValueError, match="u_l2"):
+        figure_bifurcation(old, "l2")
+
+
+def test_plot_measure_option(tmp_path, capsys):
+    """rodopt plot --measure on a continuation folder; on another folder a usage error (exit 2)."""
+    from rodopt.cli import main
+    cfg = tmp_path / "s.yaml"
+    cfg.write_text("model: {name: simple}\ndomain: {T: 3}\nmesh: {per_turn: 20}\n")
+    out = tmp_path / "c"
+    assert main(["continue", str(cfg), "--param", "domain.ends", "--from", "2", "--to", "1.5", "--out", str(out)]) == 0
+    assert main(["plot", str(out), "--measure", "x0"]) == 0 and (out / "bifurcation.png").is_file()
+    assert main(["plot", str(out), "--measure", "nope"]) == 2
+    assert "measure 'nope'" in capsys.readouterr().err
+    assert main(["plot", str(tmp_path), "--measure", "l2"]) == 2
