@@ -117,6 +117,59 @@ def _fig(path, draw):
     plt.close(fig)
 
 
+def figures_x0_F(arr, spots, out: Path) -> None:
+    """x0t.png and FvsT.png: the exact curves (T, x0, F − T/2 in the columns of `arr`), the direct
+    solves as markers, the limits as dotted lines; each y range fitted to the data (the text's
+    limit 1 of F − T/2 lies far below the data: said in a note, not drawn as a line that empties
+    the axes)."""
+    def fitted(ax, y):
+        y = np.asarray(y, float)
+        y = y[np.isfinite(y)]
+        lo, hi = float(y.min()), float(y.max())
+        pad = 0.08 * (hi - lo or 1.0)
+        ax.set_ylim(lo - pad, hi + pad)
+
+    def x0(ax):
+        ax.plot(arr[:, 0], arr[:, 1], "k-", label="x0 (exact)")
+        ax.plot([s[0] for s in spots], [s[1] for s in spots], "C1o", label="direct solve, 100 per turn")
+        ax.axhline(LN, color="C0", ls=":", label=f"limit ln(2+√3) = {LN:.4f}")
+        fitted(ax, np.r_[arr[:, 1], [s[1] for s in spots], LN])
+        ax.set_xlabel("T, length in turns")
+        ax.set_ylabel("x0, start of the contact (turns)")
+        ax.legend(fontsize=8, loc="lower right")
+
+    def energy(ax):
+        ax.plot(arr[:, 0], arr[:, 2], "k-", label="F − T/2 (exact)")
+        ax.plot([s[0] for s in spots], [s[2] for s in spots], "C1o", label="direct solve, 100 per turn")
+        ax.axhline(LIMIT, color="C0", ls=":", label=f"limit 2√3 − ln(2+√3) = {LIMIT:.4f}")
+        fitted(ax, np.r_[arr[:, 2], [s[2] for s in spots], LIMIT])
+        ax.text(0.98, 0.05, "the paper's text says the limit is 1\n(below this range)", transform=ax.transAxes,
+                ha="right", va="bottom", fontsize=8, color="C3")
+        ax.set_xlabel("T, length in turns")
+        ax.set_ylabel("F − T/2 (energy less T/2)")
+        ax.legend(fontsize=8, loc="center right")
+
+    _fig(out / "x0t.png", x0)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (ax, zoom) = plt.subplots(2, 1, figsize=(6.5, 6.0), gridspec_kw={"height_ratios": (1, 1), "hspace": 0.4})
+    energy(ax)
+    late = arr[:, 0] >= 4.0                 # past the first oscillation: the approach to the limit
+    zoom.plot(arr[late, 0], arr[late, 2] - LIMIT, "k-", lw=1.0, label="exact")
+    sp = [s for s in spots if s[0] >= 4.0]
+    zoom.plot([s[0] for s in sp], [s[2] - LIMIT for s in sp], "C1o", label="direct solve, 100 per turn")
+    zoom.axhline(0.0, color="C0", ls=":")
+    fitted(zoom, np.r_[arr[late, 2] - LIMIT, [s[2] - LIMIT for s in sp]])
+    zoom.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
+    zoom.set_xlabel("T, length in turns")
+    zoom.set_ylabel("F − T/2 − (2√3 − ln(2+√3))")
+    zoom.set_title("zoom, T ≥ 4: the oscillation about the limit", fontsize=9)
+    zoom.legend(fontsize=8, loc="lower right")
+    fig.savefig(out / "FvsT.png", dpi=130, bbox_inches="tight")
+    plt.close(fig)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -148,15 +201,7 @@ def main(argv=None):
     Ts = np.linspace(2.0, 40.0, 96 if a.quick else 381)
     rows, spots = x0_and_energy_vs_T(Ts, (5.0, 10.0, 20.0) if a.quick else (5.0, 10.0, 20.0, 40.0))
     arr = np.array([r[:3] for r in rows], float)
-    _fig(out / "x0t.png", lambda ax: (ax.plot(arr[:, 0], arr[:, 1], "k-", label="x0 (exact)"),
-                                      ax.plot([s[0] for s in spots], [s[1] for s in spots], "C1o", label="direct"),
-                                      ax.axhline(LN, color="C0", ls=":", label="ln(2+√3)"),
-                                      ax.set_xlabel("T"), ax.set_ylabel("x0"), ax.legend()))
-    _fig(out / "FvsT.png", lambda ax: (ax.plot(arr[:, 0], arr[:, 2], "k-", label="F − T/2 (exact)"),
-                                       ax.plot([s[0] for s in spots], [s[2] for s in spots], "C1o", label="direct"),
-                                       ax.axhline(LIMIT, color="C0", ls=":", label="2√3 − ln(2+√3)"),
-                                       ax.axhline(1.0, color="C3", ls="--", label="the text's 1"),
-                                       ax.set_xlabel("T"), ax.set_ylabel("F − T/2"), ax.legend()))
+    figures_x0_F(arr, spots, out)
     e40 = exact_simple(40.0)
     L += ["## fig:x0t and fig:FvsT", "", "![](x0t.png)", "", "![](FvsT.png)", "",
           f"- x0(40) = {e40.x0:.10f} (exact); ln(2+√3) = {LN:.10f}; direct at 100 per turn: "

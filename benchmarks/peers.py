@@ -307,6 +307,32 @@ GOAL = [(s, T, n) for T, n in ((20.0, 100), (20.0, 400), (100.0, 100))
         for s in ("rodopt", "rodopt-ipopt", "piqp", "piqp-1e-10", "clarabel", "osqp")]
 
 
+def figure_peers(rows: list[dict], path: Path) -> None:
+    """Seconds against nodes per solver, log-log; tick labels at the decades only (the minor ticks
+    unlabelled: their labels collided), the legend beside the axes, off the data."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import LogLocator, NullFormatter
+    fig, ax = plt.subplots(figsize=(7.5, 4))
+    markers = "osD^v<>PX*hd"
+    for k, name in enumerate(dict.fromkeys(r["solver"] for r in rows)):
+        pts = sorted((float(r["nodes"]), float(r["seconds"])) for r in rows if r["solver"] == name)
+        if pts:
+            ax.loglog(*zip(*pts), marker=markers[k % len(markers)], ls="-", ms=4, label=name)
+    ax.yaxis.set_major_locator(LogLocator(base=10))
+    ax.yaxis.set_minor_formatter(NullFormatter())
+    nodes = sorted({int(float(r["nodes"])) for r in rows})
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xticks(nodes, [f"{n:,}" for n in nodes])      # the sizes measured, one label each
+    ax.set_xlabel("nodes of the mesh (T × per turn + 1)")
+    ax.set_ylabel("seconds (build + solve, median of repeats)")
+    ax.grid(True, which="major", color="0.9")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0, frameon=False)
+    fig.savefig(path, dpi=150, bbox_inches="tight")
+    plt.close(fig)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
@@ -317,9 +343,15 @@ def main(argv=None):
     ap.add_argument("--out", required=True)
     ap.add_argument("--only", help="comma-separated solvers to run (default all of the list)")
     ap.add_argument("--per-turn", type=int, help="only this resolution (T = 20)")
+    ap.add_argument("--plot-only", action="store_true", help="redraw peers.png from OUT/peers.csv (nothing solved)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    if a.plot_only:
+        with open(out / "peers.csv", newline="") as fh:
+            figure_peers(list(csv.DictReader(fh)), out / "peers.png")
+        print(f"wrote {out / 'peers.png'} from {out / 'peers.csv'}")
+        return
     rows = []
     exact = {}
     print(f"{'solver':<14} {'T':>5} {'n/turn':>6} {'nodes':>6} {'seconds':>9} {'iters':>6} "
@@ -365,18 +397,7 @@ def main(argv=None):
             md.append(f"- {r['solver']} / rodopt at T = {r['T']:g}, {r['per_turn']} per turn: "
                       f"{r['seconds'] / base[(r['T'], r['per_turn'])]:.1f}× the time")
     (out / "peers.md").write_text("\n".join(md) + "\n")
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for name in SOLVERS:
-        pts = sorted((r["nodes"], r["seconds"]) for r in rows if r["solver"] == name)
-        if pts:
-            ax.loglog(*zip(*pts), "o-", label=name)
-    ax.set_xlabel("nodes")
-    ax.set_ylabel("seconds (build + solve)")
-    ax.legend(fontsize=8)
-    fig.savefig(out / "peers.png", dpi=150, bbox_inches="tight")
+    figure_peers(rows, out / "peers.png")
     print(f"wrote {out / 'peers.csv'}, {out / 'peers.md'}, {out / 'peers.png'}")
 
 
