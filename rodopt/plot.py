@@ -351,7 +351,19 @@ def figure_3d(sol: Solution, an: Analysis, radius: float | None = None, pitch: f
         ax.set_ylim(0, 1)
     _draw_status(ax, an, fontsize=9, width=45)
     ax.set_title(textwrap.fill(_title(sol, an), 60), fontsize=8)
+    _degenerate_banner(fig, an)
     return fig
+
+
+def _degenerate_banner(fig, an) -> None:
+    """Over a 3D view of a degenerate solution, in red: it is degenerate, why, and that the picture
+    is not a rod resting on its cylinder (an escape draws as a near-vertical line)."""
+    bad, reasons = _degenerate(an)
+    if bad:
+        fig.suptitle(textwrap.fill("DEGENERATE SOLUTION: " + (reasons[0] if reasons else "see the diagnostics")
+                                   + " — this view is not a rod configuration", 120),
+                     color="C3", fontsize=10, y=1.02)
+        fig.texts[-1].set_gid("degenerate")
 
 
 # ---------------------------------------------------------------------------
@@ -553,6 +565,7 @@ def _figure_3d_thick(sol: Solution, an: Analysis, radius: float | None = None):
         ax.legend(handles=hs, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=1, frameon=False)
     _draw_thick_status(ax, an, fontsize=9, width=45)
     ax.set_title(textwrap.fill(_thick_title(sol, t), 60), fontsize=8)
+    _degenerate_banner(fig, an)
     return fig
 
 
@@ -602,10 +615,48 @@ def _num(v) -> float:
 
 #: Event labels closer than this fraction of the axis width to the previous one are merged into it.
 EVENT_LABEL_GAP = 0.02
+#: At most this many events of a sweep figure are labelled (horizontally, over the axes); the
+#: others are dotted lines only, all of them in events.json.
+MAX_EVENT_LABELS_SWEEP = 6
+#: A chain with fewer samples per unit of T than this is drawn as markers joined by a faint line:
+#: between sparse samples a line would invent values (the sawtooth of F − T/2 drops between them).
+SPARSE_PER_UNIT = 12
+#: The axes of the sweep figures, by meaning.
+T_LABEL = "T, length in turns (domain.T)"
 
 
-def _draw_events(ax, events: list[dict], colours: dict, label_text: bool = True) -> None:
-    """A vertical dotted line at each event's T (gid 'event'), labelled by its name on a top axis.
+def _samples(ax, T, y, colour, label, zoom: bool = False) -> None:
+    """One chain of a sweep: markers on every sample where they are sparse (or in a zoom), joined by a
+    faint line; a plain line with small dots where they are dense."""
+    T, y = np.asarray(T, float), np.asarray(y, float)
+    span = float(np.ptp(T)) if T.size > 1 else 1.0
+    sparse = zoom or T.size < SPARSE_PER_UNIT * max(span, 1e-12)
+    if sparse:
+        ax.plot(T, y, "-", color=colour, lw=0.6, alpha=0.45, gid="samples line")
+        ax.plot(T, y, "o", color=colour, ms=3.5, ls="", label=label, gid="samples")
+    else:
+        ax.plot(T, y, ".-", color=colour, ms=2.5, lw=1.0, label=label, gid="samples")
+
+
+def _fit_y(ax, values, also=(), pad: float = 0.08) -> None:
+    """The y range of the data (finite values), widened by `pad`; reference values in `also` only
+    when they lie within half a data range of it (a far limit would empty the axes)."""
+    v = np.asarray([x for x in np.ravel(values) if x is not None and np.isfinite(x)], float)
+    if v.size == 0:
+        return
+    lo, hi = float(v.min()), float(v.max())
+    span = hi - lo or max(abs(hi), 1.0) * 1e-3
+    for a in also:
+        if lo - 0.5 * span <= a <= hi + 0.5 * span:
+            lo, hi = min(lo, a), max(hi, a)
+    span = hi - lo or span
+    ax.set_ylim(lo - pad * span, hi + pad * span)
+
+
+def _draw_events(ax, events: list[dict], colours: dict, label_text: bool = True) -> int:
+    """A vertical dotted line at each event's T (gid 'event'); at most :data:`MAX_EVENT_LABELS_SWEEP`
+    of them labelled by their name, horizontally on a top axis, spread over the range.  Returns the
+    number labelled.
 
     Call it after the data are drawn: events closer than :data:`EVENT_LABEL_GAP` of the
     final x range share one label ("P 6 → 7 / P 5 → 7").
@@ -614,7 +665,7 @@ def _draw_events(ax, events: list[dict], colours: dict, label_text: bool = True)
         colour = colours.get((e.get("params"), e.get("per_turn")), "0.35")
         ax.axvline(e["T"], color=colour, ls=":", lw=1.0, gid="event", zorder=1)
     if not (label_text and events):
-        return
+        return 0
     lo, hi = ax.get_xlim()
     ticks, names, last = [], [], -math.inf
     for e in sorted(events, key=lambda e: e["T"]):
@@ -625,9 +676,21 @@ def _draw_events(ax, events: list[dict], colours: dict, label_text: bool = True)
             last = at
         elif e["event"] not in names[-1].split(" / "):
             names[-1] += f" / {e['event']}"          # too close to label apart: one label for both
+    if len(ticks) > MAX_EVENT_LABELS_SWEEP:
+        keep = np.unique(np.round(np.linspace(0, len(ticks) - 1, MAX_EVENT_LABELS_SWEEP)).astype(int))
+        ticks, names = [ticks[k] for k in keep], [names[k] for k in keep]
     top = ax.secondary_xaxis("top")
-    top.set_xticks(ticks, names, rotation=90, fontsize=6, color="0.25")
+    top.set_xticks(ticks, [textwrap.shorten(n, 28, placeholder="…") for n in names], fontsize=6, color="0.25")
     top.tick_params(length=3, pad=1, color="0.5")
+    return len(ticks)
+
+
+def _event_note(events: list[dict], labelled: int) -> str:
+    if not events:
+        return "no events located"
+    if labelled >= len(events):
+        return f"dotted: {len(events)} event(s) of events.json"
+    return f"dotted: {len(events)} events of events.json, {labelled} labelled"
 
 
 def figures_sweep(out_dir) -> dict:
@@ -655,19 +718,25 @@ def figures_sweep(out_dir) -> dict:
     dom = cfg.get("domain", {})
     simple = cfg.get("model", {}).get("name") == "simple"
     unit_ends = dom.get("u_left", 1.0) == 1.0 and dom.get("u_right", 1.0) == 1.0
-    ev_note = f"dotted: {len(events)} event(s) of events.json" if events else "no events located"
     figs = {}
 
     # x0(T)
     fig = _figure(figsize=(7, 4))
     ax = fig.subplots()
+    x0s = []
     for key, rs in chains.items():
-        ax.plot([r["T"] for r in rs], [_num(r["x0"]) for r in rs], ".-", color=colours[key], label=_label(*key))
+        x0s += [_num(r["x0"]) for r in rs]
+        _samples(ax, [r["T"] for r in rs], [_num(r["x0"]) for r in rs], colours[key], _label(*key))
+    also = ()
     if simple and unit_ends:
-        ax.axhline(SIMPLE_X0_LIMIT, color="0.5", ls="--", lw=0.8, label=f"ln(2+√3) = {SIMPLE_X0_LIMIT:.4f}")
-    _draw_events(ax, events, ev_colours)
-    ax.set_xlabel("T"), ax.set_ylabel("x0 (first contact)")
-    ax.set_title(f"start of the contact set; {ev_note}", fontsize=9)
+        ax.axhline(SIMPLE_X0_LIMIT, color="0.5", ls="--", lw=0.8, label=f"limit ln(2+√3) = {SIMPLE_X0_LIMIT:.4f}")
+        also = (SIMPLE_X0_LIMIT,)
+    _fit_y(ax, x0s, also)
+    n_lab = _draw_events(ax, events, ev_colours)
+    ax.set_xlabel(T_LABEL), ax.set_ylabel("x0, start of the contact (turns)")
+    if not np.isfinite(np.asarray(x0s, float)).any():
+        ax.text(0.5, 0.5, "no contact at any T", transform=ax.transAxes, ha="center", va="center", color="0.3")
+    ax.set_title(f"start of the contact set; {_event_note(events, n_lab)}", fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
     figs["x0T"] = fig
 
@@ -675,41 +744,49 @@ def figures_sweep(out_dir) -> dict:
     if simple:
         fig = _figure(figsize=(7, 6.5))
         ax, zoom = fig.subplots(2, 1)
+        tops, lows = [], []
         for key, rs in chains.items():
             T = np.array([r["T"] for r in rs])
             F = np.array([_num(r["energy"]) for r in rs]) - T / 2
-            ax.plot(T, F, ".-", color=colours[key], label=_label(*key))
+            _samples(ax, T, F, colours[key], _label(*key))
             ref = SIMPLE_F_LIMIT if unit_ends else float(np.nanmedian(F[T >= np.median(T)])) if T.size else 0.0
             late = T >= (T.min() + T.max()) / 2 if T.size > 3 else np.ones(T.size, bool)
-            zoom.plot(T[late], F[late] - ref, ".-", color=colours[key], label=_label(*key))
+            _samples(zoom, T[late], F[late] - ref, colours[key], _label(*key), zoom=True)
+            tops += list(F)
+            lows += list(F[late] - ref)
         if unit_ends:
-            ax.axhline(SIMPLE_F_LIMIT, color="0.5", ls="--", lw=0.8, label=f"2√3 − ln(2+√3) = {SIMPLE_F_LIMIT:.6f}")
+            ax.axhline(SIMPLE_F_LIMIT, color="0.5", ls="--", lw=0.8, label=f"limit 2√3 − ln(2+√3) = {SIMPLE_F_LIMIT:.6f}")
             zoom.axhline(0, color="0.5", ls="--", lw=0.8)
             zoom.set_ylabel("F − T/2 − (2√3 − ln(2+√3))")
-            zoom.set_title("zoom on the later T: the oscillation of period ≈ 1 in T (P changes at the events)",
+            zoom.set_title("zoom on the later T: each sample marked (P changes at the events, between samples)",
                            fontsize=9)
         else:
             zoom.set_ylabel("F − T/2 − median (late T)")
-            zoom.set_title("zoom on the later T", fontsize=9)
+            zoom.set_title("zoom on the later T: each sample marked", fontsize=9)
+        _fit_y(ax, tops, (SIMPLE_F_LIMIT,) if unit_ends else ())
+        _fit_y(zoom, lows, (0.0,))
         zoom.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
-        ax.set_ylabel("F − T/2")
-        ax.set_title(f"energy minus T/2 (the coil's energy per turn is 1/2); {ev_note}", fontsize=9)
+        ax.set_ylabel("F − T/2 (energy less the coil's T/2)")
         lo_T, hi_T = zoom.get_xlim()
-        _draw_events(ax, events, ev_colours)
+        n_lab = _draw_events(ax, events, ev_colours)
+        ax.set_title(f"energy minus T/2 (the coil's energy per turn is 1/2); {_event_note(events, n_lab)}", fontsize=9)
         _draw_events(zoom, [e for e in events if lo_T <= e["T"] <= hi_T], ev_colours, label_text=False)
         zoom.set_xlim(lo_T, hi_T)
         ax.legend(fontsize=7, loc="lower right")
-        zoom.set_xlabel("T")
-        fig.subplots_adjust(hspace=0.35)
+        ax.set_xlabel(T_LABEL)
+        zoom.set_xlabel(T_LABEL)
+        fig.subplots_adjust(hspace=0.45)
     else:
         fig = _figure(figsize=(7, 4))
         ax = fig.subplots()
+        Fs = []
         for key, rs in chains.items():
-            ax.plot([r["T"] for r in rs], [_num(r["energy"]) for r in rs], ".-", color=colours[key],
-                    label=_label(*key))
-        _draw_events(ax, events, ev_colours)
-        ax.set_xlabel("T"), ax.set_ylabel("F (energy)")
-        ax.set_title(f"energy of the computed minimizers; {ev_note}", fontsize=9)
+            Fs += [_num(r["energy"]) for r in rs]
+            _samples(ax, [r["T"] for r in rs], [_num(r["energy"]) for r in rs], colours[key], _label(*key))
+        _fit_y(ax, Fs)
+        n_lab = _draw_events(ax, events, ev_colours)
+        ax.set_xlabel(T_LABEL), ax.set_ylabel("energy F")
+        ax.set_title(f"energy of the computed minimizers; {_event_note(events, n_lab)}", fontsize=9)
         ax.legend(fontsize=7)
     figs["FvsT"] = fig
 
@@ -736,9 +813,9 @@ def figures_sweep(out_dir) -> dict:
     else:
         ax.text(0.5, 0.5, "no contact at any T", transform=ax.transAxes, ha="center", va="center",
                 fontsize=11, color="0.3")
-    _draw_events(ax, events, ev_colours)
-    ax.set_xlabel("T"), ax.set_ylabel("atom position x")
-    ax.set_title(f"atoms of f (area ∝ weight); {ev_note}", fontsize=9)
+    n_lab = _draw_events(ax, events, ev_colours)
+    ax.set_xlabel(T_LABEL), ax.set_ylabel("atom position x (turns)")
+    ax.set_title(f"atoms of f (area ∝ weight); {_event_note(events, n_lab)}", fontsize=9)
     hs = [Line2D([], [], ls="", marker="o", color=FAMILY_STYLE[n][0], label=FAMILY_STYLE[n][1])
           for n in FAMILY_STYLE if n in used]
     if hs:

@@ -97,6 +97,10 @@ def test_degenerate_is_said(interval, form):
     assert _degenerate(bad) == (True, reasons)
     for fig in (figure_fg(sol, bad), figure_forces(sol, bad)):
         assert any(t.replace("\n", " ") == f"degenerate: {reasons[0]}" for t in _texts(fig))
+    # the 3D view says so over the whole figure (an escape draws as a vertical line)
+    (banner,) = [t for t in figure_3d(sol, bad).texts if t.get_gid() == "degenerate"]
+    assert banner.get_text().replace("\n", " ").startswith(f"DEGENERATE SOLUTION: {reasons[0]}")
+    assert not [t for t in figure_3d(sol, an).texts if t.get_gid() == "degenerate"]
     assert _degenerate(an) == (False, [])
     assert _degenerate(replace(an, diagnostics=None)) == (False, [])
     assert _degenerate(replace(an, diagnostics=SimpleNamespace(degenerate=False, reasons=None))) == (False, [])
@@ -126,7 +130,36 @@ def test_plot_sweep_draws_the_events(sweep_dir):
         assert all(any(e["event"] in t for t in _texts(figs[name])) for e in events)
     # the simple model: F − T/2 with a zoom onto F − T/2 − (2√3 − ln(2+√3))
     top, zoom = figs["FvsT"].axes
-    assert top.get_ylabel() == "F − T/2" and "2√3 − ln(2+√3)" in zoom.get_ylabel()
+    assert top.get_ylabel().startswith("F − T/2") and "2√3 − ln(2+√3)" in zoom.get_ylabel()
+    # every axis says what it is; 4 samples per unit of T are sparse: each one a marker
+    for name in ("x0T", "FvsT", "atom_map"):
+        for ax in figs[name].axes[:2 if name == "FvsT" else 1]:
+            assert ax.get_xlabel() == "T, length in turns (domain.T)"
+            assert "(" in ax.get_ylabel() or "−" in ax.get_ylabel(), ax.get_ylabel()
+    (marks,) = [ln for ln in zoom.get_lines() if ln.get_gid() == "samples"]
+    assert marks.get_marker() == "o" and marks.get_linestyle() == "None"
+    (marks,) = [ln for ln in figs["x0T"].axes[0].get_lines() if ln.get_gid() == "samples"]
+    assert marks.get_marker() == "o" and len(marks.get_xdata()) == 4
+    # the y range fitted to the data (the limit line drawn only where it is near them)
+    lo, hi = top.get_ylim()
+    F = [r["energy"] - r["T"] / 2 for r in rodopt.io.read_sweep_table(sweep_dir) if r["success"]]
+    assert lo <= min(F) and max(F) <= hi and hi - lo < 3 * (max(F) - min(F)) + 1e-9
+
+
+def test_many_events_are_lines_with_a_few_labels(sweep_dir, monkeypatch):
+    """37 events (the shipped sweep's count): 37 dotted lines, at most MAX_EVENT_LABELS_SWEEP labels,
+    none rotated, and the title says how many are labelled."""
+    import rodopt.plot as plot
+    many = [{"event": f"P {k} → {k + 1}", "T": 3 + 0.04 * k} for k in range(37)]
+    monkeypatch.setattr(plot, "read_events", lambda out: many)
+    ax = plot.figures_sweep(sweep_dir)["x0T"].axes[0]
+    assert len(_event_lines(ax)) == 37
+    top = [c for c in ax.child_axes]
+    (sec,) = top
+    labels = [t for t in sec.get_xticklabels() if t.get_text()]
+    assert 2 <= len(labels) <= plot.MAX_EVENT_LABELS_SWEEP
+    assert all(t.get_rotation() == 0 for t in labels)
+    assert f"37 events of events.json, {len(labels)} labelled" in ax.get_title()
 
 
 def test_plot_sweep_without_events_and_of_another_model(tmp_path):
@@ -135,7 +168,7 @@ def test_plot_sweep_without_events_and_of_another_model(tmp_path):
     run_sweep({"model": {"name": "rod", "params": {"r": 2.0, "alpha": 0.5}}, "mesh": {"per_turn": 20},
                             "sweep": {"T": [3, 3.5]}}, out, events=False, log=lambda *a: None)
     figs = figures_sweep(out)
-    assert len(figs["FvsT"].axes) == 1 and figs["FvsT"].axes[0].get_ylabel() == "F (energy)"
+    assert len(figs["FvsT"].axes) == 1 and figs["FvsT"].axes[0].get_ylabel() == "energy F"
     assert all(not _event_lines(f.axes[0]) for f in figs.values())
     assert {p.name for p in plot_sweep(out)} >= {"x0T.png", "FvsT.png", "atom_map.png"}
 
