@@ -56,12 +56,19 @@ for off, colour in ((0.0, "C3"), (1.0, "C1")):
 ax.view_init(elev=12, azim=-60)
 ax.set_axis_off()
 ax.set_title("centre line (thickness 0.3 r per turn added)", fontsize=9)
+# u and the contact force have different units: u on the left axis, f on the right one.
 ax2 = fig.add_subplot(1, 2, 2)
-ax2.plot(sol.x, sol.u, color="C2", label="u")
-ax2.stem(an.atoms[:, 0], an.atoms[:, 1], basefmt=" ", linefmt="C3-", markerfmt="C3o", label="f (atom weights)")
-ax2.axvspan(an.x0, an.x1 + 1, color="0.92", zorder=0)
+ax2.plot(sol.x, sol.u, color="C2", label="u = dζ/dψ (left axis)")
+ax2.axvspan(an.x0, an.x1 + 1, color="0.92", zorder=0, label="support of g: [x0, x1 + 1]")
 ax2.set_xlabel("x (turns)")
-ax2.legend(fontsize=8)
+ax2.set_ylabel("u = dζ/dψ", color="C2")
+ax_f = ax2.twinx()
+ax_f.stem(an.atoms[:, 0], an.atoms[:, 1], basefmt=" ", linefmt="C3-", markerfmt="C3o",
+          label="f, atom weights (right axis)")
+ax_f.set_ylabel("contact force f (atom weight)", color="C3")
+ax_f.set_ylim(0, 1.15 * an.atoms[:, 1].max())
+handles = ax2.get_legend_handles_labels()[0] + ax_f.get_legend_handles_labels()[0]
+ax2.legend(handles=handles, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
 plt.show()
 
 # %%
