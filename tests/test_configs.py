@@ -13,6 +13,8 @@ PINNED = {
     "double-well.yaml": 15.775297913735068,  # positive bump, window inactive
     "custom.yaml": 13.036304065098372,       # convex custom model, contact interval [0.9, 8.1]
     "thick-rod.yaml": -1.30144991555,        # the rod coil at thickness d = 0.1 r (closest pairing)
+    "bratu.yaml": -1.0218957440002165,       # the Bratu problem at lam = 0.5, u > 0: no window closed
+    "onset.yaml": 22.640959303111767,        # b = k(u+1)^2/2 with ends 4: no contact
 }
 
 
@@ -90,3 +92,10 @@ def test_numeric_custom_densities_match_the_simple_preset():
     s, c = solve(Config.from_dict(base)), solve(custom)
     assert s.success and c.success
     assert c.energy == pytest.approx(s.energy, rel=0, abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["bratu.yaml", "onset.yaml"])
+def test_the_continuation_guide_configs_start_without_contact(solved, name):
+    """The guide's Bratu fold and two-parameter onset start where no window is closed (u > 0)."""
+    s = solved[name]
+    assert s.u[1:-1].min() > 0 and s.B.min() > 0.01 and s.force.max() < 1e-8
