@@ -188,6 +188,9 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
             unconstrained: bool = True, diagnostics: bool = True) -> Analysis:
     """Measure the contact force of `sol`, compare it with the theorem, and diagnose it.
 
+    The documented name of the analysis; ``rodopt.check`` is the same function under the first
+    release's name, an alias kept for old scripts.
+
     Parameters
     ----------
     sol : Solution
@@ -230,6 +233,19 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
     return replace(an, certificate=certify(eff, sol, an))
 
 
+def bvp_not_applicable(an: Analysis) -> str | None:
+    """Why the structured BVP of :func:`crosscheck` does not apply to an analysed solution, or None.
+
+    It needs a contact interval of positive length (longer than the length resolution): a
+    solution without contact, or with a single contact point, has no structure to solve for."""
+    if not np.isfinite(an.x0):
+        return "the structured BVP needs a contact interval of positive length; this solution has no contact"
+    if an.x1 - an.x0 <= an.tolerances.length_resolution:
+        return ("the structured BVP needs a contact interval of positive length; this solution has a single "
+                "contact point")
+    return None
+
+
 def crosscheck(sol: Solution, problem: Problem | None = None) -> dict:
     """Solve the structured BVP (:mod:`rodopt.bvp`) from a direct solution and compare the two.
 
@@ -244,9 +260,9 @@ def crosscheck(sol: Solution, problem: Problem | None = None) -> dict:
     """
     problem = _problem_of(sol, problem)
     an = analyze(sol, problem)
-    if not np.isfinite(an.x0) or an.x1 - an.x0 <= an.tolerances.length_resolution:
-        raise ConfigError("verify: the structured BVP needs a contact interval of positive length; "
-                          f"this solution has {'no contact' if not np.isfinite(an.x0) else 'a single contact point'}")
+    why = bvp_not_applicable(an)
+    if why is not None:
+        raise ConfigError(f"verify: {why}")
     b = solve_structured(problem.model, problem.mesh.T, problem.u_left, problem.u_right, an.x0, an.G,
                          sol.x, an.kkt.u)
     h = problem.mesh.h
@@ -261,8 +277,10 @@ def crosscheck(sol: Solution, problem: Problem | None = None) -> dict:
             "direct": {"x0": an.x0, "G": an.G, "energy": sol.energy}}
 
 
-#: The first round's names of :func:`analyze` and :func:`crosscheck`.
+#: ``rodopt.check`` is :func:`analyze` under the first release's name, kept as an alias (the same
+#: function); new code uses ``analyze``.  Likewise ``rodopt.verify`` is :func:`crosscheck`.
 check = analyze
+#: ``rodopt.verify`` is :func:`crosscheck` under the first release's name (an alias).
 verify = crosscheck
 
 

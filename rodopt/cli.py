@@ -11,7 +11,8 @@ start solve fails (one line naming the key and the value; nothing written), and 
 ``--event`` when no such event lies along KEY in [--from, --to]; it exits 5 when the run is written but
 a branch stopped short of the range's end (the point limit ``--max-points``, the step limit, an escape,
 an invalid model, a non-regular event): said first in its summary, and ``reached: false`` with the
-``reason`` for that branch in continuation.json.
+``reason`` for that branch in continuation.json.  ``rodopt verify`` exits 6 on a solution without a
+contact interval (no contact, or a single point): the BVP does not apply, said before it starts.
 
 A closed stdout or stderr (``rodopt sweep … | head``) never stops a run: output to it
 is dropped from then on.
@@ -29,6 +30,8 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INFEASIBLE, EXIT_CHECK_FAILED = 0, 1, 2, 
 #: ``rodopt continue``: the run was written but a branch stopped short of the range's end (the
 #: point limit, the step limit, an escape, an invalid model, a non-regular event)
 EXIT_SHORT = 5
+#: ``rodopt verify``: the structured BVP does not apply (no contact interval of positive length)
+EXIT_NOT_APPLICABLE = 6
 #: 128 + the signal's number, as a shell reports a process stopped by it
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 #: Seconds between two heartbeat lines of a solve on a terminal.
@@ -357,8 +360,12 @@ def _check_or_plot(args) -> int:
         ok = an.thickness["feasible"] if an.thickness is not None else an.passed
         return EXIT_OK if ok else EXIT_CHECK_FAILED
     if args.command == "verify":
-        from .api import crosscheck
+        from .api import bvp_not_applicable, crosscheck
         from .io import write_json
+        why = bvp_not_applicable(an)
+        if why is not None:                 # said before any BVP is started; nothing written
+            print(f"rodopt verify: not applicable: {why} (nothing to cross-check; nothing written)", file=sys.stderr)
+            return EXIT_NOT_APPLICABLE
         print("solving the structured BVP from this solution's contact structure "
               "(a minute at 100 per turn) ...", flush=True)
         rep = crosscheck(sol)

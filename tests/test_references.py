@@ -80,5 +80,14 @@ def test_verify_needs_a_contact_interval(tmp_path, capsys):
     c.write_text("domain: {T: 3.3}\nmesh: {per_turn: 40}\n")
     out = tmp_path / "o"
     main(["solve", str(c), "--out", str(out), "--quiet"])
-    assert main(["verify", str(out)]) == 2
-    assert "single contact point" in capsys.readouterr().err
+    capsys.readouterr()
+    assert main(["verify", str(out)]) == 6                 # not applicable: its own exit code
+    got = capsys.readouterr()
+    assert "not applicable" in got.err and "single contact point" in got.err
+    assert "solving the structured BVP" not in got.out     # said before any BVP is started
+    assert not (out / "verify.json").exists()
+    # no contact at all: the same, with its own words
+    c.write_text("domain: {T: 2}\nmesh: {per_turn: 20}\n")
+    main(["solve", str(c), "--out", str(tmp_path / "n"), "--quiet"])
+    assert main(["verify", str(tmp_path / "n")]) == 6
+    assert "this solution has no contact" in capsys.readouterr().err
