@@ -737,7 +737,8 @@ def figures_sweep(out_dir) -> dict:
             tops += list(F)
             lows += list(F[late] - ref)
         if unit_ends:
-            ax.axhline(SIMPLE_F_LIMIT, color="0.5", ls="--", lw=0.8, label=f"limit 2√3 − ln(2+√3) = {SIMPLE_F_LIMIT:.6f}")
+            ax.axhline(SIMPLE_F_LIMIT, color="0.5", ls="--", lw=0.8,
+                       label=f"limit 2√3 − ln(2+√3) = {SIMPLE_F_LIMIT:.6f}")
             zoom.axhline(0, color="0.5", ls="--", lw=0.8)
             zoom.set_ylabel("F − T/2 − (2√3 − ln(2+√3))")
             zoom.set_title("zoom on the later T: each sample marked (P changes at the events, between samples)",

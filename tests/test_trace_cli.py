@@ -276,3 +276,15 @@ def test_figure_phase_from_curve_folders_builds_the_family(onset_run):
                 assert (d.labels[i, j] == "none") == (c > curve.lam_at(k)), (k, c, d.labels[i, j])
     with pytest.raises(ValueError, match="problem_at2"):
         figure_phase([curve])
+
+
+def test_no_event_because_of_the_point_limit_gives_that_reason():
+    """The --event form's 'no onset' message repeats the branch's true end reason: a point limit of
+    2 steps of 0.01 ends the search at 3.986, far above the onset, and the message says the limit."""
+    from rodopt.continuation import ContinuationOptions
+    mesh = make_mesh(T, 10)
+    words = r"no onset .*the branch ends: 2 steps \(the point limit, max_steps\) at λ = 3\.98"
+    with pytest.raises(RuntimeError, match=words):
+        trace_special_point(lambda lam, mu: Problem(k_model(float(mu)), mesh, lam, lam), "onset", (0.0, 4.0),
+                            (0.5, 2.0), lam0=4.0, mu0=1.0, direction=-1,
+                            continuation=ContinuationOptions(max_steps=2, ds=0.01, ds_max=0.01))

@@ -112,4 +112,5 @@ from .switching import follow_branch, switch_task
 
 __all__ = ["ContinuationOptions", "Stability", "BranchPoint", "Branch", "SpecialPoint", "Event", "ContinuationResult",
            "follow_branch", "stability", "parameter_family", "mirror_class", "DENSE_MAX", "DomainFamily",
-           "switch_task", "BranchState", "reached_end", "CELL_EDGE", "EQUALITY_IN_T", "STRONG", "MIRROR_TOL", "MAX_LOCATE"]
+           "switch_task", "BranchState", "reached_end", "CELL_EDGE", "EQUALITY_IN_T", "STRONG", "MIRROR_TOL",
+           "MAX_LOCATE"]
