@@ -572,7 +572,8 @@ def _clean_continuation_temporaries(out: Path) -> None:
 def continue_branch(config, key: str, start: float, stop: float, out=None, *, max_branches: int = DEFAULT_MAX_BRANCHES,
                     ds: float | None = None, max_points: int | None = None, max_jump: float | None = None,
                     options=None, log=None,
-                    lock=None, workers: int = 1, scheduler: str | None = None, runner=None) -> ContinuationRun:
+                    lock=None, workers: int = 1, scheduler: str | None = None, runner=None,
+                    verbose: bool = False) -> ContinuationRun:
     """Continue the solution of a configuration in one of its keys, from KEY = `start` to `stop` (``rodopt continue``).
 
     The configuration is solved at KEY = `start` with its own method (``solver.method``,
@@ -639,6 +640,10 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
         ``runner(fn, tasks, workers, scheduler, log, stored, words)`` yielding ``fn(*task)``
         for each task as it finishes; default: :func:`rodopt.workers.run_tasks` (a local
         process pool, or Dask, as sweeps use; it survives lost workers).
+    verbose : bool
+        Log every special point in full.  Default: each in one line of at most
+        :data:`SUMMARY_LINE_CHARS` characters, and past :data:`SUMMARY_EVENTS` contact events a
+        count of the others (every one is in ``special_points.json`` and ``run.special_points``).
 
     Returns
     -------
@@ -734,7 +739,7 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
                 raise UsageError(f"--out {str(out)!r}: another finished continuation appeared there")
         journal = _progress(out, record["run_key"]) if out is not None else None
         return _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out,
-                         journal, workers, scheduler, runner)
+                         journal, workers, scheduler, runner, verbose)
 
 
 def _progress(out: Path, run_key: str) -> dict | None:
@@ -828,8 +833,18 @@ def _switch_runner(cfg_a, key, a, lo, hi, opts, folder, workers, scheduler, runn
     return switch_runner
 
 
+#: Without ``verbose``, a special point's summary line is cut to this many characters, and past
+#: this many contact events the others are counted, not listed (a walk across the nodes makes one
+#: event per node: the rod in T prints hundreds).
+SUMMARY_LINE_CHARS, SUMMARY_EVENTS = 120, 10
+
+
+def _short(line: str, verbose: bool) -> str:
+    return line if verbose or len(line) <= SUMMARY_LINE_CHARS else line[:SUMMARY_LINE_CHARS - 1] + "…"
+
+
 def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out, journal=None,
-              workers: int = 1, scheduler: str | None = None, runner=None) -> ContinuationRun:
+              workers: int = 1, scheduler: str | None = None, runner=None, verbose: bool = False) -> ContinuationRun:
     """Solve the start (or read it from ``progress/``), follow the branches (journaled in ``progress/``
     when writing a folder), measure the points, write the folder (under its lock)."""
     import time
@@ -887,10 +902,18 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
                     + (" (--max-points N raises the limit)" if "point limit" in e["reason"] else ""))
         log(f"continue: {len(res.branches)} branch(es), {len(rows)} points, {n['fold']} fold(s), "
             f"{n['bifurcation']} bifurcation(s), {n['event']} contact event(s) in {res.seconds:.1f} s")
+        seen = 0
         for s in specials:
+            seen += s["type"] == "event"
+            if s["type"] == "event" and seen > SUMMARY_EVENTS and not verbose:
+                continue
             sym = f", {s['symmetry']}" if s["type"] == "bifurcation" else ""
-            log(f"  {s['type']:<11} {key} = {s['param']:.10g} ± {s['error']:.1g} (branch {s['branch']}{sym})"
-                + (f": {s['detail']}" if s.get("detail") else ""))
+            log(_short(f"  {s['type']:<11} {key} = {s['param']:.10g} ± {s['error']:.1g} (branch {s['branch']}{sym})"
+                       + (f": {s['detail']}" if s.get("detail") else ""), verbose))
+        if seen > SUMMARY_EVENTS and not verbose:
+            log(f"  … and {seen - SUMMARY_EVENTS} more contact events, every one in "
+                + (f"{out / 'special_points.json'}" if out is not None else "run.special_points")
+                + " (--verbose lists them)")
         for e in record["summary"]["branch_ends"]:
             log(f"  branch {e['branch']}: {e['points']} points over [{e['param_min']:.6g}, {e['param_max']:.6g}]; "
                 f"ends: {e['ends'][0].replace('λ', key)} / {e['ends'][1].replace('λ', key)}")

@@ -173,6 +173,9 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--ds", type=float, default=None, metavar="DS", help="first arclength step (default 0.05)")
     k.add_argument("--max-points", type=int, default=None, metavar="N",
                    help="at most N steps per direction of each branch (default 400)")
+    k.add_argument("--verbose", action="store_true",
+                   help="list every special point in full (default: one line of at most 120 characters each, and "
+                        "past 10 contact events a count of the others; all are in special_points.json)")
     k.add_argument("--max-jump", type=float, default=None, metavar="REL",
                    help="where a branch has no continuation past a contact event (a corner of the discrete "
                         "problem), go on onto the nearby KKT point when its energy is within REL (relative) of "
@@ -419,7 +422,8 @@ def _continue(args) -> int:
         ignored = [n for n, v in (("--max-branches", args.max_branches), ("--ds", args.ds),
                                   ("--max-points", args.max_points), ("--max-jump", args.max_jump),
                                   ("--workers", args.workers),
-                                  ("--scheduler", args.scheduler)) if v is not None]
+                                  ("--scheduler", args.scheduler),
+                                  ("--verbose", True if args.verbose else None)) if v is not None]
         if ignored:
             raise UsageError(f"continue --event: {ignored[0]} applies to the one-parameter continuation only")
     cfg = Config.from_yaml(args.config, args.sets)
@@ -452,7 +456,7 @@ def _continue(args) -> int:
                           max_branches=DEFAULT_MAX_BRANCHES if args.max_branches is None else args.max_branches,
                           ds=args.ds, max_points=args.max_points, max_jump=args.max_jump, log=print, lock=lock,
                           workers=1 if args.workers is None else args.workers, scheduler=args.scheduler,
-                          runner=run_tasks)
+                          runner=run_tasks, verbose=args.verbose)
     if run.solved:
         bad = run.record["summary"]["uncertified_points"]
         if bad:

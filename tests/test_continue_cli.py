@@ -419,3 +419,24 @@ def test_a_run_that_reaches_its_range_records_reached_true(tmp_path, capsys):
 def test_which_end_reasons_reach_the_range(reason, reached):
     from rodopt.continuation import reached_end
     assert reached_end(reason) is reached
+
+
+def test_the_summary_lists_ten_events_in_short_lines_and_verbose_lists_all(tmp_path, capsys):
+    """Past 10 contact events the summary counts the others (all in special_points.json), each line
+    at most 120 characters; --verbose lists every one in full."""
+    cfg = _config(tmp_path, K_ENDS, "k.yaml")
+    args = ["continue", str(cfg), "--param", "domain.ends", "--from", "1", "--to", "-3", "--max-points", "60"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 5
+    short = capsys.readouterr().out.splitlines()
+    events = read_special_points(tmp_path / "a")
+    n = sum(s["type"] == "event" for s in events)
+    assert n > 10
+    listed = [ln for ln in short if ln.startswith("  event ")]
+    assert len(listed) == 10 and all(len(ln) <= 120 for ln in listed)
+    assert f"  … and {n - 10} more contact events, every one in {tmp_path / 'a' / 'special_points.json'}" \
+        in "\n".join(short)
+    assert main([*args, "--out", str(tmp_path / "b"), "--verbose"]) == 5
+    full = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  event ")]
+    assert len(full) == n and max(map(len, full)) > 120
+    assert main([*args[:2], "--event", "onset", "--param", "domain.ends", "--to", "0", "--param2",
+                 "model.params.k", "--from2", "1", "--to2", "3", "--verbose"]) == 2
