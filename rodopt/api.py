@@ -641,9 +641,9 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
         for each task as it finishes; default: :func:`rodopt.workers.run_tasks` (a local
         process pool, or Dask, as sweeps use; it survives lost workers).
     verbose : bool
-        Log every special point in full.  Default: each in one line of at most
-        :data:`SUMMARY_LINE_CHARS` characters, and past :data:`SUMMARY_EVENTS` contact events a
-        count of the others (every one is in ``special_points.json`` and ``run.special_points``).
+        Log every special point in full.  Default: each contact event in one line of at most
+        :data:`SUMMARY_LINE_CHARS` characters, and past :data:`SUMMARY_EVENTS` of them a count of
+        the others (folds and bifurcations always in full) (every one is in ``special_points.json`` and ``run.special_points``).
 
     Returns
     -------
@@ -833,7 +833,7 @@ def _switch_runner(cfg_a, key, a, lo, hi, opts, folder, workers, scheduler, runn
     return switch_runner
 
 
-#: Without ``verbose``, a special point's summary line is cut to this many characters, and past
+#: Without ``verbose``, a contact event's summary line is cut to this many characters, and past
 #: this many contact events the others are counted, not listed (a walk across the nodes makes one
 #: event per node: the rod in T prints hundreds).
 SUMMARY_LINE_CHARS, SUMMARY_EVENTS = 120, 10
@@ -908,8 +908,9 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
             if s["type"] == "event" and seen > SUMMARY_EVENTS and not verbose:
                 continue
             sym = f", {s['symmetry']}" if s["type"] == "bifurcation" else ""
-            log(_short(f"  {s['type']:<11} {key} = {s['param']:.10g} ± {s['error']:.1g} (branch {s['branch']}{sym})"
-                       + (f": {s['detail']}" if s.get("detail") else ""), verbose))
+            line = (f"  {s['type']:<11} {key} = {s['param']:.10g} ± {s['error']:.1g} (branch {s['branch']}{sym})"
+                    + (f": {s['detail']}" if s.get("detail") else ""))
+            log(_short(line, verbose) if s["type"] == "event" else line)      # folds and bifurcations in full
         if seen > SUMMARY_EVENTS and not verbose:
             log(f"  … and {seen - SUMMARY_EVENTS} more contact events, every one in "
                 + (f"{out / 'special_points.json'}" if out is not None else "run.special_points")

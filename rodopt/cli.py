@@ -174,8 +174,8 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--max-points", type=int, default=None, metavar="N",
                    help="at most N steps per direction of each branch (default 400)")
     k.add_argument("--verbose", action="store_true",
-                   help="list every special point in full (default: one line of at most 120 characters each, and "
-                        "past 10 contact events a count of the others; all are in special_points.json)")
+                   help="list every special point in full (default: each contact event in one line of at most "
+                        "120 characters, past 10 of them a count of the others; all are in special_points.json)")
     k.add_argument("--max-jump", type=float, default=None, metavar="REL",
                    help="where a branch has no continuation past a contact event (a corner of the discrete "
                         "problem), go on onto the nearby KKT point when its energy is within REL (relative) of "
