@@ -643,7 +643,8 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     verbose : bool
         Log every special point in full.  Default: each contact event in one line of at most
         :data:`SUMMARY_LINE_CHARS` characters, and past :data:`SUMMARY_EVENTS` of them a count of
-        the others (folds and bifurcations always in full) (every one is in ``special_points.json`` and ``run.special_points``).
+        the others (every one is in ``special_points.json`` and ``run.special_points``); folds and
+        bifurcations always in full.
 
     Returns
     -------
