@@ -205,6 +205,9 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
             unconstrained: bool = True, diagnostics: bool = True) -> Analysis:
     """Measure the contact force of `sol`, compare it with the theorem, and diagnose it.
 
+    The documented name of the analysis; ``rodopt.check`` is the same function under the first
+    release's name, an alias kept for old scripts.
+
     Parameters
     ----------
     sol : Solution
@@ -256,6 +259,19 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
     return replace(an, certificate=certify(eff, sol, an))
 
 
+def bvp_not_applicable(an: Analysis) -> str | None:
+    """Why the structured BVP of :func:`crosscheck` does not apply to an analysed solution, or None.
+
+    It needs a contact interval of positive length (longer than the length resolution): a
+    solution without contact, or with a single contact point, has no structure to solve for."""
+    if not np.isfinite(an.x0):
+        return "the structured BVP needs a contact interval of positive length; this solution has no contact"
+    if an.x1 - an.x0 <= an.tolerances.length_resolution:
+        return ("the structured BVP needs a contact interval of positive length; this solution has a single "
+                "contact point")
+    return None
+
+
 def crosscheck(sol: Solution, problem: Problem | None = None) -> dict:
     """Solve the structured BVP (:mod:`rodopt.bvp`) from a direct solution and compare the two.
 
@@ -270,9 +286,9 @@ def crosscheck(sol: Solution, problem: Problem | None = None) -> dict:
     """
     problem = _problem_of(sol, problem)
     an = analyze(sol, problem)
-    if not np.isfinite(an.x0) or an.x1 - an.x0 <= an.tolerances.length_resolution:
-        raise ConfigError("verify: the structured BVP needs a contact interval of positive length; "
-                          f"this solution has {'no contact' if not np.isfinite(an.x0) else 'a single contact point'}")
+    why = bvp_not_applicable(an)
+    if why is not None:
+        raise ConfigError(f"verify: {why}")
     b = solve_structured(problem.model, problem.mesh.T, problem.u_left, problem.u_right, an.x0, an.G,
                          sol.x, an.kkt.u)
     h = problem.mesh.h
@@ -287,8 +303,10 @@ def crosscheck(sol: Solution, problem: Problem | None = None) -> dict:
             "direct": {"x0": an.x0, "G": an.G, "energy": sol.energy}}
 
 
-#: The first round's names of :func:`analyze` and :func:`crosscheck`.
+#: ``rodopt.check`` is :func:`analyze` under the first release's name, kept as an alias (the same
+#: function); new code uses ``analyze``.  Likewise ``rodopt.verify`` is :func:`crosscheck`.
 check = analyze
+#: ``rodopt.verify`` is :func:`crosscheck` under the first release's name (an alias).
 verify = crosscheck
 
 
@@ -428,6 +446,16 @@ class ContinuationRun:
     out: Path | None = None
     solved: bool = True
 
+    @property
+    def reached(self) -> bool:
+        """Whether every branch ended at the ends of the range (or its start), not at a limit or a
+        failure: the point limit (``--max-points``), the step limit, an escape, an invalid model, a
+        non-regular event.  Each branch's ``reached`` and ``reason`` are in
+        ``record['summary']['branch_ends']`` (for a run written before these keys, from its ends)."""
+        from .continuation import reached_end
+        ends = self.record.get("summary", {}).get("branch_ends", [])
+        return all(e.get("reached", all(reached_end(x) for x in e.get("ends", ()))) for e in ends)
+
 
 def _finite(name: str, value) -> float:
     if isinstance(value, bool):
@@ -535,13 +563,23 @@ def _special_records(res, files: bool) -> list[dict]:
     return out
 
 
+def _reached(branch) -> dict:
+    """``reached`` (both ends of the branch are ends of the range, or its start) and ``reason``
+    (None when reached, else why it stopped short: its ends that are a limit or a failure)."""
+    from .continuation import reached_end
+    short = [e for e in branch.ends if not reached_end(e)]
+    return {"reached": not short, "reason": " / ".join(short) if short else None}
+
+
 def _summary(res, rows: list[dict], start_solve: dict, seconds: float) -> dict:
+    from .continuation import reached_end
     types = {t: sum(s.type == t for s in res.special_points) for t in ("fold", "bifurcation", "event")}
-    return {"branches": len(res.branches), "points": len(rows), "special_points": types,
+    return {"reached": all(reached_end(e) for b in res.branches for e in b.ends),
+            "branches": len(res.branches), "points": len(rows), "special_points": types,
             "uncertified_points": sum(not r["certified"] for r in rows),
             "branch_ends": [{"branch": b.id, "parent": b.parent, "origin": b.origin, "points": len(b.points),
                              "param_min": float(b.param.min()), "param_max": float(b.param.max()),
-                             "ends": list(b.ends)} for b in res.branches],
+                             "ends": list(b.ends), **_reached(b)} for b in res.branches],
             "start_solve": dict(start_solve), "continuation_seconds": res.seconds, "seconds": seconds,
             "resumed_points": int(res.resumed)}
 
@@ -630,7 +668,8 @@ def _clean_continuation_temporaries(out: Path) -> None:
 def continue_branch(config, key: str, start: float, stop: float, out=None, *, max_branches: int = DEFAULT_MAX_BRANCHES,
                     ds: float | None = None, max_points: int | None = None, max_jump: float | None = None,
                     options=None, log=None,
-                    lock=None, workers: int = 1, scheduler: str | None = None, runner=None) -> ContinuationRun:
+                    lock=None, workers: int = 1, scheduler: str | None = None, runner=None,
+                    verbose: bool = False) -> ContinuationRun:
     """Continue the solution of a configuration in one of its keys, from KEY = `start` to `stop` (``rodopt continue``).
 
     The configuration is solved at KEY = `start` with its own method (``solver.method``,
@@ -697,6 +736,11 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
         ``runner(fn, tasks, workers, scheduler, log, stored, words)`` yielding ``fn(*task)``
         for each task as it finishes; default: :func:`rodopt.workers.run_tasks` (a local
         process pool, or Dask, as sweeps use; it survives lost workers).
+    verbose : bool
+        Log every special point in full.  Default: each contact event in one line of at most
+        :data:`SUMMARY_LINE_CHARS` characters, and past :data:`SUMMARY_EVENTS` of them a count of
+        the others (every one is in ``special_points.json`` and ``run.special_points``); folds and
+        bifurcations always in full.
 
     Returns
     -------
@@ -792,7 +836,7 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
                 raise UsageError(f"--out {str(out)!r}: another finished continuation appeared there")
         journal = _progress(out, record["run_key"]) if out is not None else None
         return _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out,
-                         journal, workers, scheduler, runner)
+                         journal, workers, scheduler, runner, verbose)
 
 
 def _progress(out: Path, run_key: str) -> dict | None:
@@ -886,8 +930,18 @@ def _switch_runner(cfg_a, key, a, lo, hi, opts, folder, workers, scheduler, runn
     return switch_runner
 
 
+#: Without ``verbose``, a contact event's summary line is cut to this many characters, and past
+#: this many contact events the others are counted, not listed (a walk across the nodes makes one
+#: event per node: the rod in T prints hundreds).
+SUMMARY_LINE_CHARS, SUMMARY_EVENTS = 120, 10
+
+
+def _short(line: str, verbose: bool) -> str:
+    return line if verbose or len(line) <= SUMMARY_LINE_CHARS else line[:SUMMARY_LINE_CHARS - 1] + "…"
+
+
 def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out, journal=None,
-              workers: int = 1, scheduler: str | None = None, runner=None) -> ContinuationRun:
+              workers: int = 1, scheduler: str | None = None, runner=None, verbose: bool = False) -> ContinuationRun:
     """Solve the start (or read it from ``progress/``), follow the branches (journaled in ``progress/``
     when writing a folder), measure the points, write the folder (under its lock)."""
     import time
@@ -938,12 +992,26 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
                           "scheduler": scheduler}}
     if log is not None:
         n = record["summary"]["special_points"]
+        for e in record["summary"]["branch_ends"]:
+            if not e["reached"]:        # said first: the run is not what --to asked for
+                log(f"continue: STOPPED SHORT of {key} = {b:g}: branch {e['branch']} ends over "
+                    f"[{e['param_min']:.6g}, {e['param_max']:.6g}]: {e['reason'].replace('λ', key)}"
+                    + (" (--max-points N raises the limit)" if "point limit" in e["reason"] else ""))
         log(f"continue: {len(res.branches)} branch(es), {len(rows)} points, {n['fold']} fold(s), "
             f"{n['bifurcation']} bifurcation(s), {n['event']} contact event(s) in {res.seconds:.1f} s")
+        seen = 0
         for s in specials:
+            seen += s["type"] == "event"
+            if s["type"] == "event" and seen > SUMMARY_EVENTS and not verbose:
+                continue
             sym = f", {s['symmetry']}" if s["type"] == "bifurcation" else ""
-            log(f"  {s['type']:<11} {key} = {s['param']:.10g} ± {s['error']:.1g} (branch {s['branch']}{sym})"
-                + (f": {s['detail']}" if s.get("detail") else ""))
+            line = (f"  {s['type']:<11} {key} = {s['param']:.10g} ± {s['error']:.1g} (branch {s['branch']}{sym})"
+                    + (f": {s['detail']}" if s.get("detail") else ""))
+            log(_short(line, verbose) if s["type"] == "event" else line)      # folds and bifurcations in full
+        if seen > SUMMARY_EVENTS and not verbose:
+            log(f"  … and {seen - SUMMARY_EVENTS} more contact events, every one in "
+                + (f"{out / 'special_points.json'}" if out is not None else "run.special_points")
+                + " (--verbose lists them)")
         for e in record["summary"]["branch_ends"]:
             log(f"  branch {e['branch']}: {e['points']} points over [{e['param_min']:.6g}, {e['param_max']:.6g}]; "
                 f"ends: {e['ends'][0].replace('λ', key)} / {e['ends'][1].replace('λ', key)}")
@@ -954,6 +1022,39 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
             log(f"  wrote {out / 'branches.csv'}, {out / 'special_points.json'}, {out / 'continuation.json'}"
                 + (f" ({res.resumed} point(s) read back from the interrupted run)" if res.resumed else ""))
     return ContinuationRun(key, (a, b), rows, specials, record, res, out, True)
+
+
+def _structure_name(case: str, P: int) -> str:
+    """A region's name from :func:`rodopt.twoparam.contact_structure`'s (case, P)."""
+    return {"none": "no contact", "point": "contact at a point"}.get(case, f"contact, P = {P}" if case == "interval"
+                                                                    else f"contact in {P} pieces")
+
+
+def _curve_sides(cfg_a, key, key2, a, b, mu0, sol, curve, problem_at2) -> dict | None:
+    """The contact structure on each side of a curve at KEY2 = μ₀: at the start (KEY = `a`, solved
+    already) and a little past the curve towards `b` (one solve at a twentieth of the way from the
+    curve to `b`): what :func:`rodopt.plot.figure_curve` names its regions by.  None when the
+    solve past the curve fails or the problem has no windows."""
+    from .twoparam import contact_structure
+    from .build import with_value
+    if len(curve) == 0:
+        return None
+    lam_c = float(np.interp(mu0, *(np.asarray(v)[np.argsort(curve.mu)] for v in (curve.mu, curve.lam))))
+    past = lam_c + 0.05 * (b - lam_c)
+    tol = cfg_a.solver.tol
+    try:
+        here = contact_structure(problem_at2(a, mu0), sol.u, sol.force, tol)
+        cfg_p = with_value(cfg_a, key, past)
+        setup = build(cfg_p)
+        other = _solve(cfg_p, setup.problem, setup.method, setup.options)
+        if not other.success:
+            return None
+        there = contact_structure(problem_at2(past, mu0), other.u, other.force, tol)
+    except (ConfigError, RuntimeError, ValueError):
+        return None
+    return {"key2": float(mu0), "start": {"key": float(a), "case": here[0], "P": int(here[1]),
+                                           "name": _structure_name(*here)},
+            "past": {"key": float(past), "case": there[0], "P": int(there[1]), "name": _structure_name(*there)}}
 
 
 # ---------------------------------------------------------------------------
@@ -1168,7 +1269,8 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
             raise TraceError(str(exc).replace("λ₀", key).replace("λ", key).replace("μ₀", key2)
                              .replace("μ", key2)) from None
         table = curve.table()
-        summary = {"kind": curve.kind, "method": curve.method, "points": len(curve),
+        sides = _curve_sides(cfg_a, key, key2, a, b, mu0, sol, curve, problem_at2)
+        summary = {"sides": sides, "kind": curve.kind, "method": curve.method, "points": len(curve),
                    "tolerance": curve.tolerance, "max_error": float(np.max(curve.error)),
                    "cost": curve.cost.tolist(), "cost_total": int(curve.cost.sum()),
                    "cost_unit": {"extended": "Newton iterations", "fitted": "fitted KKT solves"}.get(

@@ -11,7 +11,11 @@ state): not a rod state, whatever the checks say; 6 a proven saddle that ``rodop
 could not leave (``rodopt check``: the point is a saddle); 130 interrupted (Ctrl-C) and 143
 terminated (SIGTERM), with nothing half-written.  ``rodopt continue`` also exits 1 when its
 start solve fails (one line naming the key and the value; nothing written), and with
-``--event`` when no such event lies along KEY in [--from, --to].
+``--event`` when no such event lies along KEY in [--from, --to]; it exits 5 when the run is written but
+a branch stopped short of the range's end (the point limit ``--max-points``, the step limit, an escape,
+an invalid model, a non-regular event): said first in its summary, and ``reached: false`` with the
+``reason`` for that branch in continuation.json.  ``rodopt verify`` exits 6 on a solution without a
+contact interval (no contact, or a single point): the BVP does not apply, said before it starts.
 
 A closed stdout or stderr (``rodopt sweep … | head``) never stops a run: output to it
 is dropped from then on.
@@ -26,9 +30,15 @@ import time
 from pathlib import Path
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INFEASIBLE, EXIT_CHECK_FAILED = 0, 1, 2, 3, 4
-#: A degenerate solution (an escape, a box bound, a mesh-dependent state) and a proven saddle
-#: (``rodopt solve``: one it could not leave)
+# Codes 5 and 6 mean one thing per command (the module docstring and the commands page list them):
+#: ``rodopt solve`` / ``check``: a degenerate solution (an escape, a box bound, a mesh-dependent
+#: state) and a proven saddle (``rodopt solve``: one it could not leave)
 EXIT_DEGENERATE, EXIT_SADDLE = 5, 6
+#: ``rodopt continue``: the run was written but a branch stopped short of the range's end (the
+#: point limit, the step limit, an escape, an invalid model, a non-regular event)
+EXIT_SHORT = 5
+#: ``rodopt verify``: the structured BVP does not apply (no contact interval of positive length)
+EXIT_NOT_APPLICABLE = 6
 #: 128 + the signal's number, as a shell reports a process stopped by it
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 #: Seconds between two heartbeat lines of a solve on a terminal.
@@ -170,6 +180,9 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--ds", type=float, default=None, metavar="DS", help="first arclength step (default 0.05)")
     k.add_argument("--max-points", type=int, default=None, metavar="N",
                    help="at most N steps per direction of each branch (default 400)")
+    k.add_argument("--verbose", action="store_true",
+                   help="list every special point in full (default: each contact event in one line of at most "
+                        "120 characters, past 10 of them a count of the others; all are in special_points.json)")
     k.add_argument("--max-jump", type=float, default=None, metavar="REL",
                    help="where a branch has no continuation past a contact event (a corner of the discrete "
                         "problem), go on onto the nearby KKT point when its energy is within REL (relative) of "
@@ -189,6 +202,10 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("dir", help="folder with solution.nc, a solution file, a sweep folder (sweep.csv), a "
                    "continuation folder (branches.csv: bifurcation.png/pdf) or a curve folder (curve.csv: "
                    "curve.png/pdf)")
+    q.add_argument("--measure", default=None, metavar="M",
+                   help="on a continuation folder, the y axis of the bifurcation diagram: energy, max_u, l2 (the L2 "
+                        "norm of u), x0, contact_length, energy_minus_T/2, u_mid or contact_mass (default: "
+                        "energy_minus_T/2 for the simple model in domain.T, else l2)")
     q.add_argument("--3d", dest="three_d", action="store_true",
                    help="also the centre line on its cylinder (front, back) with the forces per turn: rod3d.png/pdf")
     return p
@@ -362,18 +379,22 @@ def _load_dir(d: str):
 
 def _check_or_plot(args) -> int:
     from .api import analyze
+    from .io import is_continuation_dir, is_curve_dir
+    if getattr(args, "measure", None) is not None and not is_continuation_dir(args.dir):
+        from .config import UsageError
+        raise UsageError(f"plot: --measure {args.measure} applies to a continuation folder (branches.csv) only")
     if args.command == "plot" and (Path(args.dir) / "sweep.csv").is_file():
         from .plot import plot_sweep
         for path in plot_sweep(args.dir):
             print(f"wrote {path}")
         return EXIT_OK
-    from .io import is_continuation_dir, is_curve_dir
     if args.command == "plot" and not (Path(args.dir) / "solution.nc").exists():
         from .config import UsageError
         from .plot import plot_bifurcation, plot_curve
         # a two-parameter curve folder, then a continuation folder (an unreadable or foreign
         # curve.csv / curve.json or branches.csv / special_points.json is a usage error)
-        for is_kind, draw in ((is_curve_dir, plot_curve), (is_continuation_dir, plot_bifurcation)):
+        for is_kind, draw in ((is_curve_dir, plot_curve),
+                              (is_continuation_dir, lambda d: plot_bifurcation(d, args.measure))):
             if is_kind(args.dir):
                 try:
                     paths = draw(args.dir)
@@ -389,8 +410,12 @@ def _check_or_plot(args) -> int:
         print(_check_table(an))
         return _verdict(an)
     if args.command == "verify":
-        from .api import crosscheck
+        from .api import bvp_not_applicable, crosscheck
         from .io import write_json
+        why = bvp_not_applicable(an)
+        if why is not None:                 # said before any BVP is started; nothing written
+            print(f"rodopt verify: not applicable: {why} (nothing to cross-check; nothing written)", file=sys.stderr)
+            return EXIT_NOT_APPLICABLE
         print("solving the structured BVP from this solution's contact structure "
               "(a minute at 100 per turn) ...", flush=True)
         rep = crosscheck(sol)
@@ -444,7 +469,8 @@ def _continue(args) -> int:
         ignored = [n for n, v in (("--max-branches", args.max_branches), ("--ds", args.ds),
                                   ("--max-points", args.max_points), ("--max-jump", args.max_jump),
                                   ("--workers", args.workers),
-                                  ("--scheduler", args.scheduler)) if v is not None]
+                                  ("--scheduler", args.scheduler),
+                                  ("--verbose", True if args.verbose else None)) if v is not None]
         if ignored:
             raise UsageError(f"continue --event: {ignored[0]} applies to the one-parameter continuation only")
     cfg = Config.from_yaml(args.config, args.sets)
@@ -477,13 +503,13 @@ def _continue(args) -> int:
                           max_branches=DEFAULT_MAX_BRANCHES if args.max_branches is None else args.max_branches,
                           ds=args.ds, max_points=args.max_points, max_jump=args.max_jump, log=print, lock=lock,
                           workers=1 if args.workers is None else args.workers, scheduler=args.scheduler,
-                          runner=run_tasks)
+                          runner=run_tasks, verbose=args.verbose)
     if run.solved:
         bad = run.record["summary"]["uncertified_points"]
         if bad:
             print(f"  note: {bad} point(s) did not pass the KKT certificate (certified false in branches.csv)")
     print(f"  rodopt plot {out} draws the bifurcation diagram (bifurcation.png)")
-    return EXIT_OK
+    return EXIT_OK if run.reached else EXIT_SHORT
 
 
 def _solve(args) -> int:

@@ -32,13 +32,18 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import Analysis
-from .io import atomic_path, read_events, read_sweep_table
+from .canvas import new_figure as _figure, number as _num, save_figure as _save
+from .io import read_events, read_sweep_table
 from .solution import Solution
 from .thickness import pair_load, zeta_at
+# the continuation figures live in plot_continuation; their names are rodopt.plot's too
+from .plot_continuation import (BIFURCATION_MEASURES, BRANCH_DASHES, BRANCH_MARKERS, ERROR_BAND_VISIBLE,  # noqa: F401
+                                MAX_EVENT_LABELS, REGION_COLOURS, SPECIAL_LABELS, default_measure, figure_bifurcation,
+                                figure_curve, figure_phase, key_label, plot_bifurcation, plot_curve)
 
 __all__ = ["atom_families", "figure_fg", "figure_forces", "figure_3d", "figures_sweep", "tube_surface",
            "plot_fg", "plot_forces", "plot_3d", "plot_all", "plot_sweep", "figure_bifurcation", "plot_bifurcation",
-           "BIFURCATION_MEASURES", "figure_curve", "plot_curve", "figure_phase"]
+           "BIFURCATION_MEASURES", "key_label", "default_measure", "figure_curve", "plot_curve", "figure_phase"]
 
 #: Colour and legend text of each family of atoms.
 FAMILY_STYLE = {
@@ -58,25 +63,6 @@ SIMPLE_F_LIMIT = 2 * math.sqrt(3) - math.log(2 + math.sqrt(3))      # F − T/2 
 # ---------------------------------------------------------------------------
 # helpers
 # ---------------------------------------------------------------------------
-
-def _figure(**kw):
-    """A new Figure on an Agg canvas (no pyplot: nothing to close, safe in any thread)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    fig = Figure(**kw)
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig, stem: Path) -> list[Path]:
-    paths = []
-    for ext in ("png", "pdf"):
-        path = Path(stem).with_suffix(f".{ext}")
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
-        paths.append(path)
-    return paths
-
 
 def _degenerate(an) -> tuple[bool, list[str]]:
     """(degenerate, reasons) of an analysis.
@@ -351,7 +337,19 @@ def figure_3d(sol: Solution, an: Analysis, radius: float | None = None, pitch: f
         ax.set_ylim(0, 1)
     _draw_status(ax, an, fontsize=9, width=45)
     ax.set_title(textwrap.fill(_title(sol, an), 60), fontsize=8)
+    _degenerate_banner(fig, an)
     return fig
+
+
+def _degenerate_banner(fig, an) -> None:
+    """Over a 3D view of a degenerate solution, in red: it is degenerate, why, and that the picture
+    is not a rod resting on its cylinder (an escape draws as a near-vertical line)."""
+    bad, reasons = _degenerate(an)
+    if bad:
+        fig.suptitle(textwrap.fill("DEGENERATE SOLUTION: " + (reasons[0] if reasons else "see the diagnostics")
+                                   + " — this view is not a rod configuration", 120),
+                     color="C3", fontsize=10, y=1.02)
+        fig.texts[-1].set_gid("degenerate")
 
 
 # ---------------------------------------------------------------------------
@@ -553,6 +551,7 @@ def _figure_3d_thick(sol: Solution, an: Analysis, radius: float | None = None):
         ax.legend(handles=hs, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=1, frameon=False)
     _draw_thick_status(ax, an, fontsize=9, width=45)
     ax.set_title(textwrap.fill(_thick_title(sol, t), 60), fontsize=8)
+    _degenerate_banner(fig, an)
     return fig
 
 
@@ -596,16 +595,50 @@ def _sweep_config(out: Path, rows: list[dict]) -> dict:
         return json.loads(ds.attrs.get("config", "{}"))
 
 
-def _num(v) -> float:
-    return float(v) if v is not None else np.nan
-
-
 #: Event labels closer than this fraction of the axis width to the previous one are merged into it.
 EVENT_LABEL_GAP = 0.02
+#: At most this many events of a sweep figure are labelled (horizontally, over the axes); the
+#: others are dotted lines only, all of them in events.json.
+MAX_EVENT_LABELS_SWEEP = 6
+#: A chain with fewer samples per unit of T than this is drawn as markers joined by a faint line:
+#: between sparse samples a line would invent values (the sawtooth of F − T/2 drops between them).
+SPARSE_PER_UNIT = 12
+#: The axes of the sweep figures, by meaning.
+T_LABEL = "T, length in turns (domain.T)"
 
 
-def _draw_events(ax, events: list[dict], colours: dict, label_text: bool = True) -> None:
-    """A vertical dotted line at each event's T (gid 'event'), labelled by its name on a top axis.
+def _samples(ax, T, y, colour, label, zoom: bool = False) -> None:
+    """One chain of a sweep: markers on every sample where they are sparse (or in a zoom), joined by a
+    faint line; a plain line with small dots where they are dense."""
+    T, y = np.asarray(T, float), np.asarray(y, float)
+    span = float(np.ptp(T)) if T.size > 1 else 1.0
+    sparse = zoom or T.size < SPARSE_PER_UNIT * max(span, 1e-12)
+    if sparse:
+        ax.plot(T, y, "-", color=colour, lw=0.6, alpha=0.45, gid="samples line")
+        ax.plot(T, y, "o", color=colour, ms=3.5, ls="", label=label, gid="samples")
+    else:
+        ax.plot(T, y, ".-", color=colour, ms=2.5, lw=1.0, label=label, gid="samples")
+
+
+def _fit_y(ax, values, also=(), pad: float = 0.08) -> None:
+    """The y range of the data (finite values), widened by `pad`; reference values in `also` only
+    when they lie within half a data range of it (a far limit would empty the axes)."""
+    v = np.asarray([x for x in np.ravel(values) if x is not None and np.isfinite(x)], float)
+    if v.size == 0:
+        return
+    lo, hi = float(v.min()), float(v.max())
+    span = hi - lo or max(abs(hi), 1.0) * 1e-3
+    for a in also:
+        if lo - 0.5 * span <= a <= hi + 0.5 * span:
+            lo, hi = min(lo, a), max(hi, a)
+    span = hi - lo or span
+    ax.set_ylim(lo - pad * span, hi + pad * span)
+
+
+def _draw_events(ax, events: list[dict], colours: dict, label_text: bool = True) -> int:
+    """A vertical dotted line at each event's T (gid 'event'); at most :data:`MAX_EVENT_LABELS_SWEEP`
+    of them labelled by their name, horizontally on a top axis, spread over the range.  Returns the
+    number labelled.
 
     Call it after the data are drawn: events closer than :data:`EVENT_LABEL_GAP` of the
     final x range share one label ("P 6 → 7 / P 5 → 7").
@@ -614,7 +647,7 @@ def _draw_events(ax, events: list[dict], colours: dict, label_text: bool = True)
         colour = colours.get((e.get("params"), e.get("per_turn")), "0.35")
         ax.axvline(e["T"], color=colour, ls=":", lw=1.0, gid="event", zorder=1)
     if not (label_text and events):
-        return
+        return 0
     lo, hi = ax.get_xlim()
     ticks, names, last = [], [], -math.inf
     for e in sorted(events, key=lambda e: e["T"]):
@@ -625,9 +658,21 @@ def _draw_events(ax, events: list[dict], colours: dict, label_text: bool = True)
             last = at
         elif e["event"] not in names[-1].split(" / "):
             names[-1] += f" / {e['event']}"          # too close to label apart: one label for both
+    if len(ticks) > MAX_EVENT_LABELS_SWEEP:
+        keep = np.unique(np.round(np.linspace(0, len(ticks) - 1, MAX_EVENT_LABELS_SWEEP)).astype(int))
+        ticks, names = [ticks[k] for k in keep], [names[k] for k in keep]
     top = ax.secondary_xaxis("top")
-    top.set_xticks(ticks, names, rotation=90, fontsize=6, color="0.25")
+    top.set_xticks(ticks, [textwrap.shorten(n, 28, placeholder="…") for n in names], fontsize=6, color="0.25")
     top.tick_params(length=3, pad=1, color="0.5")
+    return len(ticks)
+
+
+def _event_note(events: list[dict], labelled: int) -> str:
+    if not events:
+        return "no events located"
+    if labelled >= len(events):
+        return f"dotted: {len(events)} event(s) of events.json"
+    return f"dotted: {len(events)} events of events.json, {labelled} labelled"
 
 
 def figures_sweep(out_dir) -> dict:
@@ -655,19 +700,25 @@ def figures_sweep(out_dir) -> dict:
     dom = cfg.get("domain", {})
     simple = cfg.get("model", {}).get("name") == "simple"
     unit_ends = dom.get("u_left", 1.0) == 1.0 and dom.get("u_right", 1.0) == 1.0
-    ev_note = f"dotted: {len(events)} event(s) of events.json" if events else "no events located"
     figs = {}
 
     # x0(T)
     fig = _figure(figsize=(7, 4))
     ax = fig.subplots()
+    x0s = []
     for key, rs in chains.items():
-        ax.plot([r["T"] for r in rs], [_num(r["x0"]) for r in rs], ".-", color=colours[key], label=_label(*key))
+        x0s += [_num(r["x0"]) for r in rs]
+        _samples(ax, [r["T"] for r in rs], [_num(r["x0"]) for r in rs], colours[key], _label(*key))
+    also = ()
     if simple and unit_ends:
-        ax.axhline(SIMPLE_X0_LIMIT, color="0.5", ls="--", lw=0.8, label=f"ln(2+√3) = {SIMPLE_X0_LIMIT:.4f}")
-    _draw_events(ax, events, ev_colours)
-    ax.set_xlabel("T"), ax.set_ylabel("x0 (first contact)")
-    ax.set_title(f"start of the contact set; {ev_note}", fontsize=9)
+        ax.axhline(SIMPLE_X0_LIMIT, color="0.5", ls="--", lw=0.8, label=f"limit ln(2+√3) = {SIMPLE_X0_LIMIT:.4f}")
+        also = (SIMPLE_X0_LIMIT,)
+    _fit_y(ax, x0s, also)
+    n_lab = _draw_events(ax, events, ev_colours)
+    ax.set_xlabel(T_LABEL), ax.set_ylabel("x0, start of the contact (turns)")
+    if not np.isfinite(np.asarray(x0s, float)).any():
+        ax.text(0.5, 0.5, "no contact at any T", transform=ax.transAxes, ha="center", va="center", color="0.3")
+    ax.set_title(f"start of the contact set; {_event_note(events, n_lab)}", fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
     figs["x0T"] = fig
 
@@ -675,41 +726,50 @@ def figures_sweep(out_dir) -> dict:
     if simple:
         fig = _figure(figsize=(7, 6.5))
         ax, zoom = fig.subplots(2, 1)
+        tops, lows = [], []
         for key, rs in chains.items():
             T = np.array([r["T"] for r in rs])
             F = np.array([_num(r["energy"]) for r in rs]) - T / 2
-            ax.plot(T, F, ".-", color=colours[key], label=_label(*key))
+            _samples(ax, T, F, colours[key], _label(*key))
             ref = SIMPLE_F_LIMIT if unit_ends else float(np.nanmedian(F[T >= np.median(T)])) if T.size else 0.0
             late = T >= (T.min() + T.max()) / 2 if T.size > 3 else np.ones(T.size, bool)
-            zoom.plot(T[late], F[late] - ref, ".-", color=colours[key], label=_label(*key))
+            _samples(zoom, T[late], F[late] - ref, colours[key], _label(*key), zoom=True)
+            tops += list(F)
+            lows += list(F[late] - ref)
         if unit_ends:
-            ax.axhline(SIMPLE_F_LIMIT, color="0.5", ls="--", lw=0.8, label=f"2√3 − ln(2+√3) = {SIMPLE_F_LIMIT:.6f}")
+            ax.axhline(SIMPLE_F_LIMIT, color="0.5", ls="--", lw=0.8,
+                       label=f"limit 2√3 − ln(2+√3) = {SIMPLE_F_LIMIT:.6f}")
             zoom.axhline(0, color="0.5", ls="--", lw=0.8)
             zoom.set_ylabel("F − T/2 − (2√3 − ln(2+√3))")
-            zoom.set_title("zoom on the later T: the oscillation of period ≈ 1 in T (P changes at the events)",
+            zoom.set_title("zoom on the later T: each sample marked (P changes at the events, between samples)",
                            fontsize=9)
         else:
             zoom.set_ylabel("F − T/2 − median (late T)")
-            zoom.set_title("zoom on the later T", fontsize=9)
+            zoom.set_title("zoom on the later T: each sample marked", fontsize=9)
+        _fit_y(ax, tops, (SIMPLE_F_LIMIT,) if unit_ends else ())
+        _fit_y(zoom, lows, (0.0,))
         zoom.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
-        ax.set_ylabel("F − T/2")
-        ax.set_title(f"energy minus T/2 (the coil's energy per turn is 1/2); {ev_note}", fontsize=9)
+        ax.set_ylabel("F − T/2 (energy less the coil's T/2)")
         lo_T, hi_T = zoom.get_xlim()
-        _draw_events(ax, events, ev_colours)
+        n_lab = _draw_events(ax, events, ev_colours)
+        ax.set_title(f"energy minus T/2 (the coil's energy per turn is 1/2); {_event_note(events, n_lab)}", fontsize=9)
         _draw_events(zoom, [e for e in events if lo_T <= e["T"] <= hi_T], ev_colours, label_text=False)
         zoom.set_xlim(lo_T, hi_T)
         ax.legend(fontsize=7, loc="lower right")
-        zoom.set_xlabel("T")
-        fig.subplots_adjust(hspace=0.35)
+        ax.set_xlabel(T_LABEL)
+        zoom.set_xlabel(T_LABEL)
+        fig.subplots_adjust(hspace=0.45)
     else:
         fig = _figure(figsize=(7, 4))
         ax = fig.subplots()
+        Fs = []
         for key, rs in chains.items():
-            ax.plot([r["T"] for r in rs], [_num(r["energy"]) for r in rs], ".-", color=colours[key],
-                    label=_label(*key))
-        _draw_events(ax, events, ev_colours)
-        ax.set_xlabel("T"), ax.set_ylabel("F (energy)")
-        ax.set_title(f"energy of the computed minimizers; {ev_note}", fontsize=9)
+            Fs += [_num(r["energy"]) for r in rs]
+            _samples(ax, [r["T"] for r in rs], [_num(r["energy"]) for r in rs], colours[key], _label(*key))
+        _fit_y(ax, Fs)
+        n_lab = _draw_events(ax, events, ev_colours)
+        ax.set_xlabel(T_LABEL), ax.set_ylabel("energy F")
+        ax.set_title(f"energy of the computed minimizers; {_event_note(events, n_lab)}", fontsize=9)
         ax.legend(fontsize=7)
     figs["FvsT"] = fig
 
@@ -736,9 +796,9 @@ def figures_sweep(out_dir) -> dict:
     else:
         ax.text(0.5, 0.5, "no contact at any T", transform=ax.transAxes, ha="center", va="center",
                 fontsize=11, color="0.3")
-    _draw_events(ax, events, ev_colours)
-    ax.set_xlabel("T"), ax.set_ylabel("atom position x")
-    ax.set_title(f"atoms of f (area ∝ weight); {ev_note}", fontsize=9)
+    n_lab = _draw_events(ax, events, ev_colours)
+    ax.set_xlabel(T_LABEL), ax.set_ylabel("atom position x (turns)")
+    ax.set_title(f"atoms of f (area ∝ weight); {_event_note(events, n_lab)}", fontsize=9)
     hs = [Line2D([], [], ls="", marker="o", color=FAMILY_STYLE[n][0], label=FAMILY_STYLE[n][1])
           for n in FAMILY_STYLE if n in used]
     if hs:
@@ -757,287 +817,3 @@ def plot_sweep(out_dir) -> list[Path]:
     for name, fig in figures_sweep(out).items():
         paths += _save(fig, out / name)
     return paths
-
-
-# ---------------------------------------------------------------------------
-# continuation: the bifurcation diagram
-# ---------------------------------------------------------------------------
-
-#: The measures of a point :func:`figure_bifurcation` can draw: branches.csv column → axis label.
-BIFURCATION_MEASURES = {
-    "energy": "F (energy)",
-    "u_max_abs": "max |u|",
-    "u_mid": "u at mid-domain, u(T/2)",
-    "contact_mass": "contact mass (sum of the window multipliers)",
-}
-
-#: AUTO's labels of special points, and their marker.
-SPECIAL_LABELS = {"fold": ("LP", "s"), "bifurcation": ("BP", "o"), "event": ("EV", "^")}
-
-#: Past this many contact events, events are marked but not labelled (a walk across the nodes
-#: makes one per node).
-MAX_EVENT_LABELS = 12
-
-
-def _rows_of_result(res) -> list[dict]:
-    """branches.csv's columns that the diagram reads, from a ContinuationResult (no contact analysis)."""
-    table = res.table()
-    pts = [p for b in res.branches for p in b.points]
-    mid = 0.5 * res.mesh.T
-    rows = [{k: v[i] for k, v in table.items()} for i in range(len(pts))]
-    for r, p in zip(rows, pts):
-        r["u_mid"] = float(np.interp(mid, res.mesh.x, p.u))
-    return rows
-
-
-def _bifurcation_data(source):
-    """(rows, special points, parameter label) of a continuation folder, a ContinuationRun or a ContinuationResult."""
-    from .io import read_branches, read_continuation, read_special_points
-    if isinstance(source, (str, Path)):
-        rows, sps = read_branches(source), read_special_points(source)
-        try:
-            key = read_continuation(source).get("key") or "parameter"
-        except ValueError:
-            key = "parameter"
-        return rows, sps, key
-    if hasattr(source, "rows") and hasattr(source, "special_points"):          # rodopt.api.ContinuationRun
-        return list(source.rows), list(source.special_points), source.key
-    if hasattr(source, "branches") and hasattr(source, "table"):               # ContinuationResult
-        return _rows_of_result(source), [s.to_dict() for s in source.special_points], "λ"
-    raise TypeError(f"figure_bifurcation: expected a continuation folder, a ContinuationRun or a "
-                    f"ContinuationResult, got {type(source).__name__}")
-
-
-def figure_bifurcation(source, measure: str = "energy", ax=None):
-    """The bifurcation diagram of a continuation in the AUTO convention.
-
-    The parameter on x and a measure of the solution on y; one colour per branch, stable
-    points joined by solid lines and unstable ones by dashed lines (a run of points of one
-    stability is drawn through the first point of the next run, so the curve has no gap);
-    special points marked and labelled ``LP`` (fold, limit point), ``BP`` (bifurcation
-    point) and ``EV`` (contact event; past :data:`MAX_EVENT_LABELS` events they are only
-    marked).  Each half of a branch is drawn outwards from its start (the point with s = 0).
-    Lines carry the gid ``'branch <id> stable'`` or ``'branch <id> unstable'``, special-point
-    markers and labels the gid ``'special'``.
-
-    Parameters
-    ----------
-    source : path, ContinuationRun or ContinuationResult
-        A folder written by ``rodopt continue`` (``branches.csv``, ``special_points.json``),
-        the return value of :func:`rodopt.api.continue_branch`, or of
-        :func:`rodopt.continuation.follow_branch`.
-    measure : str
-        The y axis: ``'energy'`` (default), ``'u_max_abs'`` (max ``|u|``), ``'u_mid'`` (u at
-        x = T/2) or ``'contact_mass'``.
-    ax : matplotlib Axes, optional
-        Draw into it (e.g. a pyplot subplot); default a new Figure on an Agg canvas.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    from matplotlib.lines import Line2D
-    if measure not in BIFURCATION_MEASURES:
-        raise ValueError(f"figure_bifurcation: measure {measure!r}; valid: {', '.join(BIFURCATION_MEASURES)}")
-    rows, sps, key = _bifurcation_data(source)
-    if ax is None:
-        fig = _figure(figsize=(7, 4.5))
-        ax = fig.subplots()
-    fig = ax.figure
-    branches: dict = {}
-    for r in rows:
-        branches.setdefault(int(r["branch"]), []).append(r)
-    for bid, rs in sorted(branches.items()):
-        rs.sort(key=lambda r: int(r["point"]))
-        colour = f"C{bid % 10}"
-        # each half drawn outwards from the branch's start (s = 0): the halves ±u of a pitchfork
-        # then coincide dash for dash instead of filling each other's gaps
-        k0 = int(np.argmin([abs(_num(r["s"])) if r.get("s") is not None else math.inf for r in rs]))
-        for half in (rs[:k0 + 1][::-1], rs[k0:]):
-            if len(half) < 2:
-                continue
-            x = np.array([_num(r["param"]) for r in half])
-            y = np.array([_num(r[measure]) for r in half])
-            stable = np.array([bool(r["stable"]) for r in half])
-            cuts = np.flatnonzero(np.diff(stable.astype(int))) + 1
-            for i, j in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [len(half)]])):
-                idx = np.arange(i, min(j + 1, len(half)))      # through the next run's first point
-                st = bool(stable[i])
-                ax.plot(x[idx], y[idx], ls="-" if st else "--", color=colour, lw=1.6 if st else 1.2,
-                        gid=f"branch {bid} {'stable' if st else 'unstable'}")
-    by_point = {(int(r["branch"]), int(r["point"])): r for r in rows}
-    n_events = sum(s["type"] == "event" for s in sps)
-    for s in sps:
-        r = by_point.get((int(s["branch"]), int(s["point"]))) if s.get("point") is not None else None
-        if r is None:
-            continue
-        text, marker = SPECIAL_LABELS.get(s["type"], ("?", "x"))
-        px, py = _num(s["param"]), _num(r[measure])
-        ax.plot([px], [py], ls="", marker=marker, ms=6, mfc="white", mec="k", mew=1.0, zorder=5, gid="special")
-        if s["type"] != "event" or n_events <= MAX_EVENT_LABELS:
-            ax.annotate(text, (px, py), xytext=(4, 5), textcoords="offset points", fontsize=8, zorder=6, gid="special")
-    counts = ", ".join(f"{sum(s['type'] == t for s in sps)} {lab}" for t, (lab, _) in SPECIAL_LABELS.items()
-                       if any(s["type"] == t for s in sps))
-    ax.set_xlabel(key)
-    ax.set_ylabel(BIFURCATION_MEASURES[measure])
-    ax.set_title(f"{len(branches)} branch{'es' if len(branches) != 1 else ''}"
-                 + (f"; {counts}" if counts else "; no special points") + "; solid stable, dashed unstable",
-                 fontsize=9)
-    handles = [Line2D([], [], color=f"C{bid % 10}", lw=2.5, label=f"branch {bid}") for bid in sorted(branches)]
-    handles += [Line2D([], [], color="0.3", ls="-", label="stable"), Line2D([], [], color="0.3", ls="--",
-                                                                              label="unstable")]
-    ax.legend(handles=handles, fontsize=7, loc="best")
-    return fig
-
-
-def plot_bifurcation(out_dir, measure: str = "energy") -> list[Path]:
-    """Write ``bifurcation.png/pdf`` into a continuation folder: :func:`figure_bifurcation`."""
-    out = Path(out_dir)
-    return _save(figure_bifurcation(out, measure), out / "bifurcation")
-
-
-# ---------------------------------------------------------------------------
-# two-parameter continuation: the curve and the phase diagram
-# ---------------------------------------------------------------------------
-
-#: The error band of :func:`figure_curve` is drawn when the largest stated error exceeds this
-#: fraction of the curve's extent in KEY (below it the band is thinner than the line).
-ERROR_BAND_VISIBLE = 1e-3
-
-
-def _as_curve(source):
-    """An EventCurve from a curve folder (or its curve.csv), a TraceRun or an EventCurve."""
-    from .io import read_curve
-    from .twoparam import EventCurve
-    if isinstance(source, EventCurve):
-        return source
-    if isinstance(source, (str, Path)):
-        return read_curve(source)
-    if isinstance(getattr(source, "curve", None), EventCurve):                 # rodopt.api.TraceRun
-        return source.curve
-    raise TypeError(f"expected a curve folder, a TraceRun or an EventCurve, got {type(source).__name__}")
-
-
-def figure_curve(source, ax=None):
-    """The curve of a two-parameter continuation: KEY2 on x, KEY on y.
-
-    The points joined in arclength order (gid ``'curve'``), the point located first marked
-    (gid ``'start'``), and the stated error as a band ``lam ± error`` (gid ``'error band'``) when
-    it is visible: larger than :data:`ERROR_BAND_VISIBLE` of the curve's extent in KEY.  The
-    title gives the event, the method, the number of points, the largest stated error and why
-    the curve ends.
-
-    Parameters
-    ----------
-    source : path, TraceRun or EventCurve
-        A folder written by ``rodopt continue --event`` (``curve.csv``, ``curve.json``), the
-        return value of :func:`rodopt.api.trace_event`, or of
-        :func:`rodopt.twoparam.trace_special_point`.
-    ax : matplotlib Axes, optional
-        Draw into it; default a new Figure on an Agg canvas.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    c = _as_curve(source)
-    if ax is None:
-        fig = _figure(figsize=(6.5, 4.5))
-        ax = fig.subplots()
-    fig = ax.figure
-    err = np.nan_to_num(np.asarray(c.error, float))
-    extent = float(np.ptp(c.lam)) if len(c) > 1 else max(1.0, abs(float(c.lam[0])) if len(c) else 1.0)
-    if len(c) and err.max(initial=0.0) > ERROR_BAND_VISIBLE * max(extent, 1e-300):
-        ax.fill_between(c.mu, c.lam - err, c.lam + err, color="C0", alpha=0.25, lw=0, gid="error band",
-                        label="stated error")
-    ax.plot(c.mu, c.lam, "-", color="C0", lw=1.6, marker="o" if len(c) <= 40 else None, ms=3, gid="curve",
-            label=f"{c.kind} curve")
-    if len(c):
-        ax.plot([c.mu[c.start]], [c.lam[c.start]], ls="", marker="s", ms=6, mfc="white", mec="k", zorder=5,
-                gid="start", label="located first")
-    ax.set_xlabel(c.key2)
-    ax.set_ylabel(c.key)
-    ends = " / ".join(e for e in c.ends if e)
-    ax.set_title(f"{c.kind} ({c.method}): {len(c)} points, stated error ≤ {err.max(initial=0.0):.0e}"
-                 + (f"\nends: {ends}" if ends else ""), fontsize=9)
-    ax.legend(fontsize=7, loc="best")
-    return fig
-
-
-def plot_curve(out_dir) -> list[Path]:
-    """Write ``curve.png/pdf`` into a curve folder: :func:`figure_curve`."""
-    out = Path(out_dir)
-    return _save(figure_curve(out), out / "curve")
-
-
-def _problem_at2_of(source):
-    """problem_at2 of a TraceRun or of a curve folder's recorded configuration, else None."""
-    if getattr(source, "problem_at2", None) is not None:
-        return source.problem_at2
-    if isinstance(source, (str, Path)):
-        from .build import continuation_family2
-        from .config import Config
-        from .io import read_curve_record
-        rec = read_curve_record(source)
-        return continuation_family2(Config.from_dict(rec["config"]), rec["key"], rec["key2"])
-    return None
-
-
-def figure_phase(source, problem_at2=None, *, lam_range=None, mu_range=None, n_lam: int = 13, n_mu: int = 9,
-                 ax=None, **kw):
-    """A phase diagram of the (KEY2, KEY) plane labelled by contact structure, with the curves over it.
-
-    Parameters
-    ----------
-    source : PhaseDiagram, or a sequence of curve folders, TraceRuns or EventCurves
-        A diagram (:func:`rodopt.twoparam.phase_diagram`) is drawn as it is.  From curves the
-        diagram is computed first on an `n_lam` × `n_mu` grid of `lam_range` × `mu_range`
-        (default: the curves' extent, widened by a fifth), with `problem_at2` (default: that of
-        the first TraceRun, or the one built from the first curve folder's configuration by
-        :func:`rodopt.build.continuation_family2`); `kw` goes to ``phase_diagram``.
-    ax : matplotlib Axes, optional
-        Draw into it; default a new Figure on an Agg canvas.
-
-    The grid's cells are coloured by label (``'none'``, ``'point'``, ``'interval P=k'``,
-    ``'pieces (k)'``, ``'failed'``), each region labelled with its name at its central cell (text
-    gid ``'region'``), the curves drawn over it (gid ``'curve'``).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-        With the diagram as ``fig.phase_diagram``.
-    """
-    from .twoparam import PhaseDiagram, phase_diagram, plot_phase_diagram
-    if isinstance(source, PhaseDiagram):
-        diagram = source
-    else:
-        items = list(source)
-        if not items:
-            raise ValueError("figure_phase: no curves")
-        curves = [_as_curve(s) for s in items]
-        if problem_at2 is None:
-            problem_at2 = next((p for p in map(_problem_at2_of, items) if p is not None), None)
-        if problem_at2 is None:
-            raise ValueError("figure_phase: give problem_at2 (the curves carry no configuration)")
-        diagram = phase_diagram(curves, problem_at2, lam_range, mu_range, n_lam=n_lam, n_mu=n_mu,
-                                key=curves[0].key, key2=curves[0].key2, **kw)
-    if ax is None:
-        fig = _figure(figsize=(6.5, 4.8))
-        ax = fig.subplots()
-    fig = ax.figure
-    before = len(ax.lines)
-    plot_phase_diagram(diagram, ax=ax)
-    for line in ax.lines[before:]:
-        line.set_gid("curve")
-    mm, ll = np.meshgrid(diagram.mu, diagram.lam)
-    for lab in diagram.regions:
-        mask = diagram.labels == lab
-        cm, cl = mm[mask].mean(), ll[mask].mean()
-        i = int(np.argmin(np.where(mask, (mm - cm) ** 2 / max(np.ptp(diagram.mu), 1e-300) ** 2
-                                   + (ll - cl) ** 2 / max(np.ptp(diagram.lam), 1e-300) ** 2, np.inf)))
-        ax.text(mm.flat[i], ll.flat[i], lab, ha="center", va="center", fontsize=8, gid="region",
-                bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.7})
-    ax.set_title(f"contact structure on a {diagram.lam.size} × {diagram.mu.size} grid ({diagram.solves} solves)",
-                 fontsize=9)
-    fig.phase_diagram = diagram
-    return fig
