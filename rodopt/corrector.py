@@ -79,6 +79,9 @@ BORDER_NEW, BORDER_MAX = 16, 96
 #: moves one window per round (T = 500 from 25 per turn: 640, 380, 350, 310, … of ~2000).
 STALL_ROUNDS, STALL_FRACTION = 6, 0.1
 
+#: An atom that walks the same way round after round moves 2, 4, 8, … cells (see :func:`_move_atoms`).
+WALK_ACCELERATION = True
+
 #: Newton steps per active set on a non-quadratic energy.
 MAX_NEWTON = 25
 
@@ -600,7 +603,7 @@ def _images(add: np.ndarray, active: np.ndarray, B: np.ndarray, starts: np.ndarr
 
 
 def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float, eps: float,
-                previous: np.ndarray | None = None):
+                previous: np.ndarray | None = None, streak=None, streak_dir=None):
     """Windows to drop and to add so that each atom with a negative multiplier sits where its multipliers put it.
 
     An atom (active windows at most 2.5 h apart) with a negative multiplier is a point mass
@@ -612,13 +615,24 @@ def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float,
     a node is carried by one window).  An atom whose total multiplier is not positive
     leaves whole.  An atom that would move back to windows it left in the `previous` round
     keeps its windows and gains those.
+
+    With `streak` and `streak_dir` (per window: how many consecutive rounds the atom now on
+    it has moved, and which way; updated in place) an atom that moves the same way as in
+    the round before goes 2ⁿ times as far after n such rounds: the first moment of an atom on
+    the wrong windows lies only about one cell beyond them, so an atom several cells off
+    walked one cell per round (T = 200 from 25 to 100 per turn: atoms walking 20–25 cells,
+    64 linear solves in all; 33 with the doubling).  An overshoot comes back the same way.
     """
     drop = np.zeros_like(active)
     add = np.zeros_like(active)
     idx = np.flatnonzero(active)
     if idx.size == 0:
+        if streak is not None:
+            streak[:], streak_dir[:] = 0, 0.0
         return drop, add
     M = active.size
+    if streak is not None:
+        walked, walked_dir = np.zeros_like(streak), np.zeros_like(streak_dir)
     for g in np.split(idx, np.flatnonzero(np.diff(starts[idx]) > _ATOM_GAP * h * (1 + 1e-9)) + 1):
         neg = f[g] < -eps
         if not neg.any():
@@ -631,8 +645,17 @@ def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float,
         if starts[g[0]] - 1e-9 * h <= z <= starts[g[-1]] + 1e-9 * h:
             drop[g[neg]] = True
             continue
+        c = float(starts[g].mean())
+        n_walk = int(streak[g].max()) if streak is not None else 0
+        if n_walk and np.sign(z - c) == streak_dir[g[np.argmax(streak[g])]]:
+            # it moved this way last round too: a walk of one cell per round, accelerated
+            z = c + (z - c) * 2.0 ** n_walk
+        else:
+            n_walk = 0
         k = int(np.clip(np.searchsorted(starts, z) - 1, 0, M - 2))      # starts[k] <= z < starts[k + 1]
         new = np.array([k, k + 1])
+        if streak is not None:
+            walked[new], walked_dir[new] = n_walk + 1, np.sign(z - c)
         if previous is not None and np.any(previous[new] & ~active[new]):
             # back to where it came from last round (an atom on a node, its moment on one side
             # and then the other): it keeps both, and the next round drops what is negative
@@ -641,6 +664,9 @@ def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float,
         drop[g] = True
         drop[new] = False
         add[new[~active[new]]] = True
+    if streak is not None:
+        # only consecutive moves count
+        streak[:], streak_dir[:] = np.where(add, walked, 0), np.where(add, walked_dir, 0.0)
     return drop, add
 
 
@@ -736,6 +762,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
     # enters.  When an active set repeats, the rounds go on in 'plain' mode (negative windows
     # just leave); a repeat there ends the corrector.  Newton results are kept per active set.
     seen, cache, changes, solves, mode, last = set(), {}, [], 0, "move", None
+    walk = (np.zeros(pairs.shape[0], int), np.zeros(pairs.shape[0])) if WALK_ACCELERATION else (None, None)
     reason, f_all, B, zeta = None, np.zeros(pairs.shape[0]), None, None
     e = grad = None
     for rnd in range(max_rounds + 1):
@@ -760,7 +787,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         t = Tolerances.for_solution(tol, x, un, zeta, h=mesh.h)
         eps_f = t.multiplier_sign(float(np.abs(fa).max()) if fa.size else 0.0)
         if mode == "move":
-            drop, moved = _move_atoms(active, f_all, starts, mesh.h, eps_f, last)
+            drop, moved = _move_atoms(active, f_all, starts, mesh.h, eps_f, last, *walk)
         else:
             drop, moved = active & (f_all < -eps_f), np.zeros_like(active)
         violated = ~active & ~moved & (B < -t.polish_violation) & (not drop.any())
