@@ -1,6 +1,6 @@
 """Cost of rodopt against problem size: solve and contact analysis, and whether the analysis is right.
 
-Run:  python benchmarks/scaling.py [--quick | --long] [--out DIR]
+Run:  python benchmarks/scaling.py [--quick | --long | --large [--max-T T]] [--out DIR]
 
 Each size runs in a fresh subprocess (so peak RSS is that size's own, from
 ``resource.getrusage``): the simple model at T = 20 … 200 at 100 per turn (``--long``
@@ -19,6 +19,19 @@ and T = 20 at 50 … 800 per turn.  Per row:
 
 Fits the exponent of build + solve time against T and of the analysis time against nodes
 (all rows).  ``--quick`` stops at T = 100 and 200 per turn.
+
+``--large`` measures what one user call costs along the rod's length instead: the simple
+model at 100 per turn from T = 10 (10³ nodes) up to ``--max-T`` (default 800, 8·10⁴ nodes;
+10⁴ reaches 10⁶), each size in a fresh process, ``rodopt.solve(problem)`` (the default path,
+:func:`rodopt.corrector.default_method`) and then ``rodopt.analyze(sol, problem, refine=False,
+unconstrained=False, diagnostics=False)`` (the polish or the exact multipliers, the atoms,
+the pieces, the theorem checks and the certificate).  Per row: the path taken, its linear
+solves (the corrector's KKT solves, else IPOPT's iterations), solve and analysis seconds,
+peak RSS, the energy and atom count and whether the certificate passes.  Side by side in
+the same run: the other path at the same T (IPOPT alone where the default is the
+corrector, :class:`~rodopt.corrector.FromCoarse` forced where the default is IPOPT), with
+its energy difference to the default's.  Fits the exponent of solve + analysis time
+against nodes from 10⁴ nodes on.
 """
 
 from __future__ import annotations
@@ -73,6 +86,85 @@ print(json.dumps({"T": T, "per_turn": n, "nodes": int(s.x.size), "build": s.buil
 """
 
 
+LARGE_CHILD = r"""
+import json, resource, sys, time
+import rodopt
+from rodopt import Problem, make_mesh, make_model
+from rodopt.corrector import FromCoarse, default_method
+from rodopt.methods import Direct
+T, n, which = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+p = Problem(make_model("simple"), make_mesh(T, n))
+default = default_method(p)
+if which == "other":
+    method = Direct() if isinstance(default, FromCoarse) else FromCoarse()
+else:
+    method = default
+t0 = time.perf_counter()
+if isinstance(method, FromCoarse):
+    sol, st = method.solve_with_stats(p)
+    solves = st.linear_solves
+else:
+    sol = rodopt.solve(p, method)
+    solves = sol.iterations
+solve = time.perf_counter() - t0
+t0 = time.perf_counter()
+an = rodopt.analyze(sol, p, refine=False, unconstrained=False, diagnostics=False)
+ana = time.perf_counter() - t0
+cert = an.certificate
+print(json.dumps({"T": T, "nodes": int(sol.x.size), "path": sol.method or type(method).__name__,
+                  "success": bool(sol.success), "solves": int(solves), "solve": solve, "analysis": ana,
+                  "energy": float(sol.energy), "atoms": int(an.atoms.shape[0]),
+                  "certified": bool(cert is None or cert.passed),
+                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+LARGE_HEADER = (f"{'T':>6} {'nodes':>8} {'path':<24} {'lin.solves':>10} {'solve s':>8} {'analyze s':>9} "
+                f"{'an/so':>6} {'RSS MB':>7} {'atoms':>6} {'cert':>5}   other path (same T): {'path':<24} "
+                f"{'solves':>6} {'solve s':>8} {'analyze s':>9} {'ΔF rel':>8}")
+
+
+def large_row(r: dict, o: dict | None) -> str:
+    s = (f"{r['T']:>6g} {r['nodes']:>8} {r['path']:<24} {r['solves']:>10} {r['solve']:>8.2f} {r['analysis']:>9.2f} "
+         f"{r['analysis'] / r['solve']:>6.2f} {r['rss_mb']:>7.0f} {r['atoms']:>6} "
+         f"{'pass' if r['certified'] else 'FAIL':>5}")
+    if o is not None:
+        d = (o["energy"] - r["energy"]) / abs(r["energy"])
+        s += (f"   {'':>20} {o['path']:<24} {o['solves']:>6} {o['solve']:>8.2f} {o['analysis']:>9.2f} "
+              f"{d:>8.1e}")
+    return s
+
+
+def large(max_T: float, other: bool) -> list[str]:
+    """The ``--large`` table: one user call per size, the default path and the other one side by side."""
+    Ts = [T for T in (10, 25, 50, 100, 200, 400, 800, 2000, 5000, 10000) if T <= max_T]
+    print(LARGE_HEADER, flush=True)
+    lines, rows = [LARGE_HEADER], []
+    for T in Ts:
+        r = measure_large(float(T), 100, "default")
+        o = measure_large(float(T), 100, "other") if other else None
+        rows.append(r)
+        lines.append(large_row(r, o))
+        print(lines[-1], flush=True)
+    big = [r for r in rows if r["nodes"] >= 10_000]
+    if len(big) >= 2:
+        e = fit([r["nodes"] for r in big], [r["solve"] + r["analysis"] for r in big])
+        e_s = fit([r["nodes"] for r in big], [r["solve"] for r in big])
+        e_a = fit([r["nodes"] for r in big], [r["analysis"] for r in big])
+        lines += ["", f"fitted exponents against nodes ({big[0]['nodes']}–{big[-1]['nodes']}): solve + analysis "
+                  f"{e:.2f}, solve {e_s:.2f}, analysis {e_a:.2f}"]
+        print(lines[-1])
+    return lines
+
+
+def measure_large(T: float, n: int, which: str) -> dict:
+    """One size of ``--large`` in a fresh process (one thread for MUMPS/OpenBLAS)."""
+    out = subprocess.run([sys.executable, "-c", LARGE_CHILD, str(T), str(n), which], capture_output=True,
+                         text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    if out.returncode:
+        raise RuntimeError(out.stderr[-2000:])
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def measure(T: float, n: int) -> dict:
     """One size in a fresh process (one thread for MUMPS/OpenBLAS)."""
     out = subprocess.run([sys.executable, "-c", CHILD, str(T), str(n)], capture_output=True, text=True,
@@ -108,8 +200,19 @@ def main(argv=None):
     size = ap.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="T ≤ 100 and ≤ 200 per turn")
     size.add_argument("--long", action="store_true", help="also T = 500 and 1000 at 100 per turn (10⁵ nodes)")
+    size.add_argument("--large", action="store_true",
+                      help="one rodopt.solve + rodopt.analyze per T from 10³ nodes to --max-T, the other path beside")
+    ap.add_argument("--max-T", type=float, default=800.0, help="--large: the longest rod (default 800)")
+    ap.add_argument("--no-other", action="store_true", help="--large: without the other path")
     ap.add_argument("--out", help="also write scaling.json and scaling.md here")
     a = ap.parse_args(argv)
+    if a.large:
+        lines = large(a.max_T, not a.no_other)
+        if a.out:
+            out = Path(a.out)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "scaling_large.md").write_text("```\n" + "\n".join(lines) + "\n```\n")
+        return
     Ts = (20, 50, 100) if a.quick else (20, 50, 100, 200) + ((500, 1000) if a.long else ())
     ns = (50, 100, 200) if a.quick else (50, 100, 200, 400, 800)
     print(HEADER, flush=True)

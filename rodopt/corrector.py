@@ -324,8 +324,19 @@ def map_active(previous: Solution, problem: Problem, before: Solution | None = N
             if np.all(np.abs(drift) < 0.1):
                 r = (T - Tp) / (Tp - _T(before))
                 moved = [(m + d * r, z + d * r) for (m, z), d in zip(moved, drift)]
+    return _place(moved, problem, coarse=previous.per_turn != mesh.per_turn)
+
+
+def _place(moved: list, problem: Problem, coarse: bool = False) -> np.ndarray:
+    """The windows of `problem` nearest each moved atom's window starts (bool, one per window).
+
+    `moved` holds (window starts, position) per atom; from another resolution (`coarse`) each
+    atom goes to the two windows around its position.
+    """
+    mesh = problem.mesh
+    M = problem.windows.shape[0]
+    out = np.zeros(M, bool)
     starts = mesh.x[problem.windows[:, 0]]
-    coarse = previous.per_turn != mesh.per_turn      # another resolution: each atom on the two windows around it
     for target, z in moved:
         # each old window onto the nearest new one
         j = np.clip(np.searchsorted(starts, target), 1, max(M - 1, 1))
@@ -338,6 +349,41 @@ def map_active(previous: Solution, problem: Problem, before: Solution | None = N
             j = np.array([k, k + 1])
         out[j] = True
     return out
+
+
+def stretch_active(previous: Solution, problem: Problem) -> np.ndarray:
+    """The active windows of `previous` on a rod longer by whole windows (bool, one per window of `problem`).
+
+    The left half of the previous rod keeps x, the right half keeps T − x, and the gap
+    between them is filled with copies, whole windows apart, of the atoms of the central
+    window: inside a long contact interval the active set is periodic (an X atom at
+    x0 + i, a Y atom at x1 − i), while near each end it depends on the distance to that
+    end.  Why not :func:`map_active`: it extends each train by copies of its last atom,
+    which sits next to the other end and carries that end's offsets (T = 200 → 400 at 100
+    per turn: every atom of the new middle on one wrong window, 76 linear solves; 52 from
+    this start, the remaining changes all within 30 turns of the ends).
+
+    Raises
+    ------
+    ValueError
+        When the lengths differ by something else than a positive whole number of windows.
+    """
+    mesh = problem.mesh
+    w, Tp = mesh.window, _T(previous)
+    dT = mesh.T - Tp
+    m = int(round(dT / w))
+    if m < 1 or abs(dT - m * w) > 1e-9 * max(1.0, mesh.T):
+        raise ValueError(f"stretch_active: the rod must grow by whole windows, got T = {Tp!r} → {mesh.T!r}")
+    at = atoms_of(previous, previous_active(previous))
+    s = previous.window_start
+    mid = 0.5 * Tp
+    moved = []
+    for g, z in zip(at.windows, at.position):
+        shift = 0.0 if z <= mid else dT
+        moved.append((s[g] + shift, float(z + shift)))
+        if mid - w < z <= mid:
+            moved += [(s[g] + k * w, float(z + k * w)) for k in range(1, m + 1)]
+    return _place(moved, problem)
 
 
 # ---- Newton on the KKT system of a fixed active set ----------------------------------
@@ -714,7 +760,8 @@ def _certificate(problem: Problem, u: np.ndarray, f: np.ndarray, zeta: np.ndarra
 
 
 def correct(problem: Problem, previous: Solution, options: SolverOptions | None = None,
-            before: Solution | None = None, max_rounds: int = MAX_ROUNDS) -> tuple[Solution | None, CorrectorStats]:
+            before: Solution | None = None, max_rounds: int = MAX_ROUNDS,
+            start: np.ndarray | None = None) -> tuple[Solution | None, CorrectorStats]:
     """The KKT point of `problem` continued from `previous` (a solution at a nearby T), or None.
 
     Parameters
@@ -730,6 +777,9 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         Measured not to help on the simple model or the rod (fewer solves without it: 197
         against 202 on 64 steps of 0.25, 58 against 60 on the rod chain T = 3.5 … 8).
     max_rounds : int
+    start : ndarray of bool, optional
+        The start active set (one per window of `problem`), instead of :func:`map_active`'s
+        (:func:`stretch_active` for a longer rod).
 
     Returns
     -------
@@ -750,7 +800,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
     u[0], u[-1] = problem.u_left, problem.u_right
     energy = _Energy(problem, u)
     qp = _Bordered(problem, energy, u) if energy.quadratic else None
-    active = map_active(previous, problem, before)
+    active = map_active(previous, problem, before) if start is None else np.asarray(start, bool).copy()
     mapped = int(active.sum())
     coarse = previous.per_turn != mesh.per_turn          # a start from another resolution
     starts = x[pairs[:, 0]]
