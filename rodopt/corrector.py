@@ -59,7 +59,7 @@ from .tolerances import Tolerances
 from .transcribe import Problem
 
 __all__ = ["Corrector", "FromCoarse", "default_method", "COARSE_MAX_NODES", "CorrectorStats", "Atoms", "correct", "map_active", "map_guess", "atoms_of",
-           "previous_active", "coarse_per_turn"]
+           "previous_active", "coarse_per_turn", "stretch_active", "STRETCH_ABOVE", "STRETCH_BASE"]
 
 #: Active-set rounds before the corrector gives up (T = 4 … 43.5 at 100 per turn: 0–2 at most
 #: steps, 16–24 where the atoms land on nodes, at T = 9 and 18).
@@ -118,6 +118,8 @@ class CorrectorStats:
     fallback_seconds : float
     ipopt_iterations : int
         Iterations of the fallback solves.
+    stretched_from : float or None
+        The length of the shorter rod :class:`FromCoarse` started from (None: the same T).
     """
 
     path: str
@@ -132,6 +134,7 @@ class CorrectorStats:
     seconds: float = 0.0
     fallback_seconds: float = 0.0
     ipopt_iterations: int = 0
+    stretched_from: float | None = None
 
 
 # ---- mapping the previous point onto the new mesh -------------------------------------
@@ -947,13 +950,19 @@ class Corrector(Method):
             replace(st, path="corrector→cold", fallback_seconds=time.perf_counter() - t1, ipopt_iterations=its)
 
 
+#: :class:`FromCoarse` on a rod longer than STRETCH_ABOVE windows first solves a rod of
+#: STRETCH_BASE … STRETCH_BASE + 1 windows (T minus whole windows) and stretches its active set
+#: (:func:`stretch_active`): the coarse solve of a long rod costs IPOPT's O(N^1.5) and its atoms
+#: land on the wrong fine windows along the whole rod (T = 400 from 25 per turn: 500 windows
+#: still moving after 120 rounds), while a stretched start is wrong only near the ends.
+STRETCH_ABOVE, STRETCH_BASE = 200.0, 100.0
+
 #: :class:`FromCoarse` is the default cold path of a convex quadratic Problem (A) up to this
-#: many nodes.  Measured against IPOPT, same process, one solve each (simple model, 100 per
-#: turn unless noted): 0.14–0.59× from 531 to 20 001 nodes (T = 20 at 400 and 800 per turn:
-#: 0.29×, 0.23×), 1.22× where the corrector falls back next to a change of P (T = 19.64), and
-#: beyond: 0.68× at 50 001 and 1.21× at 100 001 nodes, where the coarse atoms are too far off
-#: and IPOPT finishes.
-COARSE_MAX_NODES = 25_000
+#: many nodes; None: at every size.  It was 25 000 while a long rod's coarse atoms came too far
+#: off (1.21× IPOPT's time at 100 001 nodes); with the stretched start of a rod longer than
+#: :data:`STRETCH_ABOVE` windows (``benchmarks/scaling.py --large``, simple model, 100 per
+#: turn, same machine and run): 0.3× IPOPT's solve time at 80 001 nodes.
+COARSE_MAX_NODES = None
 
 
 def default_method(problem: Problem) -> Method:
@@ -961,14 +970,15 @@ def default_method(problem: Problem) -> Method:
 
     FromCoarse for a convex quadratic energy (found symbolically) with '>=' windows and no
     other constraint, no symmetric reduction, no box, at least 50 nodes per turn (the coarse
-    level is a quarter of them, at least 25) and at most :data:`COARSE_MAX_NODES` nodes; IPOPT
-    (Direct) otherwise.
+    level is a quarter of them, at least 25) and at most :data:`COARSE_MAX_NODES` nodes (None:
+    no limit); IPOPT (Direct) otherwise.
     """
     m = problem.mesh
     qp = bool(getattr(problem.model, "quadratic", False)) and problem.convex
     plain = problem.kind == ">=" and len(problem.constraints) == 1 and not problem.symmetric and \
         not (np.isfinite(problem.bounds[0]) or np.isfinite(problem.bounds[1]))
-    if qp and plain and m.per_turn >= 2 * coarse_per_turn(m.per_turn) and m.n <= COARSE_MAX_NODES and m.pairs.size:
+    if qp and plain and m.per_turn >= 2 * coarse_per_turn(m.per_turn) and \
+            (COARSE_MAX_NODES is None or m.n <= COARSE_MAX_NODES) and m.pairs.size:
         return FromCoarse()
     return Direct()
 
@@ -991,6 +1001,12 @@ class FromCoarse(Method):
     convex quadratic problem (:func:`default_method`); ``benchmarks/peers.py --goal``
     measures it against IPOPT and the peers.
 
+    A rod longer than `stretch_above` windows is solved first on a rod of
+    :data:`STRETCH_BASE` … STRETCH_BASE + 1 windows (T minus whole windows, the same mesh
+    resolution, by this method), whose active set :func:`stretch_active` stretches to the
+    full length for the corrector (``CorrectorStats.stretched_from`` is the short length);
+    if that fails, IPOPT solves the rod cold (``'coarse→corrector→cold'``).
+
     Parameters
     ----------
     per_turn : int, optional
@@ -999,11 +1015,15 @@ class FromCoarse(Method):
         IPOPT's tolerance on the coarse mesh (its atoms only need to be in the right cells).
     max_rounds : int
         Active-set rounds of the corrector (:data:`MAX_ROUNDS_COARSE`).
+    stretch_above : float or None
+        Rods longer than this many windows start from a shorter one (default
+        :data:`STRETCH_ABOVE`; None: never).
     """
 
     per_turn: int | None = None
     coarse_tol: float = 1e-8
     max_rounds: int = MAX_ROUNDS_COARSE
+    stretch_above: float | None = STRETCH_ABOVE
     name = "coarse→corrector"
 
     def solve(self, problem, options=None):
@@ -1014,6 +1034,33 @@ class FromCoarse(Method):
         options = options or SolverOptions()
         t0 = time.perf_counter()
         mesh = problem.mesh
+        w = mesh.window
+        if self.stretch_above is not None and mesh.T > self.stretch_above * w and \
+                (self.per_turn or coarse_per_turn(mesh.per_turn)) < mesh.per_turn:
+            # a long rod: the same resolution on a rod shorter by whole windows, then stretched
+            Ts = mesh.T - w * np.floor((mesh.T - STRETCH_BASE * w) / w)
+            short, st0 = replace(self, stretch_above=None).solve_with_stats(
+                replace(problem, mesh=make_mesh(Ts, mesh.per_turn, w)), options)
+            if short.success:
+                sol, st = correct(problem, short, options, max_rounds=self.max_rounds,
+                                  start=stretch_active(short, problem))
+                if sol is not None:
+                    seconds = time.perf_counter() - t0
+                    st = replace(st, path="coarse→corrector", seconds=seconds, stretched_from=float(Ts),
+                                 linear_solves=st.linear_solves + st0.linear_solves,
+                                 factorizations=st.factorizations + st0.factorizations,
+                                 ipopt_iterations=st0.ipopt_iterations, fallback_seconds=st0.fallback_seconds)
+                    return replace(sol, method="coarse→corrector", solve_seconds=seconds), st
+                reason = st.reason
+            else:
+                reason = f"the rod of length {Ts:g} failed: {short.result.value}"
+            # IPOPT on the whole rod, cold (a coarse solve of a long rod is IPOPT's cost again and
+            # its atoms start too far off, see STRETCH_ABOVE)
+            t1 = time.perf_counter()
+            sol = Direct().solve(problem, options)
+            return replace(sol, method="coarse→corrector→cold"), CorrectorStats(
+                "coarse→corrector→cold", reason=reason, seconds=time.perf_counter() - t0, stretched_from=float(Ts),
+                fallback_seconds=time.perf_counter() - t1, ipopt_iterations=sol.iterations)
         n = self.per_turn or coarse_per_turn(mesh.per_turn)
         if n >= mesh.per_turn:
             sol = Direct().solve(problem, options)

@@ -6,7 +6,7 @@ import pytest
 from rodopt import Problem, SolverOptions, make_mesh, make_model
 from rodopt.analysis import certify, measure
 from rodopt.constraints import Length, Windows
-from rodopt.corrector import Corrector, FromCoarse, correct, map_active, previous_active
+from rodopt.corrector import Corrector, FromCoarse, correct, map_active, previous_active, stretch_active
 from rodopt.exact import regime_thresholds
 from rodopt.kkt import kkt_residual
 from rodopt.solve import solve_problem
@@ -99,6 +99,32 @@ def test_nonconvex_rod_step_has_a_second_order_certificate():
     assert st.path == "corrector", st.reason
     assert _rel(sol.energy, warm.energy) <= 1e-8
     _certified(p, sol)
+
+
+def test_a_long_rod_is_stretched_from_a_short_one_to_the_same_exact_point():
+    # T = 250 at 100 per turn: above STRETCH_ABOVE, so FromCoarse solves T = 100 and stretches it;
+    # the coarse start on the whole rod (stretch_above=None) is an independent path to the same
+    # point: a strictly convex QP has one KKT point
+    p = _problem(250.0, 100)
+    sol, st = FromCoarse().solve_with_stats(p, SolverOptions())
+    assert sol.method == "coarse→corrector" and st.path == "coarse→corrector", st.reason
+    assert st.stretched_from == pytest.approx(100.0)
+    ref, rst = FromCoarse(stretch_above=None).solve_with_stats(p, SolverOptions())
+    assert rst.path == "coarse→corrector" and rst.stretched_from is None, rst.reason
+    # both certified at the solver tolerance; u to the certificate's accuracy (measured 6e-8: the
+    # satellites near the ends are carried by other windows of the same atoms)
+    assert _rel(sol.energy, ref.energy) <= 1e-12
+    assert np.abs(sol.u - ref.u).max() <= 1e-6
+    assert sol.force.sum() == pytest.approx(ref.force.sum(), rel=1e-8)
+    _certified(p, sol)
+    # the stretched start is wrong only near the ends: in the middle half it is the answer's set
+    short = FromCoarse().solve(_problem(100.0, 100), SolverOptions())
+    start = stretch_active(short, p)
+    x = p.mesh.x[p.windows[:, 0]]
+    mid = (x > 0.25 * p.mesh.T) & (x < 0.75 * p.mesh.T)
+    assert np.array_equal(start[mid], previous_active(sol)[mid])
+    with pytest.raises(ValueError, match="whole windows"):
+        stretch_active(short, _problem(250.5, 100))
 
 
 def test_from_coarse_is_the_fine_discrete_minimum():
