@@ -28,7 +28,7 @@ unconstrained=False, diagnostics=False)`` (the polish or the exact multipliers, 
 the pieces, the theorem checks and the certificate).  Per row: the path taken, its linear
 solves (the corrector's KKT solves, else IPOPT's iterations), solve and analysis seconds,
 peak RSS, the energy and atom count and whether the certificate passes.  Side by side in
-the same run: the other path at the same T (IPOPT alone where the default is the
+the same run, up to ``--other-max-T``: the other path at the same T (IPOPT alone where the default is the
 corrector, :class:`~rodopt.corrector.FromCoarse` forced where the default is IPOPT), with
 its energy difference to the default's.  Fits the exponent of solve + analysis time
 against nodes from 10⁴ nodes on.
@@ -134,14 +134,14 @@ def large_row(r: dict, o: dict | None) -> str:
     return s
 
 
-def large(max_T: float, other: bool) -> list[str]:
+def large(max_T: float, other: float) -> list[str]:
     """The ``--large`` table: one user call per size, the default path and the other one side by side."""
     Ts = [T for T in (10, 25, 50, 100, 200, 400, 800, 2000, 5000, 10000) if T <= max_T]
     print(LARGE_HEADER, flush=True)
     lines, rows = [LARGE_HEADER], []
     for T in Ts:
         r = measure_large(float(T), 100, "default")
-        o = measure_large(float(T), 100, "other") if other else None
+        o = measure_large(float(T), 100, "other") if T <= other else None
         rows.append(r)
         lines.append(large_row(r, o))
         print(lines[-1], flush=True)
@@ -203,11 +203,12 @@ def main(argv=None):
     size.add_argument("--large", action="store_true",
                       help="one rodopt.solve + rodopt.analyze per T from 10³ nodes to --max-T, the other path beside")
     ap.add_argument("--max-T", type=float, default=800.0, help="--large: the longest rod (default 800)")
-    ap.add_argument("--no-other", action="store_true", help="--large: without the other path")
+    ap.add_argument("--other-max-T", type=float, default=800.0,
+                    help="--large: the other path up to this T (default 800; 0: never)")
     ap.add_argument("--out", help="also write scaling.json and scaling.md here")
     a = ap.parse_args(argv)
     if a.large:
-        lines = large(a.max_T, not a.no_other)
+        lines = large(a.max_T, a.other_max_T)
         if a.out:
             out = Path(a.out)
             out.mkdir(parents=True, exist_ok=True)

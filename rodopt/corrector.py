@@ -516,30 +516,36 @@ class _Bordered:
                 return None
             b, E, D, new = self.base, np.zeros(0, int), np.zeros(0, int), []
         mesh = self.problem.mesh
-        WE = window_matrix(mesh.x, self.problem.windows[E]).tocsr()[:, 1:-1] if E.size else None
+        if E.size:
+            WEf = window_matrix(mesh.x, self.problem.windows[E]).tocsr()
+            WE, WEb = WEf[:, 1:-1], WEf[:, [0, WEf.shape[1] - 1]]
         if new:
             C = np.zeros((b["v0"].size, len(new)))
+            ce = [c for c, (kind, _) in enumerate(new) if kind == "e"]
+            if ce:
+                # the new windows' rows in one sparse matrix (one per column was a third of a round)
+                w = window_matrix(mesh.x, self.problem.windows[[new[c][1] for c in ce]]).tocsr()[:, 1:-1].tocoo()
+                C[w.col, np.asarray(ce)[w.row]] = w.data
             for c, (kind, j) in enumerate(new):
-                if kind == "e":
-                    w = window_matrix(mesh.x, self.problem.windows[[j]]).tocsr()[:, 1:-1]
-                    C[w.indices, c] = w.data
-                else:
+                if kind == "d":
                     C[n + b["row"][j], c] = 1.0
-            Z = b["solve"](C)
+            Z = np.ascontiguousarray(b["solve"](C).T)          # one contiguous row per column
             for c, k in enumerate(new):
-                b["cols"][k] = Z[:, c]
+                b["cols"][k] = Z[c]
         v = b["v0"]
         z = np.zeros(0)
         if E.size + D.size:
             keys = [("e", j) for j in E] + [("d", j) for j in D]
-            Z = np.stack([b["cols"][k] for k in keys], axis=1)
+            Z = [b["cols"][k] for k in keys]
 
-            def Ct(X):                                   # Cᵀ X for a vector or the columns of a matrix
-                top = WE @ X[:n] if E.size else np.zeros((0,) + X.shape[1:])
+            def Ct(X):                                   # Cᵀ X for a vector
+                top = WE @ X[:n] if E.size else np.zeros(0)
                 return np.concatenate([top, X[n + b["row"][D]]]) if D.size else top
 
-            S = Ct(Z)
-            c = np.concatenate([-(window_matrix(mesh.x, self.problem.windows[E]).tocsr() @ self.u0) if E.size
+            # column by column: stacking the border (up to BORDER_MAX columns of N) each round
+            # cost a fifth of a long rod's corrector
+            S = np.column_stack([Ct(zc) for zc in Z])
+            c = np.concatenate([-(WE @ self.u0[1:-1] + WEb @ self.u0[[0, -1]]) if E.size
                                 else np.zeros(0), np.zeros(D.size)])
             try:
                 z = np.linalg.solve(S, Ct(v) - c)
@@ -547,7 +553,9 @@ class _Bordered:
                 if not self._rebase(active):
                     return None
                 return self.solve(active)
-            v = v - Z @ z
+            v, tmp = v.copy(), np.empty_like(v)
+            for zc, zk in zip(Z, z):
+                v -= np.multiply(zc, zk, out=tmp)
         if not np.all(np.isfinite(v)):
             return None
         u = self.u0.copy()
@@ -682,10 +690,12 @@ def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float,
     M = active.size
     if streak is not None:
         walked, walked_dir = np.zeros_like(streak), np.zeros_like(streak_dir)
-    for g in np.split(idx, np.flatnonzero(np.diff(starts[idx]) > _ATOM_GAP * h * (1 + 1e-9)) + 1):
+    bounds = np.concatenate([[0], np.flatnonzero(np.diff(starts[idx]) > _ATOM_GAP * h * (1 + 1e-9)) + 1, [idx.size]])
+    group = np.cumsum(np.isin(np.arange(idx.size), bounds[1:-1]))
+    # only the atoms with a negative multiplier (a long rod has thousands of atoms, a round moves a few)
+    for a in np.unique(group[f[idx] < -eps]):
+        g = idx[bounds[a]:bounds[a + 1]]
         neg = f[g] < -eps
-        if not neg.any():
-            continue
         mass = float(f[g].sum())
         if mass <= eps:
             drop[g] = True
