@@ -82,6 +82,13 @@ STALL_ROUNDS, STALL_FRACTION = 6, 0.1
 #: An atom that walks the same way round after round moves 2, 4, 8, … cells (see :func:`_move_atoms`).
 WALK_ACCELERATION = True
 
+#: How far :func:`_images` may drift from a whole window per step on a stretched start, in
+#: cells: the satellites of a long contact interval drift by 1–2 cells per turn.  Stretching
+#: T = 100 at 100 per turn (linear solves for drift 0 / 1 / 2 / 3 / 5): to 400, 59 / 47 / 37 /
+#: 37 / –; to 800, 100 / – / 49 / 45 / 50; to 1600, 104 / 51 / 50 / not settled in 120 rounds.
+#: The T-chains keep exact images (T = 4.5 … 43.5 by 0.5: 122 linear solves, 140 with 3 cells).
+IMAGE_DRIFT = 2
+
 #: Newton steps per active set on a non-quadratic energy.
 MAX_NEWTON = 25
 
@@ -637,8 +644,9 @@ def _most_violated(starts: np.ndarray, B: np.ndarray, violated: np.ndarray, h: f
     return out
 
 
-def _images(add: np.ndarray, active: np.ndarray, B: np.ndarray, starts: np.ndarray, w: float, h: float) -> np.ndarray:
-    """The windows whole turns away from each window in `add` whose B is negative, as far as it stays so.
+def _images(add: np.ndarray, active: np.ndarray, B: np.ndarray, starts: np.ndarray, w: float, h: float,
+            drift: int = 0) -> np.ndarray:
+    """The windows whole turns away (± `drift` cells) from each window in `add` whose B is negative, as far as it stays so.
 
     Closing a window inside a long contact interval pushes B below 0 one turn further on
     (the KKT system couples each turn to the next), so without this a front of violated
@@ -646,16 +654,20 @@ def _images(add: np.ndarray, active: np.ndarray, B: np.ndarray, starts: np.ndarr
     47 solves from the coarse start, 25 with the images; T = 100: 17 and 12).
     """
     out = np.zeros_like(add)
-    M = starts.size
+    reach = (drift + 1e-6) * h
     for j in np.flatnonzero(add):
         for step in (w, -w):
             s = starts[j] + step
             while True:
-                k = int(np.searchsorted(starts, s - 1e-6 * h))
-                if k >= M or abs(starts[k] - s) > 1e-6 * h or active[k] or not B[k] < 0:
+                lo = int(np.searchsorted(starts, s - reach))
+                hi = int(np.searchsorted(starts, s + reach, side="right"))
+                if lo >= hi or active[lo:hi].any():
+                    break
+                k = lo + int(np.argmin(B[lo:hi]))
+                if not B[k] < 0:
                     break
                 out[k] = True
-                s += step
+                s = starts[k] + step            # (the next image from this one: the chain drifts)
     return out & ~add
 
 
@@ -774,7 +786,7 @@ def _certificate(problem: Problem, u: np.ndarray, f: np.ndarray, zeta: np.ndarra
 
 def correct(problem: Problem, previous: Solution, options: SolverOptions | None = None,
             before: Solution | None = None, max_rounds: int = MAX_ROUNDS,
-            start: np.ndarray | None = None) -> tuple[Solution | None, CorrectorStats]:
+            start: np.ndarray | None = None, image_drift: int = 0) -> tuple[Solution | None, CorrectorStats]:
     """The KKT point of `problem` continued from `previous` (a solution at a nearby T), or None.
 
     Parameters
@@ -793,6 +805,9 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
     start : ndarray of bool, optional
         The start active set (one per window of `problem`), instead of :func:`map_active`'s
         (:func:`stretch_active` for a longer rod).
+    image_drift : int
+        Cells a chain of violated windows may drift per window (:func:`_images`;
+        :data:`IMAGE_DRIFT` for a stretched start).
 
     Returns
     -------
@@ -856,7 +871,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         violated = ~active & ~moved & (B < -t.polish_violation) & (not drop.any())
         add = _most_violated(starts, B, violated, mesh.h, active)
         if add.any():
-            add |= _images(add, active, B, starts, mesh.window, mesh.h)
+            add |= _images(add, active, B, starts, mesh.window, mesh.h, image_drift)
         add |= moved
         u = un                  # (a non-quadratic energy: the next Newton starts here)
         if not drop.any() and not add.any():
@@ -1052,13 +1067,19 @@ class FromCoarse(Method):
             short, st0 = replace(self, stretch_above=None).solve_with_stats(
                 replace(problem, mesh=make_mesh(Ts, mesh.per_turn, w)), options)
             if short.success:
-                sol, st = correct(problem, short, options, max_rounds=self.max_rounds,
-                                  start=stretch_active(short, problem))
+                start = stretch_active(short, problem)
+                spent = [st0.linear_solves, st0.factorizations]
+                for drift in (IMAGE_DRIFT, 0):         # (the second: see IMAGE_DRIFT)
+                    sol, st = correct(problem, short, options, max_rounds=self.max_rounds, start=start,
+                                      image_drift=drift)
+                    if sol is not None:
+                        break
+                    spent = [spent[0] + st.linear_solves, spent[1] + st.factorizations]
                 if sol is not None:
                     seconds = time.perf_counter() - t0
                     st = replace(st, path="coarse→corrector", seconds=seconds, stretched_from=float(Ts),
-                                 linear_solves=st.linear_solves + st0.linear_solves,
-                                 factorizations=st.factorizations + st0.factorizations,
+                                 linear_solves=st.linear_solves + spent[0],
+                                 factorizations=st.factorizations + spent[1],
                                  ipopt_iterations=st0.ipopt_iterations, fallback_seconds=st0.fallback_seconds)
                     return replace(sol, method="coarse→corrector", solve_seconds=seconds), st
                 reason = st.reason
