@@ -22,7 +22,7 @@ Fits the exponent of build + solve time against T and of the analysis time again
 
 ``--large`` measures what one user call costs along the rod's length instead: the simple
 model at 100 per turn from T = 10 (10³ nodes) up to ``--max-T`` (default 800, 8·10⁴ nodes;
-10⁴ reaches 10⁶), each size in a fresh process, ``rodopt.solve(problem)`` (the default path,
+10⁴ reaches 10⁶; ``--T`` picks sizes), each size in a fresh process, ``rodopt.solve(problem)`` (the default path,
 :func:`rodopt.corrector.default_method`) and then ``rodopt.analyze(sol, problem, refine=False,
 unconstrained=False, diagnostics=False)`` (the polish or the exact multipliers, the atoms,
 the pieces, the theorem checks and the certificate).  Per row: the path taken, its linear
@@ -134,9 +134,9 @@ def large_row(r: dict, o: dict | None) -> str:
     return s
 
 
-def large(max_T: float, other: float) -> list[str]:
+def large(max_T: float, other: float, only: list | None = None) -> list[str]:
     """The ``--large`` table: one user call per size, the default path and the other one side by side."""
-    Ts = [T for T in (10, 25, 50, 100, 200, 400, 800, 2000, 5000, 10000) if T <= max_T]
+    Ts = [T for T in (10, 25, 50, 100, 200, 400, 800, 1600, 3200, 10000) if T <= max_T] if only is None else only
     print(LARGE_HEADER, flush=True)
     lines, rows = [LARGE_HEADER], []
     for T in Ts:
@@ -205,10 +205,11 @@ def main(argv=None):
     ap.add_argument("--max-T", type=float, default=800.0, help="--large: the longest rod (default 800)")
     ap.add_argument("--other-max-T", type=float, default=800.0,
                     help="--large: the other path up to this T (default 800; 0: never)")
+    ap.add_argument("--T", type=float, nargs="+", help="--large: just these T")
     ap.add_argument("--out", help="also write scaling.json and scaling.md here")
     a = ap.parse_args(argv)
     if a.large:
-        lines = large(a.max_T, a.other_max_T)
+        lines = large(a.max_T, a.other_max_T, a.T)
         if a.out:
             out = Path(a.out)
             out.mkdir(parents=True, exist_ok=True)

@@ -33,7 +33,10 @@ tol 1e-12, 3e-11).
 previous point (``"corrector→ipopt"``), else the cold solve (``"corrector→cold"``);
 ``Solution.method`` says which path produced the point and :meth:`Corrector.solve_with_stats`
 also returns the cost (:class:`CorrectorStats`).  :class:`FromCoarse` is a cold solve in two
-levels: IPOPT on a quarter of the nodes, then the corrector onto the fine mesh.
+levels: IPOPT on a quarter of the nodes, then the corrector onto the fine mesh; a rod longer
+than :data:`STRETCH_ABOVE` windows is solved that way at :data:`STRETCH_BASE` windows and its
+active set stretched to the full length (:func:`stretch_active`), so the cost of the cold path
+is the corrector's along the rod, not IPOPT's.
 
 Scope: Problem (A) with ``>=`` windows and nothing else (no length or shortening, no
 symmetric reduction, no finite box) and a previous solution with the same window length.
