@@ -27,7 +27,9 @@ model at 100 per turn from T = 10 (10³ nodes) up to ``--max-T`` (default 800, 8
 unconstrained=False, diagnostics=False)`` (the polish or the exact multipliers, the atoms,
 the pieces, the theorem checks and the certificate).  Per row: the path taken, its linear
 solves (the corrector's KKT solves, else IPOPT's iterations), solve and analysis seconds,
-peak RSS, the energy and atom count and whether the certificate passes.  Side by side in
+(``--path coarse``: :class:`~rodopt.corrector.FromCoarse` at every size instead of the default),
+peak RSS, the energy and atom count, whether the certificate passes and whether the
+theorem's applicable checks do (the failed ones named).  Side by side in
 the same run, up to ``--other-max-T``: the other path at the same T (IPOPT alone where the default is the
 corrector, :class:`~rodopt.corrector.FromCoarse` forced where the default is IPOPT), with
 its energy difference to the default's.  Fits the exponent of solve + analysis time
@@ -95,10 +97,11 @@ from rodopt.methods import Direct
 T, n, which = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
 p = Problem(make_model("simple"), make_mesh(T, n))
 default = default_method(p)
-if which == "other":
-    method = Direct() if isinstance(default, FromCoarse) else FromCoarse()
+main = FromCoarse() if which.startswith("coarse") else default
+if which.endswith("other"):
+    method = Direct() if isinstance(main, FromCoarse) else FromCoarse()
 else:
-    method = default
+    method = main
 t0 = time.perf_counter()
 if isinstance(method, FromCoarse):
     sol, st = method.solve_with_stats(p)
@@ -114,34 +117,39 @@ cert = an.certificate
 print(json.dumps({"T": T, "nodes": int(sol.x.size), "path": sol.method or type(method).__name__,
                   "success": bool(sol.success), "solves": int(solves), "solve": solve, "analysis": ana,
                   "energy": float(sol.energy), "atoms": int(an.atoms.shape[0]),
-                  "certified": bool(cert is None or cert.passed),
+                  "certified": bool(cert is None or cert.passed), "theory": an.theory_passed,
+                  "failed": sorted(k for k, c in an.theory.items() if c.applicable and not c.passed),
                   "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
 LARGE_HEADER = (f"{'T':>6} {'nodes':>8} {'path':<24} {'lin.solves':>10} {'solve s':>8} {'analyze s':>9} "
-                f"{'an/so':>6} {'RSS MB':>7} {'atoms':>6} {'cert':>5}   other path (same T): {'path':<24} "
-                f"{'solves':>6} {'solve s':>8} {'analyze s':>9} {'ΔF rel':>8}")
+                f"{'an/so':>6} {'RSS MB':>7} {'atoms':>6} {'cert':>5} {'theory':>6}   other path (same T): {'path':<24} "
+                f"{'solves':>6} {'solve s':>8} {'analyze s':>9} {'ΔF rel':>8} {'atoms':>6}")
 
 
 def large_row(r: dict, o: dict | None) -> str:
     s = (f"{r['T']:>6g} {r['nodes']:>8} {r['path']:<24} {r['solves']:>10} {r['solve']:>8.2f} {r['analysis']:>9.2f} "
          f"{r['analysis'] / r['solve']:>6.2f} {r['rss_mb']:>7.0f} {r['atoms']:>6} "
-         f"{'pass' if r['certified'] else 'FAIL':>5}")
+         f"{'pass' if r['certified'] else 'FAIL':>5} {_verdict(r.get('theory')):>6}")
     if o is not None:
         d = (o["energy"] - r["energy"]) / abs(r["energy"])
         s += (f"   {'':>20} {o['path']:<24} {o['solves']:>6} {o['solve']:>8.2f} {o['analysis']:>9.2f} "
-              f"{d:>8.1e}")
-    return s
+              f"{d:>8.1e} {o['atoms']:>6}")
+    return s + (f"  theory failed: {', '.join(r['failed'])}" if r.get("failed") else "")
 
 
-def large(max_T: float, other: float, only: list | None = None) -> list[str]:
+def _verdict(v) -> str:
+    return "n/a" if v is None else ("pass" if v else "FAIL")
+
+
+def large(max_T: float, other: float, only: list | None = None, path: str = "default") -> list[str]:
     """The ``--large`` table: one user call per size, the default path and the other one side by side."""
     Ts = [T for T in (10, 25, 50, 100, 200, 400, 800, 1600, 3200, 10000) if T <= max_T] if only is None else only
     print(LARGE_HEADER, flush=True)
     lines, rows = [LARGE_HEADER], []
     for T in Ts:
-        r = measure_large(float(T), 100, "default")
-        o = measure_large(float(T), 100, "other") if T <= other else None
+        r = measure_large(float(T), 100, path)
+        o = measure_large(float(T), 100, path + "-other") if T <= other else None
         rows.append(r)
         lines.append(large_row(r, o))
         print(lines[-1], flush=True)
@@ -206,10 +214,12 @@ def main(argv=None):
     ap.add_argument("--other-max-T", type=float, default=800.0,
                     help="--large: the other path up to this T (default 800; 0: never)")
     ap.add_argument("--T", type=float, nargs="+", help="--large: just these T")
+    ap.add_argument("--path", choices=("default", "coarse"), default="default",
+                    help="--large: rodopt's default path, or FromCoarse at every size")
     ap.add_argument("--out", help="also write scaling.json and scaling.md here")
     a = ap.parse_args(argv)
     if a.large:
-        lines = large(a.max_T, a.other_max_T, a.T)
+        lines = large(a.max_T, a.other_max_T, a.T, a.path)
         if a.out:
             out = Path(a.out)
             out.mkdir(parents=True, exist_ok=True)

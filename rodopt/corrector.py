@@ -986,11 +986,16 @@ class Corrector(Method):
 STRETCH_ABOVE, STRETCH_BASE = 200.0, 100.0
 
 #: :class:`FromCoarse` is the default cold path of a convex quadratic Problem (A) up to this
-#: many nodes; None: at every size.  It was 25 000 while a long rod's coarse atoms came too far
-#: off (1.21× IPOPT's time at 100 001 nodes); with the stretched start of a rod longer than
-#: :data:`STRETCH_ABOVE` windows (``benchmarks/scaling.py --large``, simple model, 100 per
-#: turn, same machine and run): 0.3× IPOPT's solve time at 80 001 nodes.
-COARSE_MAX_NODES = None
+#: many nodes (None: at every size).  Measured against IPOPT, same process, one solve each
+#: (simple model, 100 per turn unless noted): 0.14–0.59× from 531 to 20 001 nodes (T = 20 at 400
+#: and 800 per turn: 0.29×, 0.23×), 1.22× where the corrector falls back next to a change of P
+#: (T = 19.64).  Beyond, a rod longer than :data:`STRETCH_ABOVE` windows starts from a shorter
+#: one and costs 0.1–0.2× IPOPT's solve (``benchmarks/scaling.py --large``), but the exact
+#: multipliers it stops at carry, at some lengths, a light atom split over windows more than
+#: 2.5 h apart where IPOPT's polished ones have one (T = 500: 995 atoms against the theorem's
+#: and IPOPT's 994, the extra one 1.6e-4 of the heaviest at x = 9.81; T = 1000: 1996 against
+#: 1994), which fails the theorem's atom count: the cap stays until that is resolved.
+COARSE_MAX_NODES = 25_000
 
 
 def default_method(problem: Problem) -> Method:
