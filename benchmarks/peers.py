@@ -9,8 +9,8 @@ uses); equalities ζ_0 = 0, the ζ recursion, the end values; inequalities ζ_j 
 on the window pairs of the shift-closed mesh.  Every solver gets these matrices (SLSQP
 and trust-constr, being dense, the reduced form in u with dense window rows).
 
-Solvers: rodopt (rodopt.solve, its default cold path: for this convex QP
-FromCoarse, below; "+polish" IPOPT with the KKT polish of the multipliers), rodopt-ipopt
+Solvers: rodopt (rodopt.solve, its default cold path: for this convex QP up to 25 000
+nodes FromCoarse, below; "+polish" IPOPT with the KKT polish of the multipliers), rodopt-ipopt
 (IPOPT alone on the fine mesh, the path of every other model), rodopt-coarse (rodopt.corrector.FromCoarse: IPOPT on a mesh of a quarter of the nodes,
 then the active-set corrector onto the fine mesh, which returns the exact discrete KKT
 point with a certificate), Clarabel (its own Python API, tol 1e-10, and through cvxpy),
@@ -105,7 +105,7 @@ def atom_error(mesh, force, exact) -> float | None:
 # ---- the solvers: each returns (seconds, iterations, status, energy, force or None) ---
 
 def run_rodopt(T, n, cap):
-    """rodopt's default cold path (:func:`rodopt.corrector.default_method`: FromCoarse for this QP)."""
+    """rodopt's default cold path (:func:`rodopt.corrector.default_method`: FromCoarse up to 25 000 nodes)."""
     import rodopt
     t0 = time.perf_counter()
     s = rodopt.solve(Problem(SIMPLE, make_mesh(T, n)), SolverOptions())

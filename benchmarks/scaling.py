@@ -22,18 +22,17 @@ Fits the exponent of build + solve time against T and of the analysis time again
 
 ``--large`` measures what one user call costs along the rod's length instead: the simple
 model at 100 per turn from T = 10 (10³ nodes) up to ``--max-T`` (default 800, 8·10⁴ nodes;
-10⁴ reaches 10⁶; ``--T`` picks sizes), each size in a fresh process, ``rodopt.solve(problem)`` (the default path,
-:func:`rodopt.corrector.default_method`) and then ``rodopt.analyze(sol, problem, refine=False,
-unconstrained=False, diagnostics=False)`` (the polish or the exact multipliers, the atoms,
-the pieces, the theorem checks and the certificate).  Per row: the path taken, its linear
-solves (the corrector's KKT solves, else IPOPT's iterations), solve and analysis seconds,
-(``--path coarse``: :class:`~rodopt.corrector.FromCoarse` at every size instead of the default),
-peak RSS, the energy and atom count, whether the certificate passes and whether the
-theorem's applicable checks do (the failed ones named).  Side by side in
-the same run, up to ``--other-max-T``: the other path at the same T (IPOPT alone where the default is the
-corrector, :class:`~rodopt.corrector.FromCoarse` forced where the default is IPOPT), with
-its energy difference to the default's.  Fits the exponent of solve + analysis time
-against nodes from 10⁴ nodes on.
+10⁴ reaches 10⁶; ``--T`` picks sizes), each size in a fresh process: ``rodopt.solve`` with
+the default path (:func:`rodopt.corrector.default_method`), or with ``--path coarse``
+:class:`~rodopt.corrector.FromCoarse` at every size, and then ``rodopt.analyze(sol, problem,
+refine=False, unconstrained=False, diagnostics=False)`` (the polish or the exact
+multipliers, the atoms, the pieces, the theorem checks and the certificate).  Per row: the
+path taken, its linear solves (the corrector's KKT solves, else IPOPT's iterations), solve
+and analysis seconds, peak RSS, the energy and atom count, whether the certificate passes
+and whether the theorem's applicable checks do (the failed ones named).  Side by side in
+the same run, up to ``--other-max-T``: the other path at the same T (IPOPT alone beside the
+corrector, FromCoarse beside IPOPT) with its energy relative to the first one's and its
+atom count.  Fits the exponent of solve + analysis time against nodes from 10⁴ nodes on.
 """
 
 from __future__ import annotations
