@@ -33,7 +33,10 @@ tol 1e-12, 3e-11).
 previous point (``"corrector→ipopt"``), else the cold solve (``"corrector→cold"``);
 ``Solution.method`` says which path produced the point and :meth:`Corrector.solve_with_stats`
 also returns the cost (:class:`CorrectorStats`).  :class:`FromCoarse` is a cold solve in two
-levels: IPOPT on a quarter of the nodes, then the corrector onto the fine mesh.
+levels: IPOPT on a quarter of the nodes, then the corrector onto the fine mesh; a rod longer
+than :data:`STRETCH_ABOVE` windows is solved that way at :data:`STRETCH_BASE` windows and its
+active set stretched to the full length (:func:`stretch_active`), so the cost of the cold path
+is the corrector's along the rod, not IPOPT's.
 
 Scope: Problem (A) with ``>=`` windows and nothing else (no length or shortening, no
 symmetric reduction, no finite box) and a previous solution with the same window length.
@@ -59,7 +62,7 @@ from .tolerances import Tolerances
 from .transcribe import Problem
 
 __all__ = ["Corrector", "FromCoarse", "default_method", "COARSE_MAX_NODES", "CorrectorStats", "Atoms", "correct", "map_active", "map_guess", "atoms_of",
-           "previous_active", "coarse_per_turn"]
+           "previous_active", "coarse_per_turn", "stretch_active", "STRETCH_ABOVE", "STRETCH_BASE"]
 
 #: Active-set rounds before the corrector gives up (T = 4 … 43.5 at 100 per turn: 0–2 at most
 #: steps, 16–24 where the atoms land on nodes, at T = 9 and 18).
@@ -78,6 +81,16 @@ BORDER_NEW, BORDER_MAX = 16, 96
 #: STALL_FRACTION of the active windows still move: a whole train of atoms off by several windows
 #: moves one window per round (T = 500 from 25 per turn: 640, 380, 350, 310, … of ~2000).
 STALL_ROUNDS, STALL_FRACTION = 6, 0.1
+
+#: An atom that walks the same way round after round moves 2, 4, 8, … cells (see :func:`_move_atoms`).
+WALK_ACCELERATION = True
+
+#: How far :func:`_images` may drift from a whole window per step on a stretched start, in
+#: cells: the satellites of a long contact interval drift by 1–2 cells per turn.  Stretching
+#: T = 100 at 100 per turn (linear solves for drift 0 / 1 / 2 / 3 / 5): to 400, 59 / 47 / 37 /
+#: 37 / –; to 800, 100 / – / 49 / 45 / 50; to 1600, 104 / 51 / 50 / not settled in 120 rounds.
+#: The T-chains keep exact images (T = 4.5 … 43.5 by 0.5: 122 linear solves, 140 with 3 cells).
+IMAGE_DRIFT = 2
 
 #: Newton steps per active set on a non-quadratic energy.
 MAX_NEWTON = 25
@@ -115,6 +128,8 @@ class CorrectorStats:
     fallback_seconds : float
     ipopt_iterations : int
         Iterations of the fallback solves.
+    stretched_from : float or None
+        The length of the shorter rod :class:`FromCoarse` started from (None: the same T).
     """
 
     path: str
@@ -129,6 +144,7 @@ class CorrectorStats:
     seconds: float = 0.0
     fallback_seconds: float = 0.0
     ipopt_iterations: int = 0
+    stretched_from: float | None = None
 
 
 # ---- mapping the previous point onto the new mesh -------------------------------------
@@ -321,8 +337,19 @@ def map_active(previous: Solution, problem: Problem, before: Solution | None = N
             if np.all(np.abs(drift) < 0.1):
                 r = (T - Tp) / (Tp - _T(before))
                 moved = [(m + d * r, z + d * r) for (m, z), d in zip(moved, drift)]
+    return _place(moved, problem, coarse=previous.per_turn != mesh.per_turn)
+
+
+def _place(moved: list, problem: Problem, coarse: bool = False) -> np.ndarray:
+    """The windows of `problem` nearest each moved atom's window starts (bool, one per window).
+
+    `moved` holds (window starts, position) per atom; from another resolution (`coarse`) each
+    atom goes to the two windows around its position.
+    """
+    mesh = problem.mesh
+    M = problem.windows.shape[0]
+    out = np.zeros(M, bool)
     starts = mesh.x[problem.windows[:, 0]]
-    coarse = previous.per_turn != mesh.per_turn      # another resolution: each atom on the two windows around it
     for target, z in moved:
         # each old window onto the nearest new one
         j = np.clip(np.searchsorted(starts, target), 1, max(M - 1, 1))
@@ -335,6 +362,41 @@ def map_active(previous: Solution, problem: Problem, before: Solution | None = N
             j = np.array([k, k + 1])
         out[j] = True
     return out
+
+
+def stretch_active(previous: Solution, problem: Problem) -> np.ndarray:
+    """The active windows of `previous` on a rod longer by whole windows (bool, one per window of `problem`).
+
+    The left half of the previous rod keeps x, the right half keeps T − x, and the gap
+    between them is filled with copies, whole windows apart, of the atoms of the central
+    window: inside a long contact interval the active set is periodic (an X atom at
+    x0 + i, a Y atom at x1 − i), while near each end it depends on the distance to that
+    end.  Why not :func:`map_active`: it extends each train by copies of its last atom,
+    which sits next to the other end and carries that end's offsets (T = 200 → 400 at 100
+    per turn: every atom of the new middle on one wrong window, 76 linear solves; 52 from
+    this start, the remaining changes all within 30 turns of the ends).
+
+    Raises
+    ------
+    ValueError
+        When the lengths differ by something else than a positive whole number of windows.
+    """
+    mesh = problem.mesh
+    w, Tp = mesh.window, _T(previous)
+    dT = mesh.T - Tp
+    m = int(round(dT / w))
+    if m < 1 or abs(dT - m * w) > 1e-9 * max(1.0, mesh.T):
+        raise ValueError(f"stretch_active: the rod must grow by whole windows, got T = {Tp!r} → {mesh.T!r}")
+    at = atoms_of(previous, previous_active(previous))
+    s = previous.window_start
+    mid = 0.5 * Tp
+    moved = []
+    for g, z in zip(at.windows, at.position):
+        shift = 0.0 if z <= mid else dT
+        moved.append((s[g] + shift, float(z + shift)))
+        if mid - w < z <= mid:
+            moved += [(s[g] + k * w, float(z + k * w)) for k in range(1, m + 1)]
+    return _place(moved, problem)
 
 
 # ---- Newton on the KKT system of a fixed active set ----------------------------------
@@ -464,30 +526,36 @@ class _Bordered:
                 return None
             b, E, D, new = self.base, np.zeros(0, int), np.zeros(0, int), []
         mesh = self.problem.mesh
-        WE = window_matrix(mesh.x, self.problem.windows[E]).tocsr()[:, 1:-1] if E.size else None
+        if E.size:
+            WEf = window_matrix(mesh.x, self.problem.windows[E]).tocsr()
+            WE, WEb = WEf[:, 1:-1], WEf[:, [0, WEf.shape[1] - 1]]
         if new:
             C = np.zeros((b["v0"].size, len(new)))
+            ce = [c for c, (kind, _) in enumerate(new) if kind == "e"]
+            if ce:
+                # the new windows' rows in one sparse matrix (one per column was a third of a round)
+                w = window_matrix(mesh.x, self.problem.windows[[new[c][1] for c in ce]]).tocsr()[:, 1:-1].tocoo()
+                C[w.col, np.asarray(ce)[w.row]] = w.data
             for c, (kind, j) in enumerate(new):
-                if kind == "e":
-                    w = window_matrix(mesh.x, self.problem.windows[[j]]).tocsr()[:, 1:-1]
-                    C[w.indices, c] = w.data
-                else:
+                if kind == "d":
                     C[n + b["row"][j], c] = 1.0
-            Z = b["solve"](C)
+            Z = np.ascontiguousarray(b["solve"](C).T)          # one contiguous row per column
             for c, k in enumerate(new):
-                b["cols"][k] = Z[:, c]
+                b["cols"][k] = Z[c]
         v = b["v0"]
         z = np.zeros(0)
         if E.size + D.size:
             keys = [("e", j) for j in E] + [("d", j) for j in D]
-            Z = np.stack([b["cols"][k] for k in keys], axis=1)
+            Z = [b["cols"][k] for k in keys]
 
-            def Ct(X):                                   # Cᵀ X for a vector or the columns of a matrix
-                top = WE @ X[:n] if E.size else np.zeros((0,) + X.shape[1:])
+            def Ct(X):                                   # Cᵀ X for a vector
+                top = WE @ X[:n] if E.size else np.zeros(0)
                 return np.concatenate([top, X[n + b["row"][D]]]) if D.size else top
 
-            S = Ct(Z)
-            c = np.concatenate([-(window_matrix(mesh.x, self.problem.windows[E]).tocsr() @ self.u0) if E.size
+            # column by column: stacking the border (up to BORDER_MAX columns of N) each round
+            # cost a fifth of a long rod's corrector
+            S = np.column_stack([Ct(zc) for zc in Z])
+            c = np.concatenate([-(WE @ self.u0[1:-1] + WEb @ self.u0[[0, -1]]) if E.size
                                 else np.zeros(0), np.zeros(D.size)])
             try:
                 z = np.linalg.solve(S, Ct(v) - c)
@@ -495,7 +563,9 @@ class _Bordered:
                 if not self._rebase(active):
                     return None
                 return self.solve(active)
-            v = v - Z @ z
+            v, tmp = v.copy(), np.empty_like(v)
+            for zc, zk in zip(Z, z):
+                v -= np.multiply(zc, zk, out=tmp)
         if not np.all(np.isfinite(v)):
             return None
         u = self.u0.copy()
@@ -577,8 +647,9 @@ def _most_violated(starts: np.ndarray, B: np.ndarray, violated: np.ndarray, h: f
     return out
 
 
-def _images(add: np.ndarray, active: np.ndarray, B: np.ndarray, starts: np.ndarray, w: float, h: float) -> np.ndarray:
-    """The windows whole turns away from each window in `add` whose B is negative, as far as it stays so.
+def _images(add: np.ndarray, active: np.ndarray, B: np.ndarray, starts: np.ndarray, w: float, h: float,
+            drift: int = 0) -> np.ndarray:
+    """The windows whole turns away (± `drift` cells) from each window in `add` whose B is negative, as far as it stays so.
 
     Closing a window inside a long contact interval pushes B below 0 one turn further on
     (the KKT system couples each turn to the next), so without this a front of violated
@@ -586,21 +657,25 @@ def _images(add: np.ndarray, active: np.ndarray, B: np.ndarray, starts: np.ndarr
     47 solves from the coarse start, 25 with the images; T = 100: 17 and 12).
     """
     out = np.zeros_like(add)
-    M = starts.size
+    reach = (drift + 1e-6) * h
     for j in np.flatnonzero(add):
         for step in (w, -w):
             s = starts[j] + step
             while True:
-                k = int(np.searchsorted(starts, s - 1e-6 * h))
-                if k >= M or abs(starts[k] - s) > 1e-6 * h or active[k] or not B[k] < 0:
+                lo = int(np.searchsorted(starts, s - reach))
+                hi = int(np.searchsorted(starts, s + reach, side="right"))
+                if lo >= hi or active[lo:hi].any():
+                    break
+                k = lo + int(np.argmin(B[lo:hi]))
+                if not B[k] < 0:
                     break
                 out[k] = True
-                s += step
+                s = starts[k] + step            # (the next image from this one: the chain drifts)
     return out & ~add
 
 
 def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float, eps: float,
-                previous: np.ndarray | None = None):
+                previous: np.ndarray | None = None, streak=None, streak_dir=None):
     """Windows to drop and to add so that each atom with a negative multiplier sits where its multipliers put it.
 
     An atom (active windows at most 2.5 h apart) with a negative multiplier is a point mass
@@ -612,17 +687,30 @@ def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float,
     a node is carried by one window).  An atom whose total multiplier is not positive
     leaves whole.  An atom that would move back to windows it left in the `previous` round
     keeps its windows and gains those.
+
+    With `streak` and `streak_dir` (per window: how many consecutive rounds the atom now on
+    it has moved, and which way; updated in place) an atom that moves the same way as in
+    the round before goes 2ⁿ times as far after n such rounds: the first moment of an atom on
+    the wrong windows lies only about one cell beyond them, so an atom several cells off
+    walked one cell per round (T = 200 from 25 to 100 per turn: atoms walking 20–25 cells,
+    64 linear solves in all; 33 with the doubling).  An overshoot comes back the same way.
     """
     drop = np.zeros_like(active)
     add = np.zeros_like(active)
     idx = np.flatnonzero(active)
     if idx.size == 0:
+        if streak is not None:
+            streak[:], streak_dir[:] = 0, 0.0
         return drop, add
     M = active.size
-    for g in np.split(idx, np.flatnonzero(np.diff(starts[idx]) > _ATOM_GAP * h * (1 + 1e-9)) + 1):
+    if streak is not None:
+        walked, walked_dir = np.zeros_like(streak), np.zeros_like(streak_dir)
+    bounds = np.concatenate([[0], np.flatnonzero(np.diff(starts[idx]) > _ATOM_GAP * h * (1 + 1e-9)) + 1, [idx.size]])
+    group = np.cumsum(np.isin(np.arange(idx.size), bounds[1:-1]))
+    # only the atoms with a negative multiplier (a long rod has thousands of atoms, a round moves a few)
+    for a in np.unique(group[f[idx] < -eps]):
+        g = idx[bounds[a]:bounds[a + 1]]
         neg = f[g] < -eps
-        if not neg.any():
-            continue
         mass = float(f[g].sum())
         if mass <= eps:
             drop[g] = True
@@ -631,8 +719,17 @@ def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float,
         if starts[g[0]] - 1e-9 * h <= z <= starts[g[-1]] + 1e-9 * h:
             drop[g[neg]] = True
             continue
+        c = float(starts[g].mean())
+        n_walk = int(streak[g].max()) if streak is not None else 0
+        if n_walk and np.sign(z - c) == streak_dir[g[np.argmax(streak[g])]]:
+            # it moved this way last round too: a walk of one cell per round, accelerated
+            z = c + (z - c) * 2.0 ** n_walk
+        else:
+            n_walk = 0
         k = int(np.clip(np.searchsorted(starts, z) - 1, 0, M - 2))      # starts[k] <= z < starts[k + 1]
         new = np.array([k, k + 1])
+        if streak is not None:
+            walked[new], walked_dir[new] = n_walk + 1, np.sign(z - c)
         if previous is not None and np.any(previous[new] & ~active[new]):
             # back to where it came from last round (an atom on a node, its moment on one side
             # and then the other): it keeps both, and the next round drops what is negative
@@ -641,6 +738,9 @@ def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float,
         drop[g] = True
         drop[new] = False
         add[new[~active[new]]] = True
+    if streak is not None:
+        # only consecutive moves count
+        streak[:], streak_dir[:] = np.where(add, walked, 0), np.where(add, walked_dir, 0.0)
     return drop, add
 
 
@@ -688,7 +788,8 @@ def _certificate(problem: Problem, u: np.ndarray, f: np.ndarray, zeta: np.ndarra
 
 
 def correct(problem: Problem, previous: Solution, options: SolverOptions | None = None,
-            before: Solution | None = None, max_rounds: int = MAX_ROUNDS) -> tuple[Solution | None, CorrectorStats]:
+            before: Solution | None = None, max_rounds: int = MAX_ROUNDS,
+            start: np.ndarray | None = None, image_drift: int = 0) -> tuple[Solution | None, CorrectorStats]:
     """The KKT point of `problem` continued from `previous` (a solution at a nearby T), or None.
 
     Parameters
@@ -704,6 +805,12 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         Measured not to help on the simple model or the rod (fewer solves without it: 197
         against 202 on 64 steps of 0.25, 58 against 60 on the rod chain T = 3.5 … 8).
     max_rounds : int
+    start : ndarray of bool, optional
+        The start active set (one per window of `problem`), instead of :func:`map_active`'s
+        (:func:`stretch_active` for a longer rod).
+    image_drift : int
+        Cells a chain of violated windows may drift per window (:func:`_images`;
+        :data:`IMAGE_DRIFT` for a stretched start).
 
     Returns
     -------
@@ -724,7 +831,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
     u[0], u[-1] = problem.u_left, problem.u_right
     energy = _Energy(problem, u)
     qp = _Bordered(problem, energy, u) if energy.quadratic else None
-    active = map_active(previous, problem, before)
+    active = map_active(previous, problem, before) if start is None else np.asarray(start, bool).copy()
     mapped = int(active.sum())
     coarse = previous.per_turn != mesh.per_turn          # a start from another resolution
     starts = x[pairs[:, 0]]
@@ -736,6 +843,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
     # enters.  When an active set repeats, the rounds go on in 'plain' mode (negative windows
     # just leave); a repeat there ends the corrector.  Newton results are kept per active set.
     seen, cache, changes, solves, mode, last = set(), {}, [], 0, "move", None
+    walk = (np.zeros(pairs.shape[0], int), np.zeros(pairs.shape[0])) if WALK_ACCELERATION else (None, None)
     reason, f_all, B, zeta = None, np.zeros(pairs.shape[0]), None, None
     e = grad = None
     for rnd in range(max_rounds + 1):
@@ -760,13 +868,13 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         t = Tolerances.for_solution(tol, x, un, zeta, h=mesh.h)
         eps_f = t.multiplier_sign(float(np.abs(fa).max()) if fa.size else 0.0)
         if mode == "move":
-            drop, moved = _move_atoms(active, f_all, starts, mesh.h, eps_f, last)
+            drop, moved = _move_atoms(active, f_all, starts, mesh.h, eps_f, last, *walk)
         else:
             drop, moved = active & (f_all < -eps_f), np.zeros_like(active)
         violated = ~active & ~moved & (B < -t.polish_violation) & (not drop.any())
         add = _most_violated(starts, B, violated, mesh.h, active)
         if add.any():
-            add |= _images(add, active, B, starts, mesh.window, mesh.h)
+            add |= _images(add, active, B, starts, mesh.window, mesh.h, image_drift)
         add |= moved
         u = un                  # (a non-quadratic energy: the next Newton starts here)
         if not drop.any() and not add.any():
@@ -870,12 +978,23 @@ class Corrector(Method):
             replace(st, path="corrector→cold", fallback_seconds=time.perf_counter() - t1, ipopt_iterations=its)
 
 
+#: :class:`FromCoarse` on a rod longer than STRETCH_ABOVE windows first solves a rod of
+#: STRETCH_BASE … STRETCH_BASE + 1 windows (T minus whole windows) and stretches its active set
+#: (:func:`stretch_active`): the coarse solve of a long rod costs IPOPT's O(N^1.5) and its atoms
+#: land on the wrong fine windows along the whole rod (T = 400 from 25 per turn: 500 windows
+#: still moving after 120 rounds), while a stretched start is wrong only near the ends.
+STRETCH_ABOVE, STRETCH_BASE = 200.0, 100.0
+
 #: :class:`FromCoarse` is the default cold path of a convex quadratic Problem (A) up to this
-#: many nodes.  Measured against IPOPT, same process, one solve each (simple model, 100 per
-#: turn unless noted): 0.14–0.59× from 531 to 20 001 nodes (T = 20 at 400 and 800 per turn:
-#: 0.29×, 0.23×), 1.22× where the corrector falls back next to a change of P (T = 19.64), and
-#: beyond: 0.68× at 50 001 and 1.21× at 100 001 nodes, where the coarse atoms are too far off
-#: and IPOPT finishes.
+#: many nodes (None: at every size).  Measured against IPOPT, same process, one solve each
+#: (simple model, 100 per turn unless noted): 0.14–0.59× from 531 to 20 001 nodes (T = 20 at 400
+#: and 800 per turn: 0.29×, 0.23×), 1.22× where the corrector falls back next to a change of P
+#: (T = 19.64).  Beyond, a rod longer than :data:`STRETCH_ABOVE` windows starts from a shorter
+#: one and costs 0.1–0.2× IPOPT's solve (``benchmarks/scaling.py --large``), but the exact
+#: multipliers it stops at carry, at some lengths, a light atom split over windows more than
+#: 2.5 h apart where IPOPT's polished ones have one (T = 500: 995 atoms against the theorem's
+#: and IPOPT's 994, the extra one 1.6e-4 of the heaviest at x = 9.81; T = 1000: 1996 against
+#: 1994), which fails the theorem's atom count: the cap stays until that is resolved.
 COARSE_MAX_NODES = 25_000
 
 
@@ -884,14 +1003,15 @@ def default_method(problem: Problem) -> Method:
 
     FromCoarse for a convex quadratic energy (found symbolically) with '>=' windows and no
     other constraint, no symmetric reduction, no box, at least 50 nodes per turn (the coarse
-    level is a quarter of them, at least 25) and at most :data:`COARSE_MAX_NODES` nodes; IPOPT
-    (Direct) otherwise.
+    level is a quarter of them, at least 25) and at most :data:`COARSE_MAX_NODES` nodes (None:
+    no limit); IPOPT (Direct) otherwise.
     """
     m = problem.mesh
     qp = bool(getattr(problem.model, "quadratic", False)) and problem.convex
     plain = problem.kind == ">=" and len(problem.constraints) == 1 and not problem.symmetric and \
         not (np.isfinite(problem.bounds[0]) or np.isfinite(problem.bounds[1]))
-    if qp and plain and m.per_turn >= 2 * coarse_per_turn(m.per_turn) and m.n <= COARSE_MAX_NODES and m.pairs.size:
+    if qp and plain and m.per_turn >= 2 * coarse_per_turn(m.per_turn) and \
+            (COARSE_MAX_NODES is None or m.n <= COARSE_MAX_NODES) and m.pairs.size:
         return FromCoarse()
     return Direct()
 
@@ -914,6 +1034,12 @@ class FromCoarse(Method):
     convex quadratic problem (:func:`default_method`); ``benchmarks/peers.py --goal``
     measures it against IPOPT and the peers.
 
+    A rod longer than `stretch_above` windows is solved first on a rod of
+    :data:`STRETCH_BASE` … STRETCH_BASE + 1 windows (T minus whole windows, the same mesh
+    resolution, by this method), whose active set :func:`stretch_active` stretches to the
+    full length for the corrector (``CorrectorStats.stretched_from`` is the short length);
+    if that fails, IPOPT solves the rod cold (``'coarse→corrector→cold'``).
+
     Parameters
     ----------
     per_turn : int, optional
@@ -922,11 +1048,15 @@ class FromCoarse(Method):
         IPOPT's tolerance on the coarse mesh (its atoms only need to be in the right cells).
     max_rounds : int
         Active-set rounds of the corrector (:data:`MAX_ROUNDS_COARSE`).
+    stretch_above : float or None
+        Rods longer than this many windows start from a shorter one (default
+        :data:`STRETCH_ABOVE`; None: never).
     """
 
     per_turn: int | None = None
     coarse_tol: float = 1e-8
     max_rounds: int = MAX_ROUNDS_COARSE
+    stretch_above: float | None = STRETCH_ABOVE
     name = "coarse→corrector"
 
     def solve(self, problem, options=None):
@@ -937,6 +1067,39 @@ class FromCoarse(Method):
         options = options or SolverOptions()
         t0 = time.perf_counter()
         mesh = problem.mesh
+        w = mesh.window
+        if self.stretch_above is not None and mesh.T > self.stretch_above * w and \
+                (self.per_turn or coarse_per_turn(mesh.per_turn)) < mesh.per_turn:
+            # a long rod: the same resolution on a rod shorter by whole windows, then stretched
+            Ts = mesh.T - w * np.floor((mesh.T - STRETCH_BASE * w) / w)
+            short, st0 = replace(self, stretch_above=None).solve_with_stats(
+                replace(problem, mesh=make_mesh(Ts, mesh.per_turn, w)), options)
+            if short.success:
+                start = stretch_active(short, problem)
+                spent = [st0.linear_solves, st0.factorizations]
+                for drift in (IMAGE_DRIFT, 0):         # (the second: see IMAGE_DRIFT)
+                    sol, st = correct(problem, short, options, max_rounds=self.max_rounds, start=start,
+                                      image_drift=drift)
+                    if sol is not None:
+                        break
+                    spent = [spent[0] + st.linear_solves, spent[1] + st.factorizations]
+                if sol is not None:
+                    seconds = time.perf_counter() - t0
+                    st = replace(st, path="coarse→corrector", seconds=seconds, stretched_from=float(Ts),
+                                 linear_solves=st.linear_solves + spent[0],
+                                 factorizations=st.factorizations + spent[1],
+                                 ipopt_iterations=st0.ipopt_iterations, fallback_seconds=st0.fallback_seconds)
+                    return replace(sol, method="coarse→corrector", solve_seconds=seconds), st
+                reason = st.reason
+            else:
+                reason = f"the rod of length {Ts:g} failed: {short.result.value}"
+            # IPOPT on the whole rod, cold (a coarse solve of a long rod is IPOPT's cost again and
+            # its atoms start too far off, see STRETCH_ABOVE)
+            t1 = time.perf_counter()
+            sol = Direct().solve(problem, options)
+            return replace(sol, method="coarse→corrector→cold"), CorrectorStats(
+                "coarse→corrector→cold", reason=reason, seconds=time.perf_counter() - t0, stretched_from=float(Ts),
+                fallback_seconds=time.perf_counter() - t1, ipopt_iterations=sol.iterations)
         n = self.per_turn or coarse_per_turn(mesh.per_turn)
         if n >= mesh.per_turn:
             sol = Direct().solve(problem, options)
