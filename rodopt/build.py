@@ -20,7 +20,7 @@ from .corrector import default_method
 from .constraints import CONSTRAINTS, Windows
 from .io import load
 from .mesh import make_mesh
-from .methods import Direct, Exact, FromSimple, Homotopy, Method, Multistart, Warm
+from .methods import Exact, FromSimple, Homotopy, Method, Multistart, Warm
 from .models import ModelError, make_model
 from .solve import SolverOptions, validate_ipopt_options
 from .thickness import Thickness, ThicknessContinuation
@@ -523,3 +523,23 @@ def continuation_family2(cfg: Config, key: str, key2: str):
         return replace(problem, **changes)
 
     return problem_at2
+
+
+def as_config(obj) -> Config:
+    """A :class:`Config` from a Config, a dict or a YAML path."""
+    if isinstance(obj, Config):
+        return obj
+    if isinstance(obj, dict):
+        return Config.from_dict(obj)
+    if isinstance(obj, (str, Path)):
+        return Config.from_yaml(obj)
+    raise TypeError(f"expected a Problem, Config, dict or YAML path, got {type(obj).__name__}")
+
+
+def solve_config(cfg: Config, problem: Problem, method: Method, options: SolverOptions):
+    """Solve a built configuration: the method's solution, carrying the configuration and versions."""
+    # The configuration was validated whole by `build`: an exception from here on is not a
+    # configuration error (the CLI reports it as an internal error).
+    from dataclasses import replace
+    from ._version import versions
+    return replace(method.solve(problem, options), config=cfg.to_dict(), versions=versions())

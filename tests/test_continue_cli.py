@@ -20,6 +20,7 @@ from scipy.optimize import brentq
 
 import rodopt
 import rodopt.api
+import rodopt.runs
 import rodopt.continuation
 import rodopt.io
 from rodopt import Problem, make_mesh, make_model
@@ -210,7 +211,7 @@ def test_a_rerun_solves_nothing_and_another_run_is_refused(tmp_path, capsys, mon
         raise AssertionError("solved again")
 
     monkeypatch.setattr(rodopt.continuation, "follow_branch", never)
-    monkeypatch.setattr(rodopt.api, "_solve", never)
+    monkeypatch.setattr(rodopt.runs, "solve_config", never)
     assert main(["continue", str(cfg), *SIMPLE_ARGS, "--out", str(out)]) == 0
     assert "nothing solved" in capsys.readouterr().out
     assert _files(out) == before                                   # not one file rewritten
@@ -258,7 +259,7 @@ def test_an_interrupted_run_leaves_no_half_written_file_and_restarts(tmp_path, c
     assert sorted(_files(fresh)) == ["progress/journal.json", "progress/start.npz"]
     # the rerun takes the stored start: no second start solve
     monkeypatch.setattr(rodopt.continuation, "follow_branch", follow)
-    monkeypatch.setattr(rodopt.api, "_solve", lambda *a, **k: pytest.fail("the start solved again"))
+    monkeypatch.setattr(rodopt.runs, "solve_config", lambda *a, **k: pytest.fail("the start solved again"))
     assert main(["continue", str(cfg), *SIMPLE_ARGS, "--out", str(fresh)]) == 0
     assert read_branches(fresh) == rows
 

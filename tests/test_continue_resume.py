@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 import rodopt.api
+import rodopt.runs
 import rodopt.continuation
 import rodopt.continuation.step
 from rodopt.cli import main
@@ -53,14 +54,14 @@ def solves():
 @contextmanager
 def interrupted_after(points: int):
     """Ctrl-C once the progress callback reports `points` accepted points."""
-    real = rodopt.api._ContinuationProgress.__call__
+    real = rodopt.runs._ContinuationProgress.__call__
 
     def stop(self, info):
         if info["points"] >= points:
             raise KeyboardInterrupt
         real(self, info)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(rodopt.api._ContinuationProgress, "__call__", stop)
+        mp.setattr(rodopt.runs._ContinuationProgress, "__call__", stop)
         yield
 
 
