@@ -203,6 +203,7 @@ def test_check_exit_4_when_a_check_fails(tmp_path, capsys, monkeypatch):
     assert "FAIL" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_fine_mesh_atoms_split_over_two_windows_are_one_atom():
     # at 800 per turn the polished measure puts some atoms on two windows 2h apart; they
     # are one atom each (with a 1.5 h gap this gave 8 atoms instead of the theorem's 4)
@@ -217,7 +218,7 @@ def test_fine_mesh_atoms_split_over_two_windows_are_one_atom():
     assert np.abs(an.atoms[:, 0] - ex.atoms[:, 0]).max() < 1e-4
 
 
-@pytest.mark.parametrize("T, per_turn", [(80.0, 100), (20.0, 800)])
+@pytest.mark.parametrize("T, per_turn", [(80.0, 100), pytest.param(20.0, 800, marks=pytest.mark.slow)])
 def test_long_domains_and_fine_meshes_keep_the_atoms_of_the_exact_solution(T, per_turn):
     # T = 80: the light atoms where a family's weights run out are spread over ~7 h with
     # satellites of a few % (146 + 6 runs before the satellite merge); 800 per turn: the

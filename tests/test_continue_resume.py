@@ -123,6 +123,7 @@ def test_an_interrupted_run_goes_on_from_its_last_point_and_ends_as_one_never_in
     assert after[0] < fresh - 80 and fresh <= before[0] + after[0] <= fresh + 6, (before[0], after[0], fresh)
 
 
+@pytest.mark.slow
 def test_a_killed_run_with_two_workers_resumes_serially_to_the_same_files(reference, tmp_path):
     """SIGKILL to the command and its worker processes while branches are followed on them; the
     same command without --workers finishes it: the journal does not depend on the workers."""
@@ -175,6 +176,7 @@ def test_the_progress_of_another_run_is_refused_and_left_as_it_is(tmp_path, caps
     assert _files(out) == finished
 
 
+@pytest.mark.slow
 def test_two_workers_give_the_branches_and_special_points_of_the_serial_run(reference, tmp_path, capsys):
     """The two bifurcation points of u ≡ 0 are switched at on two worker processes at once; the
     branches keep the serial numbers (by the order of their bifurcation points)."""
@@ -192,6 +194,7 @@ def test_two_workers_give_the_branches_and_special_points_of_the_serial_run(refe
     assert run.record["run_key"] == read_continuation(ref)["run_key"]
 
 
+@pytest.mark.slow
 def test_the_branch_switches_go_out_in_the_serial_order_while_there_is_room():
     """follow_branch with a switch runner: the batch is the next switches the serial loop would
     make (two, with room for two more branches, of the three bifurcation points), and the result

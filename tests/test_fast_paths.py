@@ -35,6 +35,7 @@ def test_the_unconstrained_minimizer_of_a_quadratic_model_is_one_linear_solve(T)
     assert unconstrained_min_window(p, s) == pytest.approx(B_ipopt, abs=1e-8) and B_ipopt < -0.4
 
 
+@pytest.mark.slow
 def test_a_model_flagged_quadratic_that_is_not_falls_back_to_ipopt():
     # |u - 0.5| is not quadratic (a kink that u crosses): the Newton step leaves a gradient
     p = build_problem(Config.from_dict({"model": {"name": "custom", "a": "1/2", "b": "(u+1)^2/2 + abs(u - 0.5)"},
@@ -102,6 +103,7 @@ def test_a_corrector_point_is_its_own_polished_measure():
     assert np.abs(given.atoms[:, 1] - other[:, 1]).max() < 1e-3 * given.atoms[:, 1].max()
 
 
+@pytest.mark.slow
 def test_where_the_polish_cycles_the_corrector_measures_and_the_case_is_never_none():
     # one cell before a P change the polish's rounds cycled (400-600 windows in and out) and
     # every atom went to the diffuse mass, which summary.json called case "none"

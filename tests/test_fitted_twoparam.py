@@ -130,6 +130,7 @@ def test_what_the_fitted_system_does_not_trace_is_refused_by_name(event, method,
         trace_event(CFG, event, "domain.T", "model.params.c", (0.5, 2.0), (2.0, 6.0), method=method)
 
 
+@pytest.mark.slow
 def test_the_rod_s_change_of_P_is_followed_in_alpha_when_asked():
     """A nonconvex problem, on request (convex_only=False): the rod r = 2, P 2 → 3, at 50 per turn,
     located along T from 3 at α = ½ and followed over α ∈ [0.46, 0.5].  At α = ½ it is the sweep

@@ -119,6 +119,7 @@ def bratu_fold() -> float:
     return 8.0 / math.sinh(s) ** 2
 
 
+@pytest.mark.slow
 def test_bratu_fold_curve_is_the_scaled_fold():
     """The fold of −u'' = λ e^{μu} on [0, 1], u = 0 at the ends, for μ ∈ [0.5, 2].
 
