@@ -301,6 +301,7 @@ def gallery():
     return runpy.run_path(str(ROOT / "docs" / "examples" / "plot_06_double_well_bifurcation.py"))
 
 
+@pytest.mark.slow          # the docs build runs the example too
 def test_the_gallery_double_well_matches_the_discrete_closed_forms(gallery):
     """The example's two readings at h = 1/40: each bifurcation at its discrete threshold, in its
     symmetry class, and the minimizer at α = 60 (≥: the symmetric bump; =: the antisymmetric branch)."""
