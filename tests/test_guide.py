@@ -65,14 +65,29 @@ def workdir(tmp_path_factory):
     return tmp
 
 
+#: What each continue command printed, run once in the shared folder (any test order).
+_RUNS: dict = {}
+
+
+def _run_once(command: str, workdir, capsys) -> tuple[int, list[str]]:
+    if command not in _RUNS:
+        capsys.readouterr()
+        code = main(shlex.split(command)[1:])
+        _RUNS[command] = code, capsys.readouterr().out.splitlines()
+    return _RUNS[command]
+
+
 @pytest.mark.parametrize("k", range(len(COMMANDS)), ids=[c.split(" --")[0][7:] for c, _ in COMMANDS])
 def test_a_guide_command_runs_and_prints_what_the_guide_shows(k, workdir, capsys, monkeypatch):
     command, expected = COMMANDS[k]
     monkeypatch.chdir(workdir)
     if command.startswith("rodopt plot"):                  # its run is the command before it
-        assert COMMANDS[k - 1][0].startswith("rodopt continue")
-    code = main(shlex.split(command)[1:])
-    printed = capsys.readouterr().out.splitlines()
+        run = COMMANDS[k - 1][0]
+        assert run.startswith("rodopt continue") and _run_once(run, workdir, capsys)[0] == 0
+        code = main(shlex.split(command)[1:])
+        printed = capsys.readouterr().out.splitlines()
+    else:
+        code, printed = _run_once(command, workdir, capsys)
     assert code == 0, command
     for line in expected:
         pattern, numbers = _pattern(line.strip())
