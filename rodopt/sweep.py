@@ -1004,10 +1004,20 @@ def _run_locked(points, out: Path, workers, warm, log, events, scheduler, bar) -
 
 def _why(exc: BaseException) -> str | None:
     """'interrupted' (Ctrl-C), 'terminated' (SIGTERM: the command line's Terminated, named
-    here rather than imported, the library not depending on its front end), else None."""
-    if isinstance(exc, KeyboardInterrupt):
-        return "interrupted"
-    return "terminated" if type(exc).__name__ == "Terminated" else None
+    here rather than imported, the library not depending on its front end), else None.
+
+    The signal's exception may be the cause of the one that arrives (raised inside a C
+    extension's callback it comes out as SystemError from CasADi's ``DM.__array__``): the
+    chain of causes is read."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, KeyboardInterrupt):
+            return "interrupted"
+        if type(exc).__name__ == "Terminated":
+            return "terminated"
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def _stored_rows(points: list[SweepPoint], out: Path) -> dict[str, dict]:
