@@ -16,10 +16,13 @@ import scipy.sparse as sp
 
 __all__ = ["Mesh", "make_mesh", "lattice_mesh", "lattice_arcs", "primitive", "window_integrals", "window_matrix", "gauss2", "MERGE_TOL"]
 
-#: Nodes of the two families closer than MERGE_TOL * h are one node.  This only
-#: catches floating-point twins (T a multiple of h up to rounding); a true small
-#: cell is kept, because merging it would make the windows through it inexact.
-MERGE_TOL = 1e-9
+#: Nodes of the two families closer than MERGE_TOL * h are one node, placed midway.
+#: This happens only for T within MERGE_TOL * h of a multiple of h, and there every
+#: twin pair is offset by the same δ, so a window between two merged nodes stays exact;
+#: only the windows that start at 0 or end at T are off, by at most δ ≤ MERGE_TOL * h
+#: (:attr:`Mesh.window_slack`).  Keeping such a cell instead puts two window rows δ
+#: apart, nearly dependent: IPOPT then stalls at its "acceptable" level for δ ≲ 1e-5 h.
+MERGE_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -54,6 +57,14 @@ class Mesh:
     def cells(self) -> np.ndarray:
         """Cell lengths x[k+1] - x[k]."""
         return np.diff(self.x)
+
+    @property
+    def window_slack(self) -> float:
+        """Largest |x_j − x_i − window| over the window pairs: 0 up to rounding, unless
+        T lies within :data:`MERGE_TOL` · h of a multiple of h and twin nodes were merged."""
+        if self.pairs.shape[0] == 0:
+            return 0.0
+        return float(np.abs(self.x[self.pairs[:, 1]] - self.x[self.pairs[:, 0]] - self.window).max())
 
     def is_symmetric(self, rtol: float = 1e-12) -> bool:
         """Whether x -> T - x maps the node set onto itself."""
