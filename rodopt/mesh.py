@@ -20,7 +20,7 @@ __all__ = ["Mesh", "make_mesh", "lattice_mesh", "lattice_arcs", "primitive", "wi
 #: This happens only for T within MERGE_TOL * h of a multiple of h, and there every
 #: twin pair is offset by the same δ, so a window between two merged nodes stays exact;
 #: only the windows that start at 0 or end at T are off, by at most δ ≤ MERGE_TOL * h
-#: (:attr:`Mesh.window_slack`).  Keeping such a cell instead puts two window rows δ
+#: (``Mesh.window_slack``).  Keeping such a cell instead puts two window rows δ
 #: apart, nearly dependent: IPOPT then stalls at its "acceptable" level for δ ≲ 1e-5 h.
 MERGE_TOL = 1e-3
 
@@ -60,7 +60,7 @@ class Mesh:
 
     @property
     def window_slack(self) -> float:
-        """Largest |x_j − x_i − window| over the window pairs: 0 up to rounding, unless
+        """Largest ``abs(x[j] - x[i] - window)`` over the window pairs: 0 up to rounding, unless
         T lies within :data:`MERGE_TOL` · h of a multiple of h and twin nodes were merged."""
         if self.pairs.shape[0] == 0:
             return 0.0
