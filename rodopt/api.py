@@ -291,15 +291,23 @@ def run(cfg: Config, out_dir: str | Path) -> tuple[Solution, Analysis | None]:
     and no analysis.  A solution that the second-order check proves a saddle is left along
     its direction of negative curvature (:func:`leave_saddle`); the minimizer reached is
     written, with the saddle in ``summary.json`` (``saddle``); ``contact.fitted``: the refit.
+
+    `out_dir` is held for the solve (:class:`rodopt.folders.RunFolder`, kind ``solve``): a
+    folder of another run (a sweep, a continuation, a curve) or one another rodopt holds (its
+    lock) is refused before the solve, with :class:`~rodopt.errors.FolderKindError` and
+    :class:`~rodopt.errors.FolderBusy`.
     """
+    from .folders import RunFolder
+    from .workers import folder_lock
     setup = build(cfg)
-    sol = solve_config(cfg, setup.problem, setup.method, setup.options)
-    an = analyze(sol, setup.problem) if sol.success else None
-    if an is not None and an.diagnostics is not None and an.diagnostics.saddle:
-        sol, an = leave_saddle(cfg, setup, sol, an)
-    if an is not None and an.thickness is None:     # the atoms again, O(h²), on the fitted mesh
-        an = replace(an, fitted=fitted_contact(setup.problem, sol))
-    write_results(out_dir, sol, an, None if an is not None else diagnose(setup.problem, sol))
+    with RunFolder(out_dir, "solve").hold(lambda p: folder_lock(p, lambda s: None)):
+        sol = solve_config(cfg, setup.problem, setup.method, setup.options)
+        an = analyze(sol, setup.problem) if sol.success else None
+        if an is not None and an.diagnostics is not None and an.diagnostics.saddle:
+            sol, an = leave_saddle(cfg, setup, sol, an)
+        if an is not None and an.thickness is None:     # the atoms again, O(h²), on the fitted mesh
+            an = replace(an, fitted=fitted_contact(setup.problem, sol))
+        write_results(out_dir, sol, an, None if an is not None else diagnose(setup.problem, sol))
     return sol, an
 
 

@@ -43,8 +43,7 @@ BYTES_PER_NODE = 14e3
 BASE_BYTES = 150e6
 
 
-class InfeasibleError(ConfigError):
-    """A configuration whose constraints no u can satisfy (found before solving)."""
+from .errors import InfeasibleError  # noqa: E402  (rodopt.errors; importable here as before)
 
 
 @dataclass(frozen=True)

@@ -380,6 +380,10 @@ def _load_dir(d: str):
 def _check_or_plot(args) -> int:
     from .api import analyze
     from .io import is_continuation_dir, is_curve_dir
+    if args.command in ("plot", "verify") and Path(args.dir).exists():
+        # a folder that cannot take the figures or verify.json is refused before any work
+        from .config import check_output_dir
+        check_output_dir(_results_dir(args.dir), args.command)
     if getattr(args, "measure", None) is not None and not is_continuation_dir(args.dir):
         from .config import UsageError
         raise UsageError(f"plot: --measure {args.measure} applies to a continuation folder (branches.csv) only")
@@ -573,23 +577,57 @@ def _saddle_line(rec: dict) -> str:
 
 
 def _internal_error(args) -> int:
-    """One line on stderr; the traceback in rodopt-error.log in the output folder (or the temp folder)."""
-    import tempfile
+    """One line on stderr; the traceback in ``rodopt-error.log`` in the output folder, else in a
+    file of a unique name in the user's own state folder (:func:`_error_log`)."""
     import traceback
     exc = sys.exc_info()[1]
-    text = traceback.format_exc()
-    where = getattr(args, "log_dir", None)
-    for folder in ([Path(where)] if where else []) + [Path(tempfile.gettempdir())]:
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            log = folder / "rodopt-error.log"
-            log.write_text(text, encoding="utf-8")
-            break
-        except OSError:
-            log = None
+    log = _error_log(traceback.format_exc(), getattr(args, "log_dir", None))
     print(f"rodopt: internal error ({type(exc).__name__}: {str(exc)[:200]}): a bug in rodopt, not in the "
           f"configuration; the full traceback is in {log if log else '(could not be written)'}", file=sys.stderr)
     return EXIT_FAILED
+
+
+def _error_log(text: str, where) -> Path | None:
+    """Write `text` to an error log; its path, or None when nowhere could take it.
+
+    Never under a fixed name in a folder others can write: ``rodopt-error.log`` in the output
+    folder (the user's own: a link planted there is not followed, O_NOFOLLOW), else a new file
+    of a unique name (created exclusively, mode 0600) in ``$XDG_STATE_HOME/rodopt`` (default
+    ``~/.local/state/rodopt``), else in the temporary folder."""
+    import tempfile
+    data = text.encode("utf-8", "replace")
+    if where:
+        folder = Path(where)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            log = folder / "rodopt-error.log"
+            fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0), 0o644)
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+            return log
+        except OSError:
+            pass
+    state = Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state") / "rodopt"
+    for folder in (state, None):
+        try:
+            if folder is not None:
+                folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+            fd, name = tempfile.mkstemp(prefix="rodopt-error-", suffix=".log", dir=folder)   # O_EXCL, 0600
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+            return Path(name)
+        except OSError:
+            continue
+    return None
+
+
+def _file_size_limit_as_error() -> None:
+    """SIGXFSZ ignored (``ulimit -f``): a write past the limit then fails with EFBIG, an OSError
+    reported with its path, instead of the signal killing the process mid-file."""
+    import signal
+    import threading
+    if hasattr(signal, "SIGXFSZ") and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 
 
 def _bounded(exc) -> str:
@@ -649,42 +687,32 @@ def _stopped(signum: int) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rodopt`` console script; returns the exit code."""
-    from .build import InfeasibleError
-    from .config import ConfigError, UsageError
+    from .errors import RodoptError, environment_fault
     args = _parser().parse_args(argv)
     command = _check_or_plot if args.command in ("check", "plot", "verify") else \
         _sweep if args.command == "sweep" else _continue if args.command == "continue" else _solve
     streams = sys.stdout, sys.stderr
     sys.stdout, sys.stderr = (s if s is None else _SafeStream(s) for s in streams)
     saved = _signals(True)
+    _file_size_limit_as_error()
     try:
         return command(args)
     except KeyboardInterrupt:
         return _stopped(_signal_number("SIGINT"))
     except Terminated:
         return _stopped(_signal_number("SIGTERM"))
-    except InfeasibleError as exc:
-        print(f"rodopt: infeasible: {_bounded(exc)}", file=sys.stderr)
-        return EXIT_INFEASIBLE
-    except UsageError as exc:
-        print(f"rodopt: {_bounded(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except ConfigError as exc:
-        print(f"rodopt: config error: {_bounded(exc)}", file=sys.stderr)
-        return EXIT_USAGE
     except Exception as exc:
-        if _received:
+        # an error rodopt raised on purpose, or the operating system's refusal (permission, no
+        # space, file too large, read-only, missing): its class gives the exit code (rodopt.errors)
+        known = exc if isinstance(exc, RodoptError) else environment_fault(exc) if isinstance(exc, OSError) \
+            else None
+        if _received and (known is None or known.exit_code == EXIT_FAILED):
             # the signal's exception came out of a C extension as another one
             return _stopped(_received[0])
-        from .api import ContinuationStartError, TraceError
-        from .sweep import WorkersLost
-        if isinstance(exc, (ContinuationStartError, TraceError)):
-            print(f"rodopt: continue: {_bounded(exc)}", file=sys.stderr)
-            return EXIT_FAILED
-        if isinstance(exc, WorkersLost):
-            print(f"rodopt: {_bounded(exc)}", file=sys.stderr)
-            return EXIT_FAILED
-        return _internal_error(args)
+        if known is None:
+            return _internal_error(args)
+        print(f"rodopt: {known.prefix}{_bounded(known)}", file=sys.stderr)
+        return known.exit_code
     finally:
         _signals(False, saved)
         for stream in (sys.stdout, sys.stderr):

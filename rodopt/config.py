@@ -16,13 +16,8 @@ __all__ = ["Config", "ConfigError", "UsageError", "load_yaml", "apply_sets", "pa
            "MAX_YAML_BYTES", "MAX_YAML_NODES", "MAX_YAML_DEPTH"]
 
 
-class ConfigError(ValueError):
-    """A configuration that cannot be used; the message names the key and the value."""
-
-
-class UsageError(ConfigError):
-    """A command that cannot run as given (an output folder that is a file, a folder in use):
-    exit 2 like a bad configuration, but the message is not about the configuration's keys."""
+# the errors live in rodopt.errors (one hierarchy, each with its exit code); importable here too
+from .errors import ConfigError, UsageError  # noqa: E402
 
 
 def _no_bool(v):

@@ -72,8 +72,7 @@ MAX_OFFSET_STEPS, MAX_KKT_STEPS = 25, 80
 FD_STEP = 1e-7
 
 
-class FitError(ValueError):
-    """The fitted discretization does not apply (or did not converge); the message says why."""
+from .errors import FitError  # noqa: E402  (rodopt.errors; importable here as before)
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import Analysis, Diagnostics
+from .errors import InputFileError
 from .solution import HomotopyPath, HomotopyStep, Minimum, MultistartRecord, Result, Solution
 
 #: Version of the solution.nc layout (attribute ``rodopt_format_version``).
@@ -43,18 +44,35 @@ __all__ = ["atomic_path", "write_json", "jsonable", "FORMAT_VERSION", "SUMMARY_V
 
 @contextmanager
 def atomic_path(path: str | os.PathLike):
-    """Yield a temporary path next to `path`; rename it to `path` if the block succeeds."""
+    """Yield a temporary path next to `path`; rename it to `path` if the block succeeds.
+
+    A block that fails leaves `path` as it was (the temporary is removed).  The operating
+    system's refusal (no space, the file size limit, a permission, a read-only file system) is
+    raised as :class:`~rodopt.errors.EnvironmentFault` naming `path`.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise _write_fault(exc, path) from None
     os.close(fd)
     try:
         yield Path(tmp)
         os.chmod(tmp, 0o666 & ~_umask())   # mkstemp makes 0600; results are ordinary files
         os.replace(tmp, path)
+    except OSError as exc:
+        raise _write_fault(exc, path) from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _write_fault(exc: OSError, path: Path) -> OSError:
+    """`exc` as the EnvironmentFault 'cannot write PATH: REASON', or itself when it is not the
+    environment's (rodopt.errors.ENVIRONMENT_ERRNOS)."""
+    from .errors import environment_fault
+    return environment_fault(exc, path, "cannot write") or exc
 
 
 def _umask() -> int:
@@ -305,6 +323,23 @@ def write_solution(path: str | os.PathLike, sol: Solution, an: Analysis | None =
     itself (``tests/test_fast_paths.py``); it costs a fraction of writing through xarray, which
     was most of a warm sweep's time (``python benchmarks/bench_io.py``).
     """
+    data = _solution_bytes(sol, an, extra_info)
+    with atomic_path(path) as tmp:
+        _write_bytes(tmp, data)
+    return Path(path)
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    """`data` into the file `path` with plain writes: a full disk or the file size limit is an
+    OSError here, not a failure inside HDF5 (which leaves its objects half-closed and, at the
+    file size limit, crashed the interpreter at exit)."""
+    with open(path, "wb") as fh:
+        fh.write(data)
+
+
+def _solution_bytes(sol: Solution, an: Analysis | None = None, extra_info: dict | None = None) -> bytes:
+    """The bytes of a solution file: the netCDF-4 file :func:`write_solution` describes, built in memory."""
+    import io
     import h5netcdf
     import h5py
     data, attrs = _solution_contents(sol, an, extra_info)
@@ -312,28 +347,28 @@ def write_solution(path: str | os.PathLike, sol: Solution, an: Analysis | None =
     for dnames, values, _ in data.values():
         for d, n in zip(dnames, values.shape):
             dims.setdefault(d, n)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w", track_order=True) as f:
-            f.attrs["_NCProperties"] = np.bytes_(f"version=2,h5netcdf={h5netcdf.__version__},"
-                                                 f"hdf5={h5py.version.hdf5_version},h5py={h5py.__version__}")
-            ids, scales = {}, {}
-            for k, (d, n) in enumerate(dims.items()):
-                ds = f.create_dataset(d, (n,), dtype=">f4")
-                ds.make_scale(f"{_PHONY_DIMENSION}{n:10d}")
-                ds.attrs["_Netcdf4Dimid"] = np.int32(k)
-                ids[d], scales[d] = k, ds
-            for name, (dnames, values, vattrs) in data.items():
-                ds = f.create_dataset(name, data=values, fillvalue=np.nan)
-                for i, d in enumerate(dnames):
-                    ds.dims[i].attach_scale(scales[d])
-                ds.attrs["_Netcdf4Coordinates"] = np.array([ids[d] for d in dnames], np.int32)
-                ds.attrs["_Netcdf4Dimid"] = np.int32(ids[dnames[0]])
-                ds.attrs["_FillValue"] = np.array([np.nan])
-                for key, v in vattrs.items():
-                    ds.attrs[key] = _nc_attr(v)
-            for key, v in attrs.items():
-                f.attrs[key] = _nc_attr(v)
-    return Path(path)
+    buffer = io.BytesIO()
+    with h5py.File(buffer, "w", track_order=True) as f:
+        f.attrs["_NCProperties"] = np.bytes_(f"version=2,h5netcdf={h5netcdf.__version__},"
+                                             f"hdf5={h5py.version.hdf5_version},h5py={h5py.__version__}")
+        ids, scales = {}, {}
+        for k, (d, n) in enumerate(dims.items()):
+            ds = f.create_dataset(d, (n,), dtype=">f4")
+            ds.make_scale(f"{_PHONY_DIMENSION}{n:10d}")
+            ds.attrs["_Netcdf4Dimid"] = np.int32(k)
+            ids[d], scales[d] = k, ds
+        for name, (dnames, values, vattrs) in data.items():
+            ds = f.create_dataset(name, data=values, fillvalue=np.nan)
+            for i, d in enumerate(dnames):
+                ds.dims[i].attach_scale(scales[d])
+            ds.attrs["_Netcdf4Coordinates"] = np.array([ids[d] for d in dnames], np.int32)
+            ds.attrs["_Netcdf4Dimid"] = np.int32(ids[dnames[0]])
+            ds.attrs["_FillValue"] = np.array([np.nan])
+            for key, v in vattrs.items():
+                ds.attrs[key] = _nc_attr(v)
+        for key, v in attrs.items():
+            f.attrs[key] = _nc_attr(v)
+    return buffer.getvalue()
 
 
 def _records(info: dict) -> dict:
@@ -409,7 +444,7 @@ def load_point(path: str | os.PathLike) -> tuple[Solution, dict]:
     """
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"no solution file at {str(path)!r}")
+        raise InputFileError(f"no solution file at {str(path)!r}")
     ds = _read_h5(path)
     if ds is None:
         import xarray as xr
@@ -417,13 +452,13 @@ def load_point(path: str | os.PathLike) -> tuple[Solution, dict]:
             with xr.open_dataset(path, engine="h5netcdf") as ds:
                 ds.load()
         except Exception as exc:  # corrupt or foreign file
-            raise ValueError(f"cannot read {str(path)!r} as netCDF: {exc}") from None
+            raise InputFileError(f"cannot read {str(path)!r} as netCDF: {exc}") from None
     version = ds.attrs.get("rodopt_format_version")
     if version is None or any(k not in ds for k in _ARRAYS):
-        raise ValueError(f"{str(path)!r} is not a rodopt solution file")
+        raise InputFileError(f"{str(path)!r} is not a rodopt solution file")
 
     def invalid(why: str) -> ValueError:
-        return ValueError(f"not a valid rodopt file: {str(path)!r}: {why}")
+        return InputFileError(f"not a valid rodopt file: {str(path)!r}: {why}")
 
     try:
         version = int(version)
@@ -431,8 +466,8 @@ def load_point(path: str | os.PathLike) -> tuple[Solution, dict]:
         raise invalid(f"format version {str(version)[:40]!r} is not an integer") from None
     if version > FORMAT_VERSION:
         versions = _json_attr(ds, "versions", "{}", invalid)
-        raise ValueError(f"{str(path)!r} was written by rodopt {versions.get('rodopt', '?')} "
-                         f"(format {version}); this rodopt reads format ≤ {FORMAT_VERSION}")
+        raise InputFileError(f"{str(path)!r} was written by rodopt {versions.get('rodopt', '?')} "
+                             f"(format {version}); this rodopt reads format ≤ {FORMAT_VERSION}")
     if version < 1:
         raise invalid(f"format version {version}; rodopt's formats start at 1 (this rodopt reads 1 to {FORMAT_VERSION})")
     missing = [a for a in _REQUIRED_ATTRS if a not in ds.attrs]
@@ -552,20 +587,27 @@ def write_results(out_dir: str | os.PathLike, sol: Solution, an: Analysis | None
     """
     from .solve import deferred
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     names, tmps = ("solution.nc", "summary.json"), []
+    target = out / names[0]
     try:
+        out.mkdir(parents=True, exist_ok=True)
         for name in names:
+            target = out / name
             fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=out)
             os.close(fd)
             tmps.append(Path(tmp))
-        solution_dataset(sol, an).to_netcdf(tmps[0], engine="h5netcdf")
+        target = out / names[0]
+        _write_bytes(tmps[0], _solution_bytes(sol, an))
+        target = out / names[1]
         tmps[1].write_text(json.dumps(jsonable(summary(sol, an, diagnostics)), indent=2, allow_nan=False,
                                       ensure_ascii=False) + "\n", encoding="utf-8")
         with deferred():                    # an interrupt now waits for the second rename
             for tmp, name in zip(tmps, names):
+                target = out / name
                 os.chmod(tmp, 0o666 & ~_umask())
                 os.replace(tmp, out / name)
+    except OSError as exc:                  # a full disk, the file size limit: the earlier pair stays
+        raise _write_fault(exc, target) from None
     finally:
         for tmp in tmps:
             if tmp.exists():
@@ -595,17 +637,39 @@ def write_sweep_table(path: str | os.PathLike, rows: list[dict]) -> None:
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
             w = csv.DictWriter(fh, fieldnames=list(SWEEP_COLUMNS), extrasaction="ignore")
             w.writeheader()
-            w.writerows(rows)
+            # one representation for a fresh row and one read back from its point file (a
+            # missing p was 'nan' in the first and '' in the second): non-finite and None as ''
+            w.writerows({k: _csv_cell(r.get(k)) for k in SWEEP_COLUMNS} for r in rows)
 
 
 def _typed(kind: type, text: str):
     if text in ("", "None"):
         return None
     if kind is bool:
+        if text not in ("True", "False"):
+            raise ValueError(f"{text!r} is not True or False")
         return text == "True"
     if kind is int:
         return int(float(text))
     return kind(text)
+
+
+def _typed_rows(path: Path, reader, columns: dict, what: str) -> list[dict]:
+    """The rows of a csv.DictReader as typed values; InputFileError naming the file and the row
+    when a row is short (a truncated file), long, or holds a value of the wrong type (edited)."""
+    from .errors import InputFileError
+    rows = []
+    for n, r in enumerate(reader, start=2):
+        if None in r or any(v is None for v in r.values()):
+            raise InputFileError(f"{str(path)!r} is not a valid rodopt file: line {n} of the {what} has "
+                                 f"{'more' if None in r else 'fewer'} fields than its header (a truncated or "
+                                 f"edited file); a rerun of the command that wrote it rebuilds it")
+        try:
+            rows.append({k: _typed(columns[k], v) if k in columns else v for k, v in r.items()})
+        except (TypeError, ValueError) as exc:
+            raise InputFileError(f"{str(path)!r} is not a valid rodopt file: line {n} of the {what}: {exc}; a "
+                                 f"rerun of the command that wrote it rebuilds it") from None
+    return rows
 
 
 def read_sweep_table(path: str | os.PathLike) -> list[dict]:
@@ -628,11 +692,10 @@ def read_sweep_table(path: str | os.PathLike) -> list[dict]:
             reader = csv.DictReader(fh)
             missing = [c for c in SWEEP_COLUMNS if c not in (reader.fieldnames or [])]
             if missing:
-                raise ValueError(f"{str(path)!r} is not a rodopt sweep table (no column {missing[0]!r})")
-            return [{k: _typed(SWEEP_COLUMNS[k], v) if k in SWEEP_COLUMNS else v for k, v in r.items()}
-                    for r in reader]
-    except OSError as exc:
-        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+                raise _invalid(path, f"a rodopt sweep table has the column {missing[0]!r}")
+            return _typed_rows(path, reader, SWEEP_COLUMNS, "sweep table")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _unreadable(path, exc) from None
 
 
 def write_events(path: str | os.PathLike, tolerance: float, events: list[dict]) -> None:
@@ -648,10 +711,11 @@ def read_events(path: str | os.PathLike) -> list[dict]:
         path = path / "events.json"
     if not path.is_file():
         return []
-    try:
-        return list(json.loads(path.read_text(encoding="utf-8")).get("events", []))
-    except (OSError, ValueError, AttributeError) as exc:
-        raise ValueError(f"cannot read {str(path)!r} as rodopt events: {exc}") from None
+    data = _read_json(path)
+    events = data.get("events") if isinstance(data, dict) else None
+    if not isinstance(events, list) or not all(isinstance(e, dict) and {"event", "T"} <= set(e) for e in events):
+        raise _invalid(path, "rodopt events are an object whose 'events' is a list of objects with event and T")
+    return list(events)
 
 
 # ---------------------------------------------------------------------------
@@ -729,11 +793,10 @@ def read_branches(path: str | os.PathLike) -> list[dict]:
             reader = csv.DictReader(fh)
             missing = [c for c in BRANCH_COLUMNS if c not in (reader.fieldnames or [])]
             if missing:
-                raise ValueError(f"{str(path)!r} is not a rodopt branch table (no column {missing[0]!r})")
-            return [{k: _typed(BRANCH_COLUMNS[k], v) if k in BRANCH_COLUMNS else v for k, v in r.items()}
-                    for r in reader]
-    except OSError as exc:
-        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+                raise _invalid(path, f"a rodopt branch table has the column {missing[0]!r}")
+            return _typed_rows(path, reader, BRANCH_COLUMNS, "branch table")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _unreadable(path, exc) from None
 
 
 def write_special_points(path: str | os.PathLike, points: list[dict]) -> None:
@@ -744,14 +807,32 @@ def write_special_points(path: str | os.PathLike, points: list[dict]) -> None:
                        encoding="utf-8")
 
 
+def _invalid(path: Path, why: str):
+    """InputFileError (a ValueError): 'PATH is not a valid rodopt file: WHY'."""
+    from .errors import InputFileError
+    return InputFileError(f"{str(path)!r} is not a valid rodopt file: {why}")
+
+
+def _unreadable(path: Path, exc: Exception):
+    """A file that cannot be read: the operating system's refusal (EnvironmentFault, e.g. a
+    permission), or InputFileError (a missing file, or bytes that are not text)."""
+    from .errors import InputFileError, environment_fault
+    if isinstance(exc, OSError) and not isinstance(exc, FileNotFoundError):
+        fault = environment_fault(exc, path, "cannot read")
+        if fault is not None:
+            return fault
+    why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+    return InputFileError(f"cannot read {str(path)!r}: {why}")
+
+
 def _read_json(path: Path):
-    """The JSON value of a file; ValueError naming it if it is unreadable or not JSON."""
+    """The JSON value of a file; a ValueError naming it (InputFileError) if it is unreadable or not JSON."""
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
-        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+        raise _unreadable(path, exc) from None
     except ValueError as exc:
-        raise ValueError(f"{str(path)!r} is not JSON: {exc}") from None
+        raise _invalid(path, f"not JSON ({exc}): a truncated or edited file") from None
 
 
 def _read_record(path: Path, version: int, what: str, required: tuple = ()) -> dict:
@@ -759,9 +840,10 @@ def _read_record(path: Path, version: int, what: str, required: tuple = ()) -> d
     data = _read_json(path)
     if not isinstance(data, dict) or not isinstance(data.get("schema_version"), int) or \
             not set(required) <= set(data):
-        raise ValueError(f"{str(path)!r} is not a rodopt {what}")
+        raise _invalid(path, f"not a rodopt {what} (a JSON object with schema_version"
+                       + (f" and {', '.join(required)}" if required else "") + ")")
     if data["schema_version"] > version:
-        raise ValueError(f"{str(path)!r} has layout {data['schema_version']}; this rodopt reads ≤ {version}")
+        raise InputFileError(f"{str(path)!r} has layout {data['schema_version']}; this rodopt reads ≤ {version}")
     return data
 
 
@@ -777,7 +859,7 @@ def read_special_points(path: str | os.PathLike) -> list[dict]:
     data = _read_json(path)
     if not isinstance(data, list) or not all(isinstance(d, dict) and {"type", "param", "branch"} <= set(d)
                                              for d in data):
-        raise ValueError(f"{str(path)!r} is not a rodopt special-point list (objects with type, param, branch)")
+        raise _invalid(path, "a rodopt special-point list is a list of objects with type, param, branch")
     return data
 
 
@@ -862,9 +944,9 @@ def read_arrays(path: str | os.PathLike) -> tuple[dict, dict]:
             arrays = {k: data[k] for k in data.files}
         meta = json.loads(str(arrays.pop("meta")[()]))
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"cannot read {str(path)!r}: {exc}") from None
+        raise InputFileError(f"cannot read {str(path)!r}: {exc}") from None
     if not isinstance(meta, dict):
-        raise ValueError(f"{str(path)!r}: its meta is not a JSON object")
+        raise InputFileError(f"{str(path)!r}: its meta is not a JSON object")
     return meta, arrays
 
 
@@ -974,15 +1056,19 @@ def read_curve_table(path: str | os.PathLike) -> dict:
     try:
         with open(path, newline="", encoding="utf-8") as fh:
             rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _unreadable(path, exc) from None
     if not rows or len(rows[0]) < 4 or tuple(rows[0][2:4]) != CURVE_VALUE_COLUMNS or rows[0][0] == rows[0][1]:
-        raise ValueError(f"{str(path)!r} is not a rodopt curve table (columns KEY2, KEY, error, energy)")
+        raise _invalid(path, "a rodopt curve table has the columns KEY2, KEY, error, energy")
+    short = [n for n, r in enumerate(rows[1:], start=2) if len(r) != len(rows[0])]
+    if short:
+        raise _invalid(path, f"line {short[0]} of the curve table has {len(rows[short[0] - 1])} fields, its header "
+                             f"{len(rows[0])} (a truncated or edited file)")
     try:
         data = np.array([[float(v) if v != "" else np.nan for v in r] for r in rows[1:]],
                         float).reshape(-1, len(rows[0]))
     except ValueError as exc:
-        raise ValueError(f"{str(path)!r}: not a number in the curve table ({exc})") from None
+        raise _invalid(path, f"not a number in the curve table ({exc})") from None
     return {c: data[:, i].copy() for i, c in enumerate(rows[0])}
 
 
@@ -1019,7 +1105,7 @@ def read_curve(path: str | os.PathLike):
     rec = read_curve_record(folder)
     key, key2 = rec.get("key"), rec.get("key2")
     if list(table)[:2] != [key2, key]:
-        raise ValueError(f"{str(folder / CURVE_FILE)!r}: columns {list(table)[:2]} do not match curve.json's keys "
+        raise InputFileError(f"{str(folder / CURVE_FILE)!r}: columns {list(table)[:2]} do not match curve.json's keys "
                          f"[{key2!r}, {key!r}]")
     s = rec.get("summary", {})
     n = table[key].size

@@ -27,8 +27,7 @@ import numpy as np
 __all__ = ["Model", "ModelError", "make_model", "parse_expression", "PRESETS"]
 
 
-class ModelError(ValueError):
-    """A model definition or a model evaluation that cannot be used."""
+from .errors import ModelError  # noqa: E402  (rodopt.errors; importable here as before)
 
 
 Density = Callable[[object], object]

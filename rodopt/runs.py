@@ -4,7 +4,7 @@ resumes and files.  :mod:`rodopt.api` re-exports the public names."""
 
 from __future__ import annotations
 
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 import numpy as np
@@ -13,6 +13,8 @@ from ._version import versions
 from .analysis import measure
 from .build import as_config, build, build_problem, solve_config
 from .config import Config, ConfigError
+from .errors import FolderError, InputFileError, SolveError
+from .folders import RunFolder
 from .solution import Solution
 from .workers import Words
 from .workers import run_tasks as run_tasks_on_workers
@@ -38,9 +40,11 @@ CONTINUATION_PROGRESS_SECONDS = 5.0
 DEFAULT_MAX_BRANCHES = 4
 
 
-class ContinuationStartError(RuntimeError):
+class ContinuationStartError(SolveError):
     """The start of a continuation failed: the solve at ``KEY = --from``, or the start point
     found from it (a singular start, a contact set that does not settle)."""
+
+    prefix = "continue: "
 
 
 @dataclass(frozen=True)
@@ -144,11 +148,8 @@ def _other_run(out: Path, run_key: str, name: str = "continuation.json", read=No
     from .io import read_continuation
     if not (out / name).is_file():
         return None
-    try:
-        rec = (read or read_continuation)(out)
-    except ValueError:
-        return None
-    return rec if rec.get("complete") and rec.get("run_key") != run_key else None
+    return RunFolder(out, "curve" if name == "curve.json" else "continuation").other_run(
+        run_key, read or read_continuation)
 
 
 def _point_rows(res, problem_at, kind: str, files: bool) -> list[dict]:
@@ -262,26 +263,20 @@ def _write_run(out: Path, cfg: Config, key: str, res, rows: list[dict], specials
 
 
 @contextmanager
-def _run_folder(out: Path | None, lock):
-    """Hold the output folder of ``rodopt continue`` (and its ``--event`` form) for the block.
+def _run_folder(out: Path | None, lock, kind: str):
+    """Hold the output folder of ``rodopt continue`` (`kind` 'continuation') or its ``--event``
+    form ('curve') for the block (:meth:`rodopt.folders.RunFolder.hold`).
 
     The folder is created if missing and held with ``lock(out)`` (the sweeps' folder lock, from
-    the command line), under which what killed writers left is removed first; a folder this run
-    created and left empty (a failed start, an interrupt) is removed again.  Nothing without `out`.
+    the command line), under which its kind is checked again and what killed writers left is
+    removed first; its kind is written first; a folder this run created and left empty (a failed
+    start, an interrupt) is removed again.  Nothing without `out`.
     """
     if out is None:
         yield
         return
-    created = not out.exists()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with (lock(out) if lock is not None else nullcontext()):
-            if lock is not None:
-                _clean_continuation_temporaries(out)
-            yield
-    finally:
-        if created and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()
+    with RunFolder(out, kind).hold(lock, _clean_continuation_temporaries if lock is not None else None):
+        yield
 
 
 def _clean_continuation_temporaries(out: Path) -> None:
@@ -396,7 +391,7 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     import time
     from dataclasses import asdict
     from .build import check_continuation_key, continuation_family, with_value
-    from .config import UsageError, check_output_dir
+    from .config import check_output_dir
     from .continuation import ContinuationOptions
     t0 = time.perf_counter()
     cfg = as_config(config)
@@ -444,17 +439,13 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     record["run_key"] = _run_key(record)
     if out is not None:
         out = check_output_dir(out, "--out")
-        if (out / "sweep.csv").exists():
-            raise UsageError(f"--out {str(out)!r} is a sweep folder (sweep.csv); give a folder of its own")
-        if (out / "curve.json").exists():
-            raise UsageError(f"--out {str(out)!r} is a two-parameter curve folder (curve.json); give a folder of "
-                             f"its own")
+        RunFolder(out, "continuation").check()      # a sweep, a curve, a solve: refused, interrupted ones too
         other = _other_run(out, record["run_key"])
         if other is not None:
-            raise UsageError(f"--out {str(out)!r} holds the finished continuation of another run ({other.get('key')} "
+            raise FolderError(f"--out {str(out)!r} holds the finished continuation of another run ({other.get('key')} "
                              f"over {other.get('range')}, run key {other.get('run_key')}); give another folder or "
                              f"remove it")
-    with _run_folder(out, lock):
+    with _run_folder(out, lock, "continuation"):
         if out is not None:
             done = _finished(out, record["run_key"])
             if done is not None:
@@ -465,7 +456,7 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
                 _drop_progress(out)     # left by a run stopped after its last file was written
                 return ContinuationRun(key, (a, b), rows, sps, rec, None, out, False)
             if _other_run(out, record["run_key"]) is not None:
-                raise UsageError(f"--out {str(out)!r}: another finished continuation appeared there")
+                raise FolderError(f"--out {str(out)!r}: another finished continuation appeared there")
         journal = _progress(out, record["run_key"]) if out is not None else None
         return _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out,
                          journal, workers, scheduler, runner, verbose)
@@ -475,7 +466,6 @@ def _progress(out: Path, run_key: str) -> dict | None:
     """The record of ``out/progress`` when it holds the unfinished run of this run key (resumed),
     else None.  Progress of another run key is refused, as a finished run of another key is: it
     may be hours of work, and only its own command can resume it."""
-    from .config import UsageError
     from .io import PROGRESS_DIR, PROGRESS_FILE, read_progress
     folder = out / PROGRESS_DIR
     if not folder.is_dir():
@@ -487,10 +477,10 @@ def _progress(out: Path, run_key: str) -> dict | None:
     try:
         rec = read_progress(folder)
     except ValueError as exc:
-        raise UsageError(f"--out {str(out)!r} holds progress this rodopt cannot read ({exc}); give another folder "
+        raise InputFileError(f"--out {str(out)!r} holds progress this rodopt cannot read ({exc}); give another folder "
                          f"or remove {str(folder)!r}") from None
     if rec.get("run_key") != run_key:
-        raise UsageError(f"--out {str(out)!r} holds the unfinished continuation of another run ({rec.get('key')} over "
+        raise FolderError(f"--out {str(out)!r} holds the unfinished continuation of another run ({rec.get('key')} over "
                          f"{rec.get('range')}, run key {rec.get('run_key')}): run that command again to finish it, "
                          f"or remove {str(folder)!r} to start this one there, or give another folder")
     return rec
@@ -697,9 +687,11 @@ def _curve_sides(cfg_a, key, key2, a, b, mu0, sol, curve, problem_at2) -> dict |
 TRACE_EVENTS = ("onset", "interval", "p-change", "fold", "bifurcation")
 
 
-class TraceError(RuntimeError):
+class TraceError(SolveError):
     """A two-parameter continuation failed: the start solve, or no event of the kind along KEY
     in its range (nothing is written)."""
+
+    prefix = "continue: "
 
 
 @dataclass(frozen=True)
@@ -819,7 +811,7 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
     import time
     from dataclasses import asdict
     from .build import check_continuation_keys2, config_value, continuation_family2, with_value
-    from .config import UsageError, check_output_dir
+    from .config import check_output_dir
     from .twoparam import CurveOptions, trace_special_point
     t0 = time.perf_counter()
     cfg = as_config(config)
@@ -866,15 +858,13 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
     record["run_key"] = _run_key(record, _CURVE_KEY_FIELDS)
     if out is not None:
         out = check_output_dir(out, "--out")
-        for f, what in (("sweep.csv", "a sweep folder"), ("branches.csv", "a continuation folder")):
-            if (out / f).exists():
-                raise UsageError(f"--out {str(out)!r} is {what} ({f}); give a folder of its own")
+        RunFolder(out, "curve").check()             # a sweep, a continuation, a solve: refused
         other = _curve_other(out, record["run_key"])
         if other is not None:
-            raise UsageError(f"--out {str(out)!r} holds the finished curve of another run ({other.get('event')} in "
+            raise FolderError(f"--out {str(out)!r} holds the finished curve of another run ({other.get('event')} in "
                              f"{other.get('key')} over {other.get('key2')} ∈ {other.get('range2')}, run key "
                              f"{other.get('run_key')}); give another folder or remove it")
-    with _run_folder(out, lock):
+    with _run_folder(out, lock, "curve"):
         if out is not None:
             done = _curve_finished(out, record["run_key"])
             if done is not None:
@@ -884,7 +874,7 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
                         f"{len(curve)} points; nothing solved")
                 return TraceRun(curve, curve.table(), rec, out, False, problem_at2)
             if _curve_other(out, record["run_key"]) is not None:
-                raise UsageError(f"--out {str(out)!r}: another finished curve appeared there")
+                raise FolderError(f"--out {str(out)!r}: another finished curve appeared there")
         sol = _start_solve(cfg_a, setup, f"{key} = {a:g}, {key2} = {mu0:g}", TraceError, log)
         if log is not None:
             log(f"  start solved: {sol.status}, energy {sol.energy:.10g}; locating the {event} along {key} "

@@ -928,17 +928,19 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
     ------
     ConfigError
         A bad sweep, before anything is written; :class:`FolderBusy` (a UsageError) when
-        another sweep holds `out_dir`, or a UsageError when it cannot be written.
+        another run holds `out_dir`, :class:`~rodopt.errors.FolderKindError` when it holds a run
+        of another kind (a continuation, a curve, a solve), or a UsageError when it cannot be
+        written.
     WorkersLost
         When the workers keep dying.  Then, and when interrupted (KeyboardInterrupt, or any
         exception), ``sweep.csv`` lists the points finished so far before the exception
         goes on; the same call resumes.
     """
+    from .folders import RunFolder
     points = expand(data)
     out = check_output_dir(out_dir, "--out")
-    out.mkdir(parents=True, exist_ok=True)
-    with _folder_lock(out, log):
-        _clean_temporaries(out)
+    # a folder of another kind (a continuation, a curve, a solve; interrupted ones too) is refused
+    with RunFolder(out, "sweep").hold(lambda p: _folder_lock(p, log), _clean_temporaries):
         return _run_locked(points, out, workers, warm, log, events, scheduler, bar)
 
 

@@ -22,7 +22,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from .config import UsageError
+from .errors import FolderBusy, WorkersLost
 
 __all__ = ["run_tasks", "folder_lock", "FolderBusy", "WorkersLost", "Words", "SWEEP", "LOCK_FILE",
            "MAX_POOL_LOSSES", "DASK_NO_WORKERS_SECONDS"]
@@ -74,11 +74,6 @@ def _one_thread_env():
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
-
-
-class WorkersLost(RuntimeError):
-    """The workers of a sweep died again and again (or the cluster has none left): the sweep
-    stops; what is stored stays, and the same command resumes it."""
 
 
 #: A local pool whose workers died this many times in a row, with no point or trial
@@ -253,10 +248,6 @@ def _run_dask(fn, tasks: list[tuple], scheduler: str, log, words: "Words"):
 LOCK_FILE = ".rodopt.lock"
 
 
-class FolderBusy(UsageError):
-    """Another run (a sweep, a continuation) is working in the output folder."""
-
-
 def _holder(fd: int) -> dict:
     try:
         os.lseek(fd, 0, os.SEEK_SET)
@@ -345,7 +336,12 @@ def folder_lock(out: Path, log, words: "Words | None" = None):
 
 
 def _busy(out: Path, holder: dict, path: Path, words: "Words") -> str:
+    from .folders import folder_kind
     who = (f"process {holder.get('pid')} on {holder.get('host')} (since {holder.get('since', '?')})"
            if holder else "another process")
-    return (f"--out {str(out)!r} is in use by another rodopt {words.noun}: {who}; wait for it to finish or stop it "
-            f"(lock file {str(path)!r}, removed when that {words.noun} ends)")
+    # the holder's kind, not this run's: the folder's marker, written first under the lock
+    found = folder_kind(out)
+    noun = {"solve": "solve", "sweep": "sweep", "continuation": "continuation",
+            "curve": "two-parameter continuation (continue --event)"}.get(found[0] if found else "", "run")
+    return (f"--out {str(out)!r} is in use by another rodopt {noun}: {who}; wait for it to finish or stop it "
+            f"(lock file {str(path)!r}, removed when that {noun.split(' (')[0]} ends)")

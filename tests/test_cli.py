@@ -33,7 +33,7 @@ def test_solve_writes_solution_and_summary(tmp_path, capsys):
     sol = rodopt.load(out / "solution.nc")
     assert sol.energy == pytest.approx(s["energy"], rel=0, abs=0)
     assert sol.config["domain"]["T"] == 4.91635 and sol.success
-    assert sorted(p.name for p in out.iterdir()) == ["solution.nc", "summary.json"]   # no temp files
+    assert sorted(p.name for p in out.iterdir()) == [".rodopt-run.json", "solution.nc", "summary.json"]   # no temp files
     assert "solved" in capsys.readouterr().out
 
 

@@ -53,7 +53,7 @@ def test_ipopt_failure_exit_1_with_status_message_and_last_iterate(tmp_path, cap
     last = rodopt.load(out / "solution.nc")
     assert not last.success and last.result is result and last.iterations > 0
     assert np.all(np.isfinite(last.u))
-    assert sorted(p.name for p in out.iterdir()) == ["solution.nc", "summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".rodopt-run.json", "solution.nc", "summary.json"]
 
 
 def test_every_failure_status_says_what_to_try():

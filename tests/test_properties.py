@@ -38,7 +38,7 @@ def test_random_valid_configs_solve_or_fail_with_a_documented_status(model, T, p
     with tempfile.TemporaryDirectory() as out:
         sol, an = run(cfg, out)              # never raises
         files = sorted(p.name for p in Path(out).iterdir())
-    assert files == ["solution.nc", "summary.json"]
+    assert files == [".rodopt-run.json", "solution.nc", "summary.json"]
     assert isinstance(sol.result, Result) and sol.result.message
     if not sol.success:
         assert sol.status in IPOPT_STATUS or sol.result is Result.ERROR

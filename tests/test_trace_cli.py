@@ -78,7 +78,7 @@ def test_the_command_writes_the_curve_of_trace_special_point(onset_run, capsys):
     called directly on the same family; the onset is the closed form's up to O(h²)."""
     cfg_path, out, code = onset_run
     assert code == 0
-    assert sorted(p.name for p in out.iterdir()) == ["curve.csv", "curve.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".rodopt-run.json", "curve.csv", "curve.json"]
     header = (out / "curve.csv").read_text().splitlines()[0]
     assert header == "model.params.k,domain.ends,error,energy"
     table = read_curve_table(out)
