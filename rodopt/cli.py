@@ -360,17 +360,18 @@ def _results_dir(d: str) -> Path:
 def _load_dir(d: str):
     """The solution in folder `d` (its solution.nc), or in the file `d`."""
     from .config import ConfigError, UsageError
+    from .folders import folder_kind, kind_name
     from .io import load
     path = Path(d)
-    if path.is_dir() and not (path / "solution.nc").exists() and (path / "sweep.csv").exists():
-        raise ConfigError(f"{d!r} is a sweep folder (sweep.csv): `rodopt plot {d}` draws the sweep; "
-                          f"check or verify one point with its file, e.g. {d}/points/<id>.nc")
-    if path.is_dir() and not (path / "solution.nc").exists() and (path / "branches.csv").exists():
-        raise ConfigError(f"{d!r} is a continuation folder (branches.csv): `rodopt plot {d}` draws the "
-                          f"bifurcation diagram; check or verify one point with its file, e.g. {d}/points/0_0.nc")
-    if path.is_dir() and not (path / "solution.nc").exists() and (path / "curve.csv").exists():
-        raise ConfigError(f"{d!r} is a two-parameter curve folder (curve.csv): `rodopt plot {d}` draws the curve; "
-                          f"it holds no solution to check or verify")
+    found = folder_kind(path) if path.is_dir() and not (path / "solution.nc").exists() else None
+    if found is not None and found[0] != "solve":
+        kind, evidence = found
+        draws = {"sweep": "the sweep", "continuation": "the bifurcation diagram", "curve": "the curve"}
+        one = {"sweep": f"check or verify one point with its file, e.g. {d}/points/<id>.nc",
+               "continuation": f"check or verify one point with its file, e.g. {d}/points/0_0.nc"}
+        raise ConfigError(f"{d!r} is {kind_name(kind)} ({evidence}): `rodopt plot {d}` draws "
+                          f"{draws.get(kind, 'what it holds')}; "
+                          + one.get(kind, "it holds no solution to check or verify"))
     try:
         return load(path if path.is_file() else path / "solution.nc")
     except ValueError as exc:
@@ -379,7 +380,7 @@ def _load_dir(d: str):
 
 def _check_or_plot(args) -> int:
     from .api import analyze
-    from .io import is_continuation_dir, is_curve_dir
+    from .io import is_continuation_dir
     if args.command in ("plot", "verify") and Path(args.dir).exists():
         # a folder that cannot take the figures or verify.json is refused before any work
         from .config import check_output_dir
@@ -387,26 +388,21 @@ def _check_or_plot(args) -> int:
     if getattr(args, "measure", None) is not None and not is_continuation_dir(args.dir):
         from .config import UsageError
         raise UsageError(f"plot: --measure {args.measure} applies to a continuation folder (branches.csv) only")
-    if args.command == "plot" and (Path(args.dir) / "sweep.csv").is_file():
-        from .plot import plot_sweep
-        for path in plot_sweep(args.dir):
+    from .folders import folder_kind
+    kind = (folder_kind(args.dir) or ("", ""))[0]
+    if args.command == "plot" and (kind == "sweep" or kind in ("curve", "continuation") and
+                                   not (Path(args.dir) / "solution.nc").exists()):
+        from .plot import plot_bifurcation, plot_curve, plot_sweep
+        draw = {"sweep": plot_sweep, "curve": plot_curve,
+                "continuation": lambda d: plot_bifurcation(d, args.measure)}[kind]
+        from .config import UsageError
+        try:        # an unreadable, truncated or foreign table or record: exit 2, not a bug
+            paths = draw(args.dir)
+        except ValueError as exc:
+            raise (exc if isinstance(exc, UsageError) else UsageError(str(exc))) from None
+        for path in paths:
             print(f"wrote {path}")
         return EXIT_OK
-    if args.command == "plot" and not (Path(args.dir) / "solution.nc").exists():
-        from .config import UsageError
-        from .plot import plot_bifurcation, plot_curve
-        # a two-parameter curve folder, then a continuation folder (an unreadable or foreign
-        # curve.csv / curve.json or branches.csv / special_points.json is a usage error)
-        for is_kind, draw in ((is_curve_dir, plot_curve),
-                              (is_continuation_dir, lambda d: plot_bifurcation(d, args.measure))):
-            if is_kind(args.dir):
-                try:
-                    paths = draw(args.dir)
-                except ValueError as exc:
-                    raise UsageError(str(exc)) from None
-                for path in paths:
-                    print(f"wrote {path}")
-                return EXIT_OK
     args.log_dir = _results_dir(args.dir)
     sol = _load_dir(args.dir)
     an = analyze(sol)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from .errors import FolderKindError
 
-__all__ = ["MARKER", "KINDS", "EVIDENCE", "RunFolder", "folder_kind", "kind_name"]
+__all__ = ["MARKER", "KINDS", "EVIDENCE", "RunFolder", "folder_kind", "marked_kind", "kind_name"]
 
 #: The file naming a folder's kind, written first by every run.
 MARKER = ".rodopt-run.json"
@@ -56,6 +56,12 @@ def kind_name(kind: str) -> str:
     return KINDS[kind][0] if kind in KINDS else f"a folder of kind {kind!r}"
 
 
+def marked_kind(path) -> str | None:
+    """The kind the marker of folder `path` names, or None (no marker, or one that cannot be read):
+    the kind of the run holding the folder's lock, which wrote it first."""
+    return _marker(Path(path))
+
+
 def _marker(path: Path) -> str | None:
     """The kind the marker names, or None (no marker, or one that cannot be read)."""
     try:
@@ -77,7 +83,12 @@ def folder_kind(path) -> tuple[str, str] | None:
         return None
     kind = _marker(path)
     if kind is not None:
-        return kind, MARKER
+        try:        # a marker alone (a run killed before its first file) holds nothing to keep
+            alone = all(p.name == MARKER or p.name.startswith(".") and p.name.endswith((".tmp", ".lock"))
+                        for p in path.iterdir())
+        except OSError:
+            alone = False
+        return None if alone else (kind, MARKER)
     for kind, name in EVIDENCE:
         if (path / name.rstrip("/")).is_dir() if name.endswith("/") else (path / name).is_file():
             return kind, name

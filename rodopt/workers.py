@@ -336,12 +336,12 @@ def folder_lock(out: Path, log, words: "Words | None" = None):
 
 
 def _busy(out: Path, holder: dict, path: Path, words: "Words") -> str:
-    from .folders import folder_kind
+    from .folders import folder_kind, marked_kind
     who = (f"process {holder.get('pid')} on {holder.get('host')} (since {holder.get('since', '?')})"
            if holder else "another process")
     # the holder's kind, not this run's: the folder's marker, written first under the lock
-    found = folder_kind(out)
+    kind = marked_kind(out) or (folder_kind(out) or ("",))[0]
     noun = {"solve": "solve", "sweep": "sweep", "continuation": "continuation",
-            "curve": "two-parameter continuation (continue --event)"}.get(found[0] if found else "", "run")
+            "curve": "two-parameter continuation (continue --event)"}.get(kind, "run")
     return (f"--out {str(out)!r} is in use by another rodopt {noun}: {who}; wait for it to finish or stop it "
             f"(lock file {str(path)!r}, removed when that {noun.split(' (')[0]} ends)")
