@@ -256,7 +256,7 @@ def test_an_interrupted_run_leaves_no_half_written_file_and_restarts(tmp_path, c
     follow = rodopt.continuation.follow_branch
     monkeypatch.setattr(rodopt.continuation, "follow_branch", stop)
     assert main(["continue", str(cfg), *SIMPLE_ARGS, "--out", str(fresh)]) == 130
-    assert sorted(_files(fresh)) == ["progress/journal.json", "progress/start.npz"]
+    assert sorted(_files(fresh)) == [".rodopt-run.json", "progress/journal.json", "progress/start.npz"]   # the kind first
     # the rerun takes the stored start: no second start solve
     monkeypatch.setattr(rodopt.continuation, "follow_branch", follow)
     monkeypatch.setattr(rodopt.runs, "solve_config", lambda *a, **k: pytest.fail("the start solved again"))
