@@ -4,7 +4,9 @@
 Thin by design: parse arguments, build a :class:`~rodopt.config.Config`, call the API.
 Exit codes: 0 solved and certified (``rodopt check``: every applicable check passed); 1 solver
 failure (files written, success false) or an internal error (one line on stderr, the traceback
-in ``rodopt-error.log`` in the output folder); 2 bad configuration or usage (nothing written);
+in ``rodopt-error.log`` in the output folder); 2 bad configuration or usage (nothing written), a
+folder of another run, a file that is not a valid rodopt file, or the operating system's refusal
+(permission, no space, file too large: one line naming the path; :mod:`rodopt.errors`);
 3 constraints infeasible before solving; 4 solved, but the certificate or a theory check failed
 (a thick rod: its distance check); 5 degenerate (an escape, a box bound, a mesh-dependent
 state): not a rod state, whatever the checks say; 6 a proven saddle that ``rodopt solve``
