@@ -46,7 +46,7 @@ class RodoptError(Exception):
     exit_code : int
         The exit code of ``rodopt`` when a command ends on it (class attribute).
     prefix : str
-        What its one-line message on stderr starts with after ``rodopt: `` (class attribute).
+        What its one-line message on stderr starts with, after ``rodopt:`` (class attribute).
     """
 
     exit_code = 1

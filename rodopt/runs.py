@@ -129,10 +129,10 @@ def _run_key(record: dict, fields: tuple = _RUN_KEY_FIELDS) -> str:
 def _finished(out: Path, run_key: str):
     """(record, rows, special points) of a finished run with this key in `out`, else None."""
     from .io import read_branches, read_continuation, read_special_points
-    try:
-        rec = read_continuation(out)
-        if rec.get("run_key") != run_key or not rec.get("complete"):
-            return None
+    rec = RunFolder(out, "continuation").finished(run_key, read_continuation)
+    if rec is None:
+        return None
+    try:        # a truncated or edited table: not finished, the run rebuilds it
         rows, sps = read_branches(out), read_special_points(out)
     except ValueError:
         return None
@@ -733,10 +733,10 @@ def _curve_other(out: Path, run_key: str) -> dict | None:
 
 def _curve_finished(out: Path, run_key: str):
     from .io import read_curve, read_curve_record
-    try:
-        rec = read_curve_record(out)
-        if rec.get("run_key") != run_key or not rec.get("complete"):
-            return None
+    rec = RunFolder(out, "curve").finished(run_key, read_curve_record)
+    if rec is None:
+        return None
+    try:        # a truncated or edited table: not finished, the run rebuilds it
         curve = read_curve(out)
     except ValueError:
         return None
