@@ -518,10 +518,12 @@ def _solve(args) -> int:
     from contextlib import nullcontext
     from .api import run
     from .config import Config, check_output_dir
+    from .folders import RunFolder
     from .solve import reporting
     cfg = Config.from_yaml(args.config, args.sets)
     out = Path(args.out or cfg.output.dir or Path("results") / Path(args.config).stem)
     check_output_dir(out, "--out" if args.out else "output.dir" if cfg.output.dir else "output folder")
+    RunFolder(out, "solve").check()         # a folder of another run: refused before the first line
     args.log_dir = out
     if not args.quiet:
         print(f"rodopt: solving {args.config} (T = {cfg.domain.T:g}, model {cfg.model.name}, "

@@ -127,7 +127,9 @@ def test_a_sweep_folder_refuses_a_solve_and_a_continuation(tmp_path):
     before = hashes(out)
     assert json.loads((out / MARKER).read_text())["kind"] == "sweep"
     cfg = write(tmp_path, SIMPLE, "s.yaml")
-    refused(run(["solve", cfg, "--out", out]), "a sweep folder (", "not a solve folder")
+    r = run(["solve", cfg, "--out", out])
+    refused(r, "a sweep folder (", "not a solve folder")
+    assert r.stdout == ""                             # refused before the "solving" line
     refused(run(["continue", cfg, *CONTINUE, "--out", out]), "a sweep folder", "a continuation folder")
     assert hashes(out) == before
 
