@@ -4,7 +4,9 @@
 Thin by design: parse arguments, build a :class:`~rodopt.config.Config`, call the API.
 Exit codes: 0 solved and certified (``rodopt check``: every applicable check passed); 1 solver
 failure (files written, success false) or an internal error (one line on stderr, the traceback
-in ``rodopt-error.log`` in the output folder); 2 bad configuration or usage (nothing written);
+in ``rodopt-error.log`` in the output folder); 2 bad configuration or usage (nothing written), a
+folder of another run, a file that is not a valid rodopt file, or the operating system's refusal
+(permission, no space, file too large: one line naming the path; :mod:`rodopt.errors`);
 3 constraints infeasible before solving; 4 solved, but the certificate or a theory check failed
 (a thick rod: its distance check); 5 degenerate (an escape, a box bound, a mesh-dependent
 state): not a rod state, whatever the checks say; 6 a proven saddle that ``rodopt solve``
@@ -360,17 +362,18 @@ def _results_dir(d: str) -> Path:
 def _load_dir(d: str):
     """The solution in folder `d` (its solution.nc), or in the file `d`."""
     from .config import ConfigError, UsageError
+    from .folders import folder_kind, kind_name
     from .io import load
     path = Path(d)
-    if path.is_dir() and not (path / "solution.nc").exists() and (path / "sweep.csv").exists():
-        raise ConfigError(f"{d!r} is a sweep folder (sweep.csv): `rodopt plot {d}` draws the sweep; "
-                          f"check or verify one point with its file, e.g. {d}/points/<id>.nc")
-    if path.is_dir() and not (path / "solution.nc").exists() and (path / "branches.csv").exists():
-        raise ConfigError(f"{d!r} is a continuation folder (branches.csv): `rodopt plot {d}` draws the "
-                          f"bifurcation diagram; check or verify one point with its file, e.g. {d}/points/0_0.nc")
-    if path.is_dir() and not (path / "solution.nc").exists() and (path / "curve.csv").exists():
-        raise ConfigError(f"{d!r} is a two-parameter curve folder (curve.csv): `rodopt plot {d}` draws the curve; "
-                          f"it holds no solution to check or verify")
+    found = folder_kind(path) if path.is_dir() and not (path / "solution.nc").exists() else None
+    if found is not None and found[0] != "solve":
+        kind, evidence = found
+        draws = {"sweep": "the sweep", "continuation": "the bifurcation diagram", "curve": "the curve"}
+        one = {"sweep": f"check or verify one point with its file, e.g. {d}/points/<id>.nc",
+               "continuation": f"check or verify one point with its file, e.g. {d}/points/0_0.nc"}
+        raise ConfigError(f"{d!r} is {kind_name(kind)} ({evidence}): `rodopt plot {d}` draws "
+                          f"{draws.get(kind, 'what it holds')}; "
+                          + one.get(kind, "it holds no solution to check or verify"))
     try:
         return load(path if path.is_file() else path / "solution.nc")
     except ValueError as exc:
@@ -379,30 +382,29 @@ def _load_dir(d: str):
 
 def _check_or_plot(args) -> int:
     from .api import analyze
-    from .io import is_continuation_dir, is_curve_dir
+    from .io import is_continuation_dir
+    if args.command in ("plot", "verify") and Path(args.dir).exists():
+        # a folder that cannot take the figures or verify.json is refused before any work
+        from .config import check_output_dir
+        check_output_dir(_results_dir(args.dir), args.command)
     if getattr(args, "measure", None) is not None and not is_continuation_dir(args.dir):
         from .config import UsageError
         raise UsageError(f"plot: --measure {args.measure} applies to a continuation folder (branches.csv) only")
-    if args.command == "plot" and (Path(args.dir) / "sweep.csv").is_file():
-        from .plot import plot_sweep
-        for path in plot_sweep(args.dir):
+    from .folders import folder_kind
+    kind = (folder_kind(args.dir) or ("", ""))[0]
+    if args.command == "plot" and (kind == "sweep" or kind in ("curve", "continuation") and
+                                   not (Path(args.dir) / "solution.nc").exists()):
+        from .plot import plot_bifurcation, plot_curve, plot_sweep
+        draw = {"sweep": plot_sweep, "curve": plot_curve,
+                "continuation": lambda d: plot_bifurcation(d, args.measure)}[kind]
+        from .config import UsageError
+        try:        # an unreadable, truncated or foreign table or record: exit 2, not a bug
+            paths = draw(args.dir)
+        except ValueError as exc:
+            raise (exc if isinstance(exc, UsageError) else UsageError(str(exc))) from None
+        for path in paths:
             print(f"wrote {path}")
         return EXIT_OK
-    if args.command == "plot" and not (Path(args.dir) / "solution.nc").exists():
-        from .config import UsageError
-        from .plot import plot_bifurcation, plot_curve
-        # a two-parameter curve folder, then a continuation folder (an unreadable or foreign
-        # curve.csv / curve.json or branches.csv / special_points.json is a usage error)
-        for is_kind, draw in ((is_curve_dir, plot_curve),
-                              (is_continuation_dir, lambda d: plot_bifurcation(d, args.measure))):
-            if is_kind(args.dir):
-                try:
-                    paths = draw(args.dir)
-                except ValueError as exc:
-                    raise UsageError(str(exc)) from None
-                for path in paths:
-                    print(f"wrote {path}")
-                return EXIT_OK
     args.log_dir = _results_dir(args.dir)
     sol = _load_dir(args.dir)
     an = analyze(sol)
@@ -516,10 +518,12 @@ def _solve(args) -> int:
     from contextlib import nullcontext
     from .api import run
     from .config import Config, check_output_dir
+    from .folders import RunFolder
     from .solve import reporting
     cfg = Config.from_yaml(args.config, args.sets)
     out = Path(args.out or cfg.output.dir or Path("results") / Path(args.config).stem)
     check_output_dir(out, "--out" if args.out else "output.dir" if cfg.output.dir else "output folder")
+    RunFolder(out, "solve").check()         # a folder of another run: refused before the first line
     args.log_dir = out
     if not args.quiet:
         print(f"rodopt: solving {args.config} (T = {cfg.domain.T:g}, model {cfg.model.name}, "
@@ -573,23 +577,57 @@ def _saddle_line(rec: dict) -> str:
 
 
 def _internal_error(args) -> int:
-    """One line on stderr; the traceback in rodopt-error.log in the output folder (or the temp folder)."""
-    import tempfile
+    """One line on stderr; the traceback in ``rodopt-error.log`` in the output folder, else in a
+    file of a unique name in the user's own state folder (:func:`_error_log`)."""
     import traceback
     exc = sys.exc_info()[1]
-    text = traceback.format_exc()
-    where = getattr(args, "log_dir", None)
-    for folder in ([Path(where)] if where else []) + [Path(tempfile.gettempdir())]:
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            log = folder / "rodopt-error.log"
-            log.write_text(text, encoding="utf-8")
-            break
-        except OSError:
-            log = None
+    log = _error_log(traceback.format_exc(), getattr(args, "log_dir", None))
     print(f"rodopt: internal error ({type(exc).__name__}: {str(exc)[:200]}): a bug in rodopt, not in the "
           f"configuration; the full traceback is in {log if log else '(could not be written)'}", file=sys.stderr)
     return EXIT_FAILED
+
+
+def _error_log(text: str, where) -> Path | None:
+    """Write `text` to an error log; its path, or None when nowhere could take it.
+
+    Never under a fixed name in a folder others can write: ``rodopt-error.log`` in the output
+    folder (the user's own: a link planted there is not followed, O_NOFOLLOW), else a new file
+    of a unique name (created exclusively, mode 0600) in ``$XDG_STATE_HOME/rodopt`` (default
+    ``~/.local/state/rodopt``), else in the temporary folder."""
+    import tempfile
+    data = text.encode("utf-8", "replace")
+    if where:
+        folder = Path(where)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            log = folder / "rodopt-error.log"
+            fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0), 0o644)
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+            return log
+        except OSError:
+            pass
+    state = Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state") / "rodopt"
+    for folder in (state, None):
+        try:
+            if folder is not None:
+                folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+            fd, name = tempfile.mkstemp(prefix="rodopt-error-", suffix=".log", dir=folder)   # O_EXCL, 0600
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+            return Path(name)
+        except OSError:
+            continue
+    return None
+
+
+def _file_size_limit_as_error() -> None:
+    """SIGXFSZ ignored (``ulimit -f``): a write past the limit then fails with EFBIG, an OSError
+    reported with its path, instead of the signal killing the process mid-file."""
+    import signal
+    import threading
+    if hasattr(signal, "SIGXFSZ") and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 
 
 def _bounded(exc) -> str:
@@ -649,42 +687,32 @@ def _stopped(signum: int) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rodopt`` console script; returns the exit code."""
-    from .build import InfeasibleError
-    from .config import ConfigError, UsageError
+    from .errors import RodoptError, environment_fault
     args = _parser().parse_args(argv)
     command = _check_or_plot if args.command in ("check", "plot", "verify") else \
         _sweep if args.command == "sweep" else _continue if args.command == "continue" else _solve
     streams = sys.stdout, sys.stderr
     sys.stdout, sys.stderr = (s if s is None else _SafeStream(s) for s in streams)
     saved = _signals(True)
+    _file_size_limit_as_error()
     try:
         return command(args)
     except KeyboardInterrupt:
         return _stopped(_signal_number("SIGINT"))
     except Terminated:
         return _stopped(_signal_number("SIGTERM"))
-    except InfeasibleError as exc:
-        print(f"rodopt: infeasible: {_bounded(exc)}", file=sys.stderr)
-        return EXIT_INFEASIBLE
-    except UsageError as exc:
-        print(f"rodopt: {_bounded(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except ConfigError as exc:
-        print(f"rodopt: config error: {_bounded(exc)}", file=sys.stderr)
-        return EXIT_USAGE
     except Exception as exc:
-        if _received:
+        # an error rodopt raised on purpose, or the operating system's refusal (permission, no
+        # space, file too large, read-only, missing): its class gives the exit code (rodopt.errors)
+        known = exc if isinstance(exc, RodoptError) else environment_fault(exc) if isinstance(exc, OSError) \
+            else None
+        if _received and (known is None or known.exit_code == EXIT_FAILED):
             # the signal's exception came out of a C extension as another one
             return _stopped(_received[0])
-        from .api import ContinuationStartError, TraceError
-        from .sweep import WorkersLost
-        if isinstance(exc, (ContinuationStartError, TraceError)):
-            print(f"rodopt: continue: {_bounded(exc)}", file=sys.stderr)
-            return EXIT_FAILED
-        if isinstance(exc, WorkersLost):
-            print(f"rodopt: {_bounded(exc)}", file=sys.stderr)
-            return EXIT_FAILED
-        return _internal_error(args)
+        if known is None:
+            return _internal_error(args)
+        print(f"rodopt: {known.prefix}{_bounded(known)}", file=sys.stderr)
+        return known.exit_code
     finally:
         _signals(False, saved)
         for stream in (sys.stdout, sys.stderr):
