@@ -78,13 +78,15 @@ class FittedBranch:
 APPROACH = 0.05
 
 
-def _record(T: float, fd: Fitted | None, energy: float | None = None) -> dict:
+def _record(T: float, fd: Fitted | None, energy: float | None = None, solution=None, problem=None) -> dict:
+    # "fit" (a fitted point) or "solution" and "problem" (a uniform one without contact): what a
+    # caller writes the point from (:func:`continue_in_T`)
     if fd is None:
         return {"T": T, "structure": "none", "P": 0, "x0": None, "x1": None, "L": None, "energy": energy,
-                "min_weight": None, "violation": None}
+                "min_weight": None, "violation": None, "fit": None, "solution": solution, "problem": problem}
     pc = fd.pieces[0]
     return {"T": fd.T, "structure": pc.kind, "P": pc.P, "x0": pc.x0, "x1": pc.x1, "L": pc.L, "energy": fd.energy,
-            "min_weight": fd.min_weight, "violation": fd.violation}
+            "min_weight": fd.min_weight, "violation": fd.violation, "fit": fd, "solution": None, "problem": None}
 
 
 def _curvature(fd: Fitted) -> float:
@@ -108,7 +110,7 @@ def _event(problem: Problem, kind: str, x0: float, P: int, T_guess: float, guess
     err = abs(fine.T - coarse.T) / 3.0
     return ({"event": name, "T": fine.T, "T_coarse": coarse.T, "per_turn_coarse": n_c, "error": err,
              "T_richardson": fine.T + (fine.T - coarse.T) / 3.0, "x0": fine.pieces[0].x0,
-             "kkt_solves": fine.kkt_solves + coarse.kkt_solves}, fine)
+             "kkt_solves": fine.kkt_solves + coarse.kkt_solves, "kind": kind, "P": P, "fit": fine}, fine)
 
 
 def _clear(T: float, pieces, w: float, h: float) -> bool:
@@ -129,7 +131,7 @@ def _violated(fd: Fitted) -> bool:
 
 def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *,
              max_points: int = 5000, start: Fitted | None = None, max_events: int | None = None,
-             convex_only: bool = True, start_uniform=None) -> FittedBranch:
+             convex_only: bool = True, start_uniform=None, start_solution=None, progress=None) -> FittedBranch:
     """Follow the minimizer of a convex Problem (A) in T on the structure-fitted system.
 
     Parameters
@@ -151,6 +153,10 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
     convex_only : bool
         Refuse a nonconvex problem (default).  A caller that follows one branch inside a short
         bracket of T, where the branch has no fold (the sweeps' chains), may pass False.
+    start_solution : Solution, optional
+        The uniform-mesh solution at T_start (its discovery solve is then not repeated).
+    progress : callable, optional
+        Called with the branch after each point.
 
     Returns
     -------
@@ -187,19 +193,27 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
     # ---- no contact: plain solves of the uniform mesh until the first one in contact
     while start is None:
         p = at(T)
-        sol = solve(p)
+        given = start_solution is not None and T == T_start and np.array_equal(start_solution.x, p.mesh.x)
+        sol = start_solution if given else solve(p)
         if not sol.success:
             br.reason = f"the uniform solve failed at T = {T:.6g} ({sol.status})"
             return _done(br, t0)
         if sol.force.size and sol.force.max() > 0:
-            break
-        br.points.append(_record(T, None, sol.energy))
+            try:
+                first, uniform = fit(sol, p), sol
+                break
+            except FitError as exc:
+                if not str(exc).startswith("the solution has no contact"):
+                    br.reason = f"the first solve in contact at T = {T:.6g} could not be fitted: {exc}"
+                    return _done(br, t0)
+                # a multiplier above 0 but no contact piece in the analysis (a window at zero): none yet
+        br.points.append(_record(T, None, sol.energy, sol, p))
+        if progress is not None:
+            progress(br)
         if T >= T_stop:
             br.reason = "reached T_stop"
             return _done(br, t0)
         T = min(T + dT, T_stop)
-    if start is None:
-        first, uniform = fit(sol, p), sol
     kind, P = first.pieces[0].kind, first.pieces[0].P
     if br.points and kind == "point":
         ev, _ = _event(p, "onset", first.pieces[0].x0, 1, T, (sol.x, sol.u), "onset of contact", jac)
@@ -260,6 +274,10 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
                 # a nonconvex energy's event system from too far: one step halfway closer, then again
                 retries += 1
                 T_next, event = fd.T + 0.5 * (event[1] - fd.T), None
+        if event is not None and ev["T"] >= T_next + dT and T_next < T_stop:
+            # predicted too early (a coarse mesh's secant of L): the event lies beyond this step and
+            # the next; the step is taken with the structure held, and the event solved for again later
+            event = None
         if event is not None:
             if not fd.T < ev["T"] < T_next + dT:
                 br.reason = f"{name} solved for at {ev['T']:.6g}, outside [{fd.T:.6g}, {T_next + dT:.6g}]"
@@ -329,6 +347,8 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
         br.kkt_solves += nxt.kkt_solves
         prev, fd, T = fd, nxt, T_next
         br.points.append(_record(T, fd))
+        if progress is not None:
+            progress(br)
     br.reason = "reached T_stop" if T >= T_stop else \
         f"max_events ({max_events}) reached" if max_events is not None and len(br.events) >= max_events else \
         f"max_points ({max_points}) reached"
@@ -338,3 +358,177 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
 def _done(br: FittedBranch, t0: float) -> FittedBranch:
     br.seconds = time.perf_counter() - t0
     return br
+
+
+# ---- ``rodopt continue --param domain.T`` on the fitted system ------------------------------
+
+#: The step in T between the points of :func:`continue_in_T` when no ``ds`` is given (the events
+#: are solved for wherever they fall, not at steps; ten points per turn draw the branch).
+FITTED_STEP = 0.1
+
+#: :func:`follow_T`'s event names → (:attr:`rodopt.continuation.Event.change`, P before, P after).
+_CHANGES = {"onset": ("onset", 0, 1), "split": ("split", 1, 1)}
+
+
+def fitted_scope(problem: Problem) -> str | None:
+    """Why the continuation in T on the fitted system (:func:`continue_in_T`) does not apply to
+    `problem`, or None when it does.
+
+    It applies to Problem (A) with the window inequalities B(u) ≥ 0 alone (no length or
+    shortening constraint, no symmetric reduction), equal end values, and a convex problem:
+    one KKT point per T, so a natural-parameter continuation in T meets every point and no fold
+    or bifurcation can be missed.
+    """
+    if problem.kind != ">=":
+        return "it has no window inequalities B(u) >= 0"
+    others = [c.name for c in problem.constraints if c.name != "windows"]
+    if others:
+        return f"it has the constraint(s) {', '.join(others)} besides the windows"
+    if problem.symmetric:
+        return "it imposes the mirror symmetry (solver.symmetric)"
+    if problem.u_left != problem.u_right:
+        return "its end values differ"
+    if not problem.convex:
+        return "its energy is not convex (folds and bifurcations need the arclength continuation)"
+    return None
+
+
+def _certify(pt: dict, tol: float) -> tuple[bool, tuple]:
+    """A fitted point's certificate: its KKT, window and offset residuals within `tol`, its atoms'
+    weights positive (zero at an onset), the windows between atoms not violated beyond the
+    discretization's O(h³)."""
+    fd = pt["fit"]
+    if fd is None:
+        sol = pt["solution"]
+        return bool(sol.success), (() if sol.success else ("solve",))
+    failed = [k for k, v in fd.residual.items() if not v <= tol * max(1.0, float(np.abs(fd.solution.u).max()))]
+    if not fd.min_weight >= -tol:
+        failed.append("weights")
+    if _violated(fd):
+        failed.append("windows")
+    return not failed, tuple(failed)
+
+
+def continue_in_T(family, T_start: float, T_stop: float, start=None, *, options=None, dT: float | None = None,
+                  progress=None):
+    """Continue the minimizer of a convex Problem (A) in T on the structure-fitted system, as a
+    :class:`~rodopt.continuation.ContinuationResult` (``rodopt continue --param domain.T``).
+
+    :func:`follow_T` over [min, max] of the range: the continuum's events only (onset, single point
+    → interval, each change of P), each solved for on the fitted system (T an unknown) at the
+    problem's resolution and at half of it.  The result has one branch, its points in order from
+    `T_start` (arclength s = |T − T_start|, each point on its own fitted mesh, the events among
+    them as points of kind ``'event'``), each point certified on the fitted system (residuals
+    within ``options.tol``, weights positive, windows between the atoms not violated beyond
+    O(h³)) with its second variation on P (:func:`rodopt.continuation.stability` without the
+    face: the windows between the atoms are all weakly active, and for a convex problem P's
+    Morse index 0 proves stability); each event a
+    :class:`~rodopt.continuation.SpecialPoint` with its :class:`~rodopt.continuation.Event`
+    record (kind ``'fitted'``), whose `error` is the estimate |T − T_coarse| / 3 against the
+    continuum.
+
+    Parameters
+    ----------
+    family : DomainFamily
+        ``family(T)`` is the problem on the uniform shift-closed mesh of T; in the scope of
+        :func:`fitted_scope`.
+    T_start, T_stop : float
+        The start (``--from``) and the other end (``--to``), either order.
+    start : Solution, optional
+        The uniform-mesh solution at the lower end of the range (its solve is not repeated).
+    options : ContinuationOptions, optional
+        ``tol`` (the certificate), ``max_steps`` (at most this many points), ``n_eigs`` and the
+        stability's other settings.
+    dT : float, optional
+        The step between points (default :data:`FITTED_STEP`).
+    progress : callable, optional
+        Called with ``{'points', 'special_points', 'types', 'branch', 'param'}`` after each point.
+
+    Returns
+    -------
+    (ContinuationResult, callable)
+        The result, and ``problem_at(T)`` of its points: the problem on the fitted mesh of each
+        point's T (the uniform one before contact).
+
+    Raises
+    ------
+    ValueError
+        The problem is outside :func:`fitted_scope`.
+
+    Examples
+    --------
+    >>> import rodopt
+    >>> from rodopt.continuation import DomainFamily
+    >>> fam = DomainFamily(rodopt.Problem(rodopt.make_model("simple"), rodopt.make_mesh(2.5, 50)))
+    >>> res, _ = continue_in_T(fam, 2.5, 5.0)
+    >>> [(e.event.change, e.event.P_after, round(e.param, 4)) for e in res.events]
+    [('onset', 1, 2.7288), ('split', 1, 3.6339), ('p_change', 2, 4.6339)]
+    """
+    from .continuation import Branch, BranchPoint, ContinuationOptions, ContinuationResult, Event, SpecialPoint
+    from .continuation import stability
+    opts = options if options is not None else ContinuationOptions()
+    why = fitted_scope(family.problem)
+    if why is not None:
+        raise ValueError(f"the continuation in T on the fitted system does not apply: {why}")
+    t0 = time.perf_counter()
+    lo, hi = min(T_start, T_stop), max(T_start, T_stop)
+    step = FITTED_STEP if dT is None else float(dT)
+
+    def tell(br: FittedBranch) -> None:
+        if progress is not None:
+            progress({"points": len(br.points) + len(br.events), "special_points": len(br.events),
+                      "types": {"event": len(br.events)} if br.events else {}, "branch": 0,
+                      "param": br.points[-1]["T"]})
+    br = follow_T(family(lo), lo, hi, step, max_points=opts.max_steps, start_solution=start, progress=tell)
+    # the events among the points, in T
+    entries = [(p["T"], 0, p) for p in br.points] + [(e["T"], 1, e) for e in br.events]
+    entries.sort(key=lambda t: (t[0], t[1]))
+    if T_start > T_stop:
+        entries.reverse()
+    sign = 1.0 if T_stop > T_start else -1.0
+    points, specials, problems = [], [], {}
+    for T, is_event, rec in entries:
+        if is_event:
+            fd = rec["fit"]
+            pt = {"fit": fd}
+            prob, sol = fd.problem, fd.solution
+        else:
+            fd = rec["fit"]
+            pt = rec
+            prob, sol = (fd.problem, fd.solution) if fd is not None else (rec["problem"], rec["solution"])
+        ok, failed = _certify(pt, opts.tol)
+        st = stability(prob, sol, opts, face=False)
+        problems[float(T)] = prob
+        special = None
+        if is_event:
+            change, P0, P1 = _CHANGES.get(rec["kind"], ("p_change", rec["P"], rec["P"] + 1))
+            ev = Event("fitted", float(rec["T"]), float(rec["error"]), change=change, P_before=P0, P_after=P1,
+                       x0=float(rec["x0"]), coarse=float(rec["T_coarse"]), coarse_per_turn=int(rec["per_turn_coarse"]),
+                       richardson=float(rec["T_richardson"]))
+            special = len(specials)
+            specials.append(SpecialPoint("event", float(T), 0, len(points), abs(T - T_start), float(sol.energy),
+                                         float(rec["error"]), opts.locate_tol, u=sol.u, detail=ev.words(), event=ev))
+        kind = "start" if not points else "event" if is_event else "regular"
+        points.append(BranchPoint(param=float(T), s=abs(T - T_start), u=sol.u, force=sol.force, B=sol.B,
+                                  active=sol.force > 0, energy=float(sol.energy), dparam_ds=sign, stability=st,
+                                  certified=ok, failed=failed, newton_iterations=int(sol.iterations), kind=kind,
+                                  special=special, mesh=prob.mesh, windows=prob.windows))
+    if len(points) > 1 and points[-1].kind == "regular":
+        points[-1] = replace(points[-1], kind="end")
+    if br.reason == "reached T_stop":
+        end = f"reached λ = {T_stop:.10g}"
+    else:
+        end = (f"the point limit ({opts.max_steps} points)" if br.reason.startswith("max_points") else br.reason) + \
+            f" at λ = {br.reached:.10g}"
+        if T_start > T_stop:
+            end += f" (followed from the lower end λ = {lo:.10g} upwards: the start was not reached)"
+    ends = ("start", end)
+    branch = Branch(0, points, ends=ends)
+    res = ContinuationResult([branch], specials, points[0].mesh if points else family(T_start).mesh,
+                             points[0].windows if points else family(T_start).windows, (lo, hi), opts,
+                             seconds=time.perf_counter() - t0)
+
+    def problem_at(T: float) -> Problem:
+        got = problems.get(float(T))
+        return got if got is not None else family(T)
+    return res, problem_at

@@ -468,7 +468,7 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
                 raise UsageError(f"--out {str(out)!r}: another finished continuation appeared there")
         journal = _progress(out, record["run_key"]) if out is not None else None
         return _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out,
-                         journal, workers, scheduler, runner, verbose)
+                         journal, workers, scheduler, runner, verbose, step=ds)
 
 
 def _progress(out: Path, run_key: str) -> dict | None:
@@ -573,9 +573,12 @@ def _short(line: str, verbose: bool) -> str:
 
 
 def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, record, t0, out, journal=None,
-              workers: int = 1, scheduler: str | None = None, runner=None, verbose: bool = False) -> ContinuationRun:
+              workers: int = 1, scheduler: str | None = None, runner=None, verbose: bool = False,
+              step: float | None = None) -> ContinuationRun:
     """Solve the start (or read it from ``progress/``), follow the branches (journaled in ``progress/``
-    when writing a folder), measure the points, write the folder (under its lock)."""
+    when writing a folder), measure the points, write the folder (under its lock).  In ``domain.T``
+    a problem in :func:`rodopt.fitted_continuation.fitted_scope` is followed on the fitted system
+    (`step` apart in T; rerun from the stored start when resumed: it costs seconds)."""
     import time
     from .continuation import follow_branch
     from .io import PROGRESS_DIR, PROGRESS_FILE, ProgressFolder, write_arrays, write_progress
@@ -605,10 +608,23 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
     parallel = (workers > 1 or scheduler is not None) and max_branches > 2
     switches = _switch_runner(cfg_a, key, a, lo, hi, opts, folder, workers, scheduler, runner, log) if parallel \
         else None
+    from .fitted_continuation import continue_in_T, fitted_scope
+    fitted = key == "domain.T" and fitted_scope(problem_at.problem) is None
     try:
-        res = follow_branch(problem_at, a, lo, hi, start, options=opts, direction=1 if b > a else -1,
-                            max_branches=max_branches, progress=_ContinuationProgress(log, key),
-                            journal=ProgressFolder(folder) if folder is not None else None, switch_runner=switches)
+        if fitted:
+            if log is not None:
+                log("  on the structure-fitted system: the atoms of f are nodes that move with T, so the events are the "
+                    "continuum's (onset, point → interval, changes of P), each solved for at this resolution and at "
+                    "half of it")
+            # the start solved again by follow_T (not taken from the config's solve): a resumed run is then
+            # the same run
+            res, problem_at = continue_in_T(problem_at, a, b, None,
+                                            options=opts, dT=step, progress=_ContinuationProgress(log, key))
+        else:
+            res = follow_branch(problem_at, a, lo, hi, start, options=opts, direction=1 if b > a else -1,
+                                max_branches=max_branches, progress=_ContinuationProgress(log, key),
+                                journal=ProgressFolder(folder) if folder is not None else None,
+                                switch_runner=switches)
     except (RuntimeError, ValueError) as exc:
         if str(exc).startswith("continuation start"):
             raise ContinuationStartError(f"the start point at {key} = {a:g}: {exc}") from None
@@ -621,7 +637,7 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
     specials = _special_records(res, files=out is not None)
     record = {**record, "complete": True, "versions": versions(),
               "summary": {**_summary(res, rows, start_solve, time.perf_counter() - t0), "workers": workers,
-                          "scheduler": scheduler}}
+                          "scheduler": scheduler, "system": "fitted" if fitted else "mesh"}}
     if log is not None:
         n = record["summary"]["special_points"]
         for e in record["summary"]["branch_ends"]:

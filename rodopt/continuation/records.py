@@ -218,12 +218,14 @@ class Event:
         (at a point with weakly active windows that go the wrong way), ``'cell'`` (between the
         two points either side of a cell boundary of the mesh, in T), ``'non-regular'`` (no active
         set lets every changing window go the right way: passed by a natural-parameter step or a
-        jump) or ``'convex'`` (the arclength steps stalled; a convex problem passed by a
-        natural-parameter step).
+        jump), ``'convex'`` (the arclength steps stalled; a convex problem passed by a
+        natural-parameter step) or ``'fitted'`` (a structure change of the continuum located on
+        the structure-fitted system: `change`).
     parameter : float
-        λ of the recorded point (on the new active set).
+        λ of the recorded point (on the new active set; of a ``'fitted'`` event, the event itself).
     error : float
-        Bound on ``|parameter − λ_e|``: the location's bracket in λ, or the natural step δ.
+        Bound on ``|parameter − λ_e|``: the location's bracket in λ, or the natural step δ; of a
+        ``'fitted'`` event, the estimate of its distance from the continuum's event.
     opened, closed : tuple of (int, float)
         The windows (index, start x at the recorded point) that open and that close.
     passage : str
@@ -246,6 +248,22 @@ class Event:
         The ``'cell'`` event a natural-parameter step onto the next cell's mesh passed.
     next_cell : bool
         A natural-parameter step onto the next cell's mesh (its windows are another mesh's).
+    change : str
+        Of a ``'fitted'`` event (a structure change of the continuum, solved for on the
+        structure-fitted system, :func:`rodopt.fitted_continuation.continue_in_T`): ``'onset'``
+        (contact sets in at a point), ``'split'`` (the point becomes an interval) or
+        ``'p_change'`` (the interval's P grows by one).
+    P_before, P_after : int or None
+        Of a ``'fitted'`` event: the atoms per lattice before and after (0 without contact).
+    x0 : float or None
+        Of a ``'fitted'`` event: the first atom at the event.
+    coarse : float or None
+        Of a ``'fitted'`` event: the same event solved for at `coarse_per_turn` nodes per turn;
+        `error` is ``|parameter − coarse| / 3`` (the error of an O(h²) location at twice the
+        resolution).
+    coarse_per_turn : int or None
+    richardson : float or None
+        Of a ``'fitted'`` event: ``parameter + (parameter − coarse) / 3``.
     """
 
     kind: str
@@ -263,6 +281,13 @@ class Event:
     reason: str = ""
     across: "Event | None" = None
     next_cell: bool = False
+    change: str = ""
+    P_before: int | None = None
+    P_after: int | None = None
+    x0: float | None = None
+    coarse: float | None = None
+    coarse_per_turn: int | None = None
+    richardson: float | None = None
 
     @property
     def windows(self) -> tuple:
@@ -279,6 +304,12 @@ class Event:
 
     def words(self) -> str:
         """The event in words (:attr:`SpecialPoint.detail`): every sentence about events is made here."""
+        if self.kind == "fitted":
+            what = {"onset": f"contact sets in at a point, x0 = {self.x0:.7g}",
+                    "split": f"the contact point at x0 = {self.x0:.7g} becomes an interval",
+                    "p_change": f"P {self.P_before} → {self.P_after} (x0 = {self.x0:.7g})"}[self.change]
+            return (f"{what}; {self.coarse:.10g} at {self.coarse_per_turn} per turn, Richardson "
+                    f"{self.richardson:.10g} (structure-fitted system)")
         if self.kind == "convex":
             lo, hi = sorted(self.bracket)
             return (f"{len(self.opened)} window(s) open and {len(self.closed)} close in λ ∈ [{lo:.10g}, {hi:.10g}], "
@@ -317,7 +348,9 @@ class Event:
                           for o, c in self.forks],
                 "turns_back": bool(self.turns_back), "located": self.located, "jump_energy": self.jump_energy,
                 "boundary": self.boundary, "reason": self.reason,
-                "across": None if self.across is None else self.across.to_dict(), "next_cell": bool(self.next_cell)}
+                "across": None if self.across is None else self.across.to_dict(), "next_cell": bool(self.next_cell),
+                "change": self.change, "P_before": self.P_before, "P_after": self.P_after, "x0": self.x0,
+                "coarse": self.coarse, "coarse_per_turn": self.coarse_per_turn, "richardson": self.richardson}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Event":
@@ -326,7 +359,9 @@ class Event:
                    closed=pairs(d["closed"]), passage=d["passage"], bracket=tuple(d["bracket"]),
                    forks=tuple((pairs(o), pairs(c)) for o, c in d["forks"]), turns_back=d["turns_back"],
                    located=d["located"], jump_energy=d["jump_energy"], boundary=d["boundary"], reason=d["reason"],
-                   across=None if d["across"] is None else cls.from_dict(d["across"]), next_cell=d["next_cell"])
+                   across=None if d["across"] is None else cls.from_dict(d["across"]), next_cell=d["next_cell"],
+                   change=d.get("change", ""), P_before=d.get("P_before"), P_after=d.get("P_after"), x0=d.get("x0"),
+                   coarse=d.get("coarse"), coarse_per_turn=d.get("coarse_per_turn"), richardson=d.get("richardson"))
 
 
 def l2_norm(x: np.ndarray, u: np.ndarray) -> float:

@@ -93,10 +93,12 @@ def cone_minimum(muP, muL, VP, Hd, mf, Wf, S, Wk, o: ContinuationOptions, tol: f
     return (hi if lo < -tol and hi < -tol else lo), False
 
 
-def second_variation(H, Wf, mf, f, B, active, kind, t: Tolerances, o: ContinuationOptions, vectors=False):
+def second_variation(H, Wf, mf, f, B, active, kind, t: Tolerances, o: ContinuationOptions, vectors=False,
+                     face: bool = True):
     """(Stability, spectra) of the KKT point with Hessian H (all nodes), window rows Wf (free nodes'
     columns), multipliers f, window integrals B and the active set; the spectra dict has the
-    strong and weak window indices and, with `vectors`, the eigenpairs on P and L."""
+    strong and weak window indices and, with `vectors`, the eigenpairs on P and L.  Without
+    `face` the spectrum on L is not computed (:func:`stability`)."""
     n = H.shape[0] - 2
     M = Wf.shape[0]
     Hf = H[1:-1, 1:-1].tocsc()
@@ -117,9 +119,9 @@ def second_variation(H, Wf, mf, f, B, active, kind, t: Tolerances, o: Continuati
     if dense:
         Hd = Hf.toarray()
         Cs = Wf[S].toarray()
-        Cl = np.vstack([Cs, Wf[Wk].toarray()]) if Wk.size else Cs
+        Cl = np.vstack([Cs, Wf[Wk].toarray()]) if Wk.size and face else Cs
         muP, VP = spectrum(Hd, mf, Cs, vectors)
-        muL, VL = spectrum(Hd, mf, Cl, vectors) if Wk.size else (muP, VP)
+        muL, VL = spectrum(Hd, mf, Cl, vectors) if Wk.size and face else (muP, VP)
     else:
         k = max(o.n_eigs, 2)
         while True:
@@ -128,10 +130,17 @@ def second_variation(H, Wf, mf, f, B, active, kind, t: Tolerances, o: Continuati
                 morse_exact = bool(muP.size == 0 or muP[-1] >= -tol)
                 break
             k *= 2
-        muL, VL = sparse_smallest(Hf, mf, Wf[np.concatenate([S, Wk])], max(o.n_eigs, 2)) if Wk.size else (muP, VP)
+        muL, VL = sparse_smallest(Hf, mf, Wf[np.concatenate([S, Wk])], max(o.n_eigs, 2)) if Wk.size and face \
+            else (muP, VP)
     morse = int((muP < -tol).sum())
-    face = int((muL < -tol).sum())
-    cone, cone_exact = cone_minimum(muP, muL, VP, Hd if dense else None, mf, Wf, S, Wk, o, tol)
+    if not face and Wk.size:
+        # L ⊂ P: its index is at most P's, and the cone's minimum at least P's (a lower bound)
+        muL, VL = np.zeros(0), None
+        cone, cone_exact = (float(muP[0]) if muP.size else math.inf), Wk.size == 1
+        face = morse
+    else:
+        face = int((muL < -tol).sum())
+        cone, cone_exact = cone_minimum(muP, muL, VP, Hd if dense else None, mf, Wf, S, Wk, o, tol)
     stable = bool(cone >= -tol) if cone_exact else bool(muP.size == 0 or muP[0] >= -tol)
     k = o.n_eigs
     stab = Stability(eigenvalues=np.asarray(muP[:k], float), morse_index=morse,
@@ -144,7 +153,8 @@ def second_variation(H, Wf, mf, f, B, active, kind, t: Tolerances, o: Continuati
     return stab, spec
 
 
-def stability(problem: Problem, solution, options: ContinuationOptions | None = None) -> Stability:
+def stability(problem: Problem, solution, options: ContinuationOptions | None = None, *,
+              face: bool = True) -> Stability:
     """The second variation of a KKT point of `problem` on its critical cone (see :class:`Stability`).
 
     Parameters
@@ -155,6 +165,13 @@ def stability(problem: Problem, solution, options: ContinuationOptions | None = 
         point; an interior-point solution's multiplier tail would blur strong and weak).
     options : ContinuationOptions, optional
         ``eig_tol``, ``n_eigs``, ``cone_enumerate`` and ``tol`` (the tolerances of "B ≈ 0").
+    face : bool
+        Compute the spectrum on L (the null space of the strongly and weakly active windows).
+        False skips it (the sparse path's costliest part where many windows are weakly active,
+        as between the atoms of a contact interval): ``face_eigenvalues`` is then empty,
+        ``face_index`` is ``morse_index`` (an upper bound: L ⊂ P) and ``cone_min`` the minimum
+        on P (a lower bound, ``cone_exact`` False with more than one weak window), so that
+        ``stable`` is proven exactly when the Morse index on P is 0.
 
     Returns
     -------
@@ -199,7 +216,7 @@ def stability(problem: Problem, solution, options: ContinuationOptions | None = 
         Wf = sp.vstack([Wf, sp.csr_matrix(gQ[1:-1].reshape(1, -1))]).tocsr()
         f = np.append(f, max(fmax, 2.0 * max(t.multiplier_sign(fmax), STRONG * fmax), 1.0))
         B, active = np.append(B, 0.0), np.append(active, True)
-    return second_variation(H, Wf, m[1:-1], f, B, active, problem.kind, t, o)[0]
+    return second_variation(H, Wf, m[1:-1], f, B, active, problem.kind, t, o, face=face)[0]
 
 
 def mirror_class(x: np.ndarray, u: np.ndarray, mode: np.ndarray, mass: np.ndarray | None = None,
