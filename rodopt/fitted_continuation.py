@@ -13,7 +13,8 @@ started from the previous point (its arcs' division and its offsets' Jacobian ke
 structure change is predicted from the last two points — the contact length L against the
 next integer (a change of P), the curvature B''(x0) of a single contact point against 0 (the
 point becomes an interval) — and, when it falls within the next step, solved for at once, at
-this resolution and at half of it (the error estimate abs(T − T_coarse) / 3).  Before the contact
+this resolution and at half of it (the error estimate abs(T − T_coarse) / 3; where half does not
+converge, at two thirds or at twice the nodes, the estimate abs(T − T_coarse) / |(n / n_c)² − 1|).  Before the contact
 sets in the points are plain solves of the uniform mesh (no atom to fit); the first one in
 contact gives the onset, solved for the same way.  Every point is checked after the fact
 (weights positive, windows not violated beyond the discretization's O(h³), L within (P − 1, P]):
@@ -32,7 +33,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .fitted import FitError, Fitted, fit, fit_event, fit_pieces
+from .fitted import FitError, Fitted, fit, fit_event, fit_pieces, pieces_of
+from .solution import Solution
 from .mesh import make_mesh
 from .transcribe import Problem
 
@@ -54,7 +56,9 @@ class FittedBranch:
         ``L``, ``energy``, ``min_weight``, ``violation``.
     events : list of dict
         Per event: ``event`` ('onset of contact', 'single point → interval', 'P k → k+1'), ``T``,
-        ``T_coarse`` (half the resolution), ``error`` (abs(T − T_coarse) / 3), ``T_richardson``.
+        ``T_coarse`` (at ``per_turn_coarse``: half the resolution, else two thirds or twice it),
+        ``error`` (abs(T − T_coarse) / |(n / n_c)² − 1|: a third of the difference at half),
+        ``T_richardson``.
     reason : str
         Why the run ended ('reached T_stop' or what went wrong).
     seconds : float
@@ -101,15 +105,37 @@ def _curvature(fd: Fitted) -> float:
 def _event(problem: Problem, kind: str, x0: float, P: int, T_guess: float, guess, name: str,
            jac: dict) -> tuple[dict, Fitted]:
     """Solve for one event at the problem's resolution and at half of it."""
-    fine = fit_event(problem, kind, x0, P, T_guess, guess, jacobian=jac.get((kind, "fine")))
-    n_c = max(2, problem.mesh.per_turn // 2)
-    coarse = fit_event(replace(problem, mesh=make_mesh(fine.T, n_c, problem.mesh.window)), kind,
-                       fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u),
-                       jacobian=jac.get((kind, "coarse")))
+    def solve(prob, x, T, u, which):
+        try:
+            return fit_event(prob, kind, x, P, T, u, jacobian=jac.get((kind, which)))
+        except FitError:
+            if jac.get((kind, which)) is None:
+                raise
+            # the last event's Jacobian misled Newton (the rod at P 5 → 6 from T = 3, 50 per turn):
+            # once more from a fresh one
+            jac.pop((kind, which))
+            return fit_event(prob, kind, x, P, T, u)
+    fine = solve(problem, x0, T_guess, guess, "fine")
+    n = problem.mesh.per_turn
+    failure = None
+    # the second resolution: half (the error estimate a third of the difference); where its Newton
+    # does not converge (the rod's P 8 → 9 at 25 per turn), two thirds, then twice the nodes
+    for n_c in dict.fromkeys((max(2, n // 2), max(2, round(2 * n / 3)), 2 * n)):
+        try:
+            coarse = solve(replace(problem, mesh=make_mesh(fine.T, n_c, problem.mesh.window)), fine.pieces[0].x0,
+                           fine.T, (fine.solution.x, fine.solution.u), "coarse")
+            break
+        except FitError as exc:
+            failure = exc
+            jac.pop((kind, "coarse"), None)
+    else:
+        raise FitError(f"the event at {fine.T:.10g} could not be solved for at a second resolution: {failure}")
     jac[(kind, "fine")], jac[(kind, "coarse")] = fine.jacobian, coarse.jacobian
-    err = abs(fine.T - coarse.T) / 3.0
+    # O(h²): T_n = T* + C/n², so T* − T_n = (T_n − T_c) / ((n / n_c)² − 1)
+    scale = (n / n_c) ** 2 - 1.0
+    err = abs(fine.T - coarse.T) / abs(scale)
     return ({"event": name, "T": fine.T, "T_coarse": coarse.T, "per_turn_coarse": n_c, "error": err,
-             "T_richardson": fine.T + (fine.T - coarse.T) / 3.0, "x0": fine.pieces[0].x0,
+             "T_richardson": fine.T + (fine.T - coarse.T) / scale, "x0": fine.pieces[0].x0,
              "kkt_solves": fine.kkt_solves + coarse.kkt_solves, "kind": kind, "P": P, "fit": fine}, fine)
 
 
@@ -257,16 +283,28 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
                 event, x0_guess = (event[0], last["T"] + w), last["x0"]
             # u from the last fit; a nonconvex energy's from the uniform corrector's point, whose
             # boundary layers are the solution's own
-            guess = (fd.solution.x, fd.solution.u) if problem.convex or uniform is None else (uniform.x, uniform.u)
+            guesses = [(fd.solution.x, fd.solution.u)]
+            if not problem.convex and uniform is not None:
+                guesses.insert(0, (uniform.x, uniform.u))
             if event[0] == "p_change" and not problem.convex:
                 # the merged atoms' forces: each event atom x0 + i takes the fit's atoms nearest it
                 s = x0_guess + w * np.arange(P + 1)
                 near = np.argmin(np.abs(fd.atoms[:, 0][:, None] - s[None, :]), axis=1)
-                guess = guess + (np.bincount(near, weights=fd.atoms[:, 1], minlength=P + 1),)
-            try:
-                ev, at_ev = _event(at(fd.T), event[0], x0_guess, P if event[0] == "p_change" else 1, event[1],
-                                   guess, name, jac)
-            except FitError as exc:
+                forces = np.bincount(near, weights=fd.atoms[:, 1], minlength=P + 1)
+                guesses = [g + (forces,) for g in guesses]
+            failure = None
+            for guess in guesses:
+                # a nonconvex energy's u from the uniform corrector's point first (its boundary layers
+                # are the solution's own), then from the fit (the rod at P 8 → 9, 50 per turn)
+                try:
+                    ev, at_ev = _event(at(fd.T), event[0], x0_guess, P if event[0] == "p_change" else 1, event[1],
+                                       guess, name, jac)
+                    failure = None
+                    break
+                except FitError as exc:
+                    failure = exc
+            if failure is not None:
+                exc = failure
                 room = event[0] != "p_change" or P * w - pc.L > 3 * problem.mesh.h
                 if problem.convex or retries >= 3 or not room:
                     br.reason = f"{name} near T = {event[1]:.6g} could not be solved for: {exc}"
@@ -370,14 +408,24 @@ FITTED_STEP = 0.1
 _CHANGES = {"onset": ("onset", 0, 1), "split": ("split", 1, 1)}
 
 
-def fitted_scope(problem: Problem) -> str | None:
+def fitted_scope(problem: Problem, start=None, increasing: bool = True) -> str | None:
     """Why the continuation in T on the fitted system (:func:`continue_in_T`) does not apply to
     `problem`, or None when it does.
 
     It applies to Problem (A) with the window inequalities B(u) ≥ 0 alone (no length or
-    shortening constraint, no symmetric reduction), equal end values, and a convex problem:
-    one KKT point per T, so a natural-parameter continuation in T meets every point and no fold
-    or bifurcation can be missed.
+    shortening constraint, no symmetric reduction) and equal end values; to a convex problem (one
+    KKT point per T: a natural-parameter continuation in T meets every point, no fold or
+    bifurcation can be missed) in either direction; to a nonconvex one (the rod) in increasing T
+    from a `start` solution in contact, the branch through it (its points' Morse index is
+    watched: where it changes, a fold or bifurcation, the branch ends).
+
+    Parameters
+    ----------
+    problem : Problem
+    start : Solution, optional
+        The start's solution on the uniform mesh (needed for a nonconvex problem).
+    increasing : bool
+        The range runs towards larger T.
     """
     if problem.kind != ">=":
         return "it has no window inequalities B(u) >= 0"
@@ -388,8 +436,17 @@ def fitted_scope(problem: Problem) -> str | None:
         return "it imposes the mirror symmetry (solver.symmetric)"
     if problem.u_left != problem.u_right:
         return "its end values differ"
-    if not problem.convex:
-        return "its energy is not convex (folds and bifurcations need the arclength continuation)"
+    if problem.convex:
+        return None
+    if not increasing:
+        return "its energy is not convex and the range runs towards smaller T"
+    try:
+        pieces = pieces_of(start, problem) if isinstance(start, Solution) and start.success else []
+    except FitError as exc:
+        return f"its energy is not convex and its start cannot be fitted ({exc})"
+    if not pieces:
+        return "its energy is not convex and its start is not in contact (folds and bifurcations need the " \
+            "arclength continuation)"
     return None
 
 
@@ -424,7 +481,8 @@ def continue_in_T(family, T_start: float, T_stop: float, start=None, *, options=
     face: the windows between the atoms are all weakly active, and for a convex problem P's
     Morse index 0 proves stability); each event a
     :class:`~rodopt.continuation.SpecialPoint` with its :class:`~rodopt.continuation.Event`
-    record (kind ``'fitted'``), whose `error` is the estimate |T − T_coarse| / 3 against the
+    record (kind ``'fitted'``), whose `error` is the estimate |T − T_coarse| / 3 (at half the
+    resolution; |(n / n_c)² − 1| in place of 3 at another) against the
     continuum.
 
     Parameters
@@ -467,9 +525,10 @@ def continue_in_T(family, T_start: float, T_stop: float, start=None, *, options=
     from .continuation import Branch, BranchPoint, ContinuationOptions, ContinuationResult, Event, SpecialPoint
     from .continuation import stability
     opts = options if options is not None else ContinuationOptions()
-    why = fitted_scope(family.problem)
+    why = fitted_scope(family.problem, start, T_stop > T_start)
     if why is not None:
         raise ValueError(f"the continuation in T on the fitted system does not apply: {why}")
+    convex = family.problem.convex
     t0 = time.perf_counter()
     lo, hi = min(T_start, T_stop), max(T_start, T_stop)
     step = FITTED_STEP if dT is None else float(dT)
@@ -479,14 +538,24 @@ def continue_in_T(family, T_start: float, T_stop: float, start=None, *, options=
             progress({"points": len(br.points) + len(br.events), "special_points": len(br.events),
                       "types": {"event": len(br.events)} if br.events else {}, "branch": 0,
                       "param": br.points[-1]["T"]})
-    br = follow_T(family(lo), lo, hi, step, max_points=opts.max_steps, start_solution=start, progress=tell)
+    if convex:
+        br = follow_T(family(lo), lo, hi, step, max_points=opts.max_steps, start_solution=start, progress=tell)
+    else:
+        # the branch through the start (a nonconvex energy has other minima at the same T)
+        try:
+            first = fit(start, family(T_start))
+        except FitError as exc:
+            raise ValueError(f"the continuation in T on the fitted system does not apply: the start could not be "
+                             f"fitted ({exc})") from None
+        br = follow_T(family(T_start), T_start, T_stop, step, max_points=opts.max_steps, start=first,
+                      start_uniform=start, convex_only=False, progress=tell)
     # the events among the points, in T
     entries = [(p["T"], 0, p) for p in br.points] + [(e["T"], 1, e) for e in br.events]
     entries.sort(key=lambda t: (t[0], t[1]))
     if T_start > T_stop:
         entries.reverse()
     sign = 1.0 if T_stop > T_start else -1.0
-    points, specials, problems = [], [], {}
+    points, specials, problems, cut = [], [], {}, None
     for T, is_event, rec in entries:
         if is_event:
             fd = rec["fit"]
@@ -497,7 +566,18 @@ def continue_in_T(family, T_start: float, T_stop: float, start=None, *, options=
             pt = rec
             prob, sol = (fd.problem, fd.solution) if fd is not None else (rec["problem"], rec["solution"])
         ok, failed = _certify(pt, opts.tol)
-        st = stability(prob, sol, opts, face=False)
+        # at an event the lattices merge (fewer atoms, fewer strongly active windows): P is larger and
+        # a nonconvex energy's Hessian may be negative on it, while the cone (the weakly active windows
+        # between the atoms) excludes those directions; there the face and the cone are computed
+        st = stability(prob, sol, opts, face=bool(is_event and not convex))
+        last = next((q for q in reversed(points) if q.kind != "event"), None)
+        if not convex and not is_event and last is not None and st.morse_index != last.stability.morse_index:
+            # a fold or a bifurcation between the two points: the natural-parameter steps do not
+            # follow it (the arclength continuation cell by cell of the mesh does); the branch ends
+            cut = (f"the Morse index changes from {last.stability.morse_index} to {st.morse_index} between "
+                   f"λ = {last.param:.10g} and {T:.10g} (a fold or a bifurcation, which the fitted "
+                   f"natural-parameter continuation does not follow)")
+            break
         problems[float(T)] = prob
         special = None
         if is_event:
@@ -515,7 +595,9 @@ def continue_in_T(family, T_start: float, T_stop: float, start=None, *, options=
                                   special=special, mesh=prob.mesh, windows=prob.windows))
     if len(points) > 1 and points[-1].kind == "regular":
         points[-1] = replace(points[-1], kind="end")
-    if br.reason == "reached T_stop":
+    if cut is not None:
+        end = cut
+    elif br.reason == "reached T_stop":
         end = f"reached λ = {T_stop:.10g}"
     else:
         end = (f"the point limit ({opts.max_steps} points)" if br.reason.startswith("max_points") else br.reason) + \

@@ -609,7 +609,13 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
     switches = _switch_runner(cfg_a, key, a, lo, hi, opts, folder, workers, scheduler, runner, log) if parallel \
         else None
     from .fitted_continuation import continue_in_T, fitted_scope
-    fitted = key == "domain.T" and fitted_scope(problem_at.problem) is None
+    fitted = False
+    if key == "domain.T" and opts.max_jump == 0:          # --max-jump is the cell-by-cell continuation's
+        if not isinstance(start, Solution) and not problem_at.problem.convex and np.size(start.force) and \
+                float(np.max(start.force)) > 0:
+            # resumed: a nonconvex branch on the fitted system starts from the start's solve (the same again)
+            start = _start_solve(cfg_a, setup, f"{key} = {a:g}", ContinuationStartError, None)
+        fitted = fitted_scope(problem_at.problem, start, b > a) is None
     try:
         if fitted:
             if log is not None:
@@ -618,7 +624,7 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
                     "half of it")
             # the start solved again by follow_T (not taken from the config's solve): a resumed run is then
             # the same run
-            res, problem_at = continue_in_T(problem_at, a, b, None,
+            res, problem_at = continue_in_T(problem_at, a, b, None if problem_at.problem.convex else start,
                                             options=opts, dT=step, progress=_ContinuationProgress(log, key))
         else:
             res = follow_branch(problem_at, a, lo, hi, start, options=opts, direction=1 if b > a else -1,

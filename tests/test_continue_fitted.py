@@ -156,3 +156,69 @@ def test_the_simple_model_from_2_5_to_20_meets_exactly_the_18_events_converging_
         err[n] = np.abs(e)
     ratio = err[50] / err[100]
     assert np.all((3.0 < ratio) & (ratio < 5.5)), ratio
+
+
+ROD = {"model": {"name": "rod", "params": {"r": 2.0, "alpha": 0.5}}, "domain": {"T": 3.0}}
+
+
+def _rod_run(n: int):
+    run = rodopt.continue_branch({**ROD, "mesh": {"per_turn": n}}, "domain.T", 3.0, 10.0)
+    assert run.reached and run.record["summary"]["system"] == "fitted", run.record["summary"]["branch_ends"]
+    return run
+
+
+@pytest.mark.slow
+def test_the_rod_in_T_from_3_to_10_has_the_same_events_at_50_and_100_per_turn_converging_like_h2():
+    """The rod (r = 2, α = ½) from its coil at T = 3 to 10, at 50 and at 100 per turn, without
+    --max-jump: reaches 10 on the fitted system at both; the same events at both (P 2 → 3 …
+    8 → 9, one per turn of T), no fold, bifurcation, fork or jump; the event positions converge
+    like h² (the 50-per-turn run's own half-resolution values, at 25 per turn, three meshes:
+    (T₂₅ − T₅₀) / (T₅₀ − T₁₀₀) ≈ 4); every regular point a certified stable minimizer whose
+    energy an independent solve on the same fitted discretization reproduces (a uniform solve
+    at that T warm-started from the point, refitted)."""
+    from rodopt.fitted import fit
+    runs = {n: _rod_run(n) for n in (50, 100)}
+    evs = {n: [s.event for s in r.result.special_points] for n, r in runs.items()}
+    for n, r in runs.items():
+        assert all(s.type == "event" for s in r.result.special_points)
+        assert [(e.kind, e.change, e.P_before, e.P_after) for e in evs[n]] == \
+            [("fitted", "p_change", k, k + 1) for k in range(2, 9)]
+        assert not any(e.passage or e.forks for e in evs[n])
+    T50, T100 = (np.array([e.parameter for e in evs[n]]) for n in (50, 100))
+    assert np.all(np.abs(np.diff(T100) - 1.0) < 1e-5)           # one window apart, as the structure says
+    T25 = np.array([e.coarse if e.coarse_per_turn == 25 else np.nan for e in evs[50]])
+    ok = ~np.isnan(T25)
+    assert ok.sum() >= 5
+    ratio = (T25[ok] - T50[ok]) / (T50[ok] - T100[ok])
+    assert np.all((3.0 < ratio) & (ratio < 5.5)), ratio
+    model = make_model("rod", {"r": 2.0, "alpha": 0.5})
+    for n, r in runs.items():
+        pts = [p for p in r.result.branches[0].points if p.kind != "event"]
+        assert all(p.certified and p.stable and p.morse_index == 0 for p in pts)
+        for p in pts[::12] + [pts[-1]]:
+            prob = Problem(model, make_mesh(p.param, n))
+            sol = rodopt.solve(prob, rodopt.Warm(np.interp(prob.mesh.x, p.mesh.x, p.u)))
+            assert sol.success
+            ref = fit(sol, prob).energy
+            assert ref == pytest.approx(p.energy, rel=1e-9, abs=1e-12), (n, p.param)
+
+
+def test_the_rod_from_its_coil_goes_on_the_fitted_system_and_keeps_its_branch():
+    """A nonconvex energy in contact at the start: the branch through the start on the fitted
+    system (T increasing), its one event in [3, 4] the change P 2 → 3 (about 3.8691, the
+    100-per-turn value; the stated error covers the 50-per-turn one), every point but the event's
+    a certified minimizer (Morse index 0 on the null space of the atoms' windows).  Decreasing T, a
+    start without contact or --max-jump go cell by cell of the mesh."""
+    p = Problem(make_model("rod", {"r": 2.0, "alpha": 0.5}), make_mesh(3.0, 50))
+    start = rodopt.solve(p)
+    res, _ = continue_in_T(DomainFamily(p), 3.0, 4.0, start)
+    (br,) = res.branches
+    assert br.ends == ("start", "reached λ = 4")
+    (ev,) = [s.event for s in res.events]
+    assert (ev.change, ev.P_before, ev.P_after) == ("p_change", 2, 3)
+    assert abs(ev.parameter - 3.86919) <= 2 * ev.error and ev.error < 5e-4
+    assert all(q.certified and q.morse_index == 0 for q in br.points if q.kind != "event")
+    assert "smaller T" in fitted_scope(p, start, increasing=False)
+    # Bratu, -u'' = 0.1 e^u on [0, 5.6], u = 0 at both ends: its windows stay open (u > 0)
+    bratu = Problem(make_model("custom", {"lam": 0.1}, a="1", b="-2*lam*exp(u)"), make_mesh(5.6, 20), 0.0, 0.0)
+    assert "not in contact" in fitted_scope(bratu, rodopt.solve(bratu))

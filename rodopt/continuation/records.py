@@ -258,12 +258,13 @@ class Event:
     x0 : float or None
         Of a ``'fitted'`` event: the first atom at the event.
     coarse : float or None
-        Of a ``'fitted'`` event: the same event solved for at `coarse_per_turn` nodes per turn;
-        `error` is ``|parameter − coarse| / 3`` (the error of an O(h²) location at twice the
-        resolution).
+        Of a ``'fitted'`` event: the same event solved for at `coarse_per_turn` nodes per turn
+        (n_c: half the run's n, else two thirds or twice it); `error` is
+        ``|parameter − coarse| / |(n / n_c)² − 1|`` (a third of the difference at half: the error
+        of an O(h²) location).
     coarse_per_turn : int or None
     richardson : float or None
-        Of a ``'fitted'`` event: ``parameter + (parameter − coarse) / 3``.
+        Of a ``'fitted'`` event: ``parameter + (parameter − coarse) / ((n / n_c)² − 1)``.
     """
 
     kind: str
