@@ -14,7 +14,8 @@ structure change is predicted from the last two points — the contact length L 
 next integer (a change of P), the curvature B''(x0) of a single contact point against 0 (the
 point becomes an interval) — and, when it falls within the next step, solved for at once, at
 this resolution and at half of it (the error estimate abs(T − T_coarse) / 3; where half does not
-converge, at two thirds or at twice the nodes, the estimate abs(T − T_coarse) / |(n / n_c)² − 1|).  Before the contact
+converge, at two thirds or at twice the nodes, the estimate abs(T − T_coarse) / abs((n / n_c)² − 1)).
+Before the contact
 sets in the points are plain solves of the uniform mesh (no atom to fit); the first one in
 contact gives the onset, solved for the same way.  Every point is checked after the fact
 (weights positive, windows not violated beyond the discretization's O(h³), L within (P − 1, P]):
@@ -57,7 +58,7 @@ class FittedBranch:
     events : list of dict
         Per event: ``event`` ('onset of contact', 'single point → interval', 'P k → k+1'), ``T``,
         ``T_coarse`` (at ``per_turn_coarse``: half the resolution, else two thirds or twice it),
-        ``error`` (abs(T − T_coarse) / |(n / n_c)² − 1|: a third of the difference at half),
+        ``error`` (abs(T − T_coarse) / abs((n / n_c)² − 1): a third of the difference at half),
         ``T_richardson``.
     reason : str
         Why the run ended ('reached T_stop' or what went wrong).
@@ -482,7 +483,7 @@ def continue_in_T(family, T_start: float, T_stop: float, start=None, *, options=
     Morse index 0 proves stability); each event a
     :class:`~rodopt.continuation.SpecialPoint` with its :class:`~rodopt.continuation.Event`
     record (kind ``'fitted'``), whose `error` is the estimate |T − T_coarse| / 3 (at half the
-    resolution; |(n / n_c)² − 1| in place of 3 at another) against the
+    resolution; abs((n / n_c)² − 1) in place of 3 at another) against the
     continuum.
 
     Parameters

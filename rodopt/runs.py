@@ -619,9 +619,9 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
     try:
         if fitted:
             if log is not None:
-                log("  on the structure-fitted system: the atoms of f are nodes that move with T, so the events are the "
-                    "continuum's (onset, point → interval, changes of P), each solved for at this resolution and at "
-                    "half of it")
+                log("  on the structure-fitted system: the atoms of f are nodes that move with T, so the events are "
+                    "the continuum's (onset, point → interval, changes of P), each solved for at this resolution and "
+                    "at half of it")
             # the start solved again by follow_T (not taken from the config's solve): a resumed run is then
             # the same run
             res, problem_at = continue_in_T(problem_at, a, b, None if problem_at.problem.convex else start,

@@ -30,10 +30,13 @@ def spectrum(Hd: np.ndarray, m: np.ndarray, C: np.ndarray, vectors: bool = False
     n = Hd.shape[0]
     sub = None if count is None or count >= n else [0, count - 1]
     if C.shape[0] == 0:
+        # P1 elements couple neighbouring nodes only: Hs is tridiagonal, and LAPACK's tridiagonal
+        # solvers cost O(n) per pair (a dense eigh of 400 nodes was the largest part of a Bratu
+        # continuation's cost, benchmarks/continuation_floor.py)
+        sel = {} if sub is None else {"select": "i", "select_range": tuple(sub)}
         if not vectors:
-            sel = {} if sub is None else {"select": "i", "select_range": tuple(sub)}
             return sla.eigvalsh_tridiagonal(np.diag(Hs).copy(), np.diag(Hs, 1).copy(), **sel), None
-        mu, Y = sla.eigh(Hs, subset_by_index=sub)
+        mu, Y = sla.eigh_tridiagonal(np.diag(Hs).copy(), np.diag(Hs, 1).copy(), **sel)
         return mu, d[:, None] * Y
     Z = sla.null_space(C * d[None, :])
     if Z.shape[1] == 0:
