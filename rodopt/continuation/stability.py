@@ -37,6 +37,10 @@ def spectrum(Hd: np.ndarray, m: np.ndarray, C: np.ndarray, vectors: bool = False
         if not vectors:
             return sla.eigvalsh_tridiagonal(np.diag(Hs).copy(), np.diag(Hs, 1).copy(), **sel), None
         mu, Y = sla.eigh_tridiagonal(np.diag(Hs).copy(), np.diag(Hs, 1).copy(), **sel)
+        # a sign of each mode that does not depend on the LAPACK routine: its largest entry positive
+        # (the branch switched onto first at a bifurcation is the half along +mode)
+        if Y.size:
+            Y = Y * np.where(Y[np.abs(Y).argmax(axis=0), np.arange(Y.shape[1])] < 0, -1.0, 1.0)
         return mu, d[:, None] * Y
     Z = sla.null_space(C * d[None, :])
     if Z.shape[1] == 0:
