@@ -119,7 +119,9 @@ def second_variation(H, Wf, mf, f, B, active, kind, t: Tolerances, o: Continuati
     else:
         strong = weak = np.zeros(0, bool)
     S, Wk = np.flatnonzero(strong), np.flatnonzero(weak)
-    dense = n <= DENSE_MAX
+    # without the face, only the few smallest eigenvalues on P are needed: the sparse path's
+    # shift-invert (the dense one forms P's basis and every eigenvalue: 2× the time at 50 per turn)
+    dense = n <= DENSE_MAX and face
     diag = np.abs(Hf.diagonal() / mf) if n else np.zeros(0)
     tol = o.eig_tol * max(1.0, 2.0 * float(diag.max()) if diag.size else 1.0)
     morse_exact = True
