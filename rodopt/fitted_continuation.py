@@ -53,7 +53,8 @@ class FittedBranch:
     Attributes
     ----------
     points : list of dict
-        Per point: ``T``, ``structure`` ('none', 'point', 'interval'), ``P``, ``x0``, ``x1``,
+        Per point: ``T``, ``structure`` ('none', 'point', 'interval'; 'uniform' for a start
+        in contact that could not be fitted, kept on the uniform mesh), ``P``, ``x0``, ``x1``,
         ``L``, ``energy``, ``min_weight``, ``violation``.
     events : list of dict
         Per event: ``event`` ('onset of contact', 'single point → interval', 'P k → k+1'), ``T``,
@@ -231,6 +232,14 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
                 break
             except FitError as exc:
                 if not str(exc).startswith("the solution has no contact"):
+                    if T == T_start and not br.points and T < T_stop:
+                        # a start whose lattice sits on an end chain (the simple model's contact point
+                        # at an integer x for an odd T): the uniform mesh's point is the start, and
+                        # the fitted branch leaves it half a cell on
+                        rec = _record(T, None, sol.energy, sol, p)
+                        br.points.append({**rec, "structure": "uniform"})
+                        T = min(T + 0.5 * problem.mesh.h, T_stop)
+                        continue
                     br.reason = f"the first solve in contact at T = {T:.6g} could not be fitted: {exc}"
                     return _done(br, t0)
                 # a multiplier above 0 but no contact piece in the analysis (a window at zero): none yet
@@ -242,7 +251,7 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
             return _done(br, t0)
         T = min(T + dT, T_stop)
     kind, P = first.pieces[0].kind, first.pieces[0].P
-    if br.points and kind == "point":
+    if br.points and br.points[-1]["structure"] == "none" and kind == "point":
         ev, _ = _event(p, "onset", first.pieces[0].x0, 1, T, (sol.x, sol.u), "onset of contact", jac)
         if not br.points[-1]["T"] < ev["T"] < T:
             br.reason = f"the onset solved for at {ev['T']:.6g} is outside its bracket"
@@ -546,10 +555,12 @@ def continue_in_T(family, T_start: float, T_stop: float, start=None, *, options=
         try:
             first = fit(start, family(T_start))
         except FitError as exc:
-            raise ValueError(f"the continuation in T on the fitted system does not apply: the start could not be "
-                             f"fitted ({exc})") from None
+            raise ValueError(f"continuation start: the start could not be fitted on the structure-fitted system "
+                             f"({exc})") from None
         br = follow_T(family(T_start), T_start, T_stop, step, max_points=opts.max_steps, start=first,
                       start_uniform=start, convex_only=False, progress=tell)
+    if not br.points:
+        raise ValueError(f"continuation start: the fitted continuation could not start at T = {lo:.10g}: {br.reason}")
     # the events among the points, in T
     entries = [(p["T"], 0, p) for p in br.points] + [(e["T"], 1, e) for e in br.events]
     entries.sort(key=lambda t: (t[0], t[1]))

@@ -222,3 +222,18 @@ def test_the_rod_from_its_coil_goes_on_the_fitted_system_and_keeps_its_branch():
     # Bratu, -u'' = 0.1 e^u on [0, 5.6], u = 0 at both ends: its windows stay open (u > 0)
     bratu = Problem(make_model("custom", {"lam": 0.1}, a="1", b="-2*lam*exp(u)"), make_mesh(5.6, 20), 0.0, 0.0)
     assert "not in contact" in fitted_scope(bratu, rodopt.solve(bratu))
+
+
+def test_a_start_whose_contact_point_sits_on_an_end_chain_is_the_uniform_point_and_the_branch_leaves_it():
+    """T = 3: the contact point (T − 1)/2 = 1 lies on the chain of the domain's ends, where the
+    fitted mesh cannot move it; the start is the uniform mesh's point (certified by its solve) and
+    the fitted branch goes on half a cell further, with the continuum's events after it."""
+    fam = DomainFamily(Problem(make_model("simple"), make_mesh(3.0, 30)))
+    res, problem_at = continue_in_T(fam, 3.0, 5.0, dT=0.25)
+    (br,) = res.branches
+    first = br.points[0]
+    assert first.param == 3.0 and first.kind == "start" and first.mesh.n == fam(3.0).mesh.n and first.certified
+    assert first.force.max() > 0                         # in contact, on the uniform mesh
+    assert br.points[1].param == pytest.approx(3.0 + 0.5 / 30)
+    assert [(s.event.change, s.event.P_after) for s in res.events] == [("split", 1), ("p_change", 2)]
+    assert br.ends == ("start", "reached λ = 5")
