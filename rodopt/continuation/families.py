@@ -220,6 +220,13 @@ class Family:
         d = self.opts.fd_step * max(1.0, abs(lam))
         return (self.residual(v, f, lam + d, A)[0] - self.residual(v, f, lam - d, A)[0]) / (2 * d)
 
+    def r_lam_newton(self, v, f, lam, A, r) -> np.ndarray:
+        """G_λ for a corrector's Newton step, given G = `r` at (v, f, λ): a forward difference (one
+        residual, each a new problem at λ + d, instead of two; its O(d) error, 1e-6 relative, slows
+        Newton's last step only — the tangent is the central difference's)."""
+        d = self.opts.fd_step * max(1.0, abs(lam))
+        return (self.residual(v, f, lam + d, A)[0] - r) / d
+
     def weights(self, m: int) -> np.ndarray:
         return np.concatenate([self.mf, np.ones(m), [1.0]])
 
@@ -499,6 +506,9 @@ class CellFamily(Family):
         self._floor_args = (out[3], out[4], f, A, lam, self.problem(lam).mesh.cells)
         return out
 
+    def r_lam_newton(self, v, f, lam, A, r) -> np.ndarray:
+        return self.r_lam(v, f, lam, A)                 # exact here
+
     def r_lam(self, v, f, lam, A) -> np.ndarray:
         """∂G/∂T: the cells' lengths move at dℓ/dT = ±1 or 0, the windows' weights with them."""
         p = self.problem(lam)
@@ -740,6 +750,9 @@ class IntegralFamily(Family):
         HL.gQ, HL.Q, HL.tau = gQ, Q, tau    # the border of the Jacobian at this u (read by jacobian)
         r = np.concatenate([gL[1:-1] - WfA.T @ f, WA @ u, [Q - self.constraint(lam).value]])
         return r, e, gL, HL, u
+
+    def r_lam_newton(self, v, f, lam, A, r) -> np.ndarray:
+        return self.r_lam(v, f, lam, A)                 # the tension's system: the central difference
 
     def r_lam(self, v, f, lam, A) -> np.ndarray:
         f = np.asarray(f, float)

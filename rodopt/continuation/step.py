@@ -196,7 +196,7 @@ class Continuer:
                 z = z.copy()
                 z[:-1] += dz
             else:
-                col = fam.r_lam(v, f, lam, A)
+                col = fam.r_lam_newton(v, f, lam, A, r)
                 dz = lu_solve(fam.jacobian(H, A, col, wt, lam=lam), -full)
                 if dz is None:
                     return None
