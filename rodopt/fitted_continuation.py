@@ -55,12 +55,14 @@ class FittedBranch:
     points : list of dict
         Per point: ``T``, ``structure`` ('none', 'point', 'interval'; 'uniform' for a start
         in contact that could not be fitted, kept on the uniform mesh), ``P``, ``x0``, ``x1``,
-        ``L``, ``energy``, ``min_weight``, ``violation``.
+        ``L``, ``energy``, ``min_weight``, ``violation``, and what the point is: ``fit`` (its
+        :class:`~rodopt.fitted.Fitted`) or, on the uniform mesh, ``solution`` and ``problem``.
     events : list of dict
         Per event: ``event`` ('onset of contact', 'single point → interval', 'P k → k+1'), ``T``,
         ``T_coarse`` (at ``per_turn_coarse``: half the resolution, else two thirds or twice it),
         ``error`` (abs(T − T_coarse) / abs((n / n_c)² − 1): a third of the difference at half),
-        ``T_richardson``.
+        ``T_richardson``, ``x0``, ``kind`` ('onset', 'split', 'p_change'), ``P`` (before a change
+        of P; 1 otherwise) and ``fit`` (the fitted point at the event).
     reason : str
         Why the run ended ('reached T_stop' or what went wrong).
     seconds : float
