@@ -13,7 +13,9 @@ started from the previous point (its arcs' division and its offsets' Jacobian ke
 structure change is predicted from the last two points — the contact length L against the
 next integer (a change of P), the curvature B''(x0) of a single contact point against 0 (the
 point becomes an interval) — and, when it falls within the next step, solved for at once, at
-this resolution and at half of it (the error estimate abs(T − T_coarse) / 3).  Before the contact
+this resolution and at half of it (the error estimate abs(T − T_coarse) / 3; where half does not
+converge, at two thirds or at twice the nodes, the estimate abs(T − T_coarse) / abs((n / n_c)² − 1)).
+Before the contact
 sets in the points are plain solves of the uniform mesh (no atom to fit); the first one in
 contact gives the onset, solved for the same way.  Every point is checked after the fact
 (weights positive, windows not violated beyond the discretization's O(h³), L within (P − 1, P]):
@@ -32,7 +34,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .fitted import FitError, Fitted, fit, fit_event, fit_pieces
+from .fitted import FitError, Fitted, fit, fit_event, fit_pieces, pieces_of
+from .solution import Solution
 from .mesh import make_mesh
 from .transcribe import Problem
 
@@ -50,11 +53,16 @@ class FittedBranch:
     Attributes
     ----------
     points : list of dict
-        Per point: ``T``, ``structure`` ('none', 'point', 'interval'), ``P``, ``x0``, ``x1``,
-        ``L``, ``energy``, ``min_weight``, ``violation``.
+        Per point: ``T``, ``structure`` ('none', 'point', 'interval'; 'uniform' for a start
+        in contact that could not be fitted, kept on the uniform mesh), ``P``, ``x0``, ``x1``,
+        ``L``, ``energy``, ``min_weight``, ``violation``, and what the point is: ``fit`` (its
+        :class:`~rodopt.fitted.Fitted`) or, on the uniform mesh, ``solution`` and ``problem``.
     events : list of dict
         Per event: ``event`` ('onset of contact', 'single point → interval', 'P k → k+1'), ``T``,
-        ``T_coarse`` (half the resolution), ``error`` (abs(T − T_coarse) / 3), ``T_richardson``.
+        ``T_coarse`` (at ``per_turn_coarse``: half the resolution, else two thirds or twice it),
+        ``error`` (abs(T − T_coarse) / abs((n / n_c)² − 1): a third of the difference at half),
+        ``T_richardson``, ``x0``, ``kind`` ('onset', 'split', 'p_change'), ``P`` (before a change
+        of P; 1 otherwise) and ``fit`` (the fitted point at the event).
     reason : str
         Why the run ended ('reached T_stop' or what went wrong).
     seconds : float
@@ -78,13 +86,15 @@ class FittedBranch:
 APPROACH = 0.05
 
 
-def _record(T: float, fd: Fitted | None, energy: float | None = None) -> dict:
+def _record(T: float, fd: Fitted | None, energy: float | None = None, solution=None, problem=None) -> dict:
+    # "fit" (a fitted point) or "solution" and "problem" (a uniform one without contact): what a
+    # caller writes the point from (:func:`continue_in_T`)
     if fd is None:
         return {"T": T, "structure": "none", "P": 0, "x0": None, "x1": None, "L": None, "energy": energy,
-                "min_weight": None, "violation": None}
+                "min_weight": None, "violation": None, "fit": None, "solution": solution, "problem": problem}
     pc = fd.pieces[0]
     return {"T": fd.T, "structure": pc.kind, "P": pc.P, "x0": pc.x0, "x1": pc.x1, "L": pc.L, "energy": fd.energy,
-            "min_weight": fd.min_weight, "violation": fd.violation}
+            "min_weight": fd.min_weight, "violation": fd.violation, "fit": fd, "solution": None, "problem": None}
 
 
 def _curvature(fd: Fitted) -> float:
@@ -99,16 +109,38 @@ def _curvature(fd: Fitted) -> float:
 def _event(problem: Problem, kind: str, x0: float, P: int, T_guess: float, guess, name: str,
            jac: dict) -> tuple[dict, Fitted]:
     """Solve for one event at the problem's resolution and at half of it."""
-    fine = fit_event(problem, kind, x0, P, T_guess, guess, jacobian=jac.get((kind, "fine")))
-    n_c = max(2, problem.mesh.per_turn // 2)
-    coarse = fit_event(replace(problem, mesh=make_mesh(fine.T, n_c, problem.mesh.window)), kind,
-                       fine.pieces[0].x0, P, fine.T, (fine.solution.x, fine.solution.u),
-                       jacobian=jac.get((kind, "coarse")))
+    def solve(prob, x, T, u, which):
+        try:
+            return fit_event(prob, kind, x, P, T, u, jacobian=jac.get((kind, which)))
+        except FitError:
+            if jac.get((kind, which)) is None:
+                raise
+            # the last event's Jacobian misled Newton (the rod at P 5 → 6 from T = 3, 50 per turn):
+            # once more from a fresh one
+            jac.pop((kind, which))
+            return fit_event(prob, kind, x, P, T, u)
+    fine = solve(problem, x0, T_guess, guess, "fine")
+    n = problem.mesh.per_turn
+    failure = None
+    # the second resolution: half (the error estimate a third of the difference); where its Newton
+    # does not converge (the rod's P 8 → 9 at 25 per turn), two thirds, then twice the nodes
+    for n_c in dict.fromkeys((max(2, n // 2), max(2, round(2 * n / 3)), 2 * n)):
+        try:
+            coarse = solve(replace(problem, mesh=make_mesh(fine.T, n_c, problem.mesh.window)), fine.pieces[0].x0,
+                           fine.T, (fine.solution.x, fine.solution.u), "coarse")
+            break
+        except FitError as exc:
+            failure = exc
+            jac.pop((kind, "coarse"), None)
+    else:
+        raise FitError(f"the event at {fine.T:.10g} could not be solved for at a second resolution: {failure}")
     jac[(kind, "fine")], jac[(kind, "coarse")] = fine.jacobian, coarse.jacobian
-    err = abs(fine.T - coarse.T) / 3.0
+    # O(h²): T_n = T* + C/n², so T* − T_n = (T_n − T_c) / ((n / n_c)² − 1)
+    scale = (n / n_c) ** 2 - 1.0
+    err = abs(fine.T - coarse.T) / abs(scale)
     return ({"event": name, "T": fine.T, "T_coarse": coarse.T, "per_turn_coarse": n_c, "error": err,
-             "T_richardson": fine.T + (fine.T - coarse.T) / 3.0, "x0": fine.pieces[0].x0,
-             "kkt_solves": fine.kkt_solves + coarse.kkt_solves}, fine)
+             "T_richardson": fine.T + (fine.T - coarse.T) / scale, "x0": fine.pieces[0].x0,
+             "kkt_solves": fine.kkt_solves + coarse.kkt_solves, "kind": kind, "P": P, "fit": fine}, fine)
 
 
 def _clear(T: float, pieces, w: float, h: float) -> bool:
@@ -129,7 +161,7 @@ def _violated(fd: Fitted) -> bool:
 
 def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *,
              max_points: int = 5000, start: Fitted | None = None, max_events: int | None = None,
-             convex_only: bool = True, start_uniform=None) -> FittedBranch:
+             convex_only: bool = True, start_uniform=None, start_solution=None, progress=None) -> FittedBranch:
     """Follow the minimizer of a convex Problem (A) in T on the structure-fitted system.
 
     Parameters
@@ -151,6 +183,10 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
     convex_only : bool
         Refuse a nonconvex problem (default).  A caller that follows one branch inside a short
         bracket of T, where the branch has no fold (the sweeps' chains), may pass False.
+    start_solution : Solution, optional
+        The uniform-mesh solution at T_start (its discovery solve is then not repeated).
+    progress : callable, optional
+        Called with the branch after each point.
 
     Returns
     -------
@@ -187,21 +223,37 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
     # ---- no contact: plain solves of the uniform mesh until the first one in contact
     while start is None:
         p = at(T)
-        sol = solve(p)
+        given = start_solution is not None and T == T_start and np.array_equal(start_solution.x, p.mesh.x)
+        sol = start_solution if given else solve(p)
         if not sol.success:
             br.reason = f"the uniform solve failed at T = {T:.6g} ({sol.status})"
             return _done(br, t0)
         if sol.force.size and sol.force.max() > 0:
-            break
-        br.points.append(_record(T, None, sol.energy))
+            try:
+                first, uniform = fit(sol, p), sol
+                break
+            except FitError as exc:
+                if not str(exc).startswith("the solution has no contact"):
+                    if T == T_start and not br.points and T < T_stop:
+                        # a start whose lattice sits on an end chain (the simple model's contact point
+                        # at an integer x for an odd T): the uniform mesh's point is the start, and
+                        # the fitted branch leaves it half a cell on
+                        rec = _record(T, None, sol.energy, sol, p)
+                        br.points.append({**rec, "structure": "uniform"})
+                        T = min(T + 0.5 * problem.mesh.h, T_stop)
+                        continue
+                    br.reason = f"the first solve in contact at T = {T:.6g} could not be fitted: {exc}"
+                    return _done(br, t0)
+                # a multiplier above 0 but no contact piece in the analysis (a window at zero): none yet
+        br.points.append(_record(T, None, sol.energy, sol, p))
+        if progress is not None:
+            progress(br)
         if T >= T_stop:
             br.reason = "reached T_stop"
             return _done(br, t0)
         T = min(T + dT, T_stop)
-    if start is None:
-        first, uniform = fit(sol, p), sol
     kind, P = first.pieces[0].kind, first.pieces[0].P
-    if br.points and kind == "point":
+    if br.points and br.points[-1]["structure"] == "none" and kind == "point":
         ev, _ = _event(p, "onset", first.pieces[0].x0, 1, T, (sol.x, sol.u), "onset of contact", jac)
         if not br.points[-1]["T"] < ev["T"] < T:
             br.reason = f"the onset solved for at {ev['T']:.6g} is outside its bracket"
@@ -243,16 +295,28 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
                 event, x0_guess = (event[0], last["T"] + w), last["x0"]
             # u from the last fit; a nonconvex energy's from the uniform corrector's point, whose
             # boundary layers are the solution's own
-            guess = (fd.solution.x, fd.solution.u) if problem.convex or uniform is None else (uniform.x, uniform.u)
+            guesses = [(fd.solution.x, fd.solution.u)]
+            if not problem.convex and uniform is not None:
+                guesses.insert(0, (uniform.x, uniform.u))
             if event[0] == "p_change" and not problem.convex:
                 # the merged atoms' forces: each event atom x0 + i takes the fit's atoms nearest it
                 s = x0_guess + w * np.arange(P + 1)
                 near = np.argmin(np.abs(fd.atoms[:, 0][:, None] - s[None, :]), axis=1)
-                guess = guess + (np.bincount(near, weights=fd.atoms[:, 1], minlength=P + 1),)
-            try:
-                ev, at_ev = _event(at(fd.T), event[0], x0_guess, P if event[0] == "p_change" else 1, event[1],
-                                   guess, name, jac)
-            except FitError as exc:
+                forces = np.bincount(near, weights=fd.atoms[:, 1], minlength=P + 1)
+                guesses = [g + (forces,) for g in guesses]
+            failure = None
+            for guess in guesses:
+                # a nonconvex energy's u from the uniform corrector's point first (its boundary layers
+                # are the solution's own), then from the fit (the rod at P 8 → 9, 50 per turn)
+                try:
+                    ev, at_ev = _event(at(fd.T), event[0], x0_guess, P if event[0] == "p_change" else 1, event[1],
+                                       guess, name, jac)
+                    failure = None
+                    break
+                except FitError as exc:
+                    failure = exc
+            if failure is not None:
+                exc = failure
                 room = event[0] != "p_change" or P * w - pc.L > 3 * problem.mesh.h
                 if problem.convex or retries >= 3 or not room:
                     br.reason = f"{name} near T = {event[1]:.6g} could not be solved for: {exc}"
@@ -260,6 +324,10 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
                 # a nonconvex energy's event system from too far: one step halfway closer, then again
                 retries += 1
                 T_next, event = fd.T + 0.5 * (event[1] - fd.T), None
+        if event is not None and ev["T"] >= T_next + dT and T_next < T_stop:
+            # predicted too early (a coarse mesh's secant of L): the event lies beyond this step and
+            # the next; the step is taken with the structure held, and the event solved for again later
+            event = None
         if event is not None:
             if not fd.T < ev["T"] < T_next + dT:
                 br.reason = f"{name} solved for at {ev['T']:.6g}, outside [{fd.T:.6g}, {T_next + dT:.6g}]"
@@ -329,6 +397,8 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
         br.kkt_solves += nxt.kkt_solves
         prev, fd, T = fd, nxt, T_next
         br.points.append(_record(T, fd))
+        if progress is not None:
+            progress(br)
     br.reason = "reached T_stop" if T >= T_stop else \
         f"max_events ({max_events}) reached" if max_events is not None and len(br.events) >= max_events else \
         f"max_points ({max_points}) reached"
@@ -338,3 +408,223 @@ def follow_T(problem: Problem, T_start: float, T_stop: float, dT: float = 0.1, *
 def _done(br: FittedBranch, t0: float) -> FittedBranch:
     br.seconds = time.perf_counter() - t0
     return br
+
+
+# ---- ``rodopt continue --param domain.T`` on the fitted system ------------------------------
+
+#: The step in T between the points of :func:`continue_in_T` when no ``ds`` is given (the events
+#: are solved for wherever they fall, not at steps; ten points per turn draw the branch).
+FITTED_STEP = 0.1
+
+#: :func:`follow_T`'s event names → (:attr:`rodopt.continuation.Event.change`, P before, P after).
+_CHANGES = {"onset": ("onset", 0, 1), "split": ("split", 1, 1)}
+
+
+def fitted_scope(problem: Problem, start=None, increasing: bool = True) -> str | None:
+    """Why the continuation in T on the fitted system (:func:`continue_in_T`) does not apply to
+    `problem`, or None when it does.
+
+    It applies to Problem (A) with the window inequalities B(u) ≥ 0 alone (no length or
+    shortening constraint, no symmetric reduction) and equal end values; to a convex problem (one
+    KKT point per T: a natural-parameter continuation in T meets every point, no fold or
+    bifurcation can be missed) in either direction; to a nonconvex one (the rod) in increasing T
+    from a `start` solution in contact, the branch through it (its points' Morse index is
+    watched: where it changes, a fold or bifurcation, the branch ends).
+
+    Parameters
+    ----------
+    problem : Problem
+    start : Solution, optional
+        The start's solution on the uniform mesh (needed for a nonconvex problem).
+    increasing : bool
+        The range runs towards larger T.
+    """
+    if problem.kind != ">=":
+        return "it has no window inequalities B(u) >= 0"
+    others = [c.name for c in problem.constraints if c.name != "windows"]
+    if others:
+        return f"it has the constraint(s) {', '.join(others)} besides the windows"
+    if problem.symmetric:
+        return "it imposes the mirror symmetry (solver.symmetric)"
+    if problem.u_left != problem.u_right:
+        return "its end values differ"
+    if problem.convex:
+        return None
+    if not increasing:
+        return "its energy is not convex and the range runs towards smaller T"
+    try:
+        pieces = pieces_of(start, problem) if isinstance(start, Solution) and start.success else []
+    except FitError as exc:
+        return f"its energy is not convex and its start cannot be fitted ({exc})"
+    if not pieces:
+        return "its energy is not convex and its start is not in contact (folds and bifurcations need the " \
+            "arclength continuation)"
+    return None
+
+
+def _certify(pt: dict, tol: float) -> tuple[bool, tuple]:
+    """A fitted point's certificate: its KKT, window and offset residuals within `tol`, its atoms'
+    weights positive (zero at an onset), the windows between atoms not violated beyond the
+    discretization's O(h³)."""
+    fd = pt["fit"]
+    if fd is None:
+        sol = pt["solution"]
+        return bool(sol.success), (() if sol.success else ("solve",))
+    failed = [k for k, v in fd.residual.items() if not v <= tol * max(1.0, float(np.abs(fd.solution.u).max()))]
+    if not fd.min_weight >= -tol:
+        failed.append("weights")
+    if _violated(fd):
+        failed.append("windows")
+    return not failed, tuple(failed)
+
+
+def continue_in_T(family, T_start: float, T_stop: float, start=None, *, options=None, dT: float | None = None,
+                  progress=None):
+    """Continue the minimizer of a convex Problem (A) in T on the structure-fitted system, as a
+    :class:`~rodopt.continuation.ContinuationResult` (``rodopt continue --param domain.T``).
+
+    :func:`follow_T` over [min, max] of the range: the continuum's events only (onset, single point
+    → interval, each change of P), each solved for on the fitted system (T an unknown) at the
+    problem's resolution and at half of it.  The result has one branch, its points in order from
+    `T_start` (arclength s = |T − T_start|, each point on its own fitted mesh, the events among
+    them as points of kind ``'event'``), each point certified on the fitted system (residuals
+    within ``options.tol``, weights positive, windows between the atoms not violated beyond
+    O(h³)) with its second variation on P (:func:`rodopt.continuation.stability` without the
+    face: the windows between the atoms are all weakly active, and for a convex problem P's
+    Morse index 0 proves stability); each event a
+    :class:`~rodopt.continuation.SpecialPoint` with its :class:`~rodopt.continuation.Event`
+    record (kind ``'fitted'``), whose `error` is the estimate |T − T_coarse| / 3 (at half the
+    resolution; abs((n / n_c)² − 1) in place of 3 at another) against the
+    continuum.
+
+    Parameters
+    ----------
+    family : DomainFamily
+        ``family(T)`` is the problem on the uniform shift-closed mesh of T; in the scope of
+        :func:`fitted_scope`.
+    T_start, T_stop : float
+        The start (``--from``) and the other end (``--to``), either order.
+    start : Solution, optional
+        The uniform-mesh solution at the lower end of the range (its solve is not repeated).
+    options : ContinuationOptions, optional
+        ``tol`` (the certificate), ``max_steps`` (at most this many points), ``n_eigs`` and the
+        stability's other settings.
+    dT : float, optional
+        The step between points (default :data:`FITTED_STEP`).
+    progress : callable, optional
+        Called with ``{'points', 'special_points', 'types', 'branch', 'param'}`` after each point.
+
+    Returns
+    -------
+    (ContinuationResult, callable)
+        The result, and ``problem_at(T)`` of its points: the problem on the fitted mesh of each
+        point's T (the uniform one before contact).
+
+    Raises
+    ------
+    ValueError
+        The problem is outside :func:`fitted_scope`.
+
+    Examples
+    --------
+    >>> import rodopt
+    >>> from rodopt.continuation import DomainFamily
+    >>> fam = DomainFamily(rodopt.Problem(rodopt.make_model("simple"), rodopt.make_mesh(2.5, 50)))
+    >>> res, _ = continue_in_T(fam, 2.5, 5.0)
+    >>> [(e.event.change, e.event.P_after, round(e.param, 4)) for e in res.events]
+    [('onset', 1, 2.7288), ('split', 1, 3.6339), ('p_change', 2, 4.6339)]
+    """
+    from .continuation import Branch, BranchPoint, ContinuationOptions, ContinuationResult, Event, SpecialPoint
+    from .continuation import stability
+    opts = options if options is not None else ContinuationOptions()
+    why = fitted_scope(family.problem, start, T_stop > T_start)
+    if why is not None:
+        raise ValueError(f"the continuation in T on the fitted system does not apply: {why}")
+    convex = family.problem.convex
+    t0 = time.perf_counter()
+    lo, hi = min(T_start, T_stop), max(T_start, T_stop)
+    step = FITTED_STEP if dT is None else float(dT)
+
+    def tell(br: FittedBranch) -> None:
+        if progress is not None:
+            progress({"points": len(br.points) + len(br.events), "special_points": len(br.events),
+                      "types": {"event": len(br.events)} if br.events else {}, "branch": 0,
+                      "param": br.points[-1]["T"]})
+    if convex:
+        br = follow_T(family(lo), lo, hi, step, max_points=opts.max_steps, start_solution=start, progress=tell)
+    else:
+        # the branch through the start (a nonconvex energy has other minima at the same T)
+        try:
+            first = fit(start, family(T_start))
+        except FitError as exc:
+            raise ValueError(f"continuation start: the start could not be fitted on the structure-fitted system "
+                             f"({exc})") from None
+        br = follow_T(family(T_start), T_start, T_stop, step, max_points=opts.max_steps, start=first,
+                      start_uniform=start, convex_only=False, progress=tell)
+    if not br.points:
+        raise ValueError(f"continuation start: the fitted continuation could not start at T = {lo:.10g}: {br.reason}")
+    # the events among the points, in T
+    entries = [(p["T"], 0, p) for p in br.points] + [(e["T"], 1, e) for e in br.events]
+    entries.sort(key=lambda t: (t[0], t[1]))
+    if T_start > T_stop:
+        entries.reverse()
+    sign = 1.0 if T_stop > T_start else -1.0
+    points, specials, problems, cut = [], [], {}, None
+    for T, is_event, rec in entries:
+        if is_event:
+            fd = rec["fit"]
+            pt = {"fit": fd}
+            prob, sol = fd.problem, fd.solution
+        else:
+            fd = rec["fit"]
+            pt = rec
+            prob, sol = (fd.problem, fd.solution) if fd is not None else (rec["problem"], rec["solution"])
+        ok, failed = _certify(pt, opts.tol)
+        # at an event the lattices merge (fewer atoms, fewer strongly active windows): P is larger and
+        # a nonconvex energy's Hessian may be negative on it, while the cone (the weakly active windows
+        # between the atoms) excludes those directions; there the face and the cone are computed
+        st = stability(prob, sol, opts, face=bool(is_event and not convex))
+        last = next((q for q in reversed(points) if q.kind != "event"), None)
+        if not convex and not is_event and last is not None and st.morse_index != last.stability.morse_index:
+            # a fold or a bifurcation between the two points: the natural-parameter steps do not
+            # follow it (the arclength continuation cell by cell of the mesh does); the branch ends
+            cut = (f"the Morse index changes from {last.stability.morse_index} to {st.morse_index} between "
+                   f"λ = {last.param:.10g} and {T:.10g} (a fold or a bifurcation, which the fitted "
+                   f"natural-parameter continuation does not follow)")
+            break
+        problems[float(T)] = prob
+        special = None
+        if is_event:
+            change, P0, P1 = _CHANGES.get(rec["kind"], ("p_change", rec["P"], rec["P"] + 1))
+            ev = Event("fitted", float(rec["T"]), float(rec["error"]), change=change, P_before=P0, P_after=P1,
+                       x0=float(rec["x0"]), coarse=float(rec["T_coarse"]), coarse_per_turn=int(rec["per_turn_coarse"]),
+                       richardson=float(rec["T_richardson"]))
+            special = len(specials)
+            specials.append(SpecialPoint("event", float(T), 0, len(points), abs(T - T_start), float(sol.energy),
+                                         float(rec["error"]), opts.locate_tol, u=sol.u, detail=ev.words(), event=ev))
+        kind = "start" if not points else "event" if is_event else "regular"
+        points.append(BranchPoint(param=float(T), s=abs(T - T_start), u=sol.u, force=sol.force, B=sol.B,
+                                  active=sol.force > 0, energy=float(sol.energy), dparam_ds=sign, stability=st,
+                                  certified=ok, failed=failed, newton_iterations=int(sol.iterations), kind=kind,
+                                  special=special, mesh=prob.mesh, windows=prob.windows))
+    if len(points) > 1 and points[-1].kind == "regular":
+        points[-1] = replace(points[-1], kind="end")
+    if cut is not None:
+        end = cut
+    elif br.reason == "reached T_stop":
+        end = f"reached λ = {T_stop:.10g}"
+    else:
+        end = (f"the point limit ({opts.max_steps} points)" if br.reason.startswith("max_points") else br.reason) + \
+            f" at λ = {br.reached:.10g}"
+        if T_start > T_stop:
+            end += f" (followed from the lower end λ = {lo:.10g} upwards: the start was not reached)"
+    ends = ("start", end)
+    branch = Branch(0, points, ends=ends)
+    res = ContinuationResult([branch], specials, points[0].mesh if points else family(T_start).mesh,
+                             points[0].windows if points else family(T_start).windows, (lo, hi), opts,
+                             seconds=time.perf_counter() - t0)
+
+    def problem_at(T: float) -> Problem:
+        got = problems.get(float(T))
+        return got if got is not None else family(T)
+    return res, problem_at
