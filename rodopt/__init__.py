@@ -35,7 +35,7 @@ from .kkt import KKTPoint  # noqa: E402
 from .mesh import Mesh, make_mesh  # noqa: E402
 from .methods import Direct, Exact, FromSimple, Homotopy, Method, Multistart, Warm  # noqa: E402
 from .models import Model, ModelError, make_model  # noqa: E402
-from .solution import HomotopyPath, Minimum, MultistartRecord, Result, Solution  # noqa: E402
+from .solution import HomotopyPath, Minimum, MultistartRecord, Result, Solution, SolvePath  # noqa: E402
 from .solve import SolverOptions  # noqa: E402
 from .theory import Prediction  # noqa: E402
 from .thickness import Thickness, ThicknessContinuation  # noqa: E402
@@ -54,7 +54,7 @@ __all__ = ["solve", "run", "analyze", "check", "crosscheck", "verify", "load", "
            "Constraint", "Windows", "Length", "Shortening", "Thickness", "ThicknessContinuation",
            "Method", "Direct", "Warm", "FromSimple", "Homotopy", "Multistart", "Exact", "Corrector", "FromCoarse",
            "SolverOptions",
-           "Solution", "Result", "HomotopyPath", "Minimum", "MultistartRecord",
+           "Solution", "Result", "SolvePath", "HomotopyPath", "Minimum", "MultistartRecord",
            "Analysis", "Check", "Diagnostics", "KKTPoint", "Prediction", "Tolerances", "__version__",
            "ContinuationResult", "follow_branch", "parameter_family", "stability", "continue_branch",
            "trace_event", "fit", "Fitted", "FittedPiece", "FitError"]

@@ -349,11 +349,6 @@ def _pieces(problem: Problem, x: np.ndarray, g: np.ndarray, atoms: np.ndarray, r
     return result
 
 
-#: Methods whose window multipliers are the discrete problem's exact ones (no polish needed):
-#: the active-set corrector's certified points, from a chain or from a coarse mesh.
-EXACT_MULTIPLIERS = ("corrector", "coarse→corrector")
-
-
 def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True, kkt: KKTPoint | None = None) -> Analysis:
     """Measure the contact force of `sol` without assuming the theorem.
 
@@ -369,7 +364,7 @@ def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True, kk
     sol : Solution
     polish_multipliers : bool
         False takes ``sol.force`` as it is (for the exact solution).  A solution of the
-        active-set corrector (``sol.method == "corrector"``) is never polished: its
+        active-set corrector (``sol.exact_multipliers``) is never polished: its
         multipliers already are the discrete problem's own, solved exactly on its active
         set and certified.  Polishing it again costs one Newton solve and gives another
         exact point of the degenerate windows inside an atom (T = 12.5 at 100 per turn: the same
@@ -382,7 +377,7 @@ def measure(problem: Problem, sol: Solution, polish_multipliers: bool = True, kk
     tols = Tolerances.for_solution(sol.tol, sol.x, sol.u, sol.zeta, h=problem.mesh.h)
     if kkt is not None:
         pass
-    elif polish_multipliers and problem.kind == ">=" and sol.method not in EXACT_MULTIPLIERS:
+    elif polish_multipliers and problem.kind == ">=" and not sol.exact_multipliers:
         kkt = polish(problem, sol.u, sol.force, tols)
     else:
         r = kkt_residual(problem, sol.u, sol.force)
@@ -660,7 +655,7 @@ NOT_DISCRETE = ("not a discrete solution: the exact continuum minimizer sampled 
 
 def exact_structure(problem: Problem, sol: Solution):
     """The :class:`~rodopt.exact.ExactSimple` behind an exact solution (None for any other method)."""
-    if sol.method != "exact":
+    if sol.discrete:
         return None
     from .exact import exact_simple
     return exact_simple(problem.mesh.T, problem.u_left)

@@ -214,7 +214,7 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
     # with a length or shortening constraint the KKT point is one of Problem (A) with
     # the tension on b (Problem.effective): the contact analysis runs on that problem
     eff = problem.effective(sol.constraints)
-    an = measure_contact(eff, sol, polish_multipliers=sol.method != "exact")
+    an = measure_contact(eff, sol, polish_multipliers=sol.discrete)
     B_free = unconstrained_min_window(problem, sol, an) if unconstrained else None
     refine = bool(solver.get("refine_check", False)) if refine is None else refine
     diag = diagnose(problem, sol, an, refine=refine, options=SolverOptions(tol=sol.tol)) if diagnostics else None

@@ -540,7 +540,7 @@ def _solve(args) -> int:
               f"apply (rodopt check {out})")
     elif an is not None and not args.quiet:
         theory = an.theory_passed
-        exact = sol.method == "exact"
+        exact = not sol.discrete
         print(f"  {'continuum certificate' if exact else 'certificate'} {'passed' if an.certificate.passed else 'FAILED'}"
               "; theory checks: "
               + ("all applicable passed" if theory else "the theorem does not apply" if theory is None else

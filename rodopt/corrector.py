@@ -56,7 +56,7 @@ from .contact import contact_intervals
 from .kkt import START_FRACTION, energy_derivatives, kkt_residual, second_order
 from .mesh import make_mesh, primitive, window_matrix
 from .methods import Direct, Method, Warm
-from .solution import Result, Solution
+from .solution import Result, Solution, SolvePath
 from .solve import SolverOptions, checked, solve_problem
 from .tolerances import Tolerances
 from .transcribe import Problem
@@ -918,7 +918,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
                    energy=float(energy_u), result=Result.SUCCESS, status="Corrector_Succeeded",
                    iterations=stats["linear_solves"], build_seconds=0.0, solve_seconds=seconds, tol=tol,
                    per_turn=mesh.per_turn,
-                   method="corrector")
+                   method="corrector", path=SolvePath.CORRECTOR, exact_multipliers=True)
     sol = checked(problem, sol)
     if not sol.success:                                  # (the certificate already checked the windows)
         return None, CorrectorStats("corrector", reason=f"re-check failed: {sol.result.value}", residual=res,
@@ -970,11 +970,11 @@ class Corrector(Method):
             sol = Warm(map_guess(self.previous, problem.mesh.x, problem.mesh.T)).solve(problem, options)
             its += sol.iterations
             if sol.success:
-                return replace(sol, method="corrector→ipopt"), \
+                return replace(sol, method="corrector→ipopt", path=SolvePath.CORRECTOR_IPOPT), \
                     replace(st, path="corrector→ipopt", fallback_seconds=time.perf_counter() - t1, ipopt_iterations=its)
         sol = (self.cold or Direct()).solve(problem, options)
         its += sol.iterations
-        return replace(sol, method="corrector→cold"), \
+        return replace(sol, method="corrector→cold", path=SolvePath.COLD), \
             replace(st, path="corrector→cold", fallback_seconds=time.perf_counter() - t1, ipopt_iterations=its)
 
 
@@ -1097,7 +1097,7 @@ class FromCoarse(Method):
             # its atoms start too far off, see STRETCH_ABOVE)
             t1 = time.perf_counter()
             sol = Direct().solve(problem, options)
-            return replace(sol, method="coarse→corrector→cold"), CorrectorStats(
+            return replace(sol, method="coarse→corrector→cold", path=SolvePath.COLD), CorrectorStats(
                 "coarse→corrector→cold", reason=reason, seconds=time.perf_counter() - t0, stretched_from=float(Ts),
                 fallback_seconds=time.perf_counter() - t1, ipopt_iterations=sol.iterations)
         n = self.per_turn or coarse_per_turn(mesh.per_turn)

@@ -68,7 +68,7 @@ def fitted_contact(problem: Problem, sol: Solution) -> dict:
     """
     if not sol.success:
         return _not("the solve was not successful")
-    if sol.method == "exact":
+    if not sol.discrete:
         return _not("the exact method's solution is the continuum's (nothing to refit)")
     if not sol.force.size or not np.any(sol.force > 0):
         return _not("no contact")

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import Analysis, Diagnostics
-from .solution import HomotopyPath, HomotopyStep, Minimum, MultistartRecord, Result, Solution
+from .solution import HomotopyPath, HomotopyStep, Minimum, MultistartRecord, Result, Solution, SolvePath
 
 #: Version of the solution.nc layout (attribute ``rodopt_format_version``).
 FORMAT_VERSION = 1
@@ -104,6 +104,8 @@ def _solution_block(sol: Solution) -> dict:
         "result": sol.result.value,
         "message": sol.message,
         "method": sol.method,
+        "solve_path": sol.path.value,
+        "exact_multipliers": sol.exact_multipliers,
         "energy": sol.energy,
         "T": sol.T,
         "per_turn": sol.per_turn,
@@ -244,6 +246,8 @@ def _solution_contents(sol: Solution, an: Analysis | None = None, extra_info: di
         "status": sol.status,
         "message": sol.message,
         "method": sol.method,
+        "solve_path": sol.path.value,
+        "exact_multipliers": int(sol.exact_multipliers),
         "iterations": int(sol.iterations),
         "build_seconds": float(sol.build_seconds),
         "solve_seconds": float(sol.solve_seconds),
@@ -445,13 +449,18 @@ def load_point(path: str | os.PathLike) -> tuple[Solution, dict]:
     if why:
         raise invalid(why)
     try:
+        # the path and the multipliers' kind were added in 0.2; an older file's follow from its method
+        method = str(ds.attrs.get("method", "direct"))
+        solve_path = SolvePath.of_file(ds.attrs.get("solve_path"), method)
         sol = Solution(**kw, energy=float(ds.attrs["energy"]), result=Result(ds.attrs["result"]),
                        status=str(ds.attrs["status"]), iterations=int(ds.attrs["iterations"]),
                        build_seconds=float(ds.attrs["build_seconds"]),
                        solve_seconds=float(ds.attrs["solve_seconds"]),
                        tol=float(ds.attrs["tol"]), per_turn=int(ds.attrs["per_turn"]),
                        config=config, versions=versions,
-                       method=str(ds.attrs.get("method", "direct")), **_records(info))
+                       method=method, path=solve_path,
+                       exact_multipliers=bool(int(ds.attrs.get("exact_multipliers", solve_path is SolvePath.CORRECTOR))),
+                       **_records(info))
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise invalid(f"{type(exc).__name__}: {str(exc)[:200]}") from None
     extra = {k: v for k, v in info.items() if k not in ("constraint", "start", "multistart")}

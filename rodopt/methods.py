@@ -26,7 +26,7 @@ from .diagnostics import diagnose
 from .exact import exact_simple
 from .mesh import window_integrals
 from .models import make_model
-from .solution import HomotopyPath, HomotopyStep, Minimum, MultistartRecord, Result, Solution
+from .solution import HomotopyPath, HomotopyStep, Minimum, MultistartRecord, Result, Solution, SolvePath
 from .solve import SolverOptions, linear_start, solve_problem
 from .tolerances import Tolerances
 from .transcribe import Problem
@@ -250,4 +250,4 @@ class Exact(Method):
                         B=window_integrals(x, None, pairs, zeta), force=force, energy=ex.energy,
                         result=Result.SUCCESS, status=f"exact ({ex.regime})", iterations=0,
                         build_seconds=0.0, solve_seconds=time.perf_counter() - t0, tol=options.tol,
-                        per_turn=problem.mesh.per_turn, method=self.name)
+                        per_turn=problem.mesh.per_turn, method=self.name, path=SolvePath.CLOSED_FORM)

@@ -14,7 +14,7 @@ import numpy as np
 from .contact import contact_intervals
 from .tolerances import Tolerances
 
-__all__ = ["Result", "Solution", "HomotopyStep", "HomotopyPath", "Minimum", "MultistartRecord", "IPOPT_STATUS"]
+__all__ = ["Result", "SolvePath", "Solution", "HomotopyStep", "HomotopyPath", "Minimum", "MultistartRecord", "IPOPT_STATUS"]
 
 
 class Result(enum.Enum):
@@ -73,6 +73,51 @@ IPOPT_STATUS = {
     "Invalid_Number_Detected": Result.INVALID_NUMBER,
     "Diverging_Iterates": Result.DIVERGING,
 }
+
+class SolvePath(enum.Enum):
+    """How a :class:`Solution`'s point was reached: what later stages may rely on, typed.
+
+    ``Solution.method`` names the method (a free string, kept in every file); the path says
+    which kind of solver produced the point, so that no stage keys its behaviour on a name.
+
+    IPOPT
+        An interior-point solve (:class:`~rodopt.methods.Direct`, ``Warm``, ``Homotopy``, …),
+        also the warm fallback of a chain that was not the corrector's.
+    CORRECTOR
+        The active-set corrector's certified point (:func:`rodopt.corrector.correct`), from a
+        previous point or from a coarse mesh: its multipliers solve the discrete KKT system
+        on their active set exactly.
+    CORRECTOR_IPOPT
+        The corrector could not take the step; IPOPT started warm from the mapped previous point.
+    COLD
+        A warm route (corrector, then IPOPT) failed and the cold method solved from scratch.
+    CLOSED_FORM
+        The exact continuum minimizer sampled at the nodes (:class:`~rodopt.methods.Exact`):
+        not a discrete solution.
+    """
+
+    IPOPT = "ipopt"
+    CORRECTOR = "corrector"
+    CORRECTOR_IPOPT = "corrector→ipopt"
+    COLD = "cold"
+    CLOSED_FORM = "closed-form"
+
+    @classmethod
+    def of_file(cls, value: str | None, method: str) -> "SolvePath":
+        """The path a file records, or for a file written before the path was (``method`` only) the one
+        its method name implies: the one place a method string is read, for older files."""
+        if value:
+            return cls(value)
+        if method == "exact":
+            return cls.CLOSED_FORM
+        if method.endswith("→cold"):
+            return cls.COLD
+        if method.endswith("→ipopt"):
+            return cls.CORRECTOR_IPOPT
+        if method in ("corrector", "coarse→corrector"):
+            return cls.CORRECTOR
+        return cls.IPOPT
+
 
 @dataclass(frozen=True)
 class HomotopyStep:
@@ -170,11 +215,18 @@ class Solution:
     multistart : MultistartRecord or None
         The minima of a multistart.
     method : str
-        The method that produced it (``direct``, ``warm``, ``homotopy``, ``multistart``, ``exact``).
+        The method that produced it (``direct``, ``warm``, ``homotopy``, ``multistart``, ``exact``,
+        ``corrector→ipopt``, …): a name for people and files; no stage reads it.
     saddle : dict or None
         When ``rodopt solve`` (:func:`rodopt.api.run`) found a proven saddle and left it: the
         saddle's energy, eigenvalue and Morse index, the steps u ± εv tried and whether the
         minimizer reached is this solution (``escaped``).
+    path : SolvePath
+        The kind of solver that produced the point (:class:`SolvePath`).
+    exact_multipliers : bool
+        ``force`` holds the discrete problem's exact window multipliers (solved on their active
+        set and certified, as the corrector's are): the analysis takes them as they are instead
+        of polishing them.
     """
 
     x: np.ndarray
@@ -199,6 +251,8 @@ class Solution:
     multistart: MultistartRecord | None = None
     method: str = "direct"
     saddle: dict | None = None
+    path: SolvePath = SolvePath.IPOPT
+    exact_multipliers: bool = False
 
     @property
     def success(self) -> bool:
@@ -207,6 +261,11 @@ class Solution:
     @property
     def message(self) -> str:
         return self.result.message
+
+    @property
+    def discrete(self) -> bool:
+        """A solution of the discrete problem (False for the sampled continuum minimizer of ``Exact``)."""
+        return self.path is not SolvePath.CLOSED_FORM
 
     @property
     def T(self) -> float:

@@ -52,6 +52,7 @@ from .corrector import Corrector
 from .fitted import FitError, fit, fit_event
 from .fitted_continuation import follow_T
 from .mesh import make_mesh
+from .solution import SolvePath
 from .solve import deferred
 from .workers import (DASK_NO_WORKERS_SECONDS, LOCK_FILE, MAX_POOL_LOSSES, FolderBusy,  # noqa: F401 (re-exported)
                       WorkersLost, folder_lock as _folder_lock, run_tasks as _run_tasks)
@@ -194,7 +195,7 @@ def _solve_point(cfg: Config, prev, warm: bool, max_rounds: int | None = None):
         rounds = {} if max_rounds is None else {"max_rounds": max_rounds}
         sol, st = Corrector(prev, cold=setup.method, **rounds).solve_with_stats(problem, options)
         return problem, replace(sol, config=cfg.to_dict(), versions=versions()), \
-            sol.method != "corrector→cold", st.linear_solves
+            sol.path is not SolvePath.COLD, st.linear_solves
     sol = setup.method.solve(problem, options)
     return problem, replace(sol, config=cfg.to_dict(), versions=versions()), False, None
 
