@@ -17,6 +17,7 @@ import numpy as np
 
 from .config import Config, ConfigError
 from .corrector import default_method
+from .diagnostics import assess_end_state
 from .constraints import CONSTRAINTS, Windows
 from .io import load
 from .mesh import make_mesh
@@ -168,7 +169,8 @@ def build(cfg: Config) -> Setup:
     method = _start(cfg, problem)
     if s.multistart:
         label = "initial guess: " + s.initial_guess
-        method = Multistart(s.multistart, s.seed, method, refine=s.refine_check, label=label)
+        method = Multistart(s.multistart, s.seed, method, refine=s.refine_check, label=label,
+                            assess=assess_end_state)
     if cfg.constraint.thickness is not None:
         # a thick rod from the thin solution, pairing each node with its closest partners
         method = ThicknessContinuation(start=method)

@@ -22,7 +22,7 @@ from .solve import SolverOptions, solve_problem
 from .theory import coil_stability
 from .tolerances import Tolerances
 
-__all__ = ["diagnose", "escape_threshold", "A_DROP", "REFINE_TOL"]
+__all__ = ["diagnose", "assess_end_state", "escape_threshold", "A_DROP", "REFINE_TOL"]
 
 #: ``|u|`` is an escape once a(u) has fallen below this fraction of a(0).
 A_DROP = 1e-3
@@ -118,3 +118,14 @@ def diagnose(problem, sol, an: Analysis | None = None, refine: bool = False,
                        second_order_reason=None if so is None else so.reason,
                        morse_index=None if so is None else so.morse_index,
                        saddle_direction=None if so is None else so.direction)
+
+
+def assess_end_state(problem, sol, options: SolverOptions | None = None, refine: bool = False):
+    """(atoms, :class:`~rodopt.analysis.Diagnostics`) of one end state of a multistart.
+
+    The judgement :class:`~rodopt.methods.Multistart` is given (its ``assess``): the contact
+    force measured on the effective problem (None atoms for a failed solve) and :func:`diagnose`.
+    """
+    an = measure(problem.effective(sol.constraints), sol) if sol.success else None
+    d = diagnose(problem, sol, an, refine=refine, options=options)
+    return (len(an.atoms) if an is not None else None), d

@@ -17,12 +17,11 @@ A new method (continuation, an active-set corrector) is one more class here.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .analysis import measure
-from .diagnostics import diagnose
 from .exact import exact_simple
 from .mesh import window_integrals
 from .models import make_model
@@ -32,7 +31,7 @@ from .tolerances import Tolerances
 from .transcribe import Problem
 
 __all__ = ["Method", "Direct", "Warm", "FromSimple", "Homotopy", "Multistart", "Exact", "perturbed_starts",
-           "SAME_MINIMUM"]
+           "SAME_MINIMUM", "NOT_ASSESSED"]
 
 
 class Method:
@@ -153,13 +152,19 @@ def perturbed_starts(problem: Problem, count: int, seed: int = 0, amplitude: flo
 #: Two end states are the same minimum if their energies agree to this (relative) and their atoms match.
 SAME_MINIMUM = 1e-6
 
+#: The reason a :class:`Multistart` without `assess` records for each end state.
+NOT_ASSESSED = "not diagnosed (Multistart without assess): told apart by success and energy only"
+
 
 @dataclass(frozen=True)
 class Multistart(Method):
     """`inner` plus `k` smooth random starts (:func:`perturbed_starts`); the best non-degenerate end state wins.
 
-    Each end state is measured and diagnosed (escape, box, second order); the solution's
-    ``multistart`` lists the distinct ones (:class:`~rodopt.solution.Minimum`), best first.
+    Each end state is judged by `assess` (:func:`rodopt.diagnostics.assess_end_state`: measured
+    and diagnosed — escape, box, second order); the solution's ``multistart`` lists the distinct
+    ones (:class:`~rodopt.solution.Minimum`), best first.  The diagnosis is passed in, not
+    called from here, so that the methods stand below the analysis that judges their results
+    (:func:`rodopt.build.build` passes it for ``solver.multistart``).
 
     Parameters
     ----------
@@ -168,9 +173,14 @@ class Multistart(Method):
     inner : Method, optional
         The first start (default :class:`Direct`).
     refine : bool
-        Also re-solve each end state on a 2× finer mesh in the diagnosis.
+        Also re-solve each end state on a 2× finer mesh in the diagnosis (passed to `assess`).
     label : str
         How the inner start is named in the record.
+    assess : callable, optional
+        ``assess(problem, sol, options, refine) -> (atoms, diagnostics)``: the number of atoms
+        (None when not measured) and a :class:`~rodopt.analysis.Diagnostics`.  Without it the
+        end states are told apart by success and energy alone, and each record says so in its
+        ``reasons`` (nothing is called degenerate that was not diagnosed).
     """
 
     k: int = 8
@@ -178,6 +188,7 @@ class Multistart(Method):
     inner: Method | None = None
     refine: bool = False
     label: str = "initial guess: constant"
+    assess: Callable | None = None
     name = "multistart"
 
     def solve(self, problem, options=None):
@@ -188,11 +199,15 @@ class Multistart(Method):
         minima, sols = [], []
         for label, method in starts:
             sol = method.solve(problem, options)
-            an = measure(problem.effective(sol.constraints), sol) if sol.success else None
-            d = diagnose(problem, sol, an, refine=self.refine, options=options)
-            rec = Minimum(sol.energy, sol.success, float(sol.u.min()), float(sol.u.max()), d.u_max_abs,
-                          len(an.atoms) if an is not None else None, d.degenerate, d.reasons,
-                          d.min_reduced_hessian_eig, d.local_min, sol.iterations, [label])
+            if self.assess is None:
+                rec = Minimum(sol.energy, sol.success, float(sol.u.min()), float(sol.u.max()),
+                              float(np.abs(sol.u).max()), None, False, [NOT_ASSESSED], None, None,
+                              sol.iterations, [label])
+            else:
+                atoms, d = self.assess(problem, sol, options, self.refine)
+                rec = Minimum(sol.energy, sol.success, float(sol.u.min()), float(sol.u.max()), d.u_max_abs,
+                              atoms, d.degenerate, d.reasons, d.min_reduced_hessian_eig, d.local_min,
+                              sol.iterations, [label])
             same = next((m for m in minima if m.success == rec.success and m.atoms == rec.atoms
                          and abs(m.energy - rec.energy) <= SAME_MINIMUM * max(1.0, abs(rec.energy))), None)
             if same is not None:

@@ -155,6 +155,42 @@ def test_the_package_imports_flow_one_way():
             visit(m, [])
 
 
+def _layers() -> dict:
+    """The import graph with each subpackage as one node: {layer: layers it imports}."""
+    mods: dict = {}
+    for m, p in _modules().items():
+        mods.setdefault(m.split(".")[0], set()).update(t.split(".")[0] for t in _imports(p))
+    return {m: targets - {m} for m, targets in mods.items()}
+
+
+def _floors(graph: dict) -> tuple[int, list]:
+    """The longest import chain of `graph` (acyclic): its length in modules, and the chain, top first."""
+    memo: dict = {}
+
+    def chain(m):
+        if m not in memo:
+            memo[m] = [m] + max((chain(n) for n in graph.get(m, ()) if n in graph), key=len, default=[])
+        return memo[m]
+
+    top = max((chain(m) for m in graph), key=len)
+    return len(top), top
+
+
+#: The longest import chain between rodopt's layers (a subpackage counts once) is at most this
+#: many modules.  17 before Multistart was given its diagnosis; what stands between this and
+#: 11 is listed in docs/architecture.rst ("The import picture").
+MAX_FLOORS = 15
+
+
+def test_the_import_picture_has_at_most_max_floors():
+    n, chain = _floors(_layers())
+    assert n <= MAX_FLOORS, " -> ".join(chain)
+    # the methods stand below the analysis that judges their results (Multistart is given it)
+    assert not {"analysis", "diagnostics"} & _layers()["methods"]
+    # the floor count itself: a planted chain of four, and a branch that does not lengthen it
+    assert _floors({"a": {"b", "d"}, "b": {"c"}, "c": {"d"}, "d": set(), "e": {"d"}}) == (4, ["a", "b", "c", "d"])
+
+
 #: No module of the package is longer than this (one concept per module).
 MAX_MODULE_LINES = 1200
 

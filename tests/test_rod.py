@@ -64,6 +64,22 @@ def test_multistart_finds_the_coil_and_flags_the_escapes():
     assert np.abs(sol.u).max() <= 1.5
 
 
+def test_multistart_is_given_its_diagnosis_and_without_one_says_so():
+    """The diagnosis is passed in (the methods stand below the analysis): with it the escapes are
+    flagged, without it nothing is called degenerate and every record says it was not diagnosed."""
+    from dataclasses import replace
+    from rodopt.methods import NOT_ASSESSED, Multistart
+    setup = build(rod_config(20, multistart=2, seed=0))
+    assert isinstance(setup.method, Multistart) and setup.method.assess is not None
+    judged = setup.method.solve(setup.problem, setup.options).multistart.minima
+    bare = replace(setup.method, assess=None).solve(setup.problem, setup.options).multistart.minima
+    assert any(m.degenerate for m in judged) and all(m.atoms is not None for m in judged if m.success)
+    assert not any(m.degenerate for m in bare) and all(m.reasons == [NOT_ASSESSED] for m in bare)
+    assert all(m.atoms is None and m.local_min is None for m in bare)
+    # the same end states, told apart by energy: the lowest energies agree
+    assert min(m.energy for m in bare) == pytest.approx(min(m.energy for m in judged), rel=1e-9)
+
+
 def test_planted_escape_is_degenerate_and_the_refinement_disagrees():
     p = build_problem(rod_config(30))          # (at 40 per turn this start happens to find the coil)
     sol = solve_problem(p, guess=escape_start(p))
