@@ -244,7 +244,8 @@ def continuation_keys(cfg: Config, mesh: bool = True) -> list[str]:
             + integral + ([T_KEY] if mesh and not integral else []))
 
 
-def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh: bool = True) -> None:
+def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh: bool = True,
+                           two_parameter: bool = False) -> None:
     """Refuse a key (or a configuration) continuation cannot follow, with a message naming the key.
 
     Supported: ``model.params.NAME`` (a preset's parameter or one of a custom model's
@@ -253,11 +254,12 @@ def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh:
     branch is followed cell by cell of the shift-closed mesh
     (:class:`rodopt.continuation.DomainFamily`).  The other keys that change the mesh
     (``mesh.*``, ``constraint.window``; ``domain.T`` without `mesh`) are refused with the
-    advice to sweep them; so are unknown keys, keys that do not hold one number, and
-    configurations with what continuation does not handle (a thickness constraint,
-    ``solver.bounds``, ``solver.symmetric``).  With a length or shortening constraint its value
-    (``constraint.length``, ``constraint.shortening``) is a key too, and the others are followed
-    with it held, but ``domain.T`` is refused (the tension is carried on a fixed mesh only).
+    advice to sweep them; so are unknown keys and keys that do not hold one number.  With a
+    length or shortening constraint its value (``constraint.length``, ``constraint.shortening``)
+    is a key too.  Whether the configuration's problem can be followed at all (a thickness
+    constraint, ``solver.bounds``, ``solver.symmetric``, equality windows in T, a length in T or
+    in two parameters — `two_parameter`) is the family's to say:
+    :func:`rodopt.continuation.family_refusal` gives the reason, reported with the key.
 
     Raises
     ------
@@ -268,13 +270,6 @@ def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh:
     listed = ", ".join(valid)
     if not isinstance(key, str) or not key:
         raise ConfigError(f"{option}: expected a configuration key such as {valid[0]}, got {key!r}")
-    c = cfg.constraint
-    integral = [k for k in INTEGRAL_KEYS if getattr(c, k.split(".", 1)[1]) is not None]
-    if key == T_KEY and mesh and integral:
-        # the tension unknown is carried on a fixed mesh only; in T each cell of the mesh is a family
-        raise ConfigError(f"{integral[0]}: continuation in {key} does not handle a length or shortening "
-                          f"constraint (got {getattr(c, integral[0].split('.', 1)[1]):g}); use `rodopt sweep` "
-                          f"with T, or drop {integral[0]}")
     if (key in MESH_KEYS and not (mesh and key == T_KEY)) or (key.startswith("mesh.") and key in _config_keys()):
         how = {"domain.T": "a sweep section with T: {start, stop, step}",
                "mesh.per_turn": "a sweep section with per_turn: [values]"}.get(
@@ -290,7 +285,7 @@ def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh:
             raise ConfigError(f"{option} {key}: model {cfg.model.name!r} has no parameter {name!r}; "
                               + (f"valid: {', '.join('model.params.' + n for n in names)}" if names else
                                  "it takes none (continue in domain.u_left, domain.u_right or domain.ends)"))
-    elif key not in valid:
+    elif key not in valid and not (key == T_KEY and mesh):   # (in T with a length: refused below)
         known = _config_keys()
         if key in known and known[key]:
             why = (f"the configuration has no {key} (set it to continue in its value)" if key in INTEGRAL_KEYS else
@@ -304,19 +299,11 @@ def check_continuation_key(cfg: Config, key: str, option: str = "--param", mesh:
         close = difflib.get_close_matches(key, valid + [k for k in known if known[k]], n=1)
         raise ConfigError(f"{option} {key}: unknown key" + (f"; did you mean {close[0]!r}?" if close else "")
                           + f" (valid keys: {listed})")
-    c, s = cfg.constraint, cfg.solver
-    if key == T_KEY and mesh and c.kind == "=":
-        raise ConfigError(f"constraint.kind: continuation in {key} does not handle equality windows (got '='): at "
-                          "each cell boundary of the mesh two windows come together, and as equalities their "
-                          "multipliers grow without bound there; use kind '>=' or 'none', or `rodopt sweep`")
-    if c.thickness is not None:
-        raise ConfigError(f"constraint.thickness: continuation does not handle a thick rod; drop "
-                          f"constraint.thickness (got {c.thickness:g}) to continue in {key}")
-    if s.bounds is not None:
-        raise ConfigError(f"solver.bounds: continuation does not handle box bounds on u (got {list(s.bounds)})")
-    if s.symmetric:
-        raise ConfigError("solver.symmetric: continuation does not handle the symmetric reduction (got true); "
-                          "a mirror-symmetric problem is detected and its bifurcations classified without it")
+    # what the configuration's problem asks of continuation: the family's own statement
+    from .continuation import family_refusal
+    why = family_refusal(build_problem(cfg), in_T=key == T_KEY and mesh, two_parameter=two_parameter)
+    if why is not None:
+        raise ConfigError(f"{why} ({option} {key})")
 
 
 def with_value(cfg: Config, key: str, value: float) -> Config:
@@ -460,13 +447,8 @@ def check_continuation_keys2(cfg: Config, key: str, key2: str) -> None:
     ------
     ConfigError
     """
-    check_continuation_key(cfg, key, "--param", mesh=False)
-    check_continuation_key(cfg, key2, "--param2", mesh=False)
-    for name in INTEGRAL_KEYS:
-        value = getattr(cfg.constraint, name.split(".", 1)[1])
-        if value is not None:       # the tension unknown is the one-parameter continuer's only
-            raise ConfigError(f"{name}: a two-parameter continuation does not handle a length or shortening "
-                              f"constraint (got {value:g}); continue in one parameter, or drop {name}")
+    check_continuation_key(cfg, key, "--param", mesh=False, two_parameter=True)
+    check_continuation_key(cfg, key2, "--param2", mesh=False, two_parameter=True)
     if key == key2:
         raise ConfigError(f"--param2 {key2}: the same key as --param; a two-parameter continuation needs two "
                           f"different keys (valid: {', '.join(continuation_keys(cfg, mesh=False))})")

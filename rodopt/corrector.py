@@ -61,7 +61,7 @@ from .solve import SolverOptions, checked, solve_problem
 from .tolerances import Tolerances
 from .transcribe import Problem
 
-__all__ = ["Corrector", "FromCoarse", "default_method", "COARSE_MAX_NODES", "CorrectorStats", "Atoms", "correct", "map_active", "map_guess", "atoms_of",
+__all__ = ["Corrector", "FromCoarse", "default_method", "not_from_coarse", "refusal", "COARSE_MAX_NODES", "CorrectorStats", "Atoms", "correct", "map_active", "map_guess", "atoms_of",
            "previous_active", "coarse_per_turn", "stretch_active", "STRETCH_ABOVE", "STRETCH_BASE"]
 
 #: Active-set rounds before the corrector gives up (T = 4 … 43.5 at 100 per turn: 0–2 at most
@@ -744,14 +744,26 @@ def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float,
     return drop, add
 
 
-def _applicable(problem: Problem, previous: Solution) -> str | None:
-    """Why the corrector cannot take this step (None when it can)."""
+def refusal(problem: Problem) -> str | None:
+    """Why the corrector cannot solve `problem` from any previous point (None when it can):
+    :meth:`Corrector.accepts`, the one statement of its scope."""
     if problem.kind != ">=" or len(problem.constraints) != 1:
-        return "the corrector handles Problem (A) with '>=' windows and no other constraint"
+        others = [c.name for c in problem.constraints if c.name != "windows"]
+        return ("the corrector handles Problem (A) with '>=' windows and no other constraint (got "
+                + (", ".join(others) if others else f"windows of kind {problem.kind!r}") + ")")
     if problem.symmetric:
         return "the corrector does not handle the symmetric reduction"
     if np.isfinite(problem.bounds[0]) or np.isfinite(problem.bounds[1]):
         return "the corrector does not handle box bounds on u"
+    return None
+
+
+def _applicable(problem: Problem, previous: Solution) -> str | None:
+    """Why the corrector cannot take this step (None when it can): its :func:`refusal` of the problem,
+    then what it needs of the previous point."""
+    why = refusal(problem)
+    if why is not None:
+        return why
     if previous is None or not previous.success:
         return "no successful previous point"
     if previous.force.size != previous.window_start.size or previous.window_start.size == 0:
@@ -955,6 +967,9 @@ class Corrector(Method):
     max_rounds: int = MAX_ROUNDS
     name = "corrector"
 
+    def accepts(self, problem):
+        return refusal(problem)
+
     def solve(self, problem, options=None):
         return self.solve_with_stats(problem, options)[0]
 
@@ -965,16 +980,19 @@ class Corrector(Method):
         sol, st = correct(problem, self.previous, options, self.before, self.max_rounds)
         if sol is not None:
             return sol, st
+        # a refusal (not a failed step) is reported on the solution the fallback gives
+        why = self.accepts(problem)
+        declined = {self.name: why} if why is not None else {}
         t1, its = time.perf_counter(), 0
         if self.previous is not None and self.previous.success:
             sol = Warm(map_guess(self.previous, problem.mesh.x, problem.mesh.T)).solve(problem, options)
             its += sol.iterations
             if sol.success:
-                return replace(sol, method="corrector→ipopt", path=SolvePath.CORRECTOR_IPOPT), \
+                return replace(sol, method="corrector→ipopt", path=SolvePath.CORRECTOR_IPOPT, declined=declined), \
                     replace(st, path="corrector→ipopt", fallback_seconds=time.perf_counter() - t1, ipopt_iterations=its)
         sol = (self.cold or Direct()).solve(problem, options)
         its += sol.iterations
-        return replace(sol, method="corrector→cold", path=SolvePath.COLD), \
+        return replace(sol, method="corrector→cold", path=SolvePath.COLD, declined=declined), \
             replace(st, path="corrector→cold", fallback_seconds=time.perf_counter() - t1, ipopt_iterations=its)
 
 
@@ -1006,14 +1024,31 @@ def default_method(problem: Problem) -> Method:
     level is a quarter of them, at least 25) and at most :data:`COARSE_MAX_NODES` nodes (None:
     no limit); IPOPT (Direct) otherwise.
     """
+    return FromCoarse() if not_from_coarse(problem) is None else Direct()
+
+
+def not_from_coarse(problem: Problem) -> str | None:
+    """Why :func:`default_method` does not take :class:`FromCoarse` for `problem` (None when it does).
+
+    The two-level path must accept the problem (:meth:`FromCoarse.accepts`: the corrector's scope)
+    and be the faster one, which it is measured to be (``benchmarks/peers.py --goal``) for a
+    convex quadratic energy on a mesh at least twice as fine as the coarse level, up to
+    :data:`COARSE_MAX_NODES` nodes, with windows.
+    """
+    why = FromCoarse().accepts(problem)
+    if why is not None:
+        return why
     m = problem.mesh
-    qp = bool(getattr(problem.model, "quadratic", False)) and problem.convex
-    plain = problem.kind == ">=" and len(problem.constraints) == 1 and not problem.symmetric and \
-        not (np.isfinite(problem.bounds[0]) or np.isfinite(problem.bounds[1]))
-    if qp and plain and m.per_turn >= 2 * coarse_per_turn(m.per_turn) and \
-            (COARSE_MAX_NODES is None or m.n <= COARSE_MAX_NODES) and m.pairs.size:
-        return FromCoarse()
-    return Direct()
+    if not (bool(getattr(problem.model, "quadratic", False)) and problem.convex):
+        return "the energy is not a convex quadratic"
+    if m.per_turn < 2 * coarse_per_turn(m.per_turn):
+        return (f"the mesh ({m.per_turn} per turn) is not twice as fine as the coarse level "
+                f"({coarse_per_turn(m.per_turn)} per turn)")
+    if COARSE_MAX_NODES is not None and m.n > COARSE_MAX_NODES:
+        return f"{m.n} nodes, above COARSE_MAX_NODES = {COARSE_MAX_NODES}"
+    if not m.pairs.size:
+        return "the mesh has no windows"
+    return None
 
 
 def coarse_per_turn(per_turn: int) -> int:
@@ -1058,6 +1093,10 @@ class FromCoarse(Method):
     max_rounds: int = MAX_ROUNDS_COARSE
     stretch_above: float | None = STRETCH_ABOVE
     name = "coarse→corrector"
+
+    def accepts(self, problem):
+        # beyond the corrector's scope the two levels would be IPOPT twice
+        return refusal(problem)
 
     def solve(self, problem, options=None):
         return self.solve_with_stats(problem, options)[0]

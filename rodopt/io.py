@@ -342,7 +342,7 @@ def write_solution(path: str | os.PathLike, sol: Solution, an: Analysis | None =
 
 def _records(info: dict) -> dict:
     """Typed records from the ``info`` attribute."""
-    out = {"constraints": dict(info.get("constraint", {}))}
+    out = {"constraints": dict(info.get("constraint", {})), "declined": dict(info.get("declined", {}))}
     st = info.get("start")
     if st:
         out["start"] = HomotopyPath(st["steps"], [HomotopyStep(**p) for p in st["path"]], st["contact_lost_at"],
@@ -463,7 +463,7 @@ def load_point(path: str | os.PathLike) -> tuple[Solution, dict]:
                        **_records(info))
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise invalid(f"{type(exc).__name__}: {str(exc)[:200]}") from None
-    extra = {k: v for k, v in info.items() if k not in ("constraint", "start", "multistart")}
+    extra = {k: v for k, v in info.items() if k not in ("constraint", "start", "multistart", "declined")}
     return sol, extra
 
 

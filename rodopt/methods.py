@@ -40,6 +40,15 @@ class Method:
     #: Recorded as ``Solution.method``.
     name = "method"
 
+    def accepts(self, problem: Problem) -> str | None:
+        """Why this method cannot solve `problem` (None when it can).
+
+        The one statement of a method's scope: a method that refuses a problem raises or falls
+        back with this reason, and a caller choosing among methods asks it first (the base
+        class accepts every problem).
+        """
+        return None
+
     def solve(self, problem: Problem, options: SolverOptions | None = None) -> Solution:
         """Solve `problem` under `options`; check ``success`` of the result."""
         raise NotImplementedError
@@ -244,12 +253,17 @@ class Exact(Method):
 
     name = "exact"
 
-    def solve(self, problem, options=None):
-        options = options or SolverOptions()
+    def accepts(self, problem):
         if not _is_simple(problem) or problem.kind != ">=" or problem.mesh.window != 1 or \
                 problem.u_left != problem.u_right or problem.integrals or problem.symmetric:
-            raise ValueError("solver.method: 'exact' is the simple model with '>=' windows of length 1, "
-                             "equal end values and no other constraint")
+            return "'exact' is the simple model with '>=' windows of length 1, equal end values and no other constraint"
+        return None
+
+    def solve(self, problem, options=None):
+        options = options or SolverOptions()
+        why = self.accepts(problem)
+        if why is not None:
+            raise ValueError(f"solver.method: {why}")
         t0 = time.perf_counter()
         ex = exact_simple(problem.mesh.T, problem.u_left)
         x, pairs = problem.mesh.x, problem.windows

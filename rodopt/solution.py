@@ -227,6 +227,10 @@ class Solution:
         ``force`` holds the discrete problem's exact window multipliers (solved on their active
         set and certified, as the corrector's are): the analysis takes them as they are instead
         of polishing them.
+    declined : dict
+        The methods that refused this problem on the way, by name, with the reason their
+        ``accepts`` gave (``{'corrector': "the corrector handles Problem (A) with '>=' windows and
+        no other constraint (got length)"}``): the solution is the fallback's.
     """
 
     x: np.ndarray
@@ -253,6 +257,7 @@ class Solution:
     saddle: dict | None = None
     path: SolvePath = SolvePath.IPOPT
     exact_multipliers: bool = False
+    declined: dict = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -296,7 +301,8 @@ class Solution:
 
     @property
     def info(self) -> dict:
-        """The records beside the arrays as JSON (``constraint``, ``start``, ``multistart``), as files store them."""
+        """The records beside the arrays as JSON (``constraint``, ``start``, ``multistart``, ``saddle``,
+        ``declined``), as files store them."""
         out = {}
         if self.constraints:
             out["constraint"] = self.constraints
@@ -306,4 +312,6 @@ class Solution:
             out["multistart"] = self.multistart.to_dict()
         if self.saddle is not None:
             out["saddle"] = self.saddle
+        if self.declined:
+            out["declined"] = self.declined
         return out

@@ -207,7 +207,9 @@ def _row(pt: SweepPoint, sol, an, seconds: float, warm: bool, linear_solves: int
             "energy": sol.energy, "case": c.get("case", "none") if sol.success else "failed",
             "x0": c.get("x0"), "x1": c.get("x1"), "G": c.get("G"), "P": c.get("P"),
             "p": c.get("p"), "atoms": len(c.get("atoms", [])), "iterations": sol.iterations,
-            "seconds": round(seconds, 4), "warm": warm, "path": sol.method, "linear_solves": linear_solves}
+            "seconds": round(seconds, 4), "warm": warm, "path": sol.method, "linear_solves": linear_solves,
+            # (not a sweep.csv column: kept in the point's file and reported once per reason)
+            "declined": sol.declined.get("corrector")}
 
 
 def _stored(pt: SweepPoint, path: Path):
@@ -1000,6 +1002,9 @@ def _run_locked(points, out: Path, workers, warm, log, events, scheduler, bar) -
     failed = sum(not r["success"] for r in rows)
     log(f"sweep: {len(rows)} points, {failed} failed, {sum(r['iterations'] for r in rows)} IPOPT iterations; "
         f"{len(points) - len(stored)} point(s) and {trials} event trial(s) solved in this run; wrote {out / 'sweep.csv'}")
+    declined = [r["declined"] for r in rows if r.get("declined")]
+    for why in dict.fromkeys(declined):
+        log(f"sweep: corrector not used at {declined.count(why)} point(s): {why}")
     return rows
 
 

@@ -870,11 +870,17 @@ class ThicknessContinuation(Method):
     margin: float = 1e-7
     name = "thickness-continuation"
 
+    def accepts(self, problem: Problem) -> str | None:
+        if not isinstance(problem.constraint("thickness"), Thickness):
+            return "the thickness continuation needs a constraint.thickness"
+        return None
+
     def solve(self, problem: Problem, options: SolverOptions | None = None):
         options = options or SolverOptions()
+        why = self.accepts(problem)
+        if why is not None:
+            raise ValueError(f"solver.method: {why}")
         th = problem.constraint("thickness")
-        if not isinstance(th, Thickness):
-            raise ValueError("solver.method: the thickness continuation needs a constraint.thickness")
         if self.pairing not in ("closest", "band"):
             raise ValueError(f"thickness pairing: 'closest' or 'band', got {self.pairing!r}")
         fr = [float(f) for f in self.fractions]

@@ -104,7 +104,7 @@ without bound at each cell boundary).  A start is a :class:`~rodopt.solution.Sol
 
 from .options import DENSE_MAX, MAX_LOCATE, MIRROR_TOL, STRONG, ContinuationOptions
 from .records import Branch, BranchPoint, ContinuationResult, Event, SpecialPoint, Stability
-from .families import CELL_EDGE, EQUALITY_IN_T, DomainFamily, parameter_family
+from .families import CELL_EDGE, EQUALITY_IN_T, DomainFamily, family_refusal, parameter_family
 from .stability import mirror_class, stability
 from .events import EVENT_TRIALS, FORK_TRIALS, NATURAL_HALVINGS, NATURAL_SHRINK, NATURAL_SLOPE  # noqa: F401
 from .loop import BranchState, reached_end
@@ -112,5 +112,5 @@ from .switching import follow_branch, switch_task
 
 __all__ = ["ContinuationOptions", "Stability", "BranchPoint", "Branch", "SpecialPoint", "Event", "ContinuationResult",
            "follow_branch", "stability", "parameter_family", "mirror_class", "DENSE_MAX", "DomainFamily",
-           "switch_task", "BranchState", "reached_end", "CELL_EDGE", "EQUALITY_IN_T", "STRONG", "MIRROR_TOL",
+           "switch_task", "BranchState", "reached_end", "CELL_EDGE", "EQUALITY_IN_T", "family_refusal", "STRONG", "MIRROR_TOL",
            "MAX_LOCATE"]

@@ -69,17 +69,73 @@ def parameter_family(problem: Problem, key: str) -> Callable[[float], Problem]:
     raise ValueError(f"continuation parameter {key!r}: expected u_left, u_right, ends, T or model.params.NAME")
 
 
-def check_problem(p: Problem, ref: Problem | None, integral: bool = False) -> None:
+def refusal(p: Problem, integral: bool = False, in_T: bool = False) -> str | None:
+    """Why continuation cannot follow `p` (None when it can): the one statement of what it supports.
+
+    `integral`: a family carrying one length or shortening constraint's tension
+    (:class:`IntegralFamily`); `in_T`: a :class:`DomainFamily` (a new mesh for each T).  Each
+    reason names the configuration key behind it and its value, as the CLI reports it
+    (:func:`rodopt.build.check_continuation_key` asks :func:`family_refusal`).
+    """
+    from ..constraints import IntegralConstraint
     if not isinstance(p, Problem):
-        raise TypeError(f"problem_at must return a Problem, got {type(p).__name__}")
-    if integral:
-        check_integral(p, ref)
-    elif any(c.name != "windows" for c in p.constraints):
-        raise ValueError("continuation handles the window constraint only (no length or shortening)")
+        return f"problem_at must return a Problem, got {type(p).__name__}"
+    for c in p.constraints:
+        if c.name == "thickness":
+            return (f"constraint.thickness: continuation does not handle a thick rod (got {c.d:g}); drop "
+                    "constraint.thickness to continue")
+        if c.name != "windows" and not isinstance(c, IntegralConstraint):
+            return (f"continuation does not handle the constraint {c.name!r}: it follows the windows and, on a "
+                    "fixed mesh, one length or shortening constraint")
+    if p.integrals:
+        con = p.integrals[0]
+        key = f"constraint.{con.name} (got {con.value:g})"
+        if in_T:
+            return (f"{key}: continuation in domain.T does not handle a length or shortening constraint: its "
+                    f"tension is carried on a fixed mesh only; use `rodopt sweep` with T, or drop "
+                    f"constraint.{con.name}")
+        if not integral:
+            return (f"{key}: this continuation (two parameters, or a family without the constraint at its "
+                    f"start) does not handle a length or shortening constraint; continue in one parameter, "
+                    f"or drop constraint.{con.name}")
+        if len(p.integrals) != 1:
+            return (f"continuation with an integral constraint takes the windows and one length or shortening "
+                    f"constraint, got {[c.name for c in p.constraints]}")
+    elif integral:
+        return "an integral family needs one length or shortening constraint, got none"
     if np.isfinite(p.bounds[0]) or np.isfinite(p.bounds[1]):
-        raise ValueError("continuation does not handle box bounds on u")
+        return f"solver.bounds: continuation does not handle box bounds on u (got {[float(b) for b in p.bounds]})"
     if p.symmetric:
-        raise ValueError("continuation does not handle the symmetric reduction")
+        return ("solver.symmetric: continuation does not handle the symmetric reduction (got true); a "
+                "mirror-symmetric problem is detected and its bifurcations classified without it")
+    if in_T and p.kind == "=":
+        return f"constraint.kind: {EQUALITY_IN_T} (got '='); use kind '>=' or 'none', or `rodopt sweep`"
+    return None
+
+
+def family_refusal(problem: Problem, in_T: bool = False, two_parameter: bool = False) -> str | None:
+    """Why the family continuation would follow `problem` in refuses it (None when it accepts it).
+
+    The family is the one :func:`~rodopt.continuation.step.make_continuer` picks: a
+    :class:`DomainFamily` in T (`in_T`), the plain fixed-mesh :class:`Family` of a two-parameter
+    curve (`two_parameter`), an :class:`IntegralFamily` with a length or shortening constraint, a
+    :class:`Family` otherwise; each one's ``accepts``.
+    """
+    if in_T:
+        return DomainFamily.accepts(problem)
+    if two_parameter:
+        return Family.accepts(problem)
+    return (IntegralFamily if isinstance(problem, Problem) and problem.integrals else Family).accepts(problem)
+
+
+def check_problem(p: Problem, ref: Problem | None, integral: bool = False) -> None:
+    """Raise the :func:`refusal` of `p` (TypeError for a non-Problem, ValueError otherwise), and refuse
+    a `p` whose mesh, windows or kind differ from `ref`'s."""
+    why = refusal(p, integral)
+    if why is not None:
+        raise (TypeError if not isinstance(p, Problem) else ValueError)(why)
+    if ref is not None and integral and type(p.integrals[0]) is not type(ref.integrals[0]):
+        raise ValueError("problem_at must keep the kind of integral constraint (length or shortening)")
     if ref is not None and (p.mesh.n != ref.mesh.n or not np.array_equal(p.mesh.x, ref.mesh.x)
                             or not np.array_equal(p.windows, ref.windows) or p.kind != ref.kind):
         raise ValueError("problem_at must keep the mesh and the windows (continuation is on a fixed mesh; in the "
@@ -91,6 +147,11 @@ class Family:
 
     #: Unknowns of z between the multipliers f_A and λ (1 for the tension of :class:`IntegralFamily`).
     extra = 0
+
+    @classmethod
+    def accepts(cls, problem: Problem) -> str | None:
+        """Why this family cannot carry `problem` (None when it can): :func:`refusal`."""
+        return refusal(problem, integral=cls.extra > 0)
 
     def __init__(self, problem_at: Callable[[float], Problem], lam0: float, opts: ContinuationOptions):
         self.problem_at, self.opts = problem_at, opts
@@ -302,10 +363,15 @@ class DomainFamily:
     (122, 61)
     """
 
+    @staticmethod
+    def accepts(problem: Problem) -> str | None:
+        """Why continuation in T cannot follow `problem` (None when it can): :func:`refusal` in T."""
+        return refusal(problem, in_T=True)
+
     def __init__(self, problem: Problem):
-        check_problem(problem, None)
-        if problem.kind == "=":
-            raise ValueError(EQUALITY_IN_T)
+        why = self.accepts(problem)
+        if why is not None:
+            raise (TypeError if not isinstance(problem, Problem) else ValueError)(why)
         self.problem = problem
         mesh = problem.mesh
         self.per_turn, self.window, self.h = mesh.per_turn, mesh.window, mesh.h
@@ -631,17 +697,6 @@ class Carry:
 
 
 # ---- an integral constraint (length, shortening): its tension as one more unknown ------------
-
-def check_integral(p: Problem, ref: Problem | None) -> None:
-    """A problem of :class:`IntegralFamily`: windows and one integral constraint, the same kind at every λ."""
-    from ..constraints import IntegralConstraint
-    others = [c.name for c in p.constraints if c.name != "windows" and not isinstance(c, IntegralConstraint)]
-    if others or len(p.integrals) != 1:
-        raise ValueError(f"continuation with an integral constraint takes the windows and one length or shortening "
-                         f"constraint, got {[c.name for c in p.constraints]}")
-    if ref is not None and type(p.integrals[0]) is not type(ref.integrals[0]):
-        raise ValueError("problem_at must keep the kind of integral constraint (length or shortening)")
-
 
 #: CasADi cell functions of an integral's density (value, gradient, Hessian in (u_k, u_{k+1})), by
 #: (constraint class, radius, cells): built once, as the energy's are (:func:`rodopt.kkt.energy_derivatives`).
