@@ -114,3 +114,23 @@ def test_a_sweep_reports_the_corrector_s_refusal_once(tmp_path):
     assert all(r["success"] for r in rows) and [r["warm"] for r in rows] == [False, True, True]
     said = [s for s in lines if "corrector not used" in s]
     assert len(said) == 1 and said[0].startswith("sweep: corrector not used at 2 point(s): the corrector handles")
+
+
+def test_one_step_control_and_one_newton_record_for_branches_and_curves():
+    from dataclasses import asdict
+    from rodopt.continuation import ContinuationOptions, NewtonOptions, StepControl
+    from rodopt.twoparam import CurveOptions
+    for o in (ContinuationOptions(ds=0.1, ds_max=0.3), CurveOptions(ds=0.02, min_cos=0.95)):
+        st, nw = o.step, o.newton
+        assert type(st) is StepControl and type(nw) is NewtonOptions
+        assert (st.ds, st.ds_min, st.ds_max, st.grow, st.fast, st.min_cos) == \
+            (o.ds, o.ds_min, o.ds_max, o.grow, o.fast, o.min_cos)
+        assert (nw.max_iter, nw.tol, nw.fd_step) == (o.max_newton, o.newton_tol, o.fd_step)
+        # grows after a quick corrector, up to ds_max; kept after a slow one
+        assert st.after(st.ds_max / st.grow * 0.9, st.fast) == pytest.approx(st.ds_max * 0.9)
+        assert st.after(st.ds_max, st.fast) == st.ds_max and st.after(st.ds, st.fast + 1) == st.ds
+        assert st.turned(st.min_cos - 1e-3) and not st.turned(st.min_cos + 1e-3)
+        assert st.exhausted(st.ds_min * 0.5) and not st.exhausted(st.ds_min)
+        assert nw.converged(nw.tol * 0.5, 0.0) and not nw.converged(nw.tol * 2, 1.0) and nw.converged(nw.tol * 5, 10.0)
+        # the options stay flat (run keys and journals write them field by field)
+        assert "step" not in asdict(o) and "ds" in asdict(o)

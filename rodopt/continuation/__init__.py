@@ -102,7 +102,7 @@ constraint (not in T), no finite box, no symmetric reduction; ``problem_at`` kee
 without bound at each cell boundary).  A start is a :class:`~rodopt.solution.Solution`, a nodal
 """
 
-from .options import DENSE_MAX, MAX_LOCATE, MIRROR_TOL, STRONG, ContinuationOptions
+from .options import DENSE_MAX, MAX_LOCATE, MIRROR_TOL, STRONG, ContinuationOptions, NewtonOptions, StepControl
 from .records import Branch, BranchPoint, ContinuationResult, Event, SpecialPoint, Stability
 from .families import CELL_EDGE, EQUALITY_IN_T, DomainFamily, family_refusal, parameter_family
 from .stability import mirror_class, stability
@@ -112,5 +112,5 @@ from .switching import follow_branch, switch_task
 
 __all__ = ["ContinuationOptions", "Stability", "BranchPoint", "Branch", "SpecialPoint", "Event", "ContinuationResult",
            "follow_branch", "stability", "parameter_family", "mirror_class", "DENSE_MAX", "DomainFamily",
-           "switch_task", "BranchState", "reached_end", "CELL_EDGE", "EQUALITY_IN_T", "family_refusal", "STRONG", "MIRROR_TOL",
+           "switch_task", "BranchState", "reached_end", "CELL_EDGE", "EQUALITY_IN_T", "family_refusal", "StepControl", "NewtonOptions", "STRONG", "MIRROR_TOL",
            "MAX_LOCATE"]

@@ -206,7 +206,7 @@ def step(c: Continuer, s: BranchState, lam_lo: float, lam_hi: float):
     s.attempts += 1
     if s.attempts > 4 * o.max_steps + 50:
         return Ended(f"stalled at λ = {p0.lam:.10g} (a cascade of contact events the steps do not resolve)")
-    if s.ds < o.ds_min:
+    if o.step.exhausted(s.ds):
         if c.invalid is not None:
             lam_bad, why = c.invalid
             return Ended(f"invalid model past λ = {p0.lam:.10g}: at λ = {lam_bad:.10g} on the branch's range of u, "
@@ -242,7 +242,7 @@ def step(c: Continuer, s: BranchState, lam_lo: float, lam_hi: float):
             return Accepted("crossed")
         s.ds = got                      # "ds": the step that ends at the edge of the cell
     p1 = c.step_to(p0, s.ds, tangent=True)
-    if p1 is None or c.dot(p1.t, p0.t, p0.A) < o.min_cos:
+    if p1 is None or o.step.turned(c.dot(p1.t, p0.t, p0.A)):
         s.ds *= 0.5
         return Retried("no corrector point" if p1 is None else "the tangent turned too sharply")
     fault = c.model_fault(p1.lam, float(p1.u.min()), float(p1.u.max()))
@@ -277,8 +277,7 @@ def step(c: Continuer, s: BranchState, lam_lo: float, lam_hi: float):
         return Ended(f"reached λ = {bound:g}" + (f"; {note}" if note else ""))
     s.points.append((p1, "regular", None))
     s.advance(p1, s.last_change)
-    if p1.its <= o.fast:
-        s.ds = min(s.ds * o.grow, o.ds_max)
+    s.ds = o.step.after(s.ds, p1.its)
     return Accepted("regular")
 
 

@@ -21,8 +21,72 @@ MAX_LOCATE = 40
 
 
 @dataclass(frozen=True)
-class ContinuationOptions:
+class StepControl:
+    """The step control of a curve follower: one record for branches in one parameter
+    (:attr:`ContinuationOptions.step`) and curves in two (:attr:`rodopt.twoparam.CurveOptions.step`).
+
+    The step starts at `ds`, grows by `grow` after a corrector that converged in at most `fast`
+    Newton iterations (up to `ds_max`), halves after a failure or a turn of the tangent sharper than
+    `min_cos` (:meth:`turned`), and the follower stops once it falls below `ds_min`
+    (:meth:`exhausted`).  The unit of ds is the follower's own (arclength in the lumped-mass norm
+    for a branch, the scaled (λ, μ) plane for a curve).
+    """
+
+    ds: float
+    ds_min: float
+    ds_max: float
+    grow: float
+    fast: int
+    min_cos: float
+
+    def after(self, ds: float, iterations: int) -> float:
+        """The next step after a point reached in `iterations` Newton iterations with step `ds`."""
+        return min(ds * self.grow, self.ds_max) if iterations <= self.fast else ds
+
+    def turned(self, cos: float) -> bool:
+        """The tangent turned too sharply (cosine `cos` between the new and the old one): retry halved."""
+        return cos < self.min_cos
+
+    def exhausted(self, ds: float) -> bool:
+        """The step fell below its floor: the follower stops."""
+        return ds < self.ds_min
+
+
+@dataclass(frozen=True)
+class NewtonOptions:
+    """The Newton corrector's controls, shared as :class:`StepControl` is: at most `max_iter`
+    iterations, converged when the residual is at most `tol` times its scale, difference
+    quotients with the relative step `fd_step`."""
+
+    max_iter: int
+    tol: float
+    fd_step: float
+
+    def converged(self, residual: float, scale: float) -> bool:
+        """The residual (∞-norm) is below `tol` relative to max(1, `scale`)."""
+        return residual <= self.tol * max(1.0, scale)
+
+
+class FollowerControls:
+    """:attr:`step` and :attr:`newton` of an options record with the flat fields ``ds``, ``ds_min``,
+    ``ds_max``, ``grow``, ``fast``, ``min_cos``, ``max_newton``, ``newton_tol`` and ``fd_step``
+    (kept flat: the options are written into run keys and journals field by field)."""
+
+    @property
+    def step(self) -> StepControl:
+        return StepControl(self.ds, self.ds_min, self.ds_max, self.grow, self.fast, self.min_cos)
+
+    @property
+    def newton(self) -> NewtonOptions:
+        return NewtonOptions(self.max_newton, self.newton_tol, self.fd_step)
+
+
+@dataclass(frozen=True)
+class ContinuationOptions(FollowerControls):
     """Controls of :func:`follow_branch`.
+
+    The step control and the Newton controls are the records the two-parameter curves share
+    (:attr:`step`, a :class:`StepControl`; :attr:`newton`, a :class:`NewtonOptions`).
 
     Parameters
     ----------

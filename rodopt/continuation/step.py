@@ -156,8 +156,8 @@ class Continuer:
         return z[:n], z[n:n + len(A)], float(z[-1])
 
     def converged(self, r, g, n):
-        scale = max(1.0, float(np.abs(g).max()) if g.size else 1.0)
-        return float(np.abs(r).max()) <= self.o.newton_tol * scale if r.size else True
+        return self.o.newton.converged(float(np.abs(r).max()), float(np.abs(g).max()) if g.size else 1.0) \
+            if r.size else True
 
     def correct(self, z0, t0, ds, A, lam_fixed: bool = False) -> Pt | None:
         """Newton from z0 + ds t0 on [G; ⟨t0, z − z0⟩ − ds] (or on G with λ fixed)."""

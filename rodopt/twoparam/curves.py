@@ -14,6 +14,7 @@ import scipy.sparse as sp
 
 from ..continuation import ContinuationOptions, follow_branch
 from ..continuation.families import lu_solve
+from ..continuation.options import FollowerControls
 from ..models import ModelError
 from ..solve import SolverOptions
 from ..transcribe import Problem
@@ -34,8 +35,12 @@ MODE_TOL = 1e-3
 
 
 @dataclass(frozen=True)
-class CurveOptions:
+class CurveOptions(FollowerControls):
     """Controls of :func:`trace_special_point`.
+
+    The step control and the Newton controls are the records a one-parameter continuation has
+    (:attr:`step`, a :class:`~rodopt.continuation.options.StepControl`; :attr:`newton`, a
+    :class:`~rodopt.continuation.options.NewtonOptions`), with the defaults of a curve.
 
     Parameters
     ----------
@@ -423,7 +428,7 @@ def _newton(sys_, X, row, opts: CurveOptions):
     emu[-1] = 1.0
     emu = sp.csr_matrix(emu[None, :])
     X = X.copy()
-    for it in range(opts.max_newton + 1):
+    for it in range(opts.newton.max_iter + 1):
         try:
             R, J, blocks, info = sys_.system(X)
         except (ModelError, RuntimeError, FloatingPointError):
@@ -507,7 +512,7 @@ def _follow_curve(sys_, start: _Node, sign: int, lam_range, mu_range, opts: Curv
     reason = f"{opts.max_points} points"
     why = "the corrector failed"
     while len(out) < opts.max_points:
-        if ds < opts.ds_min:
+        if opts.step.exhausted(ds):
             reason = f"the step fell below ds_min = {opts.ds_min:g} at μ = {cur.X[-1]:.10g} ({why})"
             break
         why = "the corrector failed"
@@ -546,15 +551,14 @@ def _follow_curve(sys_, start: _Node, sign: int, lam_range, mu_range, opts: Curv
             ds *= 0.5
             continue
         t = _tangent(sys_, node, cur.t, spans)
-        if t is None or _plane_cos(t, cur.t, spans) < opts.min_cos:
+        if t is None or opts.step.turned(_plane_cos(t, cur.t, spans)):
             why = "the tangent turned"
             ds *= 0.5
             continue
         node.t = t
         out.append(node)
         cur = node
-        if node.its <= opts.fast:
-            ds = min(ds * opts.grow, opts.ds_max)
+        ds = opts.step.after(ds, node.its)
     sys_.set_window(window0)
     return out, reason
 
