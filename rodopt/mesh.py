@@ -60,7 +60,7 @@ class Mesh:
 
     @property
     def window_slack(self) -> float:
-        """Largest |x_j − x_i − window| over the window pairs: 0 up to rounding, unless
+        """Largest ``|x_j − x_i − window|`` over the window pairs: 0 up to rounding, unless
         T lies within :data:`MERGE_TOL` · h of a multiple of h and twin nodes were merged."""
         if self.pairs.shape[0] == 0:
             return 0.0

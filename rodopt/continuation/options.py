@@ -248,6 +248,35 @@ class Thresholds:
     #: fraction of the step from the predictor (it skipped what the branch does in between).
     edge_distance: float = 0.5
 
+    # ---- the two-parameter curves (rodopt.twoparam) ----
+
+    #: The equivariance of G under a candidate symmetry S is tested at random points this fraction
+    #: of max(1, max ``|y|``) (per block: u, multipliers) around the S-even point: far enough that a
+    #: system symmetric only at the point fails, near enough to stay where the model is valid.
+    symmetry_spread: float = 0.1
+    #: ... and again at μ + this × max(1, ``|μ|``): a symmetry of G at one μ only is none of the family.
+    symmetry_mu_offset: float = 1e-3
+    #: G(S z) = S G(z) to this × max(1, ``|G(z)|``): G's evaluation rounds to ~1e-15 of its terms
+    #: (times the condition of the cell sums), so a symmetric system passes by orders and a broken
+    #: symmetry of any size above rounding fails.
+    equivariance: float = 1e-9
+    #: D³F_h[φ] is a central difference of Hessians with step this × ``fd_step`` (relative): truncation
+    #: O(ε²) against rounding O(eps/ε) is smallest at ε ~ eps^(1/3) ≈ 6e-6, near 10 × fd_step = 1e-5.
+    third_derivative_step: float = 10.0
+    #: A curve point's Newton stops as soon as its stated error (the next λ-correction at fixed μ) is
+    #: below this fraction of ``locate_tol``; at the last iteration the error need only meet the bound.
+    #: Newton converges quadratically near the curve: the next iteration would cost a solve to shrink
+    #: an error already a hundredth of the bound.
+    curve_early_stop: float = 0.01
+    #: A branch reached the end of its λ window when its last point is within max(this × ``locate_tol``,
+    #: ``window_end_rounding`` × max(1, ``|λ|``)) of it: the location's error bound and λ's rounding.
+    window_end: float = 10.0
+    window_end_rounding: float = 1e-12
+    #: A re-location window that held no point is widened by this factor, up to this fraction of the
+    #: λ range (the window stays local to the predicted λ*).
+    window_growth: float = 1.5
+    window_cap: float = 0.25
+
 
 #: The thresholds in use.
 THRESHOLDS = Thresholds()

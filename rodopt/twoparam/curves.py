@@ -14,6 +14,7 @@ import scipy.sparse as sp
 
 from ..continuation import ContinuationOptions, follow_branch
 from ..continuation.families import lu_solve
+from ..continuation.options import THRESHOLDS as TH
 from ..continuation.options import FollowerControls
 from ..models import ModelError
 from ..solve import SolverOptions
@@ -237,8 +238,9 @@ def _find_symmetry(plane: Plane, y, phi, lam, mu, A):
     rng = np.random.default_rng(7)
     n = plane.fam.n
     scale = max(1.0, float(np.abs(y).max()))
-    spread = np.concatenate([np.full(n, 0.1 * max(1.0, float(np.abs(y[:n]).max()) if n else 1.0)),
-                             np.full(y.size - n, 0.1 * max(1.0, float(np.abs(y[n:]).max()) if y.size > n else 1.0))])
+    spread = np.concatenate([np.full(n, TH.symmetry_spread * max(1.0, float(np.abs(y[:n]).max()) if n else 1.0)),
+                             np.full(y.size - n, TH.symmetry_spread * max(1.0, float(np.abs(y[n:]).max())
+                                                                           if y.size > n else 1.0))])
     for which in ("mirror", "sign", "mirror+sign"):
         S = _signed_permutation(plane, A, which)
         if S is None:
@@ -251,7 +253,7 @@ def _find_symmetry(plane: Plane, y, phi, lam, mu, A):
             continue
         even = y - odd
         ok = True
-        for dmu in (0.0, 1e-3 * max(1.0, abs(mu))):
+        for dmu in (0.0, TH.symmetry_mu_offset * max(1.0, abs(mu))):
             for _ in range(2):
                 z = even + spread * rng.standard_normal(y.size)
                 try:
@@ -261,7 +263,7 @@ def _find_symmetry(plane: Plane, y, phi, lam, mu, A):
                     ok = False
                     break
                 if not (np.all(np.isfinite(r1)) and
-                        np.abs(r2 - _apply(S, r1)).max() <= 1e-9 * max(1.0, float(np.abs(r1).max()))):
+                        np.abs(r2 - _apply(S, r1)).max() <= TH.equivariance * max(1.0, float(np.abs(r1).max()))):
                     ok = False
                     break
             if not ok:
@@ -313,7 +315,7 @@ class _Critical:
             cols_K.append((fam.jacobian(Hp, A) @ phi - Kphi) / step)
         # D(Kφ)/Dy = [[D³F_h[φ_v], 0], [0, 0]]: the Hessian's directional derivative along φ_v
         pv = phi[:n]
-        eps = p.copt.fd_step * 10 * max(1.0, float(np.abs(u).max())) / max(float(np.abs(pv).max()), 1e-300)
+        eps = p.copt.fd_step * TH.third_derivative_step * max(1.0, float(np.abs(u).max())) / max(float(np.abs(pv).max()), 1e-300)
         shift = np.concatenate([pv, np.zeros(len(A))])
         Hp = p.eval(y + eps * shift, lam, mu, A)[3]
         Hm = p.eval(y - eps * shift, lam, mu, A)[3]
@@ -444,10 +446,10 @@ def _newton(sys_, X, row, opts: CurveOptions):
             if d is None:
                 return None
             err = abs(float(d[-2]))
-            if err <= 0.01 * opts.locate_tol or (err <= opts.locate_tol and it == opts.max_newton):
+            if err <= TH.curve_early_stop * opts.locate_tol or (err <= opts.locate_tol and it == opts.newton.max_iter):
                 u, f, e = sys_.state(X, info)
                 return _Node(X, u, f, e, err, it, sys_.window, J=J)
-        if it == opts.max_newton:
+        if it == opts.newton.max_iter:
             return None
         d = lu_solve(sp.vstack([J, rowm]).tocsc(), -np.concatenate([R, [rr]]))
         if d is None or not np.all(np.isfinite(d)):
@@ -647,7 +649,7 @@ def _search(plane: Plane, kind, event, lam0, lam_range, mu0, start, direction, c
                 return (br, s, approach, before), ""
         last = pts[-1]
         reason = br.ends[1] if d > 0 else br.ends[0]
-        scale = max(10 * copt.locate_tol, 1e-12 * max(1.0, abs(far)))
+        scale = max(TH.window_end * copt.locate_tol, TH.window_end_rounding * max(1.0, abs(far)))
         if abs(last.param - far) <= scale:
             lam = far
         elif abs(last.param - lam) <= scale and len(pts) > 1:
@@ -656,7 +658,7 @@ def _search(plane: Plane, kind, event, lam0, lam_range, mu0, start, direction, c
         else:
             return None, f"the branch ends: {reason}"
         seed = last
-        width = min(1.5 * width, 0.25 * (lam_hi - lam_lo))
+        width = min(TH.window_growth * width, TH.window_cap * (lam_hi - lam_lo))
     return None, "200 windows of λ"
 
 
