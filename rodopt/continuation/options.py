@@ -271,10 +271,12 @@ class Thresholds:
     #: A branch reached the end of its λ window when its last point is within max(this × ``locate_tol``,
     #: ``window_end_rounding`` × max(1, ``|λ|``)) of it: the location's error bound and λ's rounding.
     window_end: float = 10.0
+    #: ... the second term: λ's rounding, relative.
     window_end_rounding: float = 1e-12
     #: A re-location window that held no point is widened by this factor, up to this fraction of the
     #: λ range (the window stays local to the predicted λ*).
     window_growth: float = 1.5
+    #: ... the cap, as a fraction of the λ range.
     window_cap: float = 0.25
 
 
