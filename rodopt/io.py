@@ -24,7 +24,7 @@ import numpy as np
 
 from .analysis import Analysis, Diagnostics
 from .errors import InputFileError
-from .solution import HomotopyPath, HomotopyStep, Minimum, MultistartRecord, Result, Solution
+from .solution import HomotopyPath, HomotopyStep, Minimum, MultistartRecord, Result, Solution, SolvePath
 
 #: Version of the solution.nc layout (attribute ``rodopt_format_version``).
 FORMAT_VERSION = 1
@@ -122,6 +122,8 @@ def _solution_block(sol: Solution) -> dict:
         "result": sol.result.value,
         "message": sol.message,
         "method": sol.method,
+        "solve_path": sol.path.value,
+        "exact_multipliers": sol.exact_multipliers,
         "energy": sol.energy,
         "T": sol.T,
         "per_turn": sol.per_turn,
@@ -262,6 +264,8 @@ def _solution_contents(sol: Solution, an: Analysis | None = None, extra_info: di
         "status": sol.status,
         "message": sol.message,
         "method": sol.method,
+        "solve_path": sol.path.value,
+        "exact_multipliers": int(sol.exact_multipliers),
         "iterations": int(sol.iterations),
         "build_seconds": float(sol.build_seconds),
         "solve_seconds": float(sol.solve_seconds),
@@ -373,7 +377,7 @@ def _solution_bytes(sol: Solution, an: Analysis | None = None, extra_info: dict 
 
 def _records(info: dict) -> dict:
     """Typed records from the ``info`` attribute."""
-    out = {"constraints": dict(info.get("constraint", {}))}
+    out = {"constraints": dict(info.get("constraint", {})), "declined": dict(info.get("declined", {}))}
     st = info.get("start")
     if st:
         out["start"] = HomotopyPath(st["steps"], [HomotopyStep(**p) for p in st["path"]], st["contact_lost_at"],
@@ -480,16 +484,21 @@ def load_point(path: str | os.PathLike) -> tuple[Solution, dict]:
     if why:
         raise invalid(why)
     try:
+        # the path and the multipliers' kind were added in 0.2; an older file's follow from its method
+        method = str(ds.attrs.get("method", "direct"))
+        solve_path = SolvePath.of_file(ds.attrs.get("solve_path"), method)
         sol = Solution(**kw, energy=float(ds.attrs["energy"]), result=Result(ds.attrs["result"]),
                        status=str(ds.attrs["status"]), iterations=int(ds.attrs["iterations"]),
                        build_seconds=float(ds.attrs["build_seconds"]),
                        solve_seconds=float(ds.attrs["solve_seconds"]),
                        tol=float(ds.attrs["tol"]), per_turn=int(ds.attrs["per_turn"]),
                        config=config, versions=versions,
-                       method=str(ds.attrs.get("method", "direct")), **_records(info))
+                       method=method, path=solve_path,
+                       exact_multipliers=bool(int(ds.attrs.get("exact_multipliers", solve_path is SolvePath.CORRECTOR))),
+                       **_records(info))
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise invalid(f"{type(exc).__name__}: {str(exc)[:200]}") from None
-    extra = {k: v for k, v in info.items() if k not in ("constraint", "start", "multistart")}
+    extra = {k: v for k, v in info.items() if k not in ("constraint", "start", "multistart", "declined")}
     return sol, extra
 
 

@@ -17,22 +17,21 @@ A new method (continuation, an active-set corrector) is one more class here.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .analysis import measure
-from .diagnostics import diagnose
 from .exact import exact_simple
 from .mesh import window_integrals
 from .models import make_model
-from .solution import HomotopyPath, HomotopyStep, Minimum, MultistartRecord, Result, Solution
+from .solution import HomotopyPath, HomotopyStep, Minimum, MultistartRecord, Result, Solution, SolvePath
 from .solve import SolverOptions, linear_start, solve_problem
 from .tolerances import Tolerances
 from .transcribe import Problem
 
 __all__ = ["Method", "Direct", "Warm", "FromSimple", "Homotopy", "Multistart", "Exact", "perturbed_starts",
-           "SAME_MINIMUM"]
+           "SAME_MINIMUM", "NOT_ASSESSED"]
 
 
 class Method:
@@ -40,6 +39,15 @@ class Method:
 
     #: Recorded as ``Solution.method``.
     name = "method"
+
+    def accepts(self, problem: Problem) -> str | None:
+        """Why this method cannot solve `problem` (None when it can).
+
+        The one statement of a method's scope: a method that refuses a problem raises or falls
+        back with this reason, and a caller choosing among methods asks it first (the base
+        class accepts every problem).
+        """
+        return None
 
     def solve(self, problem: Problem, options: SolverOptions | None = None) -> Solution:
         """Solve `problem` under `options`; check ``success`` of the result."""
@@ -153,13 +161,19 @@ def perturbed_starts(problem: Problem, count: int, seed: int = 0, amplitude: flo
 #: Two end states are the same minimum if their energies agree to this (relative) and their atoms match.
 SAME_MINIMUM = 1e-6
 
+#: The reason a :class:`Multistart` without `assess` records for each end state.
+NOT_ASSESSED = "not diagnosed (Multistart without assess): told apart by success and energy only"
+
 
 @dataclass(frozen=True)
 class Multistart(Method):
     """`inner` plus `k` smooth random starts (:func:`perturbed_starts`); the best non-degenerate end state wins.
 
-    Each end state is measured and diagnosed (escape, box, second order); the solution's
-    ``multistart`` lists the distinct ones (:class:`~rodopt.solution.Minimum`), best first.
+    Each end state is judged by `assess` (:func:`rodopt.diagnostics.assess_end_state`: measured
+    and diagnosed — escape, box, second order); the solution's ``multistart`` lists the distinct
+    ones (:class:`~rodopt.solution.Minimum`), best first.  The diagnosis is passed in, not
+    called from here, so that the methods stand below the analysis that judges their results
+    (:func:`rodopt.build.build` passes it for ``solver.multistart``).
 
     Parameters
     ----------
@@ -168,9 +182,14 @@ class Multistart(Method):
     inner : Method, optional
         The first start (default :class:`Direct`).
     refine : bool
-        Also re-solve each end state on a 2× finer mesh in the diagnosis.
+        Also re-solve each end state on a 2× finer mesh in the diagnosis (passed to `assess`).
     label : str
         How the inner start is named in the record.
+    assess : callable, optional
+        ``assess(problem, sol, options, refine) -> (atoms, diagnostics)``: the number of atoms
+        (None when not measured) and a :class:`~rodopt.analysis.Diagnostics`.  Without it the
+        end states are told apart by success and energy alone, and each record says so in its
+        ``reasons`` (nothing is called degenerate that was not diagnosed).
     """
 
     k: int = 8
@@ -178,6 +197,7 @@ class Multistart(Method):
     inner: Method | None = None
     refine: bool = False
     label: str = "initial guess: constant"
+    assess: Callable | None = None
     name = "multistart"
 
     def solve(self, problem, options=None):
@@ -188,11 +208,15 @@ class Multistart(Method):
         minima, sols = [], []
         for label, method in starts:
             sol = method.solve(problem, options)
-            an = measure(problem.effective(sol.constraints), sol) if sol.success else None
-            d = diagnose(problem, sol, an, refine=self.refine, options=options)
-            rec = Minimum(sol.energy, sol.success, float(sol.u.min()), float(sol.u.max()), d.u_max_abs,
-                          len(an.atoms) if an is not None else None, d.degenerate, d.reasons,
-                          d.min_reduced_hessian_eig, d.local_min, sol.iterations, [label])
+            if self.assess is None:
+                rec = Minimum(sol.energy, sol.success, float(sol.u.min()), float(sol.u.max()),
+                              float(np.abs(sol.u).max()), None, False, [NOT_ASSESSED], None, None,
+                              sol.iterations, [label])
+            else:
+                atoms, d = self.assess(problem, sol, options, self.refine)
+                rec = Minimum(sol.energy, sol.success, float(sol.u.min()), float(sol.u.max()), d.u_max_abs,
+                              atoms, d.degenerate, d.reasons, d.min_reduced_hessian_eig, d.local_min,
+                              sol.iterations, [label])
             same = next((m for m in minima if m.success == rec.success and m.atoms == rec.atoms
                          and abs(m.energy - rec.energy) <= SAME_MINIMUM * max(1.0, abs(rec.energy))), None)
             if same is not None:
@@ -229,12 +253,17 @@ class Exact(Method):
 
     name = "exact"
 
-    def solve(self, problem, options=None):
-        options = options or SolverOptions()
+    def accepts(self, problem):
         if not _is_simple(problem) or problem.kind != ">=" or problem.mesh.window != 1 or \
                 problem.u_left != problem.u_right or problem.integrals or problem.symmetric:
-            raise ValueError("solver.method: 'exact' is the simple model with '>=' windows of length 1, "
-                             "equal end values and no other constraint")
+            return "'exact' is the simple model with '>=' windows of length 1, equal end values and no other constraint"
+        return None
+
+    def solve(self, problem, options=None):
+        options = options or SolverOptions()
+        why = self.accepts(problem)
+        if why is not None:
+            raise ValueError(f"solver.method: {why}")
         t0 = time.perf_counter()
         ex = exact_simple(problem.mesh.T, problem.u_left)
         x, pairs = problem.mesh.x, problem.windows
@@ -250,4 +279,4 @@ class Exact(Method):
                         B=window_integrals(x, None, pairs, zeta), force=force, energy=ex.energy,
                         result=Result.SUCCESS, status=f"exact ({ex.regime})", iterations=0,
                         build_seconds=0.0, solve_seconds=time.perf_counter() - t0, tol=options.tol,
-                        per_turn=problem.mesh.per_turn, method=self.name)
+                        per_turn=problem.mesh.per_turn, method=self.name, path=SolvePath.CLOSED_FORM)

@@ -21,8 +21,72 @@ MAX_LOCATE = 40
 
 
 @dataclass(frozen=True)
-class ContinuationOptions:
+class StepControl:
+    """The step control of a curve follower: one record for branches in one parameter
+    (:attr:`ContinuationOptions.step`) and curves in two (:attr:`rodopt.twoparam.CurveOptions.step`).
+
+    The step starts at `ds`, grows by `grow` after a corrector that converged in at most `fast`
+    Newton iterations (up to `ds_max`), halves after a failure or a turn of the tangent sharper than
+    `min_cos` (:meth:`turned`), and the follower stops once it falls below `ds_min`
+    (:meth:`exhausted`).  The unit of ds is the follower's own (arclength in the lumped-mass norm
+    for a branch, the scaled (λ, μ) plane for a curve).
+    """
+
+    ds: float
+    ds_min: float
+    ds_max: float
+    grow: float
+    fast: int
+    min_cos: float
+
+    def after(self, ds: float, iterations: int) -> float:
+        """The next step after a point reached in `iterations` Newton iterations with step `ds`."""
+        return min(ds * self.grow, self.ds_max) if iterations <= self.fast else ds
+
+    def turned(self, cos: float) -> bool:
+        """The tangent turned too sharply (cosine `cos` between the new and the old one): retry halved."""
+        return cos < self.min_cos
+
+    def exhausted(self, ds: float) -> bool:
+        """The step fell below its floor: the follower stops."""
+        return ds < self.ds_min
+
+
+@dataclass(frozen=True)
+class NewtonOptions:
+    """The Newton corrector's controls, shared as :class:`StepControl` is: at most `max_iter`
+    iterations, converged when the residual is at most `tol` times its scale, difference
+    quotients with the relative step `fd_step`."""
+
+    max_iter: int
+    tol: float
+    fd_step: float
+
+    def converged(self, residual: float, scale: float) -> bool:
+        """The residual (∞-norm) is below `tol` relative to max(1, `scale`)."""
+        return residual <= self.tol * max(1.0, scale)
+
+
+class FollowerControls:
+    """:attr:`step` and :attr:`newton` of an options record with the flat fields ``ds``, ``ds_min``,
+    ``ds_max``, ``grow``, ``fast``, ``min_cos``, ``max_newton``, ``newton_tol`` and ``fd_step``
+    (kept flat: the options are written into run keys and journals field by field)."""
+
+    @property
+    def step(self) -> StepControl:
+        return StepControl(self.ds, self.ds_min, self.ds_max, self.grow, self.fast, self.min_cos)
+
+    @property
+    def newton(self) -> NewtonOptions:
+        return NewtonOptions(self.max_newton, self.newton_tol, self.fd_step)
+
+
+@dataclass(frozen=True)
+class ContinuationOptions(FollowerControls):
     """Controls of :func:`follow_branch`.
+
+    The step control and the Newton controls are the records the two-parameter curves share
+    (:attr:`step`, a :class:`StepControl`; :attr:`newton`, a :class:`NewtonOptions`).
 
     Parameters
     ----------
@@ -183,6 +247,37 @@ class Thresholds:
     #: A step with T fixed at the edge of a cell is refused when its point lies farther than this
     #: fraction of the step from the predictor (it skipped what the branch does in between).
     edge_distance: float = 0.5
+
+    # ---- the two-parameter curves (rodopt.twoparam) ----
+
+    #: The equivariance of G under a candidate symmetry S is tested at random points this fraction
+    #: of max(1, max ``|y|``) (per block: u, multipliers) around the S-even point: far enough that a
+    #: system symmetric only at the point fails, near enough to stay where the model is valid.
+    symmetry_spread: float = 0.1
+    #: ... and again at μ + this × max(1, ``|μ|``): a symmetry of G at one μ only is none of the family.
+    symmetry_mu_offset: float = 1e-3
+    #: G(S z) = S G(z) to this × max(1, ``|G(z)|``): G's evaluation rounds to ~1e-15 of its terms
+    #: (times the condition of the cell sums), so a symmetric system passes by orders and a broken
+    #: symmetry of any size above rounding fails.
+    equivariance: float = 1e-9
+    #: D³F_h[φ] is a central difference of Hessians with step this × ``fd_step`` (relative): truncation
+    #: O(ε²) against rounding O(eps/ε) is smallest at ε ~ eps^(1/3) ≈ 6e-6, near 10 × fd_step = 1e-5.
+    third_derivative_step: float = 10.0
+    #: A curve point's Newton stops as soon as its stated error (the next λ-correction at fixed μ) is
+    #: below this fraction of ``locate_tol``; at the last iteration the error need only meet the bound.
+    #: Newton converges quadratically near the curve: the next iteration would cost a solve to shrink
+    #: an error already a hundredth of the bound.
+    curve_early_stop: float = 0.01
+    #: A branch reached the end of its λ window when its last point is within max(this × ``locate_tol``,
+    #: ``window_end_rounding`` × max(1, ``|λ|``)) of it: the location's error bound and λ's rounding.
+    window_end: float = 10.0
+    #: ... the second term: λ's rounding, relative.
+    window_end_rounding: float = 1e-12
+    #: A re-location window that held no point is widened by this factor, up to this fraction of the
+    #: λ range (the window stays local to the predicted λ*).
+    window_growth: float = 1.5
+    #: ... the cap, as a fraction of the λ range.
+    window_cap: float = 0.25
 
 
 #: The thresholds in use.

@@ -14,6 +14,8 @@ import scipy.sparse as sp
 
 from ..continuation import ContinuationOptions, follow_branch
 from ..continuation.families import lu_solve
+from ..continuation.options import THRESHOLDS as TH
+from ..continuation.options import FollowerControls
 from ..models import ModelError
 from ..solve import SolverOptions
 from ..transcribe import Problem
@@ -34,8 +36,12 @@ MODE_TOL = 1e-3
 
 
 @dataclass(frozen=True)
-class CurveOptions:
+class CurveOptions(FollowerControls):
     """Controls of :func:`trace_special_point`.
+
+    The step control and the Newton controls are the records a one-parameter continuation has
+    (:attr:`step`, a :class:`~rodopt.continuation.options.StepControl`; :attr:`newton`, a
+    :class:`~rodopt.continuation.options.NewtonOptions`), with the defaults of a curve.
 
     Parameters
     ----------
@@ -232,8 +238,9 @@ def _find_symmetry(plane: Plane, y, phi, lam, mu, A):
     rng = np.random.default_rng(7)
     n = plane.fam.n
     scale = max(1.0, float(np.abs(y).max()))
-    spread = np.concatenate([np.full(n, 0.1 * max(1.0, float(np.abs(y[:n]).max()) if n else 1.0)),
-                             np.full(y.size - n, 0.1 * max(1.0, float(np.abs(y[n:]).max()) if y.size > n else 1.0))])
+    spread = np.concatenate([np.full(n, TH.symmetry_spread * max(1.0, float(np.abs(y[:n]).max()) if n else 1.0)),
+                             np.full(y.size - n, TH.symmetry_spread * max(1.0, float(np.abs(y[n:]).max())
+                                                                           if y.size > n else 1.0))])
     for which in ("mirror", "sign", "mirror+sign"):
         S = _signed_permutation(plane, A, which)
         if S is None:
@@ -246,7 +253,7 @@ def _find_symmetry(plane: Plane, y, phi, lam, mu, A):
             continue
         even = y - odd
         ok = True
-        for dmu in (0.0, 1e-3 * max(1.0, abs(mu))):
+        for dmu in (0.0, TH.symmetry_mu_offset * max(1.0, abs(mu))):
             for _ in range(2):
                 z = even + spread * rng.standard_normal(y.size)
                 try:
@@ -256,7 +263,7 @@ def _find_symmetry(plane: Plane, y, phi, lam, mu, A):
                     ok = False
                     break
                 if not (np.all(np.isfinite(r1)) and
-                        np.abs(r2 - _apply(S, r1)).max() <= 1e-9 * max(1.0, float(np.abs(r1).max()))):
+                        np.abs(r2 - _apply(S, r1)).max() <= TH.equivariance * max(1.0, float(np.abs(r1).max()))):
                     ok = False
                     break
             if not ok:
@@ -308,7 +315,7 @@ class _Critical:
             cols_K.append((fam.jacobian(Hp, A) @ phi - Kphi) / step)
         # D(Kφ)/Dy = [[D³F_h[φ_v], 0], [0, 0]]: the Hessian's directional derivative along φ_v
         pv = phi[:n]
-        eps = p.copt.fd_step * 10 * max(1.0, float(np.abs(u).max())) / max(float(np.abs(pv).max()), 1e-300)
+        eps = p.copt.fd_step * TH.third_derivative_step * max(1.0, float(np.abs(u).max())) / max(float(np.abs(pv).max()), 1e-300)
         shift = np.concatenate([pv, np.zeros(len(A))])
         Hp = p.eval(y + eps * shift, lam, mu, A)[3]
         Hm = p.eval(y - eps * shift, lam, mu, A)[3]
@@ -423,7 +430,7 @@ def _newton(sys_, X, row, opts: CurveOptions):
     emu[-1] = 1.0
     emu = sp.csr_matrix(emu[None, :])
     X = X.copy()
-    for it in range(opts.max_newton + 1):
+    for it in range(opts.newton.max_iter + 1):
         try:
             R, J, blocks, info = sys_.system(X)
         except (ModelError, RuntimeError, FloatingPointError):
@@ -439,10 +446,10 @@ def _newton(sys_, X, row, opts: CurveOptions):
             if d is None:
                 return None
             err = abs(float(d[-2]))
-            if err <= 0.01 * opts.locate_tol or (err <= opts.locate_tol and it == opts.max_newton):
+            if err <= TH.curve_early_stop * opts.locate_tol or (err <= opts.locate_tol and it == opts.newton.max_iter):
                 u, f, e = sys_.state(X, info)
                 return _Node(X, u, f, e, err, it, sys_.window, J=J)
-        if it == opts.max_newton:
+        if it == opts.newton.max_iter:
             return None
         d = lu_solve(sp.vstack([J, rowm]).tocsc(), -np.concatenate([R, [rr]]))
         if d is None or not np.all(np.isfinite(d)):
@@ -507,7 +514,7 @@ def _follow_curve(sys_, start: _Node, sign: int, lam_range, mu_range, opts: Curv
     reason = f"{opts.max_points} points"
     why = "the corrector failed"
     while len(out) < opts.max_points:
-        if ds < opts.ds_min:
+        if opts.step.exhausted(ds):
             reason = f"the step fell below ds_min = {opts.ds_min:g} at μ = {cur.X[-1]:.10g} ({why})"
             break
         why = "the corrector failed"
@@ -546,15 +553,14 @@ def _follow_curve(sys_, start: _Node, sign: int, lam_range, mu_range, opts: Curv
             ds *= 0.5
             continue
         t = _tangent(sys_, node, cur.t, spans)
-        if t is None or _plane_cos(t, cur.t, spans) < opts.min_cos:
+        if t is None or opts.step.turned(_plane_cos(t, cur.t, spans)):
             why = "the tangent turned"
             ds *= 0.5
             continue
         node.t = t
         out.append(node)
         cur = node
-        if node.its <= opts.fast:
-            ds = min(ds * opts.grow, opts.ds_max)
+        ds = opts.step.after(ds, node.its)
     sys_.set_window(window0)
     return out, reason
 
@@ -643,7 +649,7 @@ def _search(plane: Plane, kind, event, lam0, lam_range, mu0, start, direction, c
                 return (br, s, approach, before), ""
         last = pts[-1]
         reason = br.ends[1] if d > 0 else br.ends[0]
-        scale = max(10 * copt.locate_tol, 1e-12 * max(1.0, abs(far)))
+        scale = max(TH.window_end * copt.locate_tol, TH.window_end_rounding * max(1.0, abs(far)))
         if abs(last.param - far) <= scale:
             lam = far
         elif abs(last.param - lam) <= scale and len(pts) > 1:
@@ -652,7 +658,7 @@ def _search(plane: Plane, kind, event, lam0, lam_range, mu0, start, direction, c
         else:
             return None, f"the branch ends: {reason}"
         seed = last
-        width = min(1.5 * width, 0.25 * (lam_hi - lam_lo))
+        width = min(TH.window_growth * width, TH.window_cap * (lam_hi - lam_lo))
     return None, "200 windows of λ"
 
 
