@@ -211,6 +211,18 @@ def test_no_private_name_is_imported_across_modules():
     assert bad == {}
 
 
+def test_no_test_module_imports_another():
+    """Helpers shared by test modules live in a helper module (tests/closed_forms.py), so that
+    running one test file never depends on another's import-time state."""
+    tests = {p.stem for p in (ROOT / "tests").glob("test_*.py")}
+    bad = {p.name: mods for p in (ROOT / "tests").glob("*.py")
+           if (mods := sorted({n.module for n in ast.walk(ast.parse(p.read_text()))
+                               if isinstance(n, ast.ImportFrom) and n.module in tests}
+                              | {a.name for n in ast.walk(ast.parse(p.read_text())) if isinstance(n, ast.Import)
+                                 for a in n.names if a.name in tests}))}
+    assert bad == {}
+
+
 def test_the_architecture_checks_read_the_subpackage_and_catch_planted_faults():
     mods = _modules()
     assert "continuation.step" in mods and "continuation" in mods

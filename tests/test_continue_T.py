@@ -243,7 +243,7 @@ def test_parameter_family_T_is_a_domain_family():
 def test_an_interrupted_run_in_domain_T_resumes_to_the_same_files(tmp_path):
     """Ctrl-C in the middle of a branch in T (the points stored in progress/ each know their cell of
     the mesh), the same command again: the files of a run never interrupted, fewer points solved."""
-    from test_continue_resume import _same_run, interrupted_after, solves
+    from resume_helpers import interrupted_after, same_run as _same_run, solves
     cfg = tmp_path / "bratu.yaml"
     cfg.write_text(BRATU_T)
     args = ["continue", str(cfg), "--param", "domain.T", "--from", "5.6", "--to", "6.2", "--max-branches", "1"]

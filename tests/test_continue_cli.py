@@ -31,7 +31,7 @@ from rodopt.continuation import ContinuationOptions, follow_branch, mirror_class
 from rodopt.io import BRANCH_COLUMNS, read_branches, read_continuation, read_special_points
 from rodopt.plot import figure_bifurcation
 
-from test_continuation import face_threshold, fem_alpha
+from closed_forms import face_threshold, fem_alpha
 
 ROOT = Path(__file__).resolve().parents[1]
 

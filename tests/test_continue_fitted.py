@@ -110,7 +110,7 @@ def test_the_events_are_records_with_their_closed_forms_and_a_range_either_way()
 
 
 def test_an_interrupted_fitted_run_resumes_to_the_same_files(tmp_path):
-    from test_continue_resume import _same_run, interrupted_after
+    from resume_helpers import interrupted_after, same_run as _same_run
     cfg = tmp_path / "simple.yaml"
     cfg.write_text(SIMPLE.replace("50", "30"))
     args = ["continue", str(cfg), "--param", "domain.T", "--from", "2.5", "--to", "4"]
