@@ -54,6 +54,8 @@ import scipy.sparse.linalg as spla
 
 from .contact import contact_intervals
 from .kkt import START_FRACTION, energy_derivatives, kkt_residual, second_order
+from .kkt import _additions, _rebracket, _turn_maps
+from .kkt import _runs as _kkt_runs
 from .mesh import make_mesh, primitive, window_matrix
 from .methods import Direct, Method, Warm
 from .solution import Result, Solution
@@ -91,6 +93,10 @@ WALK_ACCELERATION = True
 #: 37 / –; to 800, 100 / – / 49 / 45 / 50; to 1600, 104 / 51 / 50 / not settled in 120 rounds.
 #: The T-chains keep exact images (T = 4.5 … 43.5 by 0.5: 122 linear solves, 140 with 3 cells).
 IMAGE_DRIFT = 2
+
+EXACT_STOP = True
+EXACT_FROM_START = True
+SIGNS_FIRST = True
 
 #: Newton steps per active set on a non-quadratic energy.
 MAX_NEWTON = 25
@@ -846,9 +852,18 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
     walk = (np.zeros(pairs.shape[0], int), np.zeros(pairs.shape[0])) if WALK_ACCELERATION else (None, None)
     reason, f_all, B, zeta = None, np.zeros(pairs.shape[0]), None, None
     e = grad = None
+    loose = None            # the point settled at the loose tolerance (see EXACT_STOP)
+    nxt = prv = dropped = None
+    signs_first = SIGNS_FIRST
+    if EXACT_FROM_START:
+        nxt, prv = _turn_maps(pairs, mesh.n)
+        dropped = np.zeros(pairs.shape[0], bool)
+        mode = "exact"
     for rnd in range(max_rounds + 1):
         key = active.tobytes()
         if (mode, key) in seen:
+            if mode == "exact":
+                break                      # (the loose point stands, below)
             if mode == "plain":
                 reason = f"the active set cycled after {rnd} rounds"
                 break
@@ -866,6 +881,28 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         zeta = primitive(x, un)
         B = zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
         t = Tolerances.for_solution(tol, x, un, zeta, h=mesh.h)
+        u = un                  # (a non-quadratic energy: the next Newton starts here)
+        if mode == "exact":
+            eps_f = t.polish_exact_multiplier(float(np.abs(fa).max()) if fa.size else 0.0)
+            neg = active & (f_all < -eps_f)
+            new = active.copy()
+            runs = _kkt_runs(starts, np.flatnonzero(active), _ATOM_GAP * mesh.h)
+            for run in runs:
+                if neg[run].any():
+                    _rebracket(starts, f_all, run, eps_f, mesh.h, new)
+            if signs_first and neg.any() and not np.array_equal(new, active) and ("exact", new.tobytes()) not in seen:
+                changes.append((int((new & ~active).sum()), int((active & ~new).sum())))
+                last, active = active, new
+                continue
+            signs_first = False
+            new |= _additions(starts, B, f_all, active, runs, t.polish_exact, mesh.h, nxt, prv, dropped)
+            dropped = neg
+            if np.array_equal(new, active):
+                loose = None
+                break
+            changes.append((int((new & ~active).sum()), int((active & ~new).sum())))
+            last, active = active, new
+            continue
         eps_f = t.multiplier_sign(float(np.abs(fa).max()) if fa.size else 0.0)
         if mode == "move":
             drop, moved = _move_atoms(active, f_all, starts, mesh.h, eps_f, last, *walk)
@@ -876,9 +913,15 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         if add.any():
             add |= _images(add, active, B, starts, mesh.window, mesh.h, image_drift)
         add |= moved
-        u = un                  # (a non-quadratic energy: the next Newton starts here)
         if not drop.any() and not add.any():
-            break
+            if not EXACT_STOP:
+                break
+            # settled at the certificate's tolerance: on to the polish's (see EXACT_STOP)
+            loose = (active.copy(), un, f_all, zeta, B, grad, len(changes))
+            nxt, prv = _turn_maps(pairs, mesh.n)
+            dropped = np.zeros_like(active)
+            mode = "exact"
+            continue
         changes.append((int(add.sum()), int(drop.sum())))
         if coarse and rnd >= STALL_ROUNDS and int(moved.sum()) > STALL_FRACTION * max(1, int(active.sum())):
             reason = (f"{int(moved.sum())} windows still moving after {rnd} rounds (the start is too far "
@@ -886,7 +929,11 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
             break
         last, active = active, (active & ~drop) | add
     else:
-        reason = f"no settled active set in {max_rounds} rounds"
+        if loose is None:
+            reason = f"no settled active set in {max_rounds} rounds"
+    if loose is not None and reason is None:
+        # the exact phase did not settle: the point of the loose one, certified as before
+        active, u, f_all, zeta, B, grad, _ = loose
     stats = dict(linear_solves=solves, factorizations=qp.factorizations if qp is not None else solves,
                  rounds=len(changes), changes=changes, mapped=mapped, active=int(active.sum()))
     if reason is not None:

@@ -117,12 +117,14 @@ def test_a_long_rod_is_stretched_from_a_short_one_to_the_same_exact_point():
     assert np.abs(sol.u - ref.u).max() <= 1e-6
     assert sol.force.sum() == pytest.approx(ref.force.sum(), rel=1e-8)
     _certified(p, sol)
-    # the stretched start is wrong only near the ends: in the middle half it is the answer's set
+    # the stretched start is wrong only near the ends: in the middle half every window carrying
+    # 1 % of the largest multiplier is in it (the exact point adds light third windows, 1e-3 of it)
     short = FromCoarse().solve(_problem(100.0, 100), SolverOptions())
     start = stretch_active(short, p)
     x = p.mesh.x[p.windows[:, 0]]
     mid = (x > 0.25 * p.mesh.T) & (x < 0.75 * p.mesh.T)
-    assert np.array_equal(start[mid], previous_active(sol)[mid])
+    heavy = mid & (sol.force >= 1e-2 * sol.force.max())
+    assert heavy.sum() >= 2 * 120 and np.all(start[heavy])
     with pytest.raises(ValueError, match="whole windows"):
         stretch_active(short, _problem(250.5, 100))
 
