@@ -17,12 +17,17 @@ What.  :func:`correct` maps the previous point's atoms onto the new mesh, each b
 ΔT/2), extends or cuts the two trains when the interval's length passes a multiple of the
 window (the structure theorem: that is where P changes), then runs Newton on the KKT system
 of "min F_h subject to the active windows closed" (:func:`_kkt_solve`, one banded LU per
-step; one step for a quadratic energy) inside an active-set loop with three safeguards:
-signs first (while a multiplier is negative, atoms move and no window enters), whole-atom
-moves (an atom goes to the two windows around the first moment of its multipliers, not one
-cell per round), and a switch to plain primal–dual steps (drop negatives, add the most
-violated window of each run of violated windows, never whole runs) when an active set
-repeats, with a second repeat ending the corrector.  A point is accepted only with a
+step; one step for a quadratic energy) inside an active-set loop (:data:`RULES`).  Its
+first rules are the KKT polish's (:func:`rodopt.kkt.polish`), at the polish's exact
+tolerances: signs first (every atom with a negative multiplier re-bracketed around the first
+moment of its multipliers in one round, and no window enters while any is), then each round
+closes every violated window beside an atom, shadow or lone run and copies it along its shift
+chain (the same window on every turn while nearly closed), so the rounds do not grow with
+the length; a repeated active set ends them.  When they do not settle, the earlier rules
+run (:data:`RULES` ``'walk'``: whole-atom moves, accelerated when an atom keeps walking, the
+most violated window of each run and its images, a switch to plain primal–dual steps when an
+active set repeats, a second repeat ending the corrector), then the exact rules from that
+point.  A point is accepted only with a
 certificate at the solver tolerance: feasibility, multiplier signs, complementarity,
 stationarity per node ≤ tol, and, unless the problem is convex, the second-order check
 (:func:`rodopt.kkt.second_order`).  It is the exact discrete KKT point: IPOPT's energy at
@@ -54,8 +59,7 @@ import scipy.sparse.linalg as spla
 
 from .contact import contact_intervals
 from .kkt import START_FRACTION, energy_derivatives, kkt_residual, second_order
-from .kkt import _additions, _rebracket, _turn_maps
-from .kkt import _runs as _kkt_runs
+from .kkt import chain_additions, rebracket, turn_maps, window_runs
 from .mesh import make_mesh, primitive, window_matrix
 from .methods import Direct, Method, Warm
 from .solution import Result, Solution
@@ -94,9 +98,22 @@ WALK_ACCELERATION = True
 #: The T-chains keep exact images (T = 4.5 … 43.5 by 0.5: 122 linear solves, 140 with 3 cells).
 IMAGE_DRIFT = 2
 
-EXACT_STOP = True
-EXACT_FROM_START = True
-SIGNS_FIRST = True
+#: The active-set rules :func:`correct` tries, in order (:class:`Corrector` and :class:`FromCoarse`
+#: take the next when one does not settle).  ``'exact'``: the rules of the KKT polish
+#: (:func:`rodopt.kkt.polish`) from the start, at its tolerances (:attr:`Tolerances.polish_exact`):
+#: first only the signs (an atom with a negative multiplier re-bracketed around the first moment of
+#: its multipliers, every such atom in one round), then in each round every violated window beside an
+#: established atom, shadow or lone run, each copied along its shift chain (the window one window
+#: length on, on every turn) while nearly closed.  ``'walk'``: the corrector's earlier rules (atoms
+#: moved whole and accelerated, the most violated window of each run and its images) until settled at
+#: the certificate's tolerance, then the exact rules from there.  Why exact: the certificate's
+#: tolerance (:attr:`Tolerances.polish_violation`, 1e-9) leaves windows violated by up to 1e-9 inside
+#: a long contact interval, which leaves the light multipliers free at the 1e-4 level: at T = 500
+#: and 1000 (100 per turn) a light atom came out split over windows 3–5 h apart, 995 and 1996 atoms
+#: against the theorem's 994 and 1994.  Why the polish's rules: a window added inside a long contact
+#: interval must be copied along its chain in the same round, or the change crosses the interval one
+#: turn per round (the rounds grew with T: 13 at T = 100, 32 at 200 from the coarse start).
+RULES = ("exact", "walk")
 
 #: Newton steps per active set on a non-quadratic energy.
 MAX_NEWTON = 25
@@ -795,7 +812,8 @@ def _certificate(problem: Problem, u: np.ndarray, f: np.ndarray, zeta: np.ndarra
 
 def correct(problem: Problem, previous: Solution, options: SolverOptions | None = None,
             before: Solution | None = None, max_rounds: int = MAX_ROUNDS,
-            start: np.ndarray | None = None, image_drift: int = 0) -> tuple[Solution | None, CorrectorStats]:
+            start: np.ndarray | None = None, image_drift: int = 0, rules: str = "exact"
+            ) -> tuple[Solution | None, CorrectorStats]:
     """The KKT point of `problem` continued from `previous` (a solution at a nearby T), or None.
 
     Parameters
@@ -816,7 +834,9 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         (:func:`stretch_active` for a longer rod).
     image_drift : int
         Cells a chain of violated windows may drift per window (:func:`_images`;
-        :data:`IMAGE_DRIFT` for a stretched start).
+        :data:`IMAGE_DRIFT` for a stretched start; rules ``'walk'`` only).
+    rules : {'exact', 'walk'}
+        The active-set rules (:data:`RULES`).
 
     Returns
     -------
@@ -848,22 +868,22 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
     # Once every sign is right, the most violated window of each run of violated windows
     # enters.  When an active set repeats, the rounds go on in 'plain' mode (negative windows
     # just leave); a repeat there ends the corrector.  Newton results are kept per active set.
-    seen, cache, changes, solves, mode, last = set(), {}, [], 0, "move", None
+    seen, cache, changes, solves, last = set(), {}, [], 0, None
+    mode = "exact" if rules == "exact" else "move"
     walk = (np.zeros(pairs.shape[0], int), np.zeros(pairs.shape[0])) if WALK_ACCELERATION else (None, None)
     reason, f_all, B, zeta = None, np.zeros(pairs.shape[0]), None, None
     e = grad = None
-    loose = None            # the point settled at the loose tolerance (see EXACT_STOP)
-    nxt = prv = dropped = None
-    signs_first = SIGNS_FIRST
-    if EXACT_FROM_START:
-        nxt, prv = _turn_maps(pairs, mesh.n)
-        dropped = np.zeros(pairs.shape[0], bool)
-        mode = "exact"
+    loose = None            # rules 'walk': the point settled at the certificate's tolerance
+    nxt, prv = turn_maps(pairs, mesh.n)
+    dropped = np.zeros(pairs.shape[0], bool)
+    signs_first = True
     for rnd in range(max_rounds + 1):
         key = active.tobytes()
         if (mode, key) in seen:
             if mode == "exact":
-                break                      # (the loose point stands, below)
+                if loose is None:
+                    reason = f"the active set cycled after {rnd} rounds"
+                break                      # (else the loose point stands, below)
             if mode == "plain":
                 reason = f"the active set cycled after {rnd} rounds"
                 break
@@ -886,16 +906,16 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
             eps_f = t.polish_exact_multiplier(float(np.abs(fa).max()) if fa.size else 0.0)
             neg = active & (f_all < -eps_f)
             new = active.copy()
-            runs = _kkt_runs(starts, np.flatnonzero(active), _ATOM_GAP * mesh.h)
+            runs = window_runs(starts, np.flatnonzero(active), _ATOM_GAP * mesh.h)
             for run in runs:
                 if neg[run].any():
-                    _rebracket(starts, f_all, run, eps_f, mesh.h, new)
+                    rebracket(starts, f_all, run, eps_f, mesh.h, new)
             if signs_first and neg.any() and not np.array_equal(new, active) and ("exact", new.tobytes()) not in seen:
                 changes.append((int((new & ~active).sum()), int((active & ~new).sum())))
                 last, active = active, new
                 continue
             signs_first = False
-            new |= _additions(starts, B, f_all, active, runs, t.polish_exact, mesh.h, nxt, prv, dropped)
+            new |= chain_additions(starts, B, f_all, active, runs, t.polish_exact, mesh.h, nxt, prv, dropped)
             dropped = neg
             if np.array_equal(new, active):
                 loose = None
@@ -914,12 +934,8 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
             add |= _images(add, active, B, starts, mesh.window, mesh.h, image_drift)
         add |= moved
         if not drop.any() and not add.any():
-            if not EXACT_STOP:
-                break
-            # settled at the certificate's tolerance: on to the polish's (see EXACT_STOP)
-            loose = (active.copy(), un, f_all, zeta, B, grad, len(changes))
-            nxt, prv = _turn_maps(pairs, mesh.n)
-            dropped = np.zeros_like(active)
+            # settled at the certificate's tolerance: on to the exact one
+            loose = (active.copy(), un, f_all, zeta, B, grad)
             mode = "exact"
             continue
         changes.append((int(add.sum()), int(drop.sum())))
@@ -932,8 +948,8 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         if loose is None:
             reason = f"no settled active set in {max_rounds} rounds"
     if loose is not None and reason is None:
-        # the exact phase did not settle: the point of the loose one, certified as before
-        active, u, f_all, zeta, B, grad, _ = loose
+        # the exact rules did not settle from the loose point: that point, certified as before
+        active, u, f_all, zeta, B, grad = loose
     stats = dict(linear_solves=solves, factorizations=qp.factorizations if qp is not None else solves,
                  rounds=len(changes), changes=changes, mapped=mapped, active=int(active.sum()))
     if reason is not None:
@@ -1009,9 +1025,15 @@ class Corrector(Method):
                          ) -> tuple[Solution, CorrectorStats]:
         """The solution and what it cost (:class:`CorrectorStats`)."""
         options = options or SolverOptions()
-        sol, st = correct(problem, self.previous, options, self.before, self.max_rounds)
-        if sol is not None:
-            return sol, st
+        spent = [0, 0]
+        for rules in RULES:
+            sol, st = correct(problem, self.previous, options, self.before, self.max_rounds, rules=rules)
+            st = replace(st, linear_solves=st.linear_solves + spent[0], factorizations=st.factorizations + spent[1])
+            if sol is not None:
+                return sol, st
+            if _applicable(problem, self.previous) is not None:
+                break
+            spent = [st.linear_solves, st.factorizations]
         t1, its = time.perf_counter(), 0
         if self.previous is not None and self.previous.success:
             sol = Warm(map_guess(self.previous, problem.mesh.x, problem.mesh.T)).solve(problem, options)
@@ -1036,13 +1058,11 @@ STRETCH_ABOVE, STRETCH_BASE = 200.0, 100.0
 #: many nodes (None: at every size).  Measured against IPOPT, same process, one solve each
 #: (simple model, 100 per turn unless noted): 0.14–0.59× from 531 to 20 001 nodes (T = 20 at 400
 #: and 800 per turn: 0.29×, 0.23×), 1.22× where the corrector falls back next to a change of P
-#: (T = 19.64).  Beyond, a rod longer than :data:`STRETCH_ABOVE` windows starts from a shorter
-#: one and costs 0.1–0.2× IPOPT's solve (``benchmarks/scaling.py --large``), but the exact
-#: multipliers it stops at carry, at some lengths, a light atom split over windows more than
-#: 2.5 h apart where IPOPT's polished ones have one (T = 500: 995 atoms against the theorem's
-#: and IPOPT's 994, the extra one 1.6e-4 of the heaviest at x = 9.81; T = 1000: 1996 against
-#: 1994), which fails the theorem's atom count: the cap stays until that is resolved.
-COARSE_MAX_NODES = 25_000
+#: (T = 19.64); a rod longer than :data:`STRETCH_ABOVE` windows starts from a shorter one
+#: (``benchmarks/scaling.py --large``).  The cap of 25 000 nodes is gone since the corrector
+#: settles at the polish's exact tolerances (:data:`RULES`): before, its multipliers at T = 500
+#: and 1000 carried a light atom split over windows 3–5 h apart and failed the theorem's atom count.
+COARSE_MAX_NODES = None
 
 
 def default_method(problem: Problem) -> Method:
@@ -1124,9 +1144,9 @@ class FromCoarse(Method):
             if short.success:
                 start = stretch_active(short, problem)
                 spent = [st0.linear_solves, st0.factorizations]
-                for drift in (IMAGE_DRIFT, 0):         # (the second: see IMAGE_DRIFT)
+                for rules in RULES:
                     sol, st = correct(problem, short, options, max_rounds=self.max_rounds, start=start,
-                                      image_drift=drift)
+                                      image_drift=IMAGE_DRIFT, rules=rules)
                     if sol is not None:
                         break
                     spent = [spent[0] + st.linear_solves, spent[1] + st.factorizations]

@@ -338,7 +338,7 @@ PEAK_HALF = 3
 CHAIN_MATCH = 5.0
 
 #: An atom moves only when the first moment of its multipliers is more than this many h
-#: beyond its windows (see :func:`_rebracket`).
+#: beyond its windows (see :func:`rebracket`).
 MOVE_MIN = 0.25
 
 #: A run of active windows whose multiplier mass is at least this fraction of the heaviest
@@ -356,7 +356,7 @@ ESTABLISHED = 1e-3
 SHADOW_REACH = 12.0
 
 
-def _runs(starts: np.ndarray, idx: np.ndarray, gap: float) -> list[np.ndarray]:
+def window_runs(starts: np.ndarray, idx: np.ndarray, gap: float) -> list[np.ndarray]:
     """Split the sorted window indices `idx` where their starts are more than `gap` apart."""
     if idx.size == 0:
         return []
@@ -372,7 +372,7 @@ def _bracket(starts: np.ndarray, c: float) -> list[int]:
     return [i for i in (j - 1, j) if 0 <= i < starts.size]
 
 
-def _turn_maps(pairs: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+def turn_maps(pairs: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
     """For each window the window one turn later and one turn earlier (−1 if none).
 
     Window (i, j) is followed by the window that starts at node j: on a shift-closed
@@ -421,7 +421,7 @@ def _start_active_set(problem: Problem, u: np.ndarray, force: np.ndarray, tolera
     pairs = problem.windows
     starts = mesh.x[pairs[:, 0]]
     h, w = mesh.h, mesh.window
-    nxt, prv = _turn_maps(pairs, mesh.n)
+    nxt, prv = turn_maps(pairs, mesh.n)
     active = np.zeros(pairs.shape[0], bool)
     if float(np.maximum(force, 0).sum()) <= tolerances.contact_mass:      # no contact
         return active
@@ -472,7 +472,7 @@ def _start_active_set(problem: Problem, u: np.ndarray, force: np.ndarray, tolera
     return active
 
 
-def _rebracket(starts: np.ndarray, f: np.ndarray, run: np.ndarray, eps_f: float, h: float,
+def rebracket(starts: np.ndarray, f: np.ndarray, run: np.ndarray, eps_f: float, h: float,
                new: np.ndarray) -> bool:
     """Drop the negative windows of an atom; if its first moment left the run, move it there.
 
@@ -524,7 +524,7 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, tolerances: Toler
     -----
     The start (:func:`_start_active_set`) puts two windows around each atom and copies
     them along the shift chains of each contact interval.  Phase one only re-brackets
-    atoms whose multipliers came out negative (:func:`_rebracket`), until none is or an
+    atoms whose multipliers came out negative (:func:`rebracket`), until none is or an
     active set repeats.  Phase two also adds windows, so that the start's missing
     windows come in a few rounds: near a contact interval's ends the discrete solution
     has a third window beside many atoms and light "shadow" atoms 5–12 h from them
@@ -555,7 +555,7 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, tolerances: Toler
     tr = transcription or transcribe(problem)
     mesh, pairs = problem.mesh, problem.windows
     starts, h = mesh.x[pairs[:, 0]], mesh.h
-    nxt, prv = _turn_maps(pairs, mesh.n)
+    nxt, prv = turn_maps(pairs, mesh.n)
     saddle = _Saddle(tr, u, ~_free_nodes(problem, u))
     eps_b = tolerances.polish_exact
     eps_f = tolerances.polish_exact_multiplier(float(np.abs(force).max()))
@@ -583,10 +583,10 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, tolerances: Toler
         B = window_integrals(mesh.x, uu, pairs)
         neg = active & (f < -eps_f)
         new = active.copy()
-        runs = _runs(starts, np.flatnonzero(active), ATOM_GAP * h)
+        runs = window_runs(starts, np.flatnonzero(active), ATOM_GAP * h)
         for run in runs:
             if neg[run].any():
-                _rebracket(starts, f, run, eps_f, h, new)
+                rebracket(starts, f, run, eps_f, h, new)
         key = hash(np.packbits(new).tobytes())
         if phase == 1:
             if neg.any() and key not in seen:    # phase one: only signs, until settled or cycling
@@ -595,7 +595,7 @@ def polish(problem: Problem, u: np.ndarray, force: np.ndarray, tolerances: Toler
                 active = new
                 continue
             phase, seen = 2, set()
-        add = _additions(starts, B, f, active, runs, eps_b, h, nxt, prv, dropped)
+        add = chain_additions(starts, B, f, active, runs, eps_b, h, nxt, prv, dropped)
         dropped = neg
         new |= add
         res = kkt_residual(problem, uu, f, saddle.grad_u(uu))
@@ -625,7 +625,7 @@ def _chain(j: int, blocked: np.ndarray, B: np.ndarray, eps_b: float, nxt: np.nda
             k = step[k]
 
 
-def _additions(starts, B, f, active, runs, eps_b, h, nxt, prv, dropped=None, reach=None) -> np.ndarray:
+def chain_additions(starts, B, f, active, runs, eps_b, h, nxt, prv, dropped=None, reach=None) -> np.ndarray:
     """Windows that enter the active set in a round of phase two (see :func:`polish`).
 
     `dropped`: windows that left with a negative multiplier in the previous round;
@@ -653,7 +653,7 @@ def _additions(starts, B, f, active, runs, eps_b, h, nxt, prv, dropped=None, rea
     atoms = np.flatnonzero(established)
     near = 1.5 * h
     beside = []                                   # (B, window, side of its atom)
-    for run in _runs(starts, np.flatnonzero(violated), near):
+    for run in window_runs(starts, np.flatnonzero(violated), near):
         a, b = run[0], run[-1]
         adjacent = False
         if a > 0 and established[a - 1] and starts[a] - starts[a - 1] <= near:

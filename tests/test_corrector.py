@@ -135,3 +135,21 @@ def test_from_coarse_is_the_fine_discrete_minimum():
     assert sol.method == "coarse→corrector" and st.path == "coarse→corrector"
     assert _rel(sol.energy, solve_problem(p, SolverOptions(tol=1e-12)).energy) <= 1e-10
     _certified(p, sol)
+
+
+@pytest.mark.slow
+def test_the_corrector_rounds_do_not_grow_with_the_length():
+    # FromCoarse from 25 per turn onto 100 per turn at T = 25 … 200 (2 501 – 20 001 nodes):
+    # each round closes every violated window it copies along its shift chain and re-brackets
+    # every atom with a negative multiplier, so the rounds do not follow the length (the
+    # corrector's earlier rules: 2, 1, 13, 32 rounds; these: 8, 1, 10, 13)
+    rounds = {}
+    for T in (25.0, 50.0, 100.0, 200.0):
+        p = _problem(T, 100)
+        sol, st = FromCoarse().solve_with_stats(p, SolverOptions())
+        assert st.path == "coarse→corrector", (T, st.reason)
+        assert st.stretched_from is None
+        rounds[T] = st.rounds
+        assert st.linear_solves <= st.rounds + 1
+    assert max(rounds.values()) <= 20, rounds
+    assert rounds[200.0] <= rounds[100.0] + 6 and rounds[100.0] <= rounds[50.0] + 12, rounds

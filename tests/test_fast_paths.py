@@ -139,10 +139,11 @@ def test_a_convex_qp_is_solved_from_a_coarse_mesh_and_everything_else_by_ipopt()
     assert -1e-8 <= (s.energy - ipopt.energy) / ipopt.energy <= 1e-12
     assert np.abs(s.u - ipopt.u).max() < 1e-4          # IPOPT's u is off by ~√tol near the contact set
     assert s.force.sum() == pytest.approx(ipopt.force.sum(), rel=1e-6)
-    # not a convex QP, a coarse mesh, too many nodes, another constraint: IPOPT
+    # not a convex QP, a coarse mesh, a box: IPOPT
     rod = Problem(make_model("rod", {"r": 2.0, "alpha": 0.5}), make_mesh(6.0, 100))
     assert isinstance(default_method(rod), Direct)
     assert isinstance(default_method(Problem(SIMPLE, make_mesh(20.0, 40))), Direct)
-    big = COARSE_MAX_NODES // 100 + 1
-    assert isinstance(default_method(Problem(SIMPLE, make_mesh(float(big), 100))), Direct)
+    # no size cap: a long rod takes the corrector too
+    assert COARSE_MAX_NODES is None
+    assert isinstance(default_method(Problem(SIMPLE, make_mesh(400.0, 100))), FromCoarse)
     assert isinstance(default_method(Problem(SIMPLE, make_mesh(6.0, 100), bounds=(-2.0, 5.0))), Direct)
