@@ -17,17 +17,13 @@ What.  :func:`correct` maps the previous point's atoms onto the new mesh, each b
 ΔT/2), extends or cuts the two trains when the interval's length passes a multiple of the
 window (the structure theorem: that is where P changes), then runs Newton on the KKT system
 of "min F_h subject to the active windows closed" (:func:`_kkt_solve`, one banded LU per
-step; one step for a quadratic energy) inside an active-set loop (:data:`RULES`).  Its
-first rules are the KKT polish's (:func:`rodopt.kkt.polish`), at the polish's exact
-tolerances: signs first (every atom with a negative multiplier re-bracketed around the first
-moment of its multipliers in one round, and no window enters while any is), then each round
-closes every violated window beside an atom, shadow or lone run and copies it along its shift
-chain (the same window on every turn while nearly closed), so the rounds do not grow with
-the length; a repeated active set ends them.  When they do not settle, the earlier rules
-run (:data:`RULES` ``'walk'``: whole-atom moves, accelerated when an atom keeps walking, the
-most violated window of each run and its images, a switch to plain primal–dual steps when an
-active set repeats, a second repeat ending the corrector), then the exact rules from that
-point.  A point is accepted only with a
+step; one step for a quadratic energy) inside an active-set loop (:data:`RULES`): first the KKT
+polish's rules at its exact tolerances (atoms with a negative multiplier re-bracketed, all in
+one round; then every violated window beside an atom copied along its shift chain), so the
+rounds do not grow with the length; if they do not settle, the earlier rules (whole-atom
+moves, accelerated walks, the most violated window of each run and its images, plain
+primal–dual steps once an active set repeats, a second repeat ending them), then the exact
+ones from that point.  A point is accepted only with a
 certificate at the solver tolerance: feasibility, multiplier signs, complementarity,
 stationarity per node ≤ tol, and, unless the problem is convex, the second-order check
 (:func:`rodopt.kkt.second_order`).  It is the exact discrete KKT point: IPOPT's energy at
@@ -98,22 +94,25 @@ WALK_ACCELERATION = True
 #: The T-chains keep exact images (T = 4.5 … 43.5 by 0.5: 122 linear solves, 140 with 3 cells).
 IMAGE_DRIFT = 2
 
-#: The active-set rules :func:`correct` tries, in order (:class:`Corrector` and :class:`FromCoarse`
-#: take the next when one does not settle).  ``'exact'``: the rules of the KKT polish
-#: (:func:`rodopt.kkt.polish`) from the start, at its tolerances (:attr:`Tolerances.polish_exact`):
-#: first only the signs (an atom with a negative multiplier re-bracketed around the first moment of
-#: its multipliers, every such atom in one round), then in each round every violated window beside an
-#: established atom, shadow or lone run, each copied along its shift chain (the window one window
-#: length on, on every turn) while nearly closed.  ``'walk'``: the corrector's earlier rules (atoms
-#: moved whole and accelerated, the most violated window of each run and its images) until settled at
-#: the certificate's tolerance, then the exact rules from there.  Why exact: the certificate's
-#: tolerance (:attr:`Tolerances.polish_violation`, 1e-9) leaves windows violated by up to 1e-9 inside
-#: a long contact interval, which leaves the light multipliers free at the 1e-4 level: at T = 500
-#: and 1000 (100 per turn) a light atom came out split over windows 3–5 h apart, 995 and 1996 atoms
-#: against the theorem's 994 and 1994.  Why the polish's rules: a window added inside a long contact
-#: interval must be copied along its chain in the same round, or the change crosses the interval one
-#: turn per round (the rounds grew with T: 13 at T = 100, 32 at 200 from the coarse start).
+#: The active-set rules :func:`correct` tries, in order.  ``'exact'``: the KKT polish's
+#: (:func:`rodopt.kkt.polish`) at its tolerances (:attr:`Tolerances.polish_exact`): signs first
+#: (every atom with a negative multiplier re-bracketed, in one round), then every violated window
+#: beside an atom, shadow or lone run, each copied along its shift chain while nearly closed.
+#: ``'walk'``: the earlier rules (atoms moved whole, the most violated window of each run and its
+#: images) to the certificate's tolerance, then the exact rules.  Why exact: the certificate's 1e-9
+#: leaves the light multipliers of a long contact interval free at 1e-4 (T = 500, 1000 at 100 per
+#: turn: a light atom split over windows 3–5 h apart, 995 and 1996 atoms for the theorem's 994 and
+#: 1994).  Why chains: else a change crosses the interval one turn per round (32 rounds at T = 200).
 RULES = ("exact", "walk")
+
+#: Rules ``'walk'``: rounds of the exact rules after the loose point, past which it stands (T = 1600:
+#: they end in a crawl, a window of B ≈ −1e-11 one turn further in per round, 56 rounds).
+EXACT_ROUNDS = 30
+
+#: :class:`FromCoarse` on a rod longer than this many windows stretches with the ``'walk'`` rules
+#: only and keeps their loose point: from the stretched start the exact rules did not settle in
+#: 120 rounds at T = 1600, and from the loose point they crawled for 56 (100 per turn).
+EXACT_FIRST_ABOVE = 1200.0
 
 #: Newton steps per active set on a non-quadratic energy.
 MAX_NEWTON = 25
@@ -812,8 +811,8 @@ def _certificate(problem: Problem, u: np.ndarray, f: np.ndarray, zeta: np.ndarra
 
 def correct(problem: Problem, previous: Solution, options: SolverOptions | None = None,
             before: Solution | None = None, max_rounds: int = MAX_ROUNDS,
-            start: np.ndarray | None = None, image_drift: int = 0, rules: str = "exact"
-            ) -> tuple[Solution | None, CorrectorStats]:
+            start: np.ndarray | None = None, image_drift: int = 0, rules: str = "exact",
+            exact_rounds: int = EXACT_ROUNDS) -> tuple[Solution | None, CorrectorStats]:
     """The KKT point of `problem` continued from `previous` (a solution at a nearby T), or None.
 
     Parameters
@@ -837,6 +836,9 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         :data:`IMAGE_DRIFT` for a stretched start; rules ``'walk'`` only).
     rules : {'exact', 'walk'}
         The active-set rules (:data:`RULES`).
+    exact_rounds : int
+        Rules ``'walk'``: rounds of the exact rules after the loose point (:data:`EXACT_ROUNDS`;
+        0: the loose point).
 
     Returns
     -------
@@ -903,6 +905,8 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         t = Tolerances.for_solution(tol, x, un, zeta, h=mesh.h)
         u = un                  # (a non-quadratic energy: the next Newton starts here)
         if mode == "exact":
+            if loose is not None and len(changes) - loose[6] >= exact_rounds:
+                break                      # the loose point stands (see EXACT_ROUNDS)
             eps_f = t.polish_exact_multiplier(float(np.abs(fa).max()) if fa.size else 0.0)
             neg = active & (f_all < -eps_f)
             new = active.copy()
@@ -935,7 +939,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         add |= moved
         if not drop.any() and not add.any():
             # settled at the certificate's tolerance: on to the exact one
-            loose = (active.copy(), un, f_all, zeta, B, grad)
+            loose = (active.copy(), un, f_all, zeta, B, grad, len(changes))
             mode = "exact"
             continue
         changes.append((int(add.sum()), int(drop.sum())))
@@ -949,7 +953,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
             reason = f"no settled active set in {max_rounds} rounds"
     if loose is not None and reason is None:
         # the exact rules did not settle from the loose point: that point, certified as before
-        active, u, f_all, zeta, B, grad = loose
+        active, u, f_all, zeta, B, grad, _ = loose
     stats = dict(linear_solves=solves, factorizations=qp.factorizations if qp is not None else solves,
                  rounds=len(changes), changes=changes, mapped=mapped, active=int(active.sum()))
     if reason is not None:
@@ -1010,12 +1014,18 @@ class Corrector(Method):
     cold : Method, optional
         The last resort (default :class:`~rodopt.methods.Direct`).
     max_rounds : int
+    rules : tuple of str
+        The rules tried in turn (:data:`RULES`).
+    exact_rounds : int
+        See :func:`correct`.
     """
 
     previous: Solution
     before: Solution | None = None
     cold: Method | None = None
     max_rounds: int = MAX_ROUNDS
+    rules: tuple = RULES
+    exact_rounds: int = EXACT_ROUNDS
     name = "corrector"
 
     def solve(self, problem, options=None):
@@ -1026,8 +1036,9 @@ class Corrector(Method):
         """The solution and what it cost (:class:`CorrectorStats`)."""
         options = options or SolverOptions()
         spent = [0, 0]
-        for rules in RULES:
-            sol, st = correct(problem, self.previous, options, self.before, self.max_rounds, rules=rules)
+        for rules in self.rules:
+            sol, st = correct(problem, self.previous, options, self.before, self.max_rounds, rules=rules,
+                              exact_rounds=self.exact_rounds)
             st = replace(st, linear_solves=st.linear_solves + spent[0], factorizations=st.factorizations + spent[1])
             if sol is not None:
                 return sol, st
@@ -1058,10 +1069,8 @@ STRETCH_ABOVE, STRETCH_BASE = 200.0, 100.0
 #: many nodes (None: at every size).  Measured against IPOPT, same process, one solve each
 #: (simple model, 100 per turn unless noted): 0.14–0.59× from 531 to 20 001 nodes (T = 20 at 400
 #: and 800 per turn: 0.29×, 0.23×), 1.22× where the corrector falls back next to a change of P
-#: (T = 19.64); a rod longer than :data:`STRETCH_ABOVE` windows starts from a shorter one
-#: (``benchmarks/scaling.py --large``).  The cap of 25 000 nodes is gone since the corrector
-#: settles at the polish's exact tolerances (:data:`RULES`): before, its multipliers at T = 500
-#: and 1000 carried a light atom split over windows 3–5 h apart and failed the theorem's atom count.
+#: (T = 19.64).  The cap of 25 000 nodes went with the exact rules (:data:`RULES`; at T = 500 and
+#: 1000 the theorem's atom count failed), see ``benchmarks/scaling.py --large``.
 COARSE_MAX_NODES = None
 
 
@@ -1118,12 +1127,19 @@ class FromCoarse(Method):
     stretch_above : float or None
         Rods longer than this many windows start from a shorter one (default
         :data:`STRETCH_ABOVE`; None: never).
+    rules : tuple of str
+        The corrector's rules tried in turn (:data:`RULES`); a rod longer than
+        :data:`EXACT_FIRST_ABOVE` windows takes ``('walk',)`` with ``exact_rounds=0``.
+    exact_rounds : int
+        See :func:`correct`.
     """
 
     per_turn: int | None = None
     coarse_tol: float = 1e-8
     max_rounds: int = MAX_ROUNDS_COARSE
     stretch_above: float | None = STRETCH_ABOVE
+    rules: tuple = RULES
+    exact_rounds: int = EXACT_ROUNDS
     name = "coarse→corrector"
 
     def solve(self, problem, options=None):
@@ -1139,14 +1155,16 @@ class FromCoarse(Method):
                 (self.per_turn or coarse_per_turn(mesh.per_turn)) < mesh.per_turn:
             # a long rod: the same resolution on a rod shorter by whole windows, then stretched
             Ts = mesh.T - w * np.floor((mesh.T - STRETCH_BASE * w) / w)
-            short, st0 = replace(self, stretch_above=None).solve_with_stats(
+            long = mesh.T > EXACT_FIRST_ABOVE * w
+            rules, exact_rounds = (("walk",), 0) if long else (self.rules, self.exact_rounds)
+            short, st0 = replace(self, stretch_above=None, rules=rules, exact_rounds=exact_rounds).solve_with_stats(
                 replace(problem, mesh=make_mesh(Ts, mesh.per_turn, w)), options)
             if short.success:
                 start = stretch_active(short, problem)
                 spent = [st0.linear_solves, st0.factorizations]
-                for rules in RULES:
+                for rule in rules:
                     sol, st = correct(problem, short, options, max_rounds=self.max_rounds, start=start,
-                                      image_drift=IMAGE_DRIFT, rules=rules)
+                                      image_drift=IMAGE_DRIFT, rules=rule, exact_rounds=exact_rounds)
                     if sol is not None:
                         break
                     spent = [spent[0] + st.linear_solves, spent[1] + st.factorizations]
@@ -1174,7 +1192,8 @@ class FromCoarse(Method):
                                        ipopt_iterations=sol.iterations)
         coarse_problem = replace(problem, mesh=make_mesh(mesh.T, n, mesh.window))
         coarse = solve_problem(coarse_problem, replace(options, tol=max(options.tol, self.coarse_tol)))
-        sol, st = Corrector(coarse, max_rounds=self.max_rounds).solve_with_stats(problem, options)
+        sol, st = Corrector(coarse, max_rounds=self.max_rounds, rules=self.rules,
+                            exact_rounds=self.exact_rounds).solve_with_stats(problem, options)
         seconds = time.perf_counter() - t0
         path = "coarse→" + st.path
         sol = replace(sol, method=path, solve_seconds=seconds if st.path == "corrector" else sol.solve_seconds)
