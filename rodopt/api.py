@@ -56,7 +56,7 @@ def solve(problem, method: Method | None = None, options: SolverOptions | None =
     method : Method, optional
         How to solve it (:mod:`rodopt.methods`); a configuration's own by default,
         :func:`rodopt.corrector.default_method` for a Problem (:class:`~rodopt.corrector.FromCoarse`
-        for a convex quadratic one up to 25 000 nodes, :class:`~rodopt.methods.Direct` otherwise).  ``solve(problem, SolverOptions(...))``
+        for a convex quadratic one, :class:`~rodopt.methods.Direct` otherwise).  ``solve(problem, SolverOptions(...))``
         is read as the options.
     options : SolverOptions, optional
         IPOPT controls; a configuration's own by default.

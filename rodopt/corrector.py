@@ -64,15 +64,14 @@ from .tolerances import Tolerances
 from .transcribe import Problem
 
 __all__ = ["Corrector", "FromCoarse", "default_method", "COARSE_MAX_NODES", "CorrectorStats", "Atoms", "correct", "map_active", "map_guess", "atoms_of",
-           "previous_active", "coarse_per_turn", "stretch_active", "STRETCH_ABOVE", "STRETCH_BASE"]
+           "previous_active", "coarse_per_turn", "stretch_active", "STRETCH_ABOVE", "STRETCH_BASE", "RULES",
+           "EXACT_ROUNDS", "EXACT_FIRST_ABOVE"]
 
 #: Active-set rounds before the corrector gives up (T = 4 … 43.5 at 100 per turn: 0–2 at most
 #: steps, 16–24 where the atoms land on nodes, at T = 9 and 18).
 MAX_ROUNDS = 30
 
-#: Rounds of :class:`FromCoarse`: at long T, windows violated by 1e-9 – 1e-8 inside the contact
-#: interval enter one turn further in per round from each end (:func:`_images` shortens that):
-#: 11 rounds at T = 100, 24 at T = 200, 100 per turn.
+#: Rounds of :class:`FromCoarse` (the rules ``'walk'`` took 11 at T = 100, 24 at T = 200, 100 per turn).
 MAX_ROUNDS_COARSE = 120
 
 #: A quadratic energy's KKT solves border one factorization (:class:`_Bordered`): a new one when a
