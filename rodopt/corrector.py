@@ -1161,9 +1161,10 @@ class FromCoarse(Method):
             if short.success:
                 start = stretch_active(short, problem)
                 spent = [st0.linear_solves, st0.factorizations]
-                for rule in rules:
+                # (the walk rules once more without drift: see IMAGE_DRIFT)
+                for rule, drift in [(r, IMAGE_DRIFT) for r in rules] + [("walk", 0)] * ("walk" in rules):
                     sol, st = correct(problem, short, options, max_rounds=self.max_rounds, start=start,
-                                      image_drift=IMAGE_DRIFT, rules=rule, exact_rounds=exact_rounds)
+                                      image_drift=drift, rules=rule, exact_rounds=exact_rounds)
                     if sol is not None:
                         break
                     spent = [spent[0] + st.linear_solves, spent[1] + st.factorizations]
