@@ -55,7 +55,7 @@ import scipy.sparse.linalg as spla
 
 from .contact import contact_intervals
 from .kkt import START_FRACTION, energy_derivatives, kkt_residual, second_order
-from .kkt import chain_additions, rebracket, turn_maps, window_runs
+from .kkt import chain_additions, rebracket, turn_maps, window_entries, window_runs
 from .mesh import make_mesh, primitive, window_matrix
 from .methods import Direct, Method, Warm
 from .solution import Result, Solution
@@ -108,9 +108,8 @@ RULES = ("exact", "walk")
 #: they end in a crawl, a window of B ≈ −1e-11 one turn further in per round, 56 rounds).
 EXACT_ROUNDS = 30
 
-#: :class:`FromCoarse` on a rod longer than this many windows stretches with the ``'walk'`` rules
-#: only and keeps their loose point: from the stretched start the exact rules did not settle in
-#: 120 rounds at T = 1600, and from the loose point they crawled for 56 (100 per turn).
+#: :class:`FromCoarse` on a rod longer than this many windows keeps the ``'walk'`` rules' loose point
+#: (T = 1600, 100 per turn: the exact rules did not settle in 120 rounds from the stretched start).
 EXACT_FIRST_ABOVE = 1200.0
 
 #: Newton steps per active set on a non-quadratic energy.
@@ -445,15 +444,14 @@ class _Energy:
         return self.e0 + float(self.g0 @ d + 0.5 * d @ Hd), self.g0 + Hd, self.H0
 
 
-def _factor(H: sp.csr_matrix, pairs: np.ndarray, W: sp.csr_matrix, N: int):
+def _factor(H: sp.csr_matrix, pairs: np.ndarray, W, N: int):
     """LU of the KKT matrix [[H_ff, W_fᵀ], [W_f, 0]] over the free nodes 1 … N−2, ordered along x.
 
-    The unknowns and equations are numbered along x — each free node at its index, each
-    window row just after its end node — and the LU is taken in that order: the matrix is
-    banded one turn wide and the factors fill O(N) (13.5–14.4 N entries from T = 20 to 500 at
-    100 per turn, against 27–34 N in SuperLU's COLAMD order; at T = 43.5, 3 ms against 7 ms
-    for the lifted [u, ζ] system in the same order).  Returns solve(rhs) for 1-D or 2-D
-    right-hand sides, or None if the matrix is singular.
+    Each free node at its index, each window row just after its end node: the matrix is banded
+    one turn wide and the factors fill O(N) (``benchmarks/kkt_factor.py``: 24–31 N entries at
+    T = 100, 400, 100 per turn, against 35–39 N in SuperLU's COLAMD order).  `W` is the window
+    matrix or ``(x, None)`` (its entries from the pairs, :func:`rodopt.kkt.window_entries`).
+    Returns solve(rhs) for 1-D or 2-D right-hand sides, or None if the matrix is singular.
     """
     n, m = N - 2, pairs.shape[0]
     # position of each unknown in the order along x: node k ↦ key k, window row ↦ its end + 0.25
@@ -461,11 +459,15 @@ def _factor(H: sp.csr_matrix, pairs: np.ndarray, W: sp.csr_matrix, N: int):
     perm = np.argsort(key, kind="stable")
     pos = np.empty_like(perm)
     pos[perm] = np.arange(perm.size)
-    Hc = H[1:-1, 1:-1].tocoo()
-    Wc = W[:, 1:-1].tocoo()
-    rows = np.concatenate([Hc.row, n + Wc.row, Wc.col])
-    cols = np.concatenate([Hc.col, Wc.col, n + Wc.row])
-    vals = np.concatenate([Hc.data, Wc.data, Wc.data])
+    Hc = H[1:-1, 1:-1].tocoo() if not isinstance(H, sp.coo_matrix) else H
+    if isinstance(W, tuple):                  # (x, None): the entries straight from the pairs
+        wr, wc, wv = window_entries(W[0], pairs)
+    else:
+        Wc = W[:, 1:-1].tocoo()
+        wr, wc, wv = Wc.row, Wc.col, Wc.data
+    rows = np.concatenate([Hc.row, n + wr, wc])
+    cols = np.concatenate([Hc.col, wc, n + wr])
+    vals = np.concatenate([Hc.data, wv, wv])
     K = sp.csc_matrix((vals, (pos[rows], pos[cols])), shape=(n + m, n + m))
     try:
         lu = spla.splu(K, permc_spec="NATURAL")
@@ -512,6 +514,8 @@ class _Bordered:
         self.u0 = np.asarray(u0, float).copy()
         _, g0, self.H = energy(self.u0)
         self.rhs_u = -g0[1:-1]
+        self.Hc = self.H[1:-1, 1:-1].tocoo()
+        self.zeta0 = primitive(problem.mesh.x, self.u0)        # W u₀ = ζ₀(end) − ζ₀(start)
         self.N = problem.mesh.n
         self.base = None
         self.factorizations = 0
@@ -519,8 +523,7 @@ class _Bordered:
     def _rebase(self, active: np.ndarray) -> bool:
         mesh = self.problem.mesh
         pairs = self.problem.windows[active]
-        W = window_matrix(mesh.x, pairs).tocsr()
-        solve = _factor(self.H, pairs, W, self.N)
+        solve = _factor(self.Hc, pairs, (mesh.x, None), self.N)
         self.factorizations += 1
         if solve is None:
             self.base = None
@@ -528,7 +531,7 @@ class _Bordered:
         idx = np.flatnonzero(active)
         row = np.full(active.size, -1)
         row[idx] = np.arange(idx.size)
-        v0 = solve(np.concatenate([self.rhs_u, -(W @ self.u0)]))
+        v0 = solve(np.concatenate([self.rhs_u, -(self.zeta0[pairs[:, 1]] - self.zeta0[pairs[:, 0]])]))
         self.base = dict(active=active.copy(), row=row, solve=solve, v0=v0, cols={})
         return bool(np.all(np.isfinite(v0)))
 
@@ -1013,10 +1016,8 @@ class Corrector(Method):
     cold : Method, optional
         The last resort (default :class:`~rodopt.methods.Direct`).
     max_rounds : int
-    rules : tuple of str
-        The rules tried in turn (:data:`RULES`).
-    exact_rounds : int
-        See :func:`correct`.
+    rules, exact_rounds : tuple of str, int
+        The rules tried in turn (:data:`RULES`) and :func:`correct`'s `exact_rounds`.
     """
 
     previous: Solution
@@ -1126,11 +1127,9 @@ class FromCoarse(Method):
     stretch_above : float or None
         Rods longer than this many windows start from a shorter one (default
         :data:`STRETCH_ABOVE`; None: never).
-    rules : tuple of str
-        The corrector's rules tried in turn (:data:`RULES`); a rod longer than
-        :data:`EXACT_FIRST_ABOVE` windows takes ``('walk',)`` with ``exact_rounds=0``.
-    exact_rounds : int
-        See :func:`correct`.
+    rules, exact_rounds : tuple of str, int
+        As for :class:`Corrector`; a rod longer than :data:`EXACT_FIRST_ABOVE` windows takes
+        ``('walk',)`` with ``exact_rounds=0``.
     """
 
     per_turn: int | None = None

@@ -356,6 +356,22 @@ ESTABLISHED = 1e-3
 SHADOW_REACH = 12.0
 
 
+def window_entries(x: np.ndarray, pairs: np.ndarray):
+    """(row, free node − 1, weight) of the window matrix over the free nodes, one entry per node.
+
+    The same trapezoid weights as :func:`rodopt.mesh.window_matrix` without its duplicate
+    entries and CSR conversion (at 8·10⁴ nodes those were a third of a factorization's time).
+    """
+    h = np.diff(x)
+    L = pairs[:, 1] - pairs[:, 0] + 1                   # nodes per window
+    row = np.repeat(np.arange(len(pairs)), L)
+    node = np.repeat(pairs[:, 0], L) + (np.arange(L.sum()) - np.repeat(np.cumsum(L) - L, L))
+    first, last = node == np.repeat(pairs[:, 0], L), node == np.repeat(pairs[:, 1], L)
+    val = 0.5 * (np.where(first, 0.0, h[np.maximum(node - 1, 0)]) + np.where(last, 0.0, h[np.minimum(node, h.size - 1)]))
+    free = (node > 0) & (node < x.size - 1)
+    return row[free], node[free] - 1, val[free]
+
+
 def window_runs(starts: np.ndarray, idx: np.ndarray, gap: float) -> list[np.ndarray]:
     """Split the sorted window indices `idx` where their starts are more than `gap` apart."""
     if idx.size == 0:
