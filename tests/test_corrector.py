@@ -142,7 +142,8 @@ def test_the_corrector_rounds_do_not_grow_with_the_length():
     # FromCoarse from 25 per turn onto 100 per turn at T = 25 … 200 (2 501 – 20 001 nodes):
     # each round closes every violated window it copies along its shift chain and re-brackets
     # every atom with a negative multiplier, so the rounds do not follow the length (the
-    # corrector's earlier rules: 2, 1, 13, 32 rounds; these: 8, 1, 10, 13)
+    # corrector's earlier rules: 2, 1, 13, 32 rounds; these: 8, 1, 15, 13, and 8, 1, 10, 13 before a
+    # change of rounding in the factorization: the exact rules decide at 1e-11)
     rounds = {}
     for T in (25.0, 50.0, 100.0, 200.0):
         p = _problem(T, 100)
