@@ -17,12 +17,13 @@ What.  :func:`correct` maps the previous point's atoms onto the new mesh, each b
 ΔT/2), extends or cuts the two trains when the interval's length passes a multiple of the
 window (the structure theorem: that is where P changes), then runs Newton on the KKT system
 of "min F_h subject to the active windows closed" (:func:`_kkt_solve`, one banded LU per
-step; one step for a quadratic energy) inside an active-set loop with three safeguards:
-signs first (while a multiplier is negative, atoms move and no window enters), whole-atom
-moves (an atom goes to the two windows around the first moment of its multipliers, not one
-cell per round), and a switch to plain primal–dual steps (drop negatives, add the most
-violated window of each run of violated windows, never whole runs) when an active set
-repeats, with a second repeat ending the corrector.  A point is accepted only with a
+step; one step for a quadratic energy) inside an active-set loop (:data:`RULES`): first the KKT
+polish's rules at its exact tolerances (atoms with a negative multiplier re-bracketed, all in
+one round; then every violated window beside an atom copied along its shift chain), so the
+rounds do not grow with the length; if they do not settle, the earlier rules (whole-atom
+moves, accelerated walks, the most violated window of each run and its images, plain
+primal–dual steps once an active set repeats, a second repeat ending them), then the exact
+ones from that point.  A point is accepted only with a
 certificate at the solver tolerance: feasibility, multiplier signs, complementarity,
 stationarity per node ≤ tol, and, unless the problem is convex, the second-order check
 (:func:`rodopt.kkt.second_order`).  It is the exact discrete KKT point: IPOPT's energy at
@@ -52,25 +53,28 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .contact import contact_intervals
-from .kkt import START_FRACTION, energy_derivatives, kkt_residual, second_order
+from .contact import ATOM_GAP
+from .kkt import energy_derivatives, kkt_residual, second_order
+from .kkt import chain_additions, rebracket, turn_maps, window_entries, window_runs
 from .mesh import make_mesh, primitive, window_matrix
 from .methods import Direct, Method, Warm
+from .remap import Atoms, atoms_of, domain_length, map_active, map_guess, previous_active, stretch_active
 from .solution import Result, Solution, SolvePath
 from .solve import SolverOptions, checked, solve_problem
 from .tolerances import Tolerances
 from .transcribe import Problem
 
-__all__ = ["Corrector", "FromCoarse", "default_method", "not_from_coarse", "refusal", "COARSE_MAX_NODES", "CorrectorStats", "Atoms", "correct", "map_active", "map_guess", "atoms_of",
-           "previous_active", "coarse_per_turn", "stretch_active", "STRETCH_ABOVE", "STRETCH_BASE"]
+# Atoms, atoms_of, map_active, map_guess, previous_active and stretch_active live in rodopt.remap
+# and stay importable from here.
+__all__ = ["Corrector", "FromCoarse", "default_method", "not_from_coarse", "refusal", "COARSE_MAX_NODES", "CorrectorStats",
+           "correct", "coarse_per_turn", "STRETCH_ABOVE", "STRETCH_BASE", "RULES", "EXACT_ROUNDS",
+           "EXACT_FIRST_ABOVE"]
 
 #: Active-set rounds before the corrector gives up (T = 4 … 43.5 at 100 per turn: 0–2 at most
 #: steps, 16–24 where the atoms land on nodes, at T = 9 and 18).
 MAX_ROUNDS = 30
 
-#: Rounds of :class:`FromCoarse`: at long T, windows violated by 1e-9 – 1e-8 inside the contact
-#: interval enter one turn further in per round from each end (:func:`_images` shortens that):
-#: 11 rounds at T = 100, 24 at T = 200, 100 per turn.
+#: Rounds of :class:`FromCoarse` (the rules ``'walk'`` took 11 at T = 100, 24 at T = 200, 100 per turn).
 MAX_ROUNDS_COARSE = 120
 
 #: A quadratic energy's KKT solves border one factorization (:class:`_Bordered`): a new one when a
@@ -92,12 +96,27 @@ WALK_ACCELERATION = True
 #: The T-chains keep exact images (T = 4.5 … 43.5 by 0.5: 122 linear solves, 140 with 3 cells).
 IMAGE_DRIFT = 2
 
+#: The active-set rules :func:`correct` tries, in order.  ``'exact'``: the KKT polish's
+#: (:func:`rodopt.kkt.polish`) at its tolerances (:attr:`Tolerances.polish_exact`): signs first
+#: (every atom with a negative multiplier re-bracketed, in one round), then every violated window
+#: beside an atom, shadow or lone run, each copied along its shift chain while nearly closed.
+#: ``'walk'``: the earlier rules (atoms moved whole, the most violated window of each run and its
+#: images) to the certificate's tolerance, then the exact rules.  Why exact: the certificate's 1e-9
+#: leaves the light multipliers of a long contact interval free at 1e-4 (T = 500, 1000 at 100 per
+#: turn: a light atom split over windows 3–5 h apart, 995 and 1996 atoms for the theorem's 994 and
+#: 1994).  Why chains: else a change crosses the interval one turn per round (32 rounds at T = 200).
+RULES = ("exact", "walk")
+
+#: Rules ``'walk'``: rounds of the exact rules after the loose point, past which it stands (T = 1600:
+#: they end in a crawl, a window of B ≈ −1e-11 one turn further in per round, 56 rounds).
+EXACT_ROUNDS = 30
+
+#: :class:`FromCoarse` on a rod longer than this many windows keeps the ``'walk'`` rules' loose point
+#: (T = 1600, 100 per turn: the exact rules did not settle in 120 rounds from the stretched start).
+EXACT_FIRST_ABOVE = 1200.0
+
 #: Newton steps per active set on a non-quadratic energy.
 MAX_NEWTON = 25
-
-#: Windows of one atom are at most this many h apart (the ATOM_GAP of rodopt.contact).
-_ATOM_GAP = 2.5
-
 
 @dataclass(frozen=True)
 class CorrectorStats:
@@ -147,258 +166,6 @@ class CorrectorStats:
     stretched_from: float | None = None
 
 
-# ---- mapping the previous point onto the new mesh -------------------------------------
-
-def _T(sol: Solution) -> float:
-    return float(sol.x[-1])
-
-
-def map_guess(previous: Solution, x: np.ndarray, T: float) -> np.ndarray:
-    """Previous u onto the nodes x of domain length T, each half measured from its own end."""
-    Tp = _T(previous)
-    left = np.interp(np.minimum(x, 0.5 * Tp), previous.x, previous.u)
-    right = np.interp(Tp - (T - np.maximum(x, T - 0.5 * Tp)), previous.x, previous.u)
-    return np.where(x <= 0.5 * T, left, right)
-
-
-def _exact_multipliers(sol: Solution) -> bool:
-    """Whether `sol`'s window multipliers are an exact KKT point's (zero off the active set)."""
-    f = np.asarray(sol.force, float)
-    return bool(f.size and np.mean(f == 0.0) > 0.5)
-
-
-def previous_active(previous: Solution) -> np.ndarray:
-    """The windows of `previous` that carry its contact force (bool, one per window).
-
-    Exact multipliers (the corrector's own points, :class:`~rodopt.methods.Exact`: zero off
-    the active set) count above 10⁻⁶ of the largest.  Interior-point multipliers keep a
-    tail (B_i f_i ≈ μ on every nearly closed window), so there, as in the polish's start,
-    a window counts when its multiplier is at least :data:`rodopt.kkt.START_FRACTION` of
-    the largest and B_i ≤ :attr:`Tolerances.contact`.
-    """
-    f = np.asarray(previous.force, float)
-    if f.size == 0 or not np.any(f > 0):
-        return np.zeros(f.size, bool)
-    fmax = float(f.max())
-    if _exact_multipliers(previous):
-        return f > 1e-6 * fmax
-    return (f >= START_FRACTION * fmax) & (previous.B <= previous.tolerances.contact)
-
-
-@dataclass(frozen=True)
-class Atoms:
-    """The atoms of a point's active windows: what :func:`map_active` moves.
-
-    Attributes
-    ----------
-    windows : list of ndarray
-        Window indices of each atom, in increasing x.
-    position : ndarray
-        Mass-weighted window start of each atom.
-    anchor : ndarray
-        0 for an atom fixed from the left end (an X atom x0 + i of a contact interval),
-        1 for one fixed from the right end (a Y atom x1 − i), ½ for a single contact point
-        (it moves with the midpoint).
-    piece : ndarray of int
-        The piece of the contact set each atom belongs to.
-    """
-
-    windows: list
-    position: np.ndarray
-    anchor: np.ndarray
-    piece: np.ndarray
-
-
-def atoms_of(sol: Solution, active: np.ndarray) -> Atoms:
-    """Group the active windows of `sol` into atoms, pieces and anchors (:class:`Atoms`).
-
-    Windows at most 2.5 h apart are one atom; atoms joined by a run of windows with
-    B ≤ max(:attr:`Tolerances.piece_join`, :attr:`Tolerances.contact`) are one piece (B
-    between the atoms of an interval is O(h³), not 0).  In a piece of several atoms an
-    atom is X when its distance to the piece's first atom is nearer an integer number of
-    windows than its distance to the last one; the first is X and the last Y.
-    """
-    idx = np.flatnonzero(active)
-    if idx.size == 0:
-        return Atoms([], np.zeros(0), np.zeros(0), np.zeros(0, int))
-    w = float(sol.window_end[0] - sol.window_start[0])
-    h = w / max(1, int(round(sol.per_turn * w))) if sol.per_turn else float(np.diff(sol.x).max())
-    s = sol.window_start
-    groups = np.split(idx, np.flatnonzero(np.diff(s[idx]) > _ATOM_GAP * h * (1 + 1e-9)) + 1)
-    f = np.abs(np.asarray(sol.force, float))
-    pos = np.array([float(s[g] @ f[g] / f[g].sum()) if f[g].sum() > 0 else float(s[g].mean()) for g in groups])
-    t = sol.tolerances
-    runs = contact_intervals(s, sol.B, t.run_gap, max(t.piece_join, t.contact))
-    piece = np.full(pos.size, -1)
-    for k, (a, b) in enumerate(runs):
-        piece[(pos >= a - _ATOM_GAP * h) & (pos <= b + _ATOM_GAP * h)] = k
-    # atoms outside every run (should not happen) are their own pieces
-    lone = piece < 0
-    piece[lone] = len(runs) + np.arange(int(lone.sum()))
-    anchor = np.zeros(pos.size)
-    for k in np.unique(piece):
-        sel = np.flatnonzero(piece == k)
-        z = pos[sel]
-        if z.size == 1:
-            anchor[sel] = 0.5
-            continue
-        x0, x1 = z[0], z[-1]
-        dx = np.abs((z - x0) / w - np.rint((z - x0) / w))
-        dy = np.abs((x1 - z) / w - np.rint((x1 - z) / w))
-        a = (dy < dx).astype(float)
-        a[0], a[-1] = 0.0, 1.0
-        anchor[sel] = a
-    return Atoms(list(groups), pos, anchor, piece)
-
-
-def _moved(at: Atoms, sol: Solution, dT: float, w: float, h: float,
-           exact: bool = False) -> list[tuple[np.ndarray, float]]:
-    """(window starts, position) of each atom at T + dT: moved with its anchor, each interval's trains extended or cut.
-
-    On an interval [x0, x1] the X train is x0 + i w and the Y train x1 − i w, each as far
-    as the other end (the structure theorem); when x1 − x0 grows past a multiple of w
-    (P grows) each train gains an atom one window beyond its last, with that atom's
-    windows shifted by w (on the shift-closed mesh x + w is a node of the same family),
-    and when it shrinks the atoms past the other end are dropped.  With `exact`
-    multipliers (the source is an exact KKT point), an atom within 2.5 h of a position of
-    both trains is an X and a Y atom closer than the mesh separates (just after a change
-    of P they share one run of windows): it moves both ways, its windows kept as they
-    are and shifted by dT.  Why: one anchor moved half of the pair to the wrong place, and
-    the corrector did not settle in 30 rounds from a point just past a change of P to the
-    same point one turn later (T = 20.64022 → 21.64022 at 100 per turn); with both, 11
-    linear solves.  Not from an interior-point solution: its thresholded windows of such a
-    pair are not the pair's (T = 38.625 from IPOPT's point: the corrector settled from the
-    trains' windows, not from those).
-    """
-    s = sol.window_start
-    out = []
-    gap = _ATOM_GAP * h
-    for k in np.unique(at.piece):
-        sel = np.flatnonzero(at.piece == k)
-        if sel.size == 1:
-            i = sel[0]
-            out.append((s[at.windows[i]] + at.anchor[i] * dT, float(at.position[i] + at.anchor[i] * dT)))
-            continue
-        z0 = at.position[sel]
-        dx = np.abs((z0 - z0[0]) / w - np.rint((z0 - z0[0]) / w)) * w
-        dy = np.abs((z0[-1] - z0) / w - np.rint((z0[-1] - z0) / w)) * w
-        both = (dx <= gap) & (dy <= gap) & exact
-        is_x = (at.anchor[sel] == 0.0) | both
-        is_y = (at.anchor[sel] == 1.0) | both
-        # (windows, position, anchor) of every moved copy
-        items = [(s[at.windows[i]] + a * dT, float(z0[j] + a * dT), a)
-                 for j, i in enumerate(sel) for a, on in ((0.0, is_x[j]), (1.0, is_y[j])) if on]
-        X = [it for it in items if it[2] == 0.0]
-        Y = [it for it in items if it[2] == 1.0]
-        # the ends: the first X atom and the last Y atom (a Y atom can pass x0 when T shrinks)
-        x0 = min(it[1] for it in X) if X else min(it[1] for it in items)
-        x1 = max(it[1] for it in Y) if Y else max(it[1] for it in items)
-        out += [(st, z) for st, z, a in items
-                if not (a == 0.0 and z > x1 + gap) and not (a == 1.0 and z < x0 - gap)]
-        if X:
-            st, z, _ = max(X, key=lambda it: it[1])
-            n = 1
-            while z + n * w < x1 - gap:
-                out.append((st + n * w, z + n * w))
-                n += 1
-        if Y:
-            st, z, _ = min(Y, key=lambda it: it[1])
-            n = 1
-            while z - n * w > x0 + gap:
-                out.append((st - n * w, z - n * w))
-                n += 1
-    return out
-
-
-def map_active(previous: Solution, problem: Problem, before: Solution | None = None) -> np.ndarray:
-    """The previous active windows on the new mesh (bool, one per window of `problem`).
-
-    Each atom of `previous` (:func:`atoms_of`) moves with its anchor: an X atom's windows
-    keep their start x (on the shift-closed mesh the same node k h of family A), a Y
-    atom's keep T − x (family B, same index), a single point's move by ΔT/2; an interval
-    whose length passes a multiple of the window gains or loses atoms at the ends of its
-    trains (:func:`_moved`); each start lands on the nearest window start of the new mesh.
-    With `before` (the point before `previous`), when neither step changes the number of
-    atoms, each atom's drift beyond its anchor's motion over the last step is
-    extrapolated (a secant).
-    """
-    mesh = problem.mesh
-    M = problem.windows.shape[0]
-    out = np.zeros(M, bool)
-    at = atoms_of(previous, previous_active(previous))
-    if not at.windows or M == 0:
-        return out
-    T, Tp = mesh.T, _T(previous)
-    moved = _moved(at, previous, T - Tp, mesh.window, mesh.h, exact=_exact_multipliers(previous))
-    if before is not None and _T(before) != Tp and len(moved) == len(at.windows):
-        bt = atoms_of(before, previous_active(before))
-        if len(bt.windows) == len(at.windows):
-            drift = (at.position - at.anchor * (Tp - _T(before))) - bt.position
-            if np.all(np.abs(drift) < 0.1):
-                r = (T - Tp) / (Tp - _T(before))
-                moved = [(m + d * r, z + d * r) for (m, z), d in zip(moved, drift)]
-    return _place(moved, problem, coarse=previous.per_turn != mesh.per_turn)
-
-
-def _place(moved: list, problem: Problem, coarse: bool = False) -> np.ndarray:
-    """The windows of `problem` nearest each moved atom's window starts (bool, one per window).
-
-    `moved` holds (window starts, position) per atom; from another resolution (`coarse`) each
-    atom goes to the two windows around its position.
-    """
-    mesh = problem.mesh
-    M = problem.windows.shape[0]
-    out = np.zeros(M, bool)
-    starts = mesh.x[problem.windows[:, 0]]
-    for target, z in moved:
-        # each old window onto the nearest new one
-        j = np.clip(np.searchsorted(starts, target), 1, max(M - 1, 1))
-        j = np.where(np.abs(starts[j - 1] - target) <= np.abs(starts[np.minimum(j, M - 1)] - target), j - 1, j)
-        j = np.unique(j[(target >= starts[0] - mesh.h) & (target <= starts[-1] + mesh.h)])
-        if j.size == 1 or coarse or (j.size and not starts[j].min() <= z <= starts[j].max()):
-            # one window, or windows that do not bracket the atom (two old windows landed on one
-            # new one, from a mesh whose node families interleave differently): the two around it
-            k = int(np.clip(np.searchsorted(starts, z) - 1, 0, M - 2))
-            j = np.array([k, k + 1])
-        out[j] = True
-    return out
-
-
-def stretch_active(previous: Solution, problem: Problem) -> np.ndarray:
-    """The active windows of `previous` on a rod longer by whole windows (bool, one per window of `problem`).
-
-    The left half of the previous rod keeps x, the right half keeps T − x, and the gap
-    between them is filled with copies, whole windows apart, of the atoms of the central
-    window: inside a long contact interval the active set is periodic (an X atom at
-    x0 + i, a Y atom at x1 − i), while near each end it depends on the distance to that
-    end.  Why not :func:`map_active`: it extends each train by copies of its last atom,
-    which sits next to the other end and carries that end's offsets (T = 200 → 400 at 100
-    per turn: every atom of the new middle on one wrong window, 76 linear solves; 52 from
-    this start, the remaining changes all within 30 turns of the ends).
-
-    Raises
-    ------
-    ValueError
-        When the lengths differ by something else than a positive whole number of windows.
-    """
-    mesh = problem.mesh
-    w, Tp = mesh.window, _T(previous)
-    dT = mesh.T - Tp
-    m = int(round(dT / w))
-    if m < 1 or abs(dT - m * w) > 1e-9 * max(1.0, mesh.T):
-        raise ValueError(f"stretch_active: the rod must grow by whole windows, got T = {Tp!r} → {mesh.T!r}")
-    at = atoms_of(previous, previous_active(previous))
-    s = previous.window_start
-    mid = 0.5 * Tp
-    moved = []
-    for g, z in zip(at.windows, at.position):
-        shift = 0.0 if z <= mid else dT
-        moved.append((s[g] + shift, float(z + shift)))
-        if mid - w < z <= mid:
-            moved += [(s[g] + k * w, float(z + k * w)) for k in range(1, m + 1)]
-    return _place(moved, problem)
-
-
 # ---- Newton on the KKT system of a fixed active set ----------------------------------
 
 class _Energy:
@@ -424,15 +191,14 @@ class _Energy:
         return self.e0 + float(self.g0 @ d + 0.5 * d @ Hd), self.g0 + Hd, self.H0
 
 
-def _factor(H: sp.csr_matrix, pairs: np.ndarray, W: sp.csr_matrix, N: int):
+def _factor(H: sp.csr_matrix, pairs: np.ndarray, W, N: int):
     """LU of the KKT matrix [[H_ff, W_fᵀ], [W_f, 0]] over the free nodes 1 … N−2, ordered along x.
 
-    The unknowns and equations are numbered along x — each free node at its index, each
-    window row just after its end node — and the LU is taken in that order: the matrix is
-    banded one turn wide and the factors fill O(N) (13.5–14.4 N entries from T = 20 to 500 at
-    100 per turn, against 27–34 N in SuperLU's COLAMD order; at T = 43.5, 3 ms against 7 ms
-    for the lifted [u, ζ] system in the same order).  Returns solve(rhs) for 1-D or 2-D
-    right-hand sides, or None if the matrix is singular.
+    Each free node at its index, each window row just after its end node: the matrix is banded
+    one turn wide and the factors fill O(N) (``benchmarks/kkt_factor.py``: 24–31 N entries at
+    T = 100, 400, 100 per turn, against 35–39 N in SuperLU's COLAMD order).  `W` is the window
+    matrix or ``(x, None)`` (its entries from the pairs, :func:`rodopt.kkt.window_entries`).
+    Returns solve(rhs) for 1-D or 2-D right-hand sides, or None if the matrix is singular.
     """
     n, m = N - 2, pairs.shape[0]
     # position of each unknown in the order along x: node k ↦ key k, window row ↦ its end + 0.25
@@ -440,11 +206,15 @@ def _factor(H: sp.csr_matrix, pairs: np.ndarray, W: sp.csr_matrix, N: int):
     perm = np.argsort(key, kind="stable")
     pos = np.empty_like(perm)
     pos[perm] = np.arange(perm.size)
-    Hc = H[1:-1, 1:-1].tocoo()
-    Wc = W[:, 1:-1].tocoo()
-    rows = np.concatenate([Hc.row, n + Wc.row, Wc.col])
-    cols = np.concatenate([Hc.col, Wc.col, n + Wc.row])
-    vals = np.concatenate([Hc.data, Wc.data, Wc.data])
+    Hc = H[1:-1, 1:-1].tocoo() if not isinstance(H, sp.coo_matrix) else H
+    if isinstance(W, tuple):                  # (x, None): the entries straight from the pairs
+        wr, wc, wv = window_entries(W[0], pairs)
+    else:
+        Wc = W[:, 1:-1].tocoo()
+        wr, wc, wv = Wc.row, Wc.col, Wc.data
+    rows = np.concatenate([Hc.row, n + wr, wc])
+    cols = np.concatenate([Hc.col, wc, n + wr])
+    vals = np.concatenate([Hc.data, wv, wv])
     K = sp.csc_matrix((vals, (pos[rows], pos[cols])), shape=(n + m, n + m))
     try:
         lu = spla.splu(K, permc_spec="NATURAL")
@@ -491,6 +261,8 @@ class _Bordered:
         self.u0 = np.asarray(u0, float).copy()
         _, g0, self.H = energy(self.u0)
         self.rhs_u = -g0[1:-1]
+        self.Hc = self.H[1:-1, 1:-1].tocoo()
+        self.zeta0 = primitive(problem.mesh.x, self.u0)        # W u₀ = ζ₀(end) − ζ₀(start)
         self.N = problem.mesh.n
         self.base = None
         self.factorizations = 0
@@ -498,8 +270,7 @@ class _Bordered:
     def _rebase(self, active: np.ndarray) -> bool:
         mesh = self.problem.mesh
         pairs = self.problem.windows[active]
-        W = window_matrix(mesh.x, pairs).tocsr()
-        solve = _factor(self.H, pairs, W, self.N)
+        solve = _factor(self.Hc, pairs, (mesh.x, None), self.N)
         self.factorizations += 1
         if solve is None:
             self.base = None
@@ -507,7 +278,7 @@ class _Bordered:
         idx = np.flatnonzero(active)
         row = np.full(active.size, -1)
         row[idx] = np.arange(idx.size)
-        v0 = solve(np.concatenate([self.rhs_u, -(W @ self.u0)]))
+        v0 = solve(np.concatenate([self.rhs_u, -(self.zeta0[pairs[:, 1]] - self.zeta0[pairs[:, 0]])]))
         self.base = dict(active=active.copy(), row=row, solve=solve, v0=v0, cols={})
         return bool(np.all(np.isfinite(v0)))
 
@@ -705,7 +476,7 @@ def _move_atoms(active: np.ndarray, f: np.ndarray, starts: np.ndarray, h: float,
     M = active.size
     if streak is not None:
         walked, walked_dir = np.zeros_like(streak), np.zeros_like(streak_dir)
-    bounds = np.concatenate([[0], np.flatnonzero(np.diff(starts[idx]) > _ATOM_GAP * h * (1 + 1e-9)) + 1, [idx.size]])
+    bounds = np.concatenate([[0], np.flatnonzero(np.diff(starts[idx]) > ATOM_GAP * h * (1 + 1e-9)) + 1, [idx.size]])
     group = np.cumsum(np.isin(np.arange(idx.size), bounds[1:-1]))
     # only the atoms with a negative multiplier (a long rod has thousands of atoms, a round moves a few)
     for a in np.unique(group[f[idx] < -eps]):
@@ -801,7 +572,8 @@ def _certificate(problem: Problem, u: np.ndarray, f: np.ndarray, zeta: np.ndarra
 
 def correct(problem: Problem, previous: Solution, options: SolverOptions | None = None,
             before: Solution | None = None, max_rounds: int = MAX_ROUNDS,
-            start: np.ndarray | None = None, image_drift: int = 0) -> tuple[Solution | None, CorrectorStats]:
+            start: np.ndarray | None = None, image_drift: int = 0, rules: str = "exact",
+            exact_rounds: int = EXACT_ROUNDS) -> tuple[Solution | None, CorrectorStats]:
     """The KKT point of `problem` continued from `previous` (a solution at a nearby T), or None.
 
     Parameters
@@ -822,7 +594,12 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         (:func:`stretch_active` for a longer rod).
     image_drift : int
         Cells a chain of violated windows may drift per window (:func:`_images`;
-        :data:`IMAGE_DRIFT` for a stretched start).
+        :data:`IMAGE_DRIFT` for a stretched start; rules ``'walk'`` only).
+    rules : {'exact', 'walk'}
+        The active-set rules (:data:`RULES`).
+    exact_rounds : int
+        Rules ``'walk'``: rounds of the exact rules after the loose point (:data:`EXACT_ROUNDS`;
+        0: the loose point).
 
     Returns
     -------
@@ -837,9 +614,9 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
     mesh = problem.mesh
     x, pairs, tol = mesh.x, problem.windows, options.tol
     u = map_guess(previous, x, mesh.T)
-    if before is not None and _T(before) != _T(previous) and not problem.model.quadratic:
+    if before is not None and domain_length(before) != domain_length(previous) and not problem.model.quadratic:
         # secant predictor for the Newton start (a quadratic energy does not need one)
-        u = u + (u - map_guess(before, x, mesh.T)) * (mesh.T - _T(previous)) / (_T(previous) - _T(before))
+        u = u + (u - map_guess(before, x, mesh.T)) * (mesh.T - domain_length(previous)) / (domain_length(previous) - domain_length(before))
     u[0], u[-1] = problem.u_left, problem.u_right
     energy = _Energy(problem, u)
     qp = _Bordered(problem, energy, u) if energy.quadratic else None
@@ -854,13 +631,22 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
     # Once every sign is right, the most violated window of each run of violated windows
     # enters.  When an active set repeats, the rounds go on in 'plain' mode (negative windows
     # just leave); a repeat there ends the corrector.  Newton results are kept per active set.
-    seen, cache, changes, solves, mode, last = set(), {}, [], 0, "move", None
+    seen, cache, changes, solves, last = set(), {}, [], 0, None
+    mode = "exact" if rules == "exact" else "move"
     walk = (np.zeros(pairs.shape[0], int), np.zeros(pairs.shape[0])) if WALK_ACCELERATION else (None, None)
     reason, f_all, B, zeta = None, np.zeros(pairs.shape[0]), None, None
     e = grad = None
+    loose = None            # rules 'walk': the point settled at the certificate's tolerance
+    nxt, prv = turn_maps(pairs, mesh.n)
+    dropped = np.zeros(pairs.shape[0], bool)
+    signs_first = True
     for rnd in range(max_rounds + 1):
         key = active.tobytes()
         if (mode, key) in seen:
+            if mode == "exact":
+                if loose is None:
+                    reason = f"the active set cycled after {rnd} rounds"
+                break                      # (else the loose point stands, below)
             if mode == "plain":
                 reason = f"the active set cycled after {rnd} rounds"
                 break
@@ -878,6 +664,30 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         zeta = primitive(x, un)
         B = zeta[pairs[:, 1]] - zeta[pairs[:, 0]]
         t = Tolerances.for_solution(tol, x, un, zeta, h=mesh.h)
+        u = un                  # (a non-quadratic energy: the next Newton starts here)
+        if mode == "exact":
+            if loose is not None and len(changes) - loose[6] >= exact_rounds:
+                break                      # the loose point stands (see EXACT_ROUNDS)
+            eps_f = t.polish_exact_multiplier(float(np.abs(fa).max()) if fa.size else 0.0)
+            neg = active & (f_all < -eps_f)
+            new = active.copy()
+            runs = window_runs(starts, np.flatnonzero(active), ATOM_GAP * mesh.h)
+            for run in runs:
+                if neg[run].any():
+                    rebracket(starts, f_all, run, eps_f, mesh.h, new)
+            if signs_first and neg.any() and not np.array_equal(new, active) and ("exact", new.tobytes()) not in seen:
+                changes.append((int((new & ~active).sum()), int((active & ~new).sum())))
+                last, active = active, new
+                continue
+            signs_first = False
+            new |= chain_additions(starts, B, f_all, active, runs, t.polish_exact, mesh.h, nxt, prv, dropped)
+            dropped = neg
+            if np.array_equal(new, active):
+                loose = None
+                break
+            changes.append((int((new & ~active).sum()), int((active & ~new).sum())))
+            last, active = active, new
+            continue
         eps_f = t.multiplier_sign(float(np.abs(fa).max()) if fa.size else 0.0)
         if mode == "move":
             drop, moved = _move_atoms(active, f_all, starts, mesh.h, eps_f, last, *walk)
@@ -888,9 +698,11 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
         if add.any():
             add |= _images(add, active, B, starts, mesh.window, mesh.h, image_drift)
         add |= moved
-        u = un                  # (a non-quadratic energy: the next Newton starts here)
         if not drop.any() and not add.any():
-            break
+            # settled at the certificate's tolerance: on to the exact one
+            loose = (active.copy(), un, f_all, zeta, B, grad, len(changes))
+            mode = "exact"
+            continue
         changes.append((int(add.sum()), int(drop.sum())))
         if coarse and rnd >= STALL_ROUNDS and int(moved.sum()) > STALL_FRACTION * max(1, int(active.sum())):
             reason = (f"{int(moved.sum())} windows still moving after {rnd} rounds (the start is too far "
@@ -898,7 +710,11 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
             break
         last, active = active, (active & ~drop) | add
     else:
-        reason = f"no settled active set in {max_rounds} rounds"
+        if loose is None:
+            reason = f"no settled active set in {max_rounds} rounds"
+    if loose is not None and reason is None:
+        # the exact rules did not settle from the loose point: that point, certified as before
+        active, u, f_all, zeta, B, grad, _ = loose
     stats = dict(linear_solves=solves, factorizations=qp.factorizations if qp is not None else solves,
                  rounds=len(changes), changes=changes, mapped=mapped, active=int(active.sum()))
     if reason is not None:
@@ -959,12 +775,16 @@ class Corrector(Method):
     cold : Method, optional
         The last resort (default :class:`~rodopt.methods.Direct`).
     max_rounds : int
+    rules, exact_rounds : tuple of str, int
+        The rules tried in turn (:data:`RULES`) and :func:`correct`'s `exact_rounds`.
     """
 
     previous: Solution
     before: Solution | None = None
     cold: Method | None = None
     max_rounds: int = MAX_ROUNDS
+    rules: tuple = RULES
+    exact_rounds: int = EXACT_ROUNDS
     name = "corrector"
 
     def accepts(self, problem):
@@ -977,9 +797,16 @@ class Corrector(Method):
                          ) -> tuple[Solution, CorrectorStats]:
         """The solution and what it cost (:class:`CorrectorStats`)."""
         options = options or SolverOptions()
-        sol, st = correct(problem, self.previous, options, self.before, self.max_rounds)
-        if sol is not None:
-            return sol, st
+        spent = [0, 0]
+        for rules in self.rules:
+            sol, st = correct(problem, self.previous, options, self.before, self.max_rounds, rules=rules,
+                              exact_rounds=self.exact_rounds)
+            st = replace(st, linear_solves=st.linear_solves + spent[0], factorizations=st.factorizations + spent[1])
+            if sol is not None:
+                return sol, st
+            if _applicable(problem, self.previous) is not None:
+                break
+            spent = [st.linear_solves, st.factorizations]
         # a refusal (not a failed step) is reported on the solution the fallback gives
         why = self.accepts(problem)
         declined = {self.name: why} if why is not None else {}
@@ -1007,13 +834,9 @@ STRETCH_ABOVE, STRETCH_BASE = 200.0, 100.0
 #: many nodes (None: at every size).  Measured against IPOPT, same process, one solve each
 #: (simple model, 100 per turn unless noted): 0.14–0.59× from 531 to 20 001 nodes (T = 20 at 400
 #: and 800 per turn: 0.29×, 0.23×), 1.22× where the corrector falls back next to a change of P
-#: (T = 19.64).  Beyond, a rod longer than :data:`STRETCH_ABOVE` windows starts from a shorter
-#: one and costs 0.1–0.2× IPOPT's solve (``benchmarks/scaling.py --large``), but the exact
-#: multipliers it stops at carry, at some lengths, a light atom split over windows more than
-#: 2.5 h apart where IPOPT's polished ones have one (T = 500: 995 atoms against the theorem's
-#: and IPOPT's 994, the extra one 1.6e-4 of the heaviest at x = 9.81; T = 1000: 1996 against
-#: 1994), which fails the theorem's atom count: the cap stays until that is resolved.
-COARSE_MAX_NODES = 25_000
+#: (T = 19.64).  The cap of 25 000 nodes went with the exact rules (:data:`RULES`; at T = 500 and
+#: 1000 the theorem's atom count failed), see ``benchmarks/scaling.py --large``.
+COARSE_MAX_NODES = None
 
 
 def default_method(problem: Problem) -> Method:
@@ -1086,12 +909,17 @@ class FromCoarse(Method):
     stretch_above : float or None
         Rods longer than this many windows start from a shorter one (default
         :data:`STRETCH_ABOVE`; None: never).
+    rules, exact_rounds : tuple of str, int
+        As for :class:`Corrector`; a rod longer than :data:`EXACT_FIRST_ABOVE` windows takes
+        ``('walk',)`` with ``exact_rounds=0``.
     """
 
     per_turn: int | None = None
     coarse_tol: float = 1e-8
     max_rounds: int = MAX_ROUNDS_COARSE
     stretch_above: float | None = STRETCH_ABOVE
+    rules: tuple = RULES
+    exact_rounds: int = EXACT_ROUNDS
     name = "coarse→corrector"
 
     def accepts(self, problem):
@@ -1111,14 +939,17 @@ class FromCoarse(Method):
                 (self.per_turn or coarse_per_turn(mesh.per_turn)) < mesh.per_turn:
             # a long rod: the same resolution on a rod shorter by whole windows, then stretched
             Ts = mesh.T - w * np.floor((mesh.T - STRETCH_BASE * w) / w)
-            short, st0 = replace(self, stretch_above=None).solve_with_stats(
+            long = mesh.T > EXACT_FIRST_ABOVE * w
+            rules, exact_rounds = (("walk",), 0) if long else (self.rules, self.exact_rounds)
+            short, st0 = replace(self, stretch_above=None, rules=rules, exact_rounds=exact_rounds).solve_with_stats(
                 replace(problem, mesh=make_mesh(Ts, mesh.per_turn, w)), options)
             if short.success:
                 start = stretch_active(short, problem)
                 spent = [st0.linear_solves, st0.factorizations]
-                for drift in (IMAGE_DRIFT, 0):         # (the second: see IMAGE_DRIFT)
+                # (the walk rules once more without drift: see IMAGE_DRIFT)
+                for rule, drift in [(r, IMAGE_DRIFT) for r in rules] + [("walk", 0)] * ("walk" in rules):
                     sol, st = correct(problem, short, options, max_rounds=self.max_rounds, start=start,
-                                      image_drift=drift)
+                                      image_drift=drift, rules=rule, exact_rounds=exact_rounds)
                     if sol is not None:
                         break
                     spent = [spent[0] + st.linear_solves, spent[1] + st.factorizations]
@@ -1146,7 +977,8 @@ class FromCoarse(Method):
                                        ipopt_iterations=sol.iterations)
         coarse_problem = replace(problem, mesh=make_mesh(mesh.T, n, mesh.window))
         coarse = solve_problem(coarse_problem, replace(options, tol=max(options.tol, self.coarse_tol)))
-        sol, st = Corrector(coarse, max_rounds=self.max_rounds).solve_with_stats(problem, options)
+        sol, st = Corrector(coarse, max_rounds=self.max_rounds, rules=self.rules,
+                            exact_rounds=self.exact_rounds).solve_with_stats(problem, options)
         seconds = time.perf_counter() - t0
         path = "coarse→" + st.path
         sol = replace(sol, method=path, solve_seconds=seconds if st.path == "corrector" else sol.solve_seconds)

@@ -117,12 +117,14 @@ def test_a_long_rod_is_stretched_from_a_short_one_to_the_same_exact_point():
     assert np.abs(sol.u - ref.u).max() <= 1e-6
     assert sol.force.sum() == pytest.approx(ref.force.sum(), rel=1e-8)
     _certified(p, sol)
-    # the stretched start is wrong only near the ends: in the middle half it is the answer's set
+    # the stretched start is wrong only near the ends: in the middle half every window carrying
+    # 1 % of the largest multiplier is in it (the exact point adds light third windows, 1e-3 of it)
     short = FromCoarse().solve(_problem(100.0, 100), SolverOptions())
     start = stretch_active(short, p)
     x = p.mesh.x[p.windows[:, 0]]
     mid = (x > 0.25 * p.mesh.T) & (x < 0.75 * p.mesh.T)
-    assert np.array_equal(start[mid], previous_active(sol)[mid])
+    heavy = mid & (sol.force >= 1e-2 * sol.force.max())
+    assert heavy.sum() >= 2 * 120 and np.all(start[heavy])
     with pytest.raises(ValueError, match="whole windows"):
         stretch_active(short, _problem(250.5, 100))
 
@@ -133,3 +135,22 @@ def test_from_coarse_is_the_fine_discrete_minimum():
     assert sol.method == "coarse→corrector" and st.path == "coarse→corrector"
     assert _rel(sol.energy, solve_problem(p, SolverOptions(tol=1e-12)).energy) <= 1e-10
     _certified(p, sol)
+
+
+@pytest.mark.slow
+def test_the_corrector_rounds_do_not_grow_with_the_length():
+    # FromCoarse from 25 per turn onto 100 per turn at T = 25 … 200 (2 501 – 20 001 nodes):
+    # each round closes every violated window it copies along its shift chain and re-brackets
+    # every atom with a negative multiplier, so the rounds do not follow the length (the
+    # corrector's earlier rules: 2, 1, 13, 32 rounds; these: 8, 1, 15, 13, and 8, 1, 10, 13 before a
+    # change of rounding in the factorization: the exact rules decide at 1e-11)
+    rounds = {}
+    for T in (25.0, 50.0, 100.0, 200.0):
+        p = _problem(T, 100)
+        sol, st = FromCoarse().solve_with_stats(p, SolverOptions())
+        assert st.path == "coarse→corrector", (T, st.reason)
+        assert st.stretched_from is None
+        rounds[T] = st.rounds
+        assert st.linear_solves <= st.rounds + 1
+    assert max(rounds.values()) <= 20, rounds
+    assert rounds[200.0] <= rounds[100.0] + 8, rounds          # (the earlier rules: 13 → 32)
