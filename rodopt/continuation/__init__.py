@@ -103,11 +103,11 @@ without bound at each cell boundary).  A start is a :class:`~rodopt.solution.Sol
 """
 
 from .options import DENSE_MAX, MAX_LOCATE, MIRROR_TOL, STRONG, ContinuationOptions, NewtonOptions, StepControl
-from .records import Branch, BranchPoint, ContinuationResult, Event, SpecialPoint, Stability
+from .records import Branch, BranchPoint, BranchState, ContinuationResult, Event, SpecialPoint, Stability
 from .families import CELL_EDGE, EQUALITY_IN_T, DomainFamily, family_refusal, parameter_family
 from .stability import mirror_class, stability
 from .events import EVENT_TRIALS, FORK_TRIALS, NATURAL_HALVINGS, NATURAL_SHRINK, NATURAL_SLOPE  # noqa: F401
-from .loop import BranchState, reached_end
+from .loop import reached_end
 from .switching import follow_branch, switch_task
 
 __all__ = ["ContinuationOptions", "Stability", "BranchPoint", "Branch", "SpecialPoint", "Event", "ContinuationResult",

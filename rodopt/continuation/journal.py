@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .records import Event, Located, Stability
-from .loop import BranchState
+from .records import BranchState, Event, Located, Stability
 from .step import Continuer, Pt
 
 
@@ -95,7 +94,7 @@ class Half:
     iteration cut short are removed and that iteration is done again, as is everything from a
     file that cannot be read on (its writer never renamed it, or it was damaged since).  After
     loading, `done` is (points, specials, reason) for an ended half or False for one that did
-    not start, `resume` the walk's :class:`~rodopt.continuation.loop.BranchState` for an unfinished one; both None when
+    not start, `resume` the walk's :class:`~rodopt.continuation.records.BranchState` for an unfinished one; both None when
     nothing is stored.
     """
 

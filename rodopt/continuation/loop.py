@@ -10,101 +10,19 @@ interrupted walk goes on from it as if it had never stopped.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 
 from .events import convex_hop, locate_event, natural_pass, new_set, strong_weak_sets
 from .options import THRESHOLDS as TH
-from .records import Event, Located, changes, window_words
+from .records import BranchState, Event, LastChange, Located, changes, window_words
 from .stability import mirror_class, nodal_mode
 from .step import Continuer, Pt
 
 if TYPE_CHECKING:
     from .journal import Half
-
-
-@dataclass
-class LastChange:
-    """The last change of the active set taken by the walk (a contact event)."""
-
-    step: int                       # the step count when it was taken
-    opened: np.ndarray              # windows that opened there
-    closed: np.ndarray              # windows that closed there
-    point: Pt | None                # the point it was taken at (None: not the walk's current point)
-
-
-@dataclass
-class BranchState:
-    """One direction of a branch at the top of an iteration of its walk.
-
-    Attributes
-    ----------
-    point : Pt
-        The last accepted point, with its unit tangent (``point.t``) oriented along the walk.
-    ds : float
-        The next arclength step.
-    points : list
-        The accepted points, as (point, kind, index into `specials` or None); ``points[-1][0]``
-        is `point`.
-    specials : list of Located
-    steps, events, attempts : int
-        Accepted steps, contact events taken, step attempts.
-    last_change : LastChange or None
-    """
-
-    point: Pt
-    ds: float
-    points: list = field(default_factory=list)
-    specials: list = field(default_factory=list)
-    steps: int = 0
-    events: int = 0
-    attempts: int = 0
-    last_change: LastChange | None = None
-
-    @classmethod
-    def start(cls, p0: Pt, ds: float) -> "BranchState":
-        return cls(point=p0, ds=ds, points=[(p0, "start", None)])
-
-    @property
-    def tangent(self) -> np.ndarray | None:
-        return self.point.t
-
-    @property
-    def changed_here(self) -> bool:
-        """Whether the last change of the active set was taken at the current point."""
-        return self.last_change is not None and self.last_change.point is self.point
-
-    def add(self, q: Pt, kind: str, special: Located | None = None) -> None:
-        """Record q (and its special point)."""
-        if special is not None:
-            self.specials.append(special)
-        self.points.append((q, kind, len(self.specials) - 1 if special is not None else None))
-
-    def advance(self, q: Pt, change: LastChange | None = None) -> None:
-        """q becomes the current point, one accepted step more."""
-        self.point, self.last_change = q, change
-        self.steps += 1
-
-    def to_json(self) -> dict:
-        """The counters, the step and the last change (the point and its tangent are stored with it)."""
-        lc = None
-        if self.last_change is not None:
-            lc = {"steps": int(self.last_change.step), "out": [int(k) for k in self.last_change.opened],
-                  "inn": [int(k) for k in self.last_change.closed], "at_p0": self.changed_here}
-        return {"ds": float(self.ds), "steps": int(self.steps), "events": int(self.events),
-                "attempts": int(self.attempts), "last_change": lc}
-
-    @classmethod
-    def from_json(cls, data: dict, points: list, specials: list) -> "BranchState":
-        """The state :meth:`to_json` stored with the last of `points`."""
-        p0 = points[-1][0]
-        lc = data["last_change"]
-        last = None if lc is None else LastChange(lc["steps"], np.asarray(lc["out"], int), np.asarray(lc["inn"], int),
-                                                  p0 if lc["at_p0"] else None)
-        return cls(point=p0, ds=data["ds"], points=points, specials=specials, steps=data["steps"],
-                   events=data["events"], attempts=data["attempts"], last_change=last)
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,9 @@ from ..solution import Result, Solution
 from .options import ContinuationOptions
 
 if TYPE_CHECKING:
-    from .step import Pt
+    import scipy.sparse as sp
+
+    from .families import Family
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,35 @@ class Stability:
     def min_eig(self) -> float:
         """The smallest eigenvalue on P (inf without free directions)."""
         return float(self.eigenvalues[0]) if self.eigenvalues.size else math.inf
+
+
+@dataclass
+class Pt:
+    """z = [v, f_A, λ] with its active set, and what was evaluated there."""
+
+    z: np.ndarray
+    A: np.ndarray                   # sorted window indices
+    e: float
+    g: np.ndarray
+    H: sp.csr_matrix
+    u: np.ndarray
+    its: int = 0
+    t: np.ndarray | None = None     # unit tangent in the weighted norm
+    stab: Stability | None = None
+    spec: dict | None = None        # spectra with vectors (P and L)
+    s: float = 0.0
+    fam: "Family | None" = None    # the family z belongs to (in T, the cell of the mesh); None: the continuer's
+
+    @property
+    def lam(self) -> float:
+        return float(self.z[-1])
+
+    def f_all(self, M: int) -> np.ndarray:
+        f = np.zeros(M)
+        # z = [v, f_A, (τ of an integral constraint), λ]: the family says how many unknowns follow f_A
+        n = self.z.size - 1 - self.A.size - getattr(self.fam, "extra", 0)
+        f[self.A] = self.z[n:n + self.A.size]
+        return f
 
 
 @dataclass(frozen=True, eq=False)
@@ -573,3 +604,85 @@ class Located:
     bracket: tuple = ()                      # (λ_e, λ_e + δ) of an event passed by a natural-parameter step
     passage: str = ""                        # 'natural' for such an event
     event: Event | None = None               # a contact event as a record (detail is its words)
+
+
+@dataclass
+class LastChange:
+    """The last change of the active set taken by the walk (a contact event)."""
+
+    step: int                       # the step count when it was taken
+    opened: np.ndarray              # windows that opened there
+    closed: np.ndarray              # windows that closed there
+    point: Pt | None                # the point it was taken at (None: not the walk's current point)
+
+
+@dataclass
+class BranchState:
+    """One direction of a branch at the top of an iteration of its walk.
+
+    Attributes
+    ----------
+    point : Pt
+        The last accepted point, with its unit tangent (``point.t``) oriented along the walk.
+    ds : float
+        The next arclength step.
+    points : list
+        The accepted points, as (point, kind, index into `specials` or None); ``points[-1][0]``
+        is `point`.
+    specials : list of Located
+    steps, events, attempts : int
+        Accepted steps, contact events taken, step attempts.
+    last_change : LastChange or None
+    """
+
+    point: Pt
+    ds: float
+    points: list = field(default_factory=list)
+    specials: list = field(default_factory=list)
+    steps: int = 0
+    events: int = 0
+    attempts: int = 0
+    last_change: LastChange | None = None
+
+    @classmethod
+    def start(cls, p0: Pt, ds: float) -> "BranchState":
+        return cls(point=p0, ds=ds, points=[(p0, "start", None)])
+
+    @property
+    def tangent(self) -> np.ndarray | None:
+        return self.point.t
+
+    @property
+    def changed_here(self) -> bool:
+        """Whether the last change of the active set was taken at the current point."""
+        return self.last_change is not None and self.last_change.point is self.point
+
+    def add(self, q: Pt, kind: str, special: Located | None = None) -> None:
+        """Record q (and its special point)."""
+        if special is not None:
+            self.specials.append(special)
+        self.points.append((q, kind, len(self.specials) - 1 if special is not None else None))
+
+    def advance(self, q: Pt, change: LastChange | None = None) -> None:
+        """q becomes the current point, one accepted step more."""
+        self.point, self.last_change = q, change
+        self.steps += 1
+
+    def to_json(self) -> dict:
+        """The counters, the step and the last change (the point and its tangent are stored with it)."""
+        lc = None
+        if self.last_change is not None:
+            lc = {"steps": int(self.last_change.step), "out": [int(k) for k in self.last_change.opened],
+                  "inn": [int(k) for k in self.last_change.closed], "at_p0": self.changed_here}
+        return {"ds": float(self.ds), "steps": int(self.steps), "events": int(self.events),
+                "attempts": int(self.attempts), "last_change": lc}
+
+    @classmethod
+    def from_json(cls, data: dict, points: list, specials: list) -> "BranchState":
+        """The state :meth:`to_json` stored with the last of `points`."""
+        p0 = points[-1][0]
+        lc = data["last_change"]
+        last = None if lc is None else LastChange(lc["steps"], np.asarray(lc["out"], int), np.asarray(lc["inn"], int),
+                                                  p0 if lc["at_p0"] else None)
+        return cls(point=p0, ds=data["ds"], points=points, specials=specials, steps=data["steps"],
+                   events=data["events"], attempts=data["attempts"], last_change=last)

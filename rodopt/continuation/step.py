@@ -4,7 +4,7 @@ across the cells; with an integral constraint; the start."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Callable
 
 import numpy as np
@@ -20,40 +20,9 @@ from ..tolerances import Tolerances
 from ..transcribe import Problem
 from .options import MAX_LOCATE, STRONG, ContinuationOptions
 from .options import THRESHOLDS as TH
-from .records import BranchPoint, Event, Located, Stability, changes
+from .records import BranchPoint, Event, Located, Pt, Stability, changes
 from .families import CELL_EDGE, Carry, CellFamily, DomainFamily, Family, FrozenFamily, IntegralFamily, lu_solve
 from .stability import mirror_class, nodal_mode, second_variation
-
-
-# ---- a point under construction ----------------------------------------------------------
-
-@dataclass
-class Pt:
-    """z = [v, f_A, λ] with its active set, and what was evaluated there."""
-
-    z: np.ndarray
-    A: np.ndarray                   # sorted window indices
-    e: float
-    g: np.ndarray
-    H: sp.csr_matrix
-    u: np.ndarray
-    its: int = 0
-    t: np.ndarray | None = None     # unit tangent in the weighted norm
-    stab: Stability | None = None
-    spec: dict | None = None        # spectra with vectors (P and L)
-    s: float = 0.0
-    fam: "Family | None" = None    # the family z belongs to (in T, the cell of the mesh); None: the continuer's
-
-    @property
-    def lam(self) -> float:
-        return float(self.z[-1])
-
-    def f_all(self, M: int) -> np.ndarray:
-        f = np.zeros(M)
-        # z = [v, f_A, (τ of an integral constraint), λ]: the family says how many unknowns follow f_A
-        n = self.z.size - 1 - self.A.size - getattr(self.fam, "extra", 0)
-        f[self.A] = self.z[n:n + self.A.size]
-        return f
 
 
 class Continuer:
