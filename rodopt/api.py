@@ -27,6 +27,7 @@ from .analysis import (Analysis, certify, compare_with_theorem, exact_pieces, ex
 from .build import as_config, build, build_problem, solve_config
 from .bvp import solve_structured
 from .config import Config, ConfigError
+from .console import checkpoint
 from .diagnostics import diagnose
 from .fitted_report import fitted_contact
 from .io import write_results
@@ -299,7 +300,9 @@ def run(cfg: Config, out_dir: str | Path) -> tuple[Solution, Analysis | None]:
         sol, an = leave_saddle(cfg, setup, sol, an)
     if an is not None and an.thickness is None:     # the atoms again, O(h²), on the fitted mesh
         an = replace(an, fitted=fitted_contact(setup.problem, sol))
-    write_results(out_dir, sol, an, None if an is not None else diagnose(setup.problem, sol))
+    diag = None if an is not None else diagnose(setup.problem, sol)
+    checkpoint()                            # stopped: the folder's earlier result stays as it was
+    write_results(out_dir, sol, an, diag)
     return sol, an
 
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_bvp
 
+from .console import checkpoint
 from .mesh import primitive
 from .models import Model
 from .theory import plateaus, predict
@@ -97,6 +98,7 @@ def solve_structured(model: Model, T: float, u_left: float, u_right: float, x0: 
         return y[0::3], y[1::3], y[2::3]      # u, u', U per piece
 
     def f(s_, y, prm):
+        checkpoint()                        # a requested stop ends the minute-long BVP solve here
         br, gv, _ = _layout(T, prm[0], prm[1], P)
         ell = np.diff(br)[:, None]
         u, v, _ = unpack(y)

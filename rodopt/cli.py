@@ -29,6 +29,10 @@ import sys
 import time
 from pathlib import Path
 
+from .console import SafeStream  # the streams of a running command
+from .console import Terminated  # noqa: F401  (rodopt.cli.Terminated: SIGTERM's exception)
+from .console import checkpoint, clear_stop, request_stop, stop_exception, stop_requested
+
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INFEASIBLE, EXIT_CHECK_FAILED = 0, 1, 2, 3, 4
 # Codes 5 and 6 mean one thing per command (the module docstring and the commands page list them):
 #: ``rodopt solve`` / ``check``: a degenerate solution (an escape, a box bound, a mesh-dependent
@@ -47,62 +51,15 @@ HEARTBEAT_SECONDS = 3.0
 MAX_MESSAGE_LINES, MAX_MESSAGE_CHARS = 20, 2000
 
 
-class Terminated(BaseException):
-    """SIGTERM (a batch scheduler stopping the job): unwinds like Ctrl-C, exit 143."""
-
-
-#: The signal that stopped the command, once one arrived: a handler's exception raised inside a
-#: C extension's callback can come out as another exception (SystemError from CasADi's DM.__array__),
-#: which must still end as the signal's exit, not as an internal error.
-_received: list[int] = []
-
-
-def _on_sigterm(signum, frame):
-    _received.append(signum)
-    raise Terminated()
-
-
-def _on_sigint(signum, frame):
-    _received.append(signum)
-    raise KeyboardInterrupt()
-
-
-class _SafeStream:
-    """A text stream whose reader may go away (``| head``): on the first BrokenPipeError its
-    descriptor is pointed at /dev/null and the run goes on, silently on that stream."""
-
-    def __init__(self, stream):
-        self._stream = stream
-        self.broken = False
-
-    def write(self, text):
-        if not self.broken:
-            try:
-                n = self._stream.write(text)
-                self._stream.flush()            # a closed pipe shows now, not at exit
-                return n
-            except BrokenPipeError:
-                self._drop()
-        return len(text)
-
-    def flush(self):
-        if not self.broken:
-            try:
-                self._stream.flush()
-            except BrokenPipeError:
-                self._drop()
-
-    def _drop(self):
-        self.broken = True
-        try:
-            null = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(null, self._stream.fileno())    # what is still buffered goes there too
-            os.close(null)
-        except (OSError, ValueError, AttributeError):
-            pass
-
-    def __getattr__(self, name):
-        return getattr(self._stream, name)
+def _on_signal(signum, frame):
+    """SIGINT / SIGTERM while a command runs: the stop is recorded and raised by the work at its
+    next safe point (:func:`rodopt.console.checkpoint`), never from whatever frame the signal
+    interrupted (inside a weakref callback the exception would be lost and the run go on).
+    A second signal raises at once: the user insists."""
+    again = stop_requested() is not None
+    request_stop(signum)
+    if again:
+        raise stop_exception(stop_requested())
 
 
 class _Heartbeat:
@@ -420,6 +377,7 @@ def _check_or_plot(args) -> int:
               "(a minute at 100 per turn) ...", flush=True)
         rep = crosscheck(sol)
         target = _results_dir(args.dir) / "verify.json"
+        checkpoint()                        # stopped: an earlier verify.json stays as it was
         write_json(target, rep)
         for k in ("max_abs_u_difference", "energy_difference", "x0_difference", "G_difference"):
             print(f"{k:<22} {rep[k]:>12.3e}  (tolerance {rep['tolerances'][k]:.1e})")
@@ -603,18 +561,20 @@ def _bounded(exc) -> str:
 
 
 def _signals(install: bool, saved=None):
-    """SIGTERM raises Terminated while a command runs (install); restored afterwards.
+    """SIGINT and SIGTERM ask for a stop while a command runs (install, :func:`_on_signal`); restored
+    afterwards.
     Outside the main thread (main() called from a thread) nothing is changed."""
     import signal
     import threading
     if threading.current_thread() is not threading.main_thread():
         return None
     if install:
-        _received.clear()
+        clear_stop()
         sigint = signal.getsignal(signal.SIGINT)
-        # Ctrl-C is recorded too, where Python's own handler (KeyboardInterrupt) is in place
-        return {signal.SIGTERM: signal.signal(signal.SIGTERM, _on_sigterm),
-                signal.SIGINT: signal.signal(signal.SIGINT, _on_sigint) if sigint is signal.default_int_handler
+        # Ctrl-C is recorded too, where Python's own handler (KeyboardInterrupt) is in place (an
+        # ignored SIGINT, as in a job started with nohup or &, stays ignored)
+        return {signal.SIGTERM: signal.signal(signal.SIGTERM, _on_signal),
+                signal.SIGINT: signal.signal(signal.SIGINT, _on_signal) if sigint is signal.default_int_handler
                 else sigint}
     if saved:
         for s, h in saved.items():
@@ -655,14 +615,17 @@ def main(argv: list[str] | None = None) -> int:
     command = _check_or_plot if args.command in ("check", "plot", "verify") else \
         _sweep if args.command == "sweep" else _continue if args.command == "continue" else _solve
     streams = sys.stdout, sys.stderr
-    sys.stdout, sys.stderr = (s if s is None else _SafeStream(s) for s in streams)
+    sys.stdout, sys.stderr = (s if s is None else SafeStream(s) for s in streams)
     saved = _signals(True)
     try:
-        return command(args)
+        code = command(args)
+        # a stop that arrived after the last safe point: the work is complete, and the signal
+        # is still answered (never swallowed)
+        return code if stop_requested() is None else _stopped(stop_requested())
     except KeyboardInterrupt:
-        return _stopped(_signal_number("SIGINT"))
+        return _stopped(stop_requested() or _signal_number("SIGINT"))
     except Terminated:
-        return _stopped(_signal_number("SIGTERM"))
+        return _stopped(stop_requested() or _signal_number("SIGTERM"))
     except InfeasibleError as exc:
         print(f"rodopt: infeasible: {_bounded(exc)}", file=sys.stderr)
         return EXIT_INFEASIBLE
@@ -673,9 +636,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rodopt: config error: {_bounded(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except Exception as exc:
-        if _received:
-            # the signal's exception came out of a C extension as another one
-            return _stopped(_received[0])
+        if stop_requested() is not None:
+            # the stop's exception came out of a C extension as another one
+            return _stopped(stop_requested())
         from .api import ContinuationStartError, TraceError
         from .sweep import WorkersLost
         if isinstance(exc, (ContinuationStartError, TraceError)):

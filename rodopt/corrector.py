@@ -52,6 +52,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .console import checkpoint
 from .contact import contact_intervals
 from .kkt import START_FRACTION, energy_derivatives, kkt_residual, second_order
 from .mesh import make_mesh, primitive, window_matrix
@@ -847,6 +848,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
     reason, f_all, B, zeta = None, np.zeros(pairs.shape[0]), None, None
     e = grad = None
     for rnd in range(max_rounds + 1):
+        checkpoint()                        # a requested stop, between two rounds
         key = active.tobytes()
         if (mode, key) in seen:
             if mode == "plain":

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
+from .console import checkpoint
 from .mesh import primitive, window_integrals
 from .solution import IPOPT_STATUS, Result, Solution
 from .tolerances import Tolerances
@@ -178,6 +179,7 @@ def solve_problem(problem: Problem, options: SolverOptions | None = None, *, gue
         The name of the method, recorded in the solution.
     """
     options = options or SolverOptions()
+    checkpoint()                            # a stop the command line was asked for: not one more solve
     t0 = time.perf_counter()
     tr = transcription or transcribe(problem)
     lbg = tr.lbg if lbg is None else np.asarray(lbg, float)
@@ -308,6 +310,8 @@ def deferred(signals=SIGNALS):
         if pending:
             signum, frame = pending[0]
             previous[signum](signum, frame)
+            # the command line's handler only records the stop (rodopt.console): it is raised here
+            checkpoint()
 
 
 def _holdable() -> bool:

@@ -52,6 +52,7 @@ from .corrector import Corrector
 from .fitted import FitError, fit, fit_event
 from .fitted_continuation import follow_T
 from .mesh import make_mesh
+from .console import checkpoint
 from .solve import deferred
 from .workers import (DASK_NO_WORKERS_SECONDS, LOCK_FILE, MAX_POOL_LOSSES, FolderBusy,  # noqa: F401 (re-exported)
                       WorkersLost, folder_lock as _folder_lock, run_tasks as _run_tasks)
@@ -242,6 +243,7 @@ def _run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True, on_poi
     out.mkdir(parents=True, exist_ok=True)
     rows, prev, solved = [], None, 0
     for pt in sorted(points, key=lambda p: p.T):
+        checkpoint()                        # a requested stop, between two points
         path = out / f"{pt.id}.nc"
         done = _stored(pt, path) if path.exists() else None
         if done is not None:
@@ -258,6 +260,7 @@ def _run_chain(points: list[SweepPoint], out_dir: str, warm: bool = True, on_poi
         diag = not problem.convex or bool(pt.cfg.solver.refine_check)
         an = analyze(sol, problem, diagnostics=diag) if sol.success else None
         row = _row(pt, sol, an, time.perf_counter() - t0, used_warm, solves)
+        checkpoint()                        # not stored after a requested stop
         write_solution(path, sol, an, extra_info={"sweep_row": row})
         rows.append(row)
         prev = sol
@@ -992,6 +995,8 @@ def _run_locked(points, out: Path, workers, warm, log, events, scheduler, bar) -
     try:
         trials = _events(rows, points, out, warm, workers, scheduler, log) if events else 0
     except BaseException as exc:
+        with deferred():
+            _clean_temporaries(out)
         if _why(exc) or isinstance(exc, WorkersLost):
             log(f"sweep: stopped while locating events; {out / 'sweep.csv'} is complete and the trial solves "
                 f"done so far are stored; run the same command again to finish events.json")
@@ -1035,6 +1040,7 @@ def _stopped(exc: BaseException, points: list[SweepPoint], out: Path, log) -> No
     """The sweep stops on `exc`: ``sweep.csv`` for the points stored so far (a second
     Ctrl-C does not cut this short), and what to do next."""
     with deferred():
+        _clean_temporaries(out)             # of writers stopped mid-file (the workers are stopped by now)
         rows = sorted(_stored_rows(points, out).values(), key=lambda r: (r["params"], r["per_turn"], r["T"]))
         write_sweep_table(out / "sweep.csv", rows)
     why = _why(exc) or "stopped"

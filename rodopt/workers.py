@@ -17,12 +17,13 @@ import os
 import signal
 import socket
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 from .config import UsageError
+from .console import checkpoint
 
 __all__ = ["run_tasks", "folder_lock", "FolderBusy", "WorkersLost", "Words", "SWEEP", "LOCK_FILE",
            "MAX_POOL_LOSSES", "DASK_NO_WORKERS_SECONDS"]
@@ -84,6 +85,8 @@ class WorkersLost(RuntimeError):
 #: A local pool whose workers died this many times in a row, with no point or trial
 #: stored in between, is given up (a point that kills its worker each time, e.g. out of memory).
 MAX_POOL_LOSSES = 3
+#: The parent waiting for its workers looks for a requested stop this often (seconds).
+STOP_POLL_SECONDS = 0.1
 #: A dask cluster without a worker for this long is given up.
 DASK_NO_WORKERS_SECONDS = 60.0
 
@@ -139,10 +142,15 @@ def _run_pool(fn, tasks: list[tuple], workers: int, log, stored, words: "Words")
         try:
             if not started:
                 raise BrokenProcessPool("a worker process died while the pool was starting")
-            for f in as_completed(futures):
-                result = f.result()
-                del pending[futures[f]]
-                yield result
+            waiting = set(futures)
+            while waiting:
+                # woken every STOP_POLL_SECONDS for a requested stop (the signal handler only records it)
+                done, waiting = wait(waiting, timeout=STOP_POLL_SECONDS, return_when=FIRST_COMPLETED)
+                checkpoint()
+                for f in done:
+                    result = f.result()
+                    del pending[futures[f]]
+                    yield result
             finished = True
         except BrokenProcessPool:
             _stop_pool(pool, procs, graceful=False)

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 
+from ..console import checkpoint
 from .events import convex_hop, locate_event, natural_pass, new_set, strong_weak_sets
 from .options import THRESHOLDS as TH
 from .records import Event, Located, changes, window_words
@@ -159,6 +160,7 @@ def iterate(c: Continuer, state: BranchState, lam_lo: float, lam_hi: float,
         if half is not None:
             half.save(c, state.points, state.specials, state.to_json())
         c.report(state.points, state.specials, state.point.lam)
+        checkpoint()                        # a requested stop: the state before this step is stored
         out = step(c, state, lam_lo, lam_hi)
         yield out
         if isinstance(out, Ended):
