@@ -102,6 +102,10 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--no-events", action="store_true", help="skip locating contact events by bisection")
     w.add_argument("--scheduler", metavar="ADDRESS", help="run the chains on a dask.distributed scheduler, "
                    "e.g. tcp://host:8786")
+    w.add_argument("--progress", action="store_true", help="a progress bar on stderr also when it is not a terminal "
+                   "(default: on a terminal only; otherwise a line at every tenth of the points)")
+    w.add_argument("--verbose", action="store_true", help="a line per point and per event as it is solved or located "
+                   "(default: the progress, then a summary with the events one line each; all in events.json)")
     w.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key of the base config, e.g. --set sweep.T.stop=5 (repeatable)")
     k = sub.add_parser("continue", help="continue the solution in one config key (pseudo-arclength, exact windows): "
@@ -402,8 +406,8 @@ def _sweep(args) -> int:
             return EXIT_USAGE
     args.log_dir = Path(args.out)
     data = apply_sets(load_yaml(args.config), args.sets)
-    rows = run_sweep(data, args.out, workers=args.workers, warm=not args.cold,
-                     log=print, events=not args.no_events, scheduler=args.scheduler)
+    rows = run_sweep(data, args.out, workers=args.workers, warm=not args.cold, log=print, events=not args.no_events,
+                     scheduler=args.scheduler, bar=True if args.progress else None, verbose=args.verbose)
     return EXIT_OK if all(r["success"] for r in rows) else EXIT_FAILED
 
 
@@ -479,6 +483,10 @@ def _solve(args) -> int:
     out = Path(args.out or cfg.output.dir or Path("results") / Path(args.config).stem)
     check_output_dir(out, "--out" if args.out else "output.dir" if cfg.output.dir else "output folder")
     args.log_dir = out
+    earlier = [n for n in ("solution.nc", "summary.json") if (out / n).is_file()]
+    if earlier and not args.quiet:
+        print(f"rodopt: {out} holds an earlier result ({', '.join(earlier)}): replaced once this one is written",
+              flush=True)
     if not args.quiet:
         print(f"rodopt: solving {args.config} (T = {cfg.domain.T:g}, model {cfg.model.name}, "
               f"{cfg.mesh.per_turn} per turn)", flush=True)

@@ -168,3 +168,35 @@ def checkpoint() -> None:
     """
     if _stops:
         raise stop_exception(_stops[0])
+
+
+# ---- lines a person reads ------------------------------------------------------------------
+
+#: No line of a summary is longer than this (the details are in the JSON files).
+MAX_LINE = 120
+
+
+def short(line: str, width: int = MAX_LINE) -> str:
+    """`line` cut to `width` characters, ending in "…" when cut."""
+    return line if len(line) <= width else line[:width - 1] + "…"
+
+
+def event_line(e: dict) -> str:
+    """One event of a sweep's ``events.json`` in one line of at most :data:`MAX_LINE` characters."""
+    if e.get("located_by") == "fitted":
+        where = f"T = {e['T']:.7f} ± {e['error']:.1e} (fitted; Richardson {e['T_richardson']:.7f})"
+    else:
+        where = f"T = {e['T']:.4f} (bisection in [{e['T_low']:.4f}, {e['T_high']:.4f}])"
+    chain = "" if e.get("params") in (None, "{}", {}) else f" {e['params']}"
+    return short(f"  {e['event']:<26} {where}{chain}")
+
+
+def point_line(row: dict) -> str:
+    """One solved point of a sweep (``rodopt sweep --verbose``), at most :data:`MAX_LINE` characters."""
+    chain = "" if row.get("params") in (None, "{}") else f" {row['params']}"
+    if not row["success"]:
+        return short(f"  T = {row['T']:<9.6g} FAILED: {row['status']}{chain}")
+    P = row.get("P")
+    contact = row["case"] if P is None or P == "" or P != P else f"{row['case']}, P = {P}"
+    return short(f"  T = {row['T']:<9.6g} energy {row['energy']:.10g}  {contact}, {row['atoms']} atom{'' if row['atoms'] == 1 else 's'}  "
+                 f"({row['path']}, {row['seconds']:.2f} s){chain}")

@@ -246,7 +246,7 @@ def _write_run(out: Path, cfg: Config, key: str, res, rows: list[dict], specials
     data = cfg.to_dict()
     pts = [p for b in res.branches for p in b.points]
     if log is not None and pts:
-        log(f"continue: writing {len(pts)} point files to {out / 'points'}")
+        log(f"  writing {len(pts)} point files to {out / 'points'}")
     for row, p in zip(rows, pts):
         point_cfg = with_value(cfg, key, p.param).to_dict() if key else data
         sol = replace(res.solution(p), config=point_cfg, versions=vers)
@@ -622,6 +622,10 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
     record = {**record, "complete": True, "versions": versions(),
               "summary": {**_summary(res, rows, start_solve, time.perf_counter() - t0), "workers": workers,
                           "scheduler": scheduler}}
+    # the files first, then what is said about them (a printing error never costs the result)
+    if out is not None:
+        _write_run(out, cfg_a, key, res, rows, specials, record, log)
+        _drop_progress(out)             # continuation.json is written: the run is finished
     if log is not None:
         n = record["summary"]["special_points"]
         for e in record["summary"]["branch_ends"]:
@@ -647,12 +651,9 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
         for e in record["summary"]["branch_ends"]:
             log(f"  branch {e['branch']}: {e['points']} points over [{e['param_min']:.6g}, {e['param_max']:.6g}]; "
                 f"ends: {e['ends'][0].replace('λ', key)} / {e['ends'][1].replace('λ', key)}")
-    if out is not None:
-        _write_run(out, cfg_a, key, res, rows, specials, record, log)
-        _drop_progress(out)             # continuation.json is written: the run is finished
-        if log is not None:
-            log(f"  wrote {out / 'branches.csv'}, {out / 'special_points.json'}, {out / 'continuation.json'}"
-                + (f" ({res.resumed} point(s) read back from the interrupted run)" if res.resumed else ""))
+    if out is not None and log is not None:
+        log(f"  wrote {out / 'branches.csv'}, {out / 'special_points.json'}, {out / 'continuation.json'}"
+            + (f" ({res.resumed} point(s) read back from the interrupted run)" if res.resumed else ""))
     return ContinuationRun(key, (a, b), rows, specials, record, res, out, True)
 
 
@@ -913,6 +914,10 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
                                                            "iterations": sol.iterations, "energy": sol.energy},
                    "curve_seconds": curve.seconds, "seconds": time.perf_counter() - t0}
         record = {**record, "complete": True, "versions": versions(), "summary": summary}
+        if out is not None:
+            from .io import write_curve_record, write_curve_table
+            write_curve_table(out / "curve.csv", table)
+            write_curve_record(out / "curve.json", record)
         if log is not None:
             log(f"continue: {curve.kind} curve of {len(curve)} points ({curve.method}), {key2} over "
                 f"[{curve.mu.min():.6g}, {curve.mu.max():.6g}], {key} over [{curve.lam.min():.6g}, "
@@ -921,10 +926,6 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
                 f"{curve.seconds:.1f} s")
             log(f"  {summary['detail']}")
             log(f"  ends: {summary['ends'][0]} / {summary['ends'][1]}")
-        if out is not None:
-            from .io import write_curve_record, write_curve_table
-            write_curve_table(out / "curve.csv", table)
-            write_curve_record(out / "curve.json", record)
-            if log is not None:
-                log(f"  wrote {out / 'curve.csv'}, {out / 'curve.json'}")
+        if out is not None and log is not None:
+            log(f"  wrote {out / 'curve.csv'}, {out / 'curve.json'}")
         return TraceRun(curve, table, record, out, True, problem_at2)

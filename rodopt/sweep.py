@@ -46,13 +46,13 @@ from ._version import __version__
 from .api import analyze, measure_contact
 from .build import build, check_memory, convex
 from .config import Config, ConfigError, UsageError, check_output_dir
-from .io import (SWEEP_COLUMNS, analysis_summary, jsonable, load, load_point, write_events, write_json,
-                 write_solution, write_sweep_table)
+from .io import (SWEEP_COLUMNS, analysis_summary, jsonable, load, load_point, read_events, write_events,
+                 write_json, write_solution, write_sweep_table)
 from .corrector import Corrector
 from .fitted import FitError, fit, fit_event
 from .fitted_continuation import follow_T
 from .mesh import make_mesh
-from .console import checkpoint
+from .console import checkpoint, event_line, point_line, short
 from .solve import deferred
 from .workers import (DASK_NO_WORKERS_SECONDS, LOCK_FILE, MAX_POOL_LOSSES, FolderBusy,  # noqa: F401 (re-exported)
                       WorkersLost, folder_lock as _folder_lock, run_tasks as _run_tasks)
@@ -825,24 +825,29 @@ def _locate_from(br: dict, out_dir: str, warm: bool = True, tol: float = EVENT_T
 
 
 class _Progress:
-    """A tqdm bar on a terminal (points, failures, ETA); plain lines otherwise."""
+    """A tqdm bar on stderr (on a terminal, or when asked); else a line at every tenth of the
+    points; with `verbose`, a line per point (:func:`rodopt.console.point_line`)."""
 
-    def __init__(self, total: int, log, bar: bool | None = None):
+    def __init__(self, total: int, log, bar: bool | None = None, verbose: bool = False):
         import sys
-        self.log, self.done, self.failed, self.total = log, 0, 0, total
-        self.bar = None
+        self.log, self.done, self.failed, self.total, self.verbose = log, 0, 0, total, verbose
+        self.bar, self.said = None, 0
         if (log is print and sys.stderr.isatty()) if bar is None else bar:
             from tqdm import tqdm
-            self.bar = tqdm(total=total, unit="point", desc="sweep")
+            self.bar = tqdm(total=total, unit="point", desc="sweep", file=sys.stderr, dynamic_ncols=True)
 
     def update(self, rows: list[dict], total: int) -> None:
         self.done += len(rows)
         self.failed += sum(not r["success"] for r in rows)
+        if self.verbose:
+            for r in rows:
+                self.log(point_line(r))
         if self.bar is not None:
             self.bar.update(len(rows))
             self.bar.set_postfix(failed=self.failed)
-        else:
-            self.log(f"{self.done}/{total} points done, {self.failed} failed")
+        elif not self.verbose and (10 * self.done // max(total, 1) > self.said or self.done == total):
+            self.said = 10 * self.done // max(total, 1)
+            self.log(f"sweep: {self.done}/{total} points done, {self.failed} failed")
 
     def point(self, row: dict) -> None:
         self.update([row], self.total)
@@ -850,6 +855,7 @@ class _Progress:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+            self.bar = None
 
 
 def _clean_temporaries(out: Path) -> None:
@@ -905,7 +911,8 @@ def _costliest_first(chains: dict) -> list[list[SweepPoint]]:
 
 
 def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = True,
-              log=print, events: bool = True, scheduler: str | None = None, bar: bool | None = None) -> list[dict]:
+              log=print, events: bool = True, scheduler: str | None = None, bar: bool | None = None,
+              verbose: bool = False) -> list[dict]:
     """Run (or resume) a sweep; write ``points/*.nc`` and ``sweep.csv``; return the rows by T.
 
     Parameters
@@ -926,6 +933,10 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
         Address of a dask.distributed scheduler (``tcp://host:port``); `workers` is then unused.
     bar : bool, optional
         A progress bar on stderr (default: when `log` is print and stderr a terminal).
+    verbose : bool
+        Every point and every event in a line of `log` as it is solved or located (default: the
+        progress at every tenth of the points, then a summary: the events one line each, past
+        :data:`SUMMARY_EVENTS` a count of the others, all of them in ``events.json``).
 
     Raises
     ------
@@ -942,10 +953,14 @@ def run_sweep(data: dict, out_dir: str | Path, workers: int = 1, warm: bool = Tr
     out.mkdir(parents=True, exist_ok=True)
     with _folder_lock(out, log):
         _clean_temporaries(out)
-        return _run_locked(points, out, workers, warm, log, events, scheduler, bar)
+        return _run_locked(points, out, workers, warm, log, events, scheduler, bar, verbose)
 
 
-def _run_locked(points, out: Path, workers, warm, log, events, scheduler, bar) -> list[dict]:
+#: The summary of ``rodopt sweep`` lists this many events (all of them with ``--verbose``).
+SUMMARY_EVENTS = 20
+
+
+def _run_locked(points, out: Path, workers, warm, log, events, scheduler, bar, verbose=False) -> list[dict]:
     chains: dict[str, list[SweepPoint]] = {}
     for pt in points:
         chains.setdefault(pt.chain, []).append(pt)
@@ -975,7 +990,7 @@ def _run_locked(points, out: Path, workers, warm, log, events, scheduler, bar) -
         + (f"; {len(stored)} already done, resumed" if stored else "")
         + ("; a nonconvex chain is continued in order, not split, so one worker runs it"
            if workers > 1 and len(chains) == 1 and not scheduler else ""))
-    progress = _Progress(len(points), log, bar)
+    progress = _Progress(len(points), log, bar, verbose)
     if rows:
         progress.update(rows, len(points))
     try:
@@ -993,7 +1008,7 @@ def _run_locked(points, out: Path, workers, warm, log, events, scheduler, bar) -
     rows.sort(key=lambda r: (r["params"], r["per_turn"], r["T"]))
     write_sweep_table(out / "sweep.csv", rows)
     try:
-        trials = _events(rows, points, out, warm, workers, scheduler, log) if events else 0
+        trials, evs = _events(rows, points, out, warm, workers, scheduler, log, verbose) if events else (0, None)
     except BaseException as exc:
         with deferred():
             _clean_temporaries(out)
@@ -1002,9 +1017,32 @@ def _run_locked(points, out: Path, workers, warm, log, events, scheduler, bar) -
                 f"done so far are stored; run the same command again to finish events.json")
         raise
     failed = sum(not r["success"] for r in rows)
+    # said once the files are written
     log(f"sweep: {len(rows)} points, {failed} failed, {sum(r['iterations'] for r in rows)} IPOPT iterations; "
-        f"{len(points) - len(stored)} point(s) and {trials} event trial(s) solved in this run; wrote {out / 'sweep.csv'}")
+        f"{len(points) - len(stored)} point(s) and {trials} event trial(s) solved in this run")
+    _summary(rows, evs, out, log, verbose)
     return rows
+
+
+def _summary(rows: list[dict], evs: list[dict] | None, out: Path, log, verbose: bool) -> None:
+    """The sweep's summary table: each chain in a line, the events one line each (past
+    :data:`SUMMARY_EVENTS` a count of the others unless `verbose`), the files written."""
+    chains: dict = {}
+    for r in rows:
+        chains.setdefault((r["params"], r["per_turn"]), []).append(r)
+    log(f"  {'points':>6} {'failed':>6}  {'T from':>9} {'to':>9}  {'per turn':>8}  params")
+    for (params, per_turn), rs in list(chains.items())[:SUMMARY_EVENTS]:
+        log(short(f"  {len(rs):>6} {sum(not r['success'] for r in rs):>6}  {min(r['T'] for r in rs):>9.6g} "
+                  f"{max(r['T'] for r in rs):>9.6g}  {per_turn:>8}  {params}"))
+    if len(chains) > SUMMARY_EVENTS:
+        log(f"  … and {len(chains) - SUMMARY_EVENTS} more chains, every point in {out / 'sweep.csv'}")
+    if evs is not None:
+        log(f"  {len(evs)} event(s)" + (":" if evs else ""))
+        for e in evs if verbose else evs[:SUMMARY_EVENTS]:
+            log(event_line(e))
+        if len(evs) > SUMMARY_EVENTS and not verbose:
+            log(f"  … and {len(evs) - SUMMARY_EVENTS} more, every one in {out / 'events.json'} (--verbose lists them)")
+    log(f"  wrote {out / 'sweep.csv'}" + (f" and {out / 'events.json'}" if evs is not None else ""))
 
 
 def _why(exc: BaseException) -> str | None:
@@ -1070,12 +1108,13 @@ def _event_groups(brackets: list[dict], workers: int) -> list[list[dict]]:
     return groups
 
 
-def _events(rows: list[dict], points: list[SweepPoint], out: Path, warm: bool, workers: int, scheduler, log) -> int:
-    """Locate the events (or reuse ``events.json``); return the number of trials solved."""
+def _events(rows: list[dict], points: list[SweepPoint], out: Path, warm: bool, workers: int, scheduler, log,
+            verbose: bool = False) -> tuple[int, list[dict]]:
+    """Locate the events (or reuse ``events.json``); return the number of trials solved and the events."""
     key = _events_key(rows, warm, EVENT_TOL)
     if _events_current(out, key):
         log("events: the points are unchanged since events.json was written; reused")
-        return 0
+        return 0, read_events(out / "events.json")
     brackets = _brackets(rows, points)
     if brackets:
         log(f"locating {len(brackets)} event(s): on the fitted system where it applies, else by "
@@ -1089,14 +1128,10 @@ def _events(rows: list[dict], points: list[SweepPoint], out: Path, warm: bool, w
                 solved += n
                 if e is not None:
                     evs.append(e)
-                    if e.get("located_by") == "fitted":
-                        log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.7f} ± {e['error']:.1e} "
-                            f"(fitted; Richardson {e['T_richardson']:.7f})")
-                    else:
-                        log(f"event {k}/{len(brackets)}: {e['event']} at T = {e['T']:.4f} "
-                            f"(between {e['T_low']:.4f} and {e['T_high']:.4f})")
+                    if verbose:
+                        log(f"event {k}/{len(brackets)}:" + event_line(e)[1:])
     evs.sort(key=lambda e: (e["params"], e["per_turn"], e["T"]))
     write_events(out / "events.json", EVENT_TOL, evs)
     digest = hashlib.sha256((out / "events.json").read_bytes()).hexdigest()
     write_json(out / "trials" / "events.key", {"inputs": key, "events_sha256": digest})
-    return solved
+    return solved, evs
