@@ -1035,14 +1035,14 @@ def _summary(rows: list[dict], evs: list[dict] | None, out: Path, log, verbose: 
         log(short(f"  {len(rs):>6} {sum(not r['success'] for r in rs):>6}  {min(r['T'] for r in rs):>9.6g} "
                   f"{max(r['T'] for r in rs):>9.6g}  {per_turn:>8}  {params}"))
     if len(chains) > SUMMARY_EVENTS:
-        log(f"  … and {len(chains) - SUMMARY_EVENTS} more chains, every point in {out / 'sweep.csv'}")
+        log(f"  … and {len(chains) - SUMMARY_EVENTS} more chains, every point in sweep.csv")
     if evs is not None:
         log(f"  {len(evs)} event(s)" + (":" if evs else ""))
         for e in evs if verbose else evs[:SUMMARY_EVENTS]:
             log(event_line(e))
         if len(evs) > SUMMARY_EVENTS and not verbose:
-            log(f"  … and {len(evs) - SUMMARY_EVENTS} more, every one in {out / 'events.json'} (--verbose lists them)")
-    log(f"  wrote {out / 'sweep.csv'}" + (f" and {out / 'events.json'}" if evs is not None else ""))
+            log(f"  … and {len(evs) - SUMMARY_EVENTS} more, every one in events.json (--verbose lists them)")
+    log("  wrote sweep.csv" + (" and events.json" if evs is not None else "") + f" in {out}")
 
 
 def _why(exc: BaseException) -> str | None:
