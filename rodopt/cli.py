@@ -484,12 +484,11 @@ def _solve(args) -> int:
     check_output_dir(out, "--out" if args.out else "output.dir" if cfg.output.dir else "output folder")
     args.log_dir = out
     earlier = [n for n in ("solution.nc", "summary.json") if (out / n).is_file()]
-    if earlier and not args.quiet:
-        print(f"rodopt: {out} holds an earlier result ({', '.join(earlier)}): replaced once this one is written",
-              flush=True)
     if not args.quiet:
         print(f"rodopt: solving {args.config} (T = {cfg.domain.T:g}, model {cfg.model.name}, "
               f"{cfg.mesh.per_turn} per turn)", flush=True)
+        if earlier:                          # said once, before the work; replaced only when written
+            print(f"  replaces the earlier result in {out} ({', '.join(earlier)}) once written", flush=True)
     heartbeat = not args.quiet and sys.stderr.isatty()
     with reporting(_Heartbeat(sys.stderr)) if heartbeat else nullcontext():
         sol, an = run(cfg, out)

@@ -1017,16 +1017,17 @@ def _run_locked(points, out: Path, workers, warm, log, events, scheduler, bar, v
                 f"done so far are stored; run the same command again to finish events.json")
         raise
     failed = sum(not r["success"] for r in rows)
-    # said once the files are written
+    # said once the files are written; the last line sums up
+    _summary(rows, evs, log, verbose)
+    log(f"  wrote {out / 'sweep.csv'}" + (" and events.json" if evs is not None else ""))
     log(f"sweep: {len(rows)} points, {failed} failed, {sum(r['iterations'] for r in rows)} IPOPT iterations; "
         f"{len(points) - len(stored)} point(s) and {trials} event trial(s) solved in this run")
-    _summary(rows, evs, out, log, verbose)
     return rows
 
 
-def _summary(rows: list[dict], evs: list[dict] | None, out: Path, log, verbose: bool) -> None:
+def _summary(rows: list[dict], evs: list[dict] | None, log, verbose: bool) -> None:
     """The sweep's summary table: each chain in a line, the events one line each (past
-    :data:`SUMMARY_EVENTS` a count of the others unless `verbose`), the files written."""
+    :data:`SUMMARY_EVENTS` a count of the others unless `verbose`)."""
     chains: dict = {}
     for r in rows:
         chains.setdefault((r["params"], r["per_turn"]), []).append(r)
@@ -1042,7 +1043,6 @@ def _summary(rows: list[dict], evs: list[dict] | None, out: Path, log, verbose: 
             log(event_line(e))
         if len(evs) > SUMMARY_EVENTS and not verbose:
             log(f"  … and {len(evs) - SUMMARY_EVENTS} more, every one in events.json (--verbose lists them)")
-    log("  wrote sweep.csv" + (" and events.json" if evs is not None else "") + f" in {out}")
 
 
 def _why(exc: BaseException) -> str | None:

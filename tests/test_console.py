@@ -112,7 +112,7 @@ def test_a_sweep_prints_its_progress_and_a_summary_verbose_every_point(tmp_path,
     # at most a line at every tenth of the points, each event once, in its own line
     assert sum("points done" in ln for ln in lines) <= 10
     assert [ln for ln in lines if ln.startswith("  ") and " T = " in ln] == [event_line(e) for e in events]
-    assert lines[-1].startswith("  wrote ") and "events.json" in lines[-1]
+    assert lines[-1].startswith("sweep: 13 points, 0 failed") and lines[-2].endswith("sweep.csv and events.json")
     assert main(["sweep", str(cfg), "--out", str(tmp_path / "b"), "--verbose"]) == 0
     verbose = capsys.readouterr().out.splitlines()
     assert sum(ln.startswith("  T = ") for ln in verbose) == 13       # a line per point
@@ -138,8 +138,10 @@ def test_solve_replacing_an_earlier_result_says_so_in_one_line(tmp_path, capsys)
     first = capsys.readouterr().out.splitlines()
     assert not any("earlier result" in ln for ln in first)
     assert main(["solve", str(cfg), "--out", str(out)]) == 0
-    said = [ln for ln in capsys.readouterr().out.splitlines() if "earlier result" in ln]
-    assert said == [f"rodopt: {out} holds an earlier result (solution.nc, summary.json): replaced once this one "
-                    "is written"]
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("rodopt: solving")
+    assert [ln for ln in lines if "earlier result" in ln] == [
+        f"  replaces the earlier result in {out} (solution.nc, summary.json) once written"]
+    assert lines[1] == f"  replaces the earlier result in {out} (solution.nc, summary.json) once written"
     assert main(["solve", str(cfg), "--out", str(out), "--quiet"]) == 0
     assert capsys.readouterr().out == ""
