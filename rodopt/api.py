@@ -15,12 +15,14 @@ The last two, with their run folders, live in :mod:`rodopt.runs`; they are impor
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import scipy.sparse.linalg as spla
 
+from . import arguments as arg
 from ._version import versions
 from .analysis import (Analysis, certify, compare_with_theorem, exact_pieces, exact_structure, measure,
                        theory_reasons)
@@ -75,6 +77,15 @@ def solve(problem, method: Method | None = None, options: SolverOptions | None =
     """
     if isinstance(method, SolverOptions) and options is None:
         method, options = None, method
+    arg.require(problem, (Problem, Config, dict, str, os.PathLike), "solve", "problem",
+                "a Problem, a Config, a configuration dict or the path of a YAML file")
+    if method is not None and not callable(getattr(method, "solve", None)):
+        raise TypeError("solve: method must be a Method such as rodopt.Direct(), rodopt.Warm(solution) or "
+                        f"rodopt.FromSimple() (or None: the default), got {arg.got(method)}"
+                        + (" (a method's name is the configuration key solver.method)" if isinstance(method, str)
+                           else ""))
+    arg.require(options, SolverOptions, "solve", "options", "a SolverOptions, e.g. rodopt.SolverOptions(tol=1e-10, "
+                "max_iter=3000, ipopt={...}) (or None: the default)", none=True)
     if isinstance(problem, Problem):
         default = ThicknessContinuation() if problem.constraint("thickness") is not None else \
             default_method(problem)
@@ -84,7 +95,10 @@ def solve(problem, method: Method | None = None, options: SolverOptions | None =
     return solve_config(cfg, setup.problem, method or setup.method, options or setup.options)
 
 
-def _problem_of(sol: Solution, problem: Problem | None) -> Problem:
+def _problem_of(sol: Solution, problem: Problem | None, where: str = "analyze") -> Problem:
+    arg.require(sol, Solution, where, "sol", "a Solution (from rodopt.solve or rodopt.load)")
+    arg.require(problem, Problem, where, "problem", "a Problem or None (rebuilt from the solution's config)",
+                none=True)
     if problem is None:
         if not sol.config:
             raise ConfigError("analyze: this solution carries no config (solved from a Problem); pass the problem")
@@ -205,6 +219,9 @@ def analyze(sol: Solution, problem: Problem | None = None, refine: bool | None =
         With ``theory`` (the checks) and ``diagnostics`` filled in.
     """
     problem = _problem_of(sol, problem)
+    arg.flag(refine, "analyze", "refine", none=True)
+    arg.flag(unconstrained, "analyze", "unconstrained")
+    arg.flag(diagnostics, "analyze", "diagnostics")
     solver = sol.config.get("solver", {})
     if problem.constraint("thickness") is not None:
         # the thin-rod theorem and its certificate are about B(u) ≥ 0 alone; a thick rod is
@@ -238,6 +255,7 @@ def bvp_not_applicable(an: Analysis) -> str | None:
 
     It needs a contact interval of positive length (longer than the length resolution): a
     solution without contact, or with a single contact point, has no structure to solve for."""
+    arg.require(an, Analysis, "bvp_not_applicable", "an", "an Analysis (from rodopt.analyze)")
     if not np.isfinite(an.x0):
         return "the structured BVP needs a contact interval of positive length; this solution has no contact"
     if an.x1 - an.x0 <= an.tolerances.length_resolution:
@@ -258,7 +276,7 @@ def crosscheck(sol: Solution, problem: Problem | None = None) -> dict:
     ConfigError
         When the solution has no contact interval of positive length.
     """
-    problem = _problem_of(sol, problem)
+    problem = _problem_of(sol, problem, "crosscheck")
     an = analyze(sol, problem)
     why = bvp_not_applicable(an)
     if why is not None:
@@ -293,6 +311,8 @@ def run(cfg: Config, out_dir: str | Path) -> tuple[Solution, Analysis | None]:
     its direction of negative curvature (:func:`leave_saddle`); the minimizer reached is
     written, with the saddle in ``summary.json`` (``saddle``); ``contact.fitted``: the refit.
     """
+    arg.require(cfg, Config, "run", "cfg", "a Config (rodopt.Config.from_yaml(path), Config.from_dict(data))")
+    arg.require(out_dir, (str, os.PathLike), "run", "out_dir", "a folder path (str or Path)")
     setup = build(cfg)
     sol = solve_config(cfg, setup.problem, setup.method, setup.options)
     an = analyze(sol, setup.problem) if sol.success else None
@@ -392,4 +412,5 @@ def fit(solution: Solution, problem: Problem | None = None, *, tol: float = 1e-1
     rodopt.fitted.Fitted
     """
     from .fitted import fit as fit_on_lattices
-    return fit_on_lattices(solution, _problem_of(solution, problem), tol=tol)
+    arg.number(tol, "fit", "tol", positive=True)
+    return fit_on_lattices(solution, _problem_of(solution, problem, "fit"), tol=tol)

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import versions
+from . import arguments as arg
 from .analysis import measure
 from .build import as_config, build, build_problem, solve_config
 from .config import Config, ConfigError
@@ -393,6 +394,16 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     >>> [(s["type"], round(s["param"], 3), s["symmetry"]) for s in run.special_points]
     [('bifurcation', 4.945, 'symmetric')]
     """
+    where = "continue_branch"
+    arg.require(key, str, where, "key", "a configuration key such as 'model.params.alpha' or 'domain.T'")
+    arg.number(start, where, "start")
+    arg.number(stop, where, "stop")
+    arg.integer(max_branches, where, "max_branches", minimum=1)
+    arg.number(ds, where, "ds", positive=True, none=True)
+    arg.integer(max_points, where, "max_points", minimum=1, none=True)
+    arg.number(max_jump, where, "max_jump", nonnegative=True, none=True)
+    arg.integer(workers, where, "workers", minimum=1)
+    arg.flag(verbose, where, "verbose")
     import time
     from dataclasses import asdict
     from .build import check_continuation_key, continuation_family, with_value
@@ -817,6 +828,19 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
     >>> round(run.curve.lam_at(1.0), 3)          # the continuum's 1.25718, less C h²
     1.256
     """
+    where = "trace_event"
+    arg.require(event, str, where, "event", "an event name: 'onset', 'interval', 'p-change', 'fold' or 'bifurcation'")
+    arg.require(key, str, where, "key", "a configuration key such as 'model.params.alpha'")
+    arg.require(key2, str, where, "key2", "a configuration key such as 'domain.T'")
+    arg.pair(range2, where, "range2")
+    if range is not None:
+        if isinstance(range, (str, bytes)) or not hasattr(range, "__len__") or len(range) != 2:
+            raise (ValueError if hasattr(range, "__len__") and not isinstance(range, (str, bytes)) else TypeError)(
+                f"{where}: range must be a pair (a, b) of numbers (a may be None: the configured value), got "
+                f"{arg.got(range)}")
+        arg.number(range[0], where, "range[0]", none=True)
+        arg.number(range[1], where, "range[1]")
+    arg.require(method, str, where, "method", "'auto', 'extended' or 'relocate'")
     import time
     from dataclasses import asdict
     from .build import check_continuation_keys2, config_value, continuation_family2, with_value

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
+from . import arguments as arg
 from .console import checkpoint
 from .mesh import primitive, window_integrals
 from .solution import IPOPT_STATUS, Result, Solution
@@ -59,6 +60,16 @@ class SolverOptions:
     tol: float = 1e-10
     max_iter: int = 3000
     ipopt: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        # checked here, not by IPOPT at the first solve (a CasADi RuntimeError far from the cause)
+        arg.number(self.tol, "SolverOptions", "tol", positive=True)
+        arg.integer(self.max_iter, "SolverOptions", "max_iter", minimum=0)
+        arg.require(self.ipopt, dict, "SolverOptions", "ipopt", "a dict of IPOPT options, e.g. {'mu_init': 1e-6}")
+        bad = [k for k in self.ipopt if not isinstance(k, str)]
+        if bad:
+            raise TypeError(f"SolverOptions: ipopt's keys must be IPOPT option names (str), got {arg.got(bad[0])}")
+        validate_ipopt_options(self.ipopt, "SolverOptions.ipopt")
 
     def warm(self, problem: Problem) -> "SolverOptions":
         """These options for a start near the answer (:data:`WARM_IPOPT` unless the problem is convex)."""
@@ -178,6 +189,8 @@ def solve_problem(problem: Problem, options: SolverOptions | None = None, *, gue
     method : str
         The name of the method, recorded in the solution.
     """
+    arg.require(problem, Problem, "solve_problem", "problem", "a Problem (rodopt.Problem(model, mesh, ...))")
+    arg.require(options, SolverOptions, "solve_problem", "options", "a SolverOptions or None", none=True)
     options = options or SolverOptions()
     checkpoint()                            # a stop the command line was asked for: not one more solve
     t0 = time.perf_counter()

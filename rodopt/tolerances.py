@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import arguments as arg
+
 __all__ = ["Tolerances"]
 
 
@@ -37,6 +39,12 @@ class Tolerances:
     h: float
     u_scale: float = 1.0
     zeta_scale: float = 1.0
+
+    def __post_init__(self):
+        arg.number(self.tol, "Tolerances", "tol", nonnegative=True)
+        arg.number(self.h, "Tolerances", "h", nonnegative=True)
+        arg.number(self.u_scale, "Tolerances", "u_scale", positive=True)
+        arg.number(self.zeta_scale, "Tolerances", "zeta_scale", positive=True)
 
     @classmethod
     def for_solution(cls, tol: float, x: np.ndarray, u: np.ndarray, zeta: np.ndarray | None = None,

@@ -144,7 +144,12 @@ class Run:
 def judge(command: str, sig, code: int, err: str, out: Path, before: dict, reference, rerun_args) -> str:
     """The checks after one signal: what the exit was ('stopped', 'finished', 'default')."""
     assert temporaries(out) == [] if out.is_dir() else True, temporaries(out)
-    assert "internal error" not in err and "Traceback" not in err and "Exception ignored" not in err, err
+    if code == -sig:
+        # the signal's own default, before rodopt's handlers are in place (Python's KeyboardInterrupt
+        # while the package is imported) or after they are removed: nothing of rodopt's ran, or all of it
+        assert "in main" not in err and (not err or err.rstrip().endswith("KeyboardInterrupt")), err
+    else:
+        assert "internal error" not in err and "Traceback" not in err and "Exception ignored" not in err, err
     readable(out) if out.is_dir() else None
     if command == "solve":
         # the pair as it was, or the complete new one
@@ -158,10 +163,8 @@ def judge(command: str, sig, code: int, err: str, out: Path, before: dict, refer
     elif code == 0:
         kind = "finished"
     else:
-        # before rodopt's handlers are in place (start-up) or after they are removed (shutdown)
         assert code == -sig, (code, err)
         kind = "default"
-        assert snapshot(out) == before or temporaries(out) == []
     assert main(rerun_args) == 0
     same(command, reference, result(command, out))
     return kind
