@@ -248,6 +248,7 @@ def _run_dask(fn, tasks: list[tuple], scheduler: str, log, words: "Words"):
                     yield result
                 if not done:
                     time.sleep(0.1)
+                checkpoint()                # a requested stop: the finally cancels the tasks
                 check_workers()
             check_workers(force=True)
         finally:
