@@ -123,9 +123,14 @@ class Run:
         self.t0 = time.monotonic()
         self.proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.lines: list[str] = []
-        self.reader = threading.Thread(target=lambda: self.lines.extend(iter(self.proc.stdout.readline, "")),
-                                       daemon=True)
+        self.seen: list[float] = []             # when each line arrived
+        self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
+
+    def _read(self):
+        for line in iter(self.proc.stdout.readline, ""):
+            self.seen.append(time.monotonic())
+            self.lines.append(line)
 
     def wait_for(self, marker: str, timeout: float = 120) -> bool:
         deadline = time.monotonic() + timeout
@@ -236,10 +241,17 @@ def test_a_signal_at_any_of_20_moments_leaves_every_file_as_it_was_or_complete(t
         run = Run(ARGS[command](cfg, out))
         # from the start-up to a little past the uninterrupted run's end (its shutdown)
         time.sleep(max(0.0, run.t0 + seconds * 1.1 * (k + 0.5) / MOMENTS - time.monotonic()))
-        if run.proc.poll() is None:
+        sent = time.monotonic() if run.proc.poll() is None else None
+        if sent is not None:
             run.proc.send_signal(sig)
         code, err = run.finish()
-        kinds.append(judge(command, sig, code, err, out, before, reference, ARGS[command](cfg, out)))
+        kind = judge(command, sig, code, err, out, before, reference, ARGS[command](cfg, out))
+        # rodopt's handlers are in place from before its first line to after its last: a signal
+        # sent in between is answered by rodopt (a stop, or the finished run's 0), never by the default
+        between = sent is not None and len(run.seen) >= 2 and run.seen[0] < sent < run.seen[-1]
+        kinds.append((round(sent - run.t0, 2) if sent else None, kind))
+        assert not (between and kind == "default"), kinds
         shutil.rmtree(tmp)
-    # most moments land while rodopt runs its handlers: those are real stops
-    assert kinds.count("stopped") >= MOMENTS // 2, kinds
+    print(command, kinds)                       # (seconds after the start, what the exit was), with -s
+    # the moments span the run: some land in its work, and those are real stops
+    assert sum(k == "stopped" for _, k in kinds) >= 3, kinds
