@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 import numbers
 
-__all__ = ["got", "require", "number", "integer", "flag", "pair"]
+__all__ = ["got", "require", "real", "number", "integer", "flag", "pair"]
 
 
 def got(value) -> str:
@@ -21,6 +21,13 @@ def require(value, types, where: str, name: str, accepts: str, none: bool = Fals
     if (none and value is None) or isinstance(value, types):
         return value
     raise TypeError(f"{where}: {name} must be {accepts}, got {got(value)}")
+
+
+def real(value, where: str, name: str, none: bool = False):
+    """A real number (not a bool) of any value (its range checked by the caller); else TypeError."""
+    if (none and value is None) or (isinstance(value, numbers.Real) and not isinstance(value, bool)):
+        return value
+    raise TypeError(f"{where}: {name} must be a real number" + (" (or None)" if none else "") + f", got {got(value)}")
 
 
 def number(value, where: str, name: str, *, positive: bool = False, nonnegative: bool = False,

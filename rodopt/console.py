@@ -102,12 +102,20 @@ class SafeStream:
     def write(self, text):
         if not self.broken:
             try:
+                encoding = getattr(self._stream, "encoding", None) or "ascii"
+                try:
+                    # checked first: stderr's own errors="backslashreplace" would print "\u2192"
+                    text.encode(encoding)
+                except UnicodeEncodeError:
+                    text = ascii_form(text, encoding)
+                except LookupError:
+                    pass
                 try:
                     n = self._stream.write(text)
                 except UnicodeEncodeError:
                     # TextIOWrapper encodes the whole text before writing any of it: nothing
                     # of the failed write reached the stream
-                    n = self._stream.write(ascii_form(text, getattr(self._stream, "encoding", None) or "ascii"))
+                    n = self._stream.write(ascii_form(text))
                 self._stream.flush()            # a closed pipe shows now, not at exit
                 return n
             except (OSError, ValueError):

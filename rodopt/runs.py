@@ -396,13 +396,14 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     """
     where = "continue_branch"
     arg.require(key, str, where, "key", "a configuration key such as 'model.params.alpha' or 'domain.T'")
-    arg.number(start, where, "start")
-    arg.number(stop, where, "stop")
-    arg.integer(max_branches, where, "max_branches", minimum=1)
-    arg.number(ds, where, "ds", positive=True, none=True)
-    arg.integer(max_points, where, "max_points", minimum=1, none=True)
-    arg.number(max_jump, where, "max_jump", nonnegative=True, none=True)
-    arg.integer(workers, where, "workers", minimum=1)
+    # the types here; the values (finite, in range) below, in the command line's words
+    arg.real(start, where, "start")
+    arg.real(stop, where, "stop")
+    arg.integer(max_branches, where, "max_branches")
+    arg.real(ds, where, "ds", none=True)
+    arg.integer(max_points, where, "max_points", none=True)
+    arg.real(max_jump, where, "max_jump", none=True)
+    arg.integer(workers, where, "workers")
     arg.flag(verbose, where, "verbose")
     import time
     from dataclasses import asdict

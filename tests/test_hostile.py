@@ -153,7 +153,9 @@ def test_sigterm_during_solve_exits_143(tmp_path):
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 143, stderr
-    assert stderr == "rodopt: terminated (SIGTERM)\n" and stdout == ""
+    assert stderr == "rodopt: terminated (SIGTERM)\n"
+    # nothing after the start's lines (the second may sit in the buffer readline filled)
+    assert stdout in ("", f"  replaces the earlier result in {out} (solution.nc, summary.json) once written\n")
     assert snapshot(out) == before
 
 
