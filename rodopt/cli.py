@@ -590,6 +590,21 @@ def _signals(install: bool, saved=None):
     return None
 
 
+def _on_signal_at_exit(signum, frame):
+    os._exit(128 + signum)
+
+
+def _signals_at_exit() -> None:
+    """After the command of a rodopt process: SIGINT and SIGTERM end it with 130/143 at once (its
+    files are written; the interpreter's teardown is not waited for), not by the signal itself."""
+    import signal
+    import threading
+    if threading.current_thread() is threading.main_thread():
+        for s in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(s) not in (signal.SIG_IGN, None):
+                signal.signal(s, _on_signal_at_exit)
+
+
 def _stop_listening() -> None:
     """Once interrupted: a second Ctrl-C or SIGTERM during the last words is ignored."""
     import signal
@@ -615,7 +630,32 @@ def _stopped(signum: int) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``rodopt`` console script; returns the exit code."""
+    """Entry point of the ``rodopt`` console script; returns the exit code.
+
+    Without `argv` (a process of its own: the console script, ``python -m rodopt.cli``) the
+    process ends here with that code, its files written and its streams flushed, without the
+    interpreter's teardown: a signal during a teardown of a second or more found Python's
+    handlers gone and killed the process by the signal itself.
+    """
+    code = _main(argv)
+    stop = stop_requested()
+    clear_stop()                        # the library's later calls (argv given) are not stopped by it
+    if stop is not None and code not in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+        # arrived while the command's last lines were said: answered all the same
+        term = stop == _signal_number("SIGTERM")
+        print("rodopt: terminated (SIGTERM)" if term else "rodopt: interrupted", file=sys.stderr)
+        code = EXIT_TERMINATED if term else EXIT_INTERRUPTED
+    if argv is None:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError, AttributeError):
+                pass
+        os._exit(code)
+    return code
+
+
+def _main(argv: list[str] | None) -> int:
     from .build import InfeasibleError
     from .config import ConfigError, UsageError
     args = _parser().parse_args(argv)
@@ -656,11 +696,14 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_FAILED
         return _internal_error(args)
     finally:
-        _signals(False, saved)
         for stream in (sys.stdout, sys.stderr):
             if stream is not None:
                 stream.flush()
         sys.stdout, sys.stderr = streams
+        # a process of its own (the console script, python -m rodopt.cli) ends now: a signal while
+        # the interpreter shuts down exits at once with the signal's code (the files are complete);
+        # called from Python (argv given), the caller's handlers come back
+        _signals(False, saved) if argv is not None else _signals_at_exit()
 
 
 def _diagnostics_line(d, sol) -> str:
