@@ -145,3 +145,11 @@ def test_solve_replacing_an_earlier_result_says_so_in_one_line(tmp_path, capsys)
     assert lines[1] == f"  replaces the earlier result in {out} (solution.nc, summary.json) once written"
     assert main(["solve", str(cfg), "--out", str(out), "--quiet"]) == 0
     assert capsys.readouterr().out == ""
+
+
+def test_progress_asks_for_the_bar_also_off_a_terminal(tmp_path, capsys):
+    cfg = write(tmp_path, SMALL_SWEEP)
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "p"), "--progress", "--no-events"]) == 0
+    out, err = capsys.readouterr()
+    assert "13/13" in err and "points done" not in out              # the bar instead of the lines
+    assert out.splitlines()[-1].startswith("sweep: 13 points, 0 failed")
