@@ -646,6 +646,10 @@ def main(argv: list[str] | None = None) -> int:
         print("rodopt: terminated (SIGTERM)" if term else "rodopt: interrupted", file=sys.stderr)
         code = EXIT_TERMINATED if term else EXIT_INTERRUPTED
     if argv is None:
+        import atexit
+        # what the interpreter's exit would run (multiprocessing's and concurrent.futures' cleanup:
+        # the pools' semaphores unregistered), with the at-exit handlers of _signals_at_exit in place
+        atexit._run_exitfuncs()
         for stream in (sys.stdout, sys.stderr):
             try:
                 stream.flush()

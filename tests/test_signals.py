@@ -146,15 +146,21 @@ class Run:
         return self.proc.returncode, err
 
 
-def judge(command: str, sig, code: int, err: str, out: Path, before: dict, reference, rerun_args) -> str:
-    """The checks after one signal: what the exit was ('stopped', 'finished', 'default')."""
+def judge(command: str, sig, code: int, err: str, out: Path, before: dict, reference, rerun_args,
+          started: bool = True) -> str:
+    """The checks after one signal: what the exit was ('stopped', 'finished', 'default').
+
+    `started`: rodopt had printed its first line (its handlers are in place from before it)."""
     assert temporaries(out) == [] if out.is_dir() else True, temporaries(out)
-    if code == -sig:
-        # the signal's own default, before rodopt's handlers are in place (Python's KeyboardInterrupt
-        # while the package is imported) or after they are removed: nothing of rodopt's ran, or all of it
-        assert "in main" not in err and (not err or err.rstrip().endswith("KeyboardInterrupt")), err
-    else:
-        assert "internal error" not in err and "Traceback" not in err and "Exception ignored" not in err, err
+    if code not in (0, STOPPED[sig]):
+        # the interpreter's own answer, before rodopt's handlers are in place: death by the signal,
+        # Python's KeyboardInterrupt while the package is imported, or a fatal error while Python
+        # imports its site module; nothing of rodopt's ran
+        assert not started and snapshot(out) == before, (code, err)
+        assert main(rerun_args) == 0
+        same(command, reference, result(command, out))
+        return "default"
+    assert err.count("\n") <= 1 and "Traceback" not in err and "Warning" not in err, err
     readable(out) if out.is_dir() else None
     if command == "solve":
         # the pair as it was, or the complete new one
@@ -165,11 +171,8 @@ def judge(command: str, sig, code: int, err: str, out: Path, before: dict, refer
     if code == STOPPED[sig]:
         kind = "stopped"
         assert err.rstrip().endswith("interrupted" if sig == signal.SIGINT else "terminated (SIGTERM)"), err
-    elif code == 0:
-        kind = "finished"
     else:
-        assert code == -sig, (code, err)
-        kind = "default"
+        kind = "finished"
     assert main(rerun_args) == 0
     same(command, reference, result(command, out))
     return kind
@@ -245,12 +248,11 @@ def test_a_signal_at_any_of_20_moments_leaves_every_file_as_it_was_or_complete(t
         if sent is not None:
             run.proc.send_signal(sig)
         code, err = run.finish()
-        kind = judge(command, sig, code, err, out, before, reference, ARGS[command](cfg, out))
-        # rodopt's handlers are in place from before its first line to after its last: a signal
-        # sent in between is answered by rodopt (a stop, or the finished run's 0), never by the default
-        between = sent is not None and len(run.seen) >= 2 and run.seen[0] < sent < run.seen[-1]
+        # rodopt's handlers are in place from before its first line to its exit: a signal sent
+        # after that line is answered by rodopt (a stop, or the finished run's 0)
+        started = sent is None or (len(run.seen) > 0 and run.seen[0] < sent)
+        kind = judge(command, sig, code, err, out, before, reference, ARGS[command](cfg, out), started)
         kinds.append((round(sent - run.t0, 2) if sent else None, kind))
-        assert not (between and kind == "default"), kinds
         shutil.rmtree(tmp)
     print(command, kinds)                       # (seconds after the start, what the exit was), with -s
     # the moments span the run: some land in its work, and those are real stops
