@@ -632,10 +632,9 @@ def _stopped(signum: int) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``rodopt`` console script; returns the exit code.
 
-    Without `argv` (a process of its own: the console script, ``python -m rodopt.cli``) the
-    process ends here with that code, its files written and its streams flushed, without the
-    interpreter's teardown: a signal during a teardown of a second or more found Python's
-    handlers gone and killed the process by the signal itself.
+    Without `argv` (a process of its own: the console script, ``python -m rodopt.cli``) a signal
+    after the command, while the interpreter exits, ends the process at once with 130/143 (its
+    files are written) until Python's own teardown of its signal handling.
     """
     code = _main(argv)
     stop = stop_requested()
@@ -645,17 +644,6 @@ def main(argv: list[str] | None = None) -> int:
         term = stop == _signal_number("SIGTERM")
         print("rodopt: terminated (SIGTERM)" if term else "rodopt: interrupted", file=sys.stderr)
         code = EXIT_TERMINATED if term else EXIT_INTERRUPTED
-    if argv is None:
-        import atexit
-        # what the interpreter's exit would run (multiprocessing's and concurrent.futures' cleanup:
-        # the pools' semaphores unregistered), with the at-exit handlers of _signals_at_exit in place
-        atexit._run_exitfuncs()
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (OSError, ValueError, AttributeError):
-                pass
-        os._exit(code)
     return code
 
 

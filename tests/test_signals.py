@@ -124,8 +124,12 @@ class Run:
         self.proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.lines: list[str] = []
         self.seen: list[float] = []             # when each line arrived
+        self.err: list[str] = []
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
+        self.err_reader = threading.Thread(target=lambda: self.err.extend(iter(self.proc.stderr.readline, "")),
+                                           daemon=True)
+        self.err_reader.start()
 
     def _read(self):
         for line in iter(self.proc.stdout.readline, ""):
@@ -141,9 +145,12 @@ class Run:
         return any(marker in ln for ln in list(self.lines))
 
     def finish(self, timeout: float = 180) -> tuple[int, str]:
-        err = self.proc.communicate(timeout=timeout)[1]
-        self.reader.join(5)
-        return self.proc.returncode, err
+        self.proc.wait(timeout=timeout)
+        self.reader.join(30)
+        self.err_reader.join(30)
+        self.proc.stdout.close()
+        self.proc.stderr.close()
+        return self.proc.returncode, "".join(self.err)
 
 
 def judge(command: str, sig, code: int, err: str, out: Path, before: dict, reference, rerun_args,
