@@ -1,8 +1,9 @@
 """A signal at any moment of a solve, a sweep and a continuation (real subprocesses, real signals).
 
 Whatever the moment: the exit is 130 (SIGINT) or 143 (SIGTERM) once rodopt's handlers are in
-place, or 0 for a run that had finished its work (before they are in place, or after they are
-removed, the signal's own default: death by the signal, with the folder as it was or complete);
+place, or 0 for a run that had finished its work (before they are in place, or after its last
+line once the interpreter's teardown has removed them, the interpreter's own answer: death by the
+signal, with the folder as it was or complete);
 every file is either as it was or complete (no temporary left, every table and record readable);
 and the same command run again finishes the work with the uninterrupted run's results.
 
@@ -154,16 +155,22 @@ class Run:
 
 
 def judge(command: str, sig, code: int, err: str, out: Path, before: dict, reference, rerun_args,
-          started: bool = True) -> str:
+          started: bool = True, finished: bool = False) -> str:
     """The checks after one signal: what the exit was ('stopped', 'finished', 'default').
 
-    `started`: rodopt had printed its first line (its handlers are in place from before it)."""
+    `started`: rodopt had printed its first line (its handlers are in place from before it);
+    `finished`: and its last line (the command has returned)."""
     assert temporaries(out) == [] if out.is_dir() else True, temporaries(out)
     if code not in (0, STOPPED[sig]):
-        # the interpreter's own answer, before rodopt's handlers are in place: death by the signal,
-        # Python's KeyboardInterrupt while the package is imported, or a fatal error while Python
-        # imports its site module; nothing of rodopt's ran
-        assert not started and snapshot(out) == before, (code, err)
+        # the interpreter's own answer: before rodopt's handlers are in place (death by the signal,
+        # Python's KeyboardInterrupt while the package is imported, a fatal error while Python
+        # imports its site module), nothing of rodopt's ran; after its last line, in the
+        # interpreter's teardown (Python has removed its handlers), the work is complete
+        if not finished:
+            assert not started and snapshot(out) == before, (code, err)
+        else:
+            assert code == -sig and err == "", (code, err)
+            same(command, reference, result(command, out))
         assert main(rerun_args) == 0
         same(command, reference, result(command, out))
         return "default"
@@ -255,10 +262,11 @@ def test_a_signal_at_any_of_20_moments_leaves_every_file_as_it_was_or_complete(t
         if sent is not None:
             run.proc.send_signal(sig)
         code, err = run.finish()
-        # rodopt's handlers are in place from before its first line to its exit: a signal sent
-        # after that line is answered by rodopt (a stop, or the finished run's 0)
+        # rodopt's handlers are in place from before its first line to after its last: a signal
+        # sent in between is answered by rodopt (a stop, or the finished run's 0)
         started = sent is None or (len(run.seen) > 0 and run.seen[0] < sent)
-        kind = judge(command, sig, code, err, out, before, reference, ARGS[command](cfg, out), started)
+        finished = sent is None or (len(run.seen) > 0 and run.seen[-1] < sent)
+        kind = judge(command, sig, code, err, out, before, reference, ARGS[command](cfg, out), started, finished)
         kinds.append((round(sent - run.t0, 2) if sent else None, kind))
         shutil.rmtree(tmp)
     print(command, kinds)                       # (seconds after the start, what the exit was), with -s
