@@ -31,6 +31,10 @@ import sys
 import time
 from pathlib import Path
 
+from .console import SafeStream  # the streams of a running command
+from .console import Terminated  # noqa: F401  (rodopt.cli.Terminated: SIGTERM's exception)
+from .console import checkpoint, clear_stop, request_stop, stop_exception, stop_requested
+
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INFEASIBLE, EXIT_CHECK_FAILED = 0, 1, 2, 3, 4
 # Codes 5 and 6 mean one thing per command (the module docstring and the commands page list them):
 #: ``rodopt solve`` / ``check``: a degenerate solution (an escape, a box bound, a mesh-dependent
@@ -49,62 +53,15 @@ HEARTBEAT_SECONDS = 3.0
 MAX_MESSAGE_LINES, MAX_MESSAGE_CHARS = 20, 2000
 
 
-class Terminated(BaseException):
-    """SIGTERM (a batch scheduler stopping the job): unwinds like Ctrl-C, exit 143."""
-
-
-#: The signal that stopped the command, once one arrived: a handler's exception raised inside a
-#: C extension's callback can come out as another exception (SystemError from CasADi's DM.__array__),
-#: which must still end as the signal's exit, not as an internal error.
-_received: list[int] = []
-
-
-def _on_sigterm(signum, frame):
-    _received.append(signum)
-    raise Terminated()
-
-
-def _on_sigint(signum, frame):
-    _received.append(signum)
-    raise KeyboardInterrupt()
-
-
-class _SafeStream:
-    """A text stream whose reader may go away (``| head``): on the first BrokenPipeError its
-    descriptor is pointed at /dev/null and the run goes on, silently on that stream."""
-
-    def __init__(self, stream):
-        self._stream = stream
-        self.broken = False
-
-    def write(self, text):
-        if not self.broken:
-            try:
-                n = self._stream.write(text)
-                self._stream.flush()            # a closed pipe shows now, not at exit
-                return n
-            except BrokenPipeError:
-                self._drop()
-        return len(text)
-
-    def flush(self):
-        if not self.broken:
-            try:
-                self._stream.flush()
-            except BrokenPipeError:
-                self._drop()
-
-    def _drop(self):
-        self.broken = True
-        try:
-            null = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(null, self._stream.fileno())    # what is still buffered goes there too
-            os.close(null)
-        except (OSError, ValueError, AttributeError):
-            pass
-
-    def __getattr__(self, name):
-        return getattr(self._stream, name)
+def _on_signal(signum, frame):
+    """SIGINT / SIGTERM while a command runs: the stop is recorded and raised by the work at its
+    next safe point (:func:`rodopt.console.checkpoint`), never from whatever frame the signal
+    interrupted (inside a weakref callback the exception would be lost and the run go on).
+    A second signal raises at once: the user insists."""
+    again = stop_requested() is not None
+    request_stop(signum)
+    if again:
+        raise stop_exception(stop_requested())
 
 
 class _Heartbeat:
@@ -147,6 +104,10 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--no-events", action="store_true", help="skip locating contact events by bisection")
     w.add_argument("--scheduler", metavar="ADDRESS", help="run the chains on a dask.distributed scheduler, "
                    "e.g. tcp://host:8786")
+    w.add_argument("--progress", action="store_true", help="a progress bar on stderr also when it is not a terminal "
+                   "(default: on a terminal only; otherwise a line at every tenth of the points)")
+    w.add_argument("--verbose", action="store_true", help="a line per point and per event as it is solved or located "
+                   "(default: the progress, then a summary with the events one line each; all in events.json)")
     w.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key of the base config, e.g. --set sweep.T.stop=5 (repeatable)")
     k = sub.add_parser("continue", help="continue the solution in one config key (pseudo-arclength, exact windows): "
@@ -422,6 +383,7 @@ def _check_or_plot(args) -> int:
               "(a minute at 100 per turn) ...", flush=True)
         rep = crosscheck(sol)
         target = _results_dir(args.dir) / "verify.json"
+        checkpoint()                        # stopped: an earlier verify.json stays as it was
         write_json(target, rep)
         for k in ("max_abs_u_difference", "energy_difference", "x0_difference", "G_difference"):
             print(f"{k:<22} {rep[k]:>12.3e}  (tolerance {rep['tolerances'][k]:.1e})")
@@ -446,8 +408,8 @@ def _sweep(args) -> int:
             return EXIT_USAGE
     args.log_dir = Path(args.out)
     data = apply_sets(load_yaml(args.config), args.sets)
-    rows = run_sweep(data, args.out, workers=args.workers, warm=not args.cold,
-                     log=print, events=not args.no_events, scheduler=args.scheduler)
+    rows = run_sweep(data, args.out, workers=args.workers, warm=not args.cold, log=print, events=not args.no_events,
+                     scheduler=args.scheduler, bar=True if args.progress else None, verbose=args.verbose)
     return EXIT_OK if all(r["success"] for r in rows) else EXIT_FAILED
 
 
@@ -525,9 +487,12 @@ def _solve(args) -> int:
     check_output_dir(out, "--out" if args.out else "output.dir" if cfg.output.dir else "output folder")
     RunFolder(out, "solve").check()         # a folder of another run: refused before the first line
     args.log_dir = out
+    earlier = [n for n in ("solution.nc", "summary.json") if (out / n).is_file()]
     if not args.quiet:
         print(f"rodopt: solving {args.config} (T = {cfg.domain.T:g}, model {cfg.model.name}, "
               f"{cfg.mesh.per_turn} per turn)", flush=True)
+        if earlier:                          # said once, before the work; replaced only when written
+            print(f"  replaces the earlier result in {out} ({', '.join(earlier)}) once written", flush=True)
     heartbeat = not args.quiet and sys.stderr.isatty()
     with reporting(_Heartbeat(sys.stderr)) if heartbeat else nullcontext():
         sol, an = run(cfg, out)
@@ -641,24 +606,41 @@ def _bounded(exc) -> str:
 
 
 def _signals(install: bool, saved=None):
-    """SIGTERM raises Terminated while a command runs (install); restored afterwards.
+    """SIGINT and SIGTERM ask for a stop while a command runs (install, :func:`_on_signal`); restored
+    afterwards.
     Outside the main thread (main() called from a thread) nothing is changed."""
     import signal
     import threading
     if threading.current_thread() is not threading.main_thread():
         return None
     if install:
-        _received.clear()
+        clear_stop()
         sigint = signal.getsignal(signal.SIGINT)
-        # Ctrl-C is recorded too, where Python's own handler (KeyboardInterrupt) is in place
-        return {signal.SIGTERM: signal.signal(signal.SIGTERM, _on_sigterm),
-                signal.SIGINT: signal.signal(signal.SIGINT, _on_sigint) if sigint is signal.default_int_handler
+        # Ctrl-C is recorded too, where Python's own handler (KeyboardInterrupt) is in place (an
+        # ignored SIGINT, as in a job started with nohup or &, stays ignored)
+        return {signal.SIGTERM: signal.signal(signal.SIGTERM, _on_signal),
+                signal.SIGINT: signal.signal(signal.SIGINT, _on_signal) if sigint is signal.default_int_handler
                 else sigint}
     if saved:
         for s, h in saved.items():
             if h is not None:
                 signal.signal(s, h)
     return None
+
+
+def _on_signal_at_exit(signum, frame):
+    os._exit(128 + signum)
+
+
+def _signals_at_exit() -> None:
+    """After the command of a rodopt process: SIGINT and SIGTERM end it with 130/143 at once (its
+    files are written; the interpreter's teardown is not waited for), not by the signal itself."""
+    import signal
+    import threading
+    if threading.current_thread() is threading.main_thread():
+        for s in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(s) not in (signal.SIG_IGN, None):
+                signal.signal(s, _on_signal_at_exit)
 
 
 def _stop_listening() -> None:
@@ -686,39 +668,62 @@ def _stopped(signum: int) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``rodopt`` console script; returns the exit code."""
+    """Entry point of the ``rodopt`` console script; returns the exit code.
+
+    Without `argv` (a process of its own: the console script, ``python -m rodopt.cli``) a signal
+    after the command, while the interpreter exits, ends the process at once with 130/143 (its
+    files are written) until Python's own teardown of its signal handling.
+    """
+    code = _main(argv)
+    stop = stop_requested()
+    clear_stop()                        # the library's later calls (argv given) are not stopped by it
+    if stop is not None and code not in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+        # arrived while the command's last lines were said: answered all the same
+        term = stop == _signal_number("SIGTERM")
+        print("rodopt: terminated (SIGTERM)" if term else "rodopt: interrupted", file=sys.stderr)
+        code = EXIT_TERMINATED if term else EXIT_INTERRUPTED
+    return code
+
+
+def _main(argv: list[str] | None) -> int:
     from .errors import RodoptError, environment_fault
     args = _parser().parse_args(argv)
     command = _check_or_plot if args.command in ("check", "plot", "verify") else \
         _sweep if args.command == "sweep" else _continue if args.command == "continue" else _solve
     streams = sys.stdout, sys.stderr
-    sys.stdout, sys.stderr = (s if s is None else _SafeStream(s) for s in streams)
+    sys.stdout, sys.stderr = (s if s is None else SafeStream(s) for s in streams)
     saved = _signals(True)
     _file_size_limit_as_error()
     try:
-        return command(args)
+        code = command(args)
+        # a stop that arrived after the last safe point: the work is complete, and the signal
+        # is still answered (never swallowed)
+        return code if stop_requested() is None else _stopped(stop_requested())
     except KeyboardInterrupt:
-        return _stopped(_signal_number("SIGINT"))
+        return _stopped(stop_requested() or _signal_number("SIGINT"))
     except Terminated:
-        return _stopped(_signal_number("SIGTERM"))
+        return _stopped(stop_requested() or _signal_number("SIGTERM"))
     except Exception as exc:
         # an error rodopt raised on purpose, or the operating system's refusal (permission, no
         # space, file too large, read-only, missing): its class gives the exit code (rodopt.errors)
         known = exc if isinstance(exc, RodoptError) else environment_fault(exc) if isinstance(exc, OSError) \
             else None
-        if _received and (known is None or known.exit_code == EXIT_FAILED):
-            # the signal's exception came out of a C extension as another one
-            return _stopped(_received[0])
+        if stop_requested() is not None and (known is None or known.exit_code == EXIT_FAILED):
+            # the stop's exception came out of a C extension as another one
+            return _stopped(stop_requested())
         if known is None:
             return _internal_error(args)
         print(f"rodopt: {known.prefix}{_bounded(known)}", file=sys.stderr)
         return known.exit_code
     finally:
-        _signals(False, saved)
         for stream in (sys.stdout, sys.stderr):
             if stream is not None:
                 stream.flush()
         sys.stdout, sys.stderr = streams
+        # a process of its own (the console script, python -m rodopt.cli) ends now: a signal while
+        # the interpreter shuts down exits at once with the signal's code (the files are complete);
+        # called from Python (argv given), the caller's handlers come back
+        _signals(False, saved) if argv is not None else _signals_at_exit()
 
 
 def _diagnostics_line(d, sol) -> str:

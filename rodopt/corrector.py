@@ -53,12 +53,13 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .console import checkpoint
 from .contact import ATOM_GAP
 from .kkt import energy_derivatives, kkt_residual, second_order
 from .kkt import chain_additions, rebracket, turn_maps, window_entries, window_runs
 from .mesh import make_mesh, primitive, window_matrix
 from .methods import Direct, Method, Warm
-from .remap import Atoms, atoms_of, domain_length, map_active, map_guess, previous_active, stretch_active
+from .remap import Atoms, atoms_of, domain_length, map_active, map_guess, previous_active, stretch_active  # noqa: F401 (re-exported)
 from .solution import Result, Solution, SolvePath
 from .solve import SolverOptions, checked, solve_problem
 from .tolerances import Tolerances
@@ -641,6 +642,7 @@ def correct(problem: Problem, previous: Solution, options: SolverOptions | None 
     dropped = np.zeros(pairs.shape[0], bool)
     signs_first = True
     for rnd in range(max_rounds + 1):
+        checkpoint()                        # a requested stop, between two rounds
         key = active.tobytes()
         if (mode, key) in seen:
             if mode == "exact":

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import versions
+from . import arguments as arg
 from .analysis import measure
 from .build import as_config, build, build_problem, solve_config
 from .config import Config, ConfigError
@@ -247,7 +248,7 @@ def _write_run(out: Path, cfg: Config, key: str, res, rows: list[dict], specials
     data = cfg.to_dict()
     pts = [p for b in res.branches for p in b.points]
     if log is not None and pts:
-        log(f"continue: writing {len(pts)} point files to {out / 'points'}")
+        log(f"  writing {len(pts)} point files to {out / 'points'}")
     for row, p in zip(rows, pts):
         point_cfg = with_value(cfg, key, p.param).to_dict() if key else data
         sol = replace(res.solution(p), config=point_cfg, versions=vers)
@@ -388,6 +389,17 @@ def continue_branch(config, key: str, start: float, stop: float, out=None, *, ma
     >>> [(s["type"], round(s["param"], 3), s["symmetry"]) for s in run.special_points]
     [('bifurcation', 4.945, 'symmetric')]
     """
+    where = "continue_branch"
+    arg.require(key, str, where, "key", "a configuration key such as 'model.params.alpha' or 'domain.T'")
+    # the types here; the values (finite, in range) below, in the command line's words
+    arg.real(start, where, "start")
+    arg.real(stop, where, "stop")
+    arg.integer(max_branches, where, "max_branches")
+    arg.real(ds, where, "ds", none=True)
+    arg.integer(max_points, where, "max_points", none=True)
+    arg.real(max_jump, where, "max_jump", none=True)
+    arg.integer(workers, where, "workers")
+    arg.flag(verbose, where, "verbose")
     import time
     from dataclasses import asdict
     from .build import check_continuation_key, continuation_family, with_value
@@ -634,6 +646,10 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
     record = {**record, "complete": True, "versions": versions(),
               "summary": {**_summary(res, rows, start_solve, time.perf_counter() - t0), "workers": workers,
                           "scheduler": scheduler, "system": "fitted" if fitted else "mesh"}}
+    # the files first, then what is said about them (a printing error never costs the result)
+    if out is not None:
+        _write_run(out, cfg_a, key, res, rows, specials, record, log)
+        _drop_progress(out)             # continuation.json is written: the run is finished
     if log is not None:
         n = record["summary"]["special_points"]
         for e in record["summary"]["branch_ends"]:
@@ -659,12 +675,9 @@ def _continue(cfg_a, setup, key, a, b, problem_at, opts, max_branches, log, reco
         for e in record["summary"]["branch_ends"]:
             log(f"  branch {e['branch']}: {e['points']} points over [{e['param_min']:.6g}, {e['param_max']:.6g}]; "
                 f"ends: {e['ends'][0].replace('λ', key)} / {e['ends'][1].replace('λ', key)}")
-    if out is not None:
-        _write_run(out, cfg_a, key, res, rows, specials, record, log)
-        _drop_progress(out)             # continuation.json is written: the run is finished
-        if log is not None:
-            log(f"  wrote {out / 'branches.csv'}, {out / 'special_points.json'}, {out / 'continuation.json'}"
-                + (f" ({res.resumed} point(s) read back from the interrupted run)" if res.resumed else ""))
+    if out is not None and log is not None:
+        log(f"  wrote {out / 'branches.csv'}, {out / 'special_points.json'}, {out / 'continuation.json'}"
+            + (f" ({res.resumed} point(s) read back from the interrupted run)" if res.resumed else ""))
     return ContinuationRun(key, (a, b), rows, specials, record, res, out, True)
 
 
@@ -830,6 +843,19 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
     >>> round(run.curve.lam_at(1.0), 3)          # the continuum's 1.25718, less C h²
     1.256
     """
+    where = "trace_event"
+    arg.require(event, str, where, "event", "an event name: 'onset', 'interval', 'p-change', 'fold' or 'bifurcation'")
+    arg.require(key, str, where, "key", "a configuration key such as 'model.params.alpha'")
+    arg.require(key2, str, where, "key2", "a configuration key such as 'domain.T'")
+    arg.pair(range2, where, "range2")
+    if range is not None:
+        if isinstance(range, (str, bytes)) or not hasattr(range, "__len__") or len(range) != 2:
+            raise (ValueError if hasattr(range, "__len__") and not isinstance(range, (str, bytes)) else TypeError)(
+                f"{where}: range must be a pair (a, b) of numbers (a may be None: the configured value), got "
+                f"{arg.got(range)}")
+        arg.number(range[0], where, "range[0]", none=True)
+        arg.number(range[1], where, "range[1]")
+    arg.require(method, str, where, "method", "'auto', 'extended' or 'relocate'")
     import time
     from dataclasses import asdict
     from .build import check_continuation_keys2, config_value, continuation_family2, with_value
@@ -925,6 +951,10 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
                                                            "iterations": sol.iterations, "energy": sol.energy},
                    "curve_seconds": curve.seconds, "seconds": time.perf_counter() - t0}
         record = {**record, "complete": True, "versions": versions(), "summary": summary}
+        if out is not None:
+            from .io import write_curve_record, write_curve_table
+            write_curve_table(out / "curve.csv", table)
+            write_curve_record(out / "curve.json", record)
         if log is not None:
             log(f"continue: {curve.kind} curve of {len(curve)} points ({curve.method}), {key2} over "
                 f"[{curve.mu.min():.6g}, {curve.mu.max():.6g}], {key} over [{curve.lam.min():.6g}, "
@@ -933,10 +963,6 @@ def trace_event(config, event: str, key: str, key2: str, range2, range=None, out
                 f"{curve.seconds:.1f} s")
             log(f"  {summary['detail']}")
             log(f"  ends: {summary['ends'][0]} / {summary['ends'][1]}")
-        if out is not None:
-            from .io import write_curve_record, write_curve_table
-            write_curve_table(out / "curve.csv", table)
-            write_curve_record(out / "curve.json", record)
-            if log is not None:
-                log(f"  wrote {out / 'curve.csv'}, {out / 'curve.json'}")
+        if out is not None and log is not None:
+            log(f"  wrote {out / 'curve.csv'}, {out / 'curve.json'}")
         return TraceRun(curve, table, record, out, True, problem_at2)
