@@ -88,6 +88,12 @@ def _problem_of(sol: Solution, problem: Problem | None) -> Problem:
         if not sol.config:
             raise ConfigError("analyze: this solution carries no config (solved from a Problem); pass the problem")
         problem = build_problem(Config.from_dict(sol.config))
+        if problem.mesh.n != sol.x.size or np.abs(problem.mesh.x - sol.x).max() > 1e-9 * max(1.0, sol.T):
+            # a point on the structure-fitted mesh (a continuation in T): its own shift-closed mesh
+            from .fitted import solution_mesh
+            mesh = solution_mesh(sol, problem.mesh) if problem.constraint("windows") is not None else None
+            if mesh is not None:
+                problem = replace(problem, mesh=mesh)
     if problem.mesh.n != sol.x.size:
         raise ConfigError("solution.nc: its nodes do not match the mesh of its stored config")
     return problem

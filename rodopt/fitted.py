@@ -707,3 +707,35 @@ def _record(system: _System, cur: dict, steps: int, seconds: float) -> Fitted:
                   violation=float(max(0.0, -B.min())), min_weight=float(f.min()), residual=residual,
                   offset_steps=steps, kkt_solves=system.kkt_solves, seconds=seconds, counts=system.counts,
                   remeshed=system.remeshed, jacobian=system.jacobian)
+
+
+def solution_mesh(solution: Solution, base) -> "Mesh | None":
+    """The structure-fitted mesh a solution lives on, from its own nodes and windows, or None.
+
+    A point of a continuation in T on the fitted system (:func:`rodopt.fitted_continuation.continue_in_T`)
+    lives on a :func:`~rodopt.mesh.lattice_mesh`, not on the uniform mesh its config builds; its
+    file stores how to build that mesh again, and :func:`rodopt.io.load_point` checks the nodes
+    against it.  This gives the :class:`~rodopt.mesh.Mesh` of such a solution to analyse it on:
+    its nodes, with its windows as the pairs, when they make a shift-closed mesh of the domain
+    and window of `base` (the config's mesh): nodes from 0 to T, every window exact (it starts
+    and ends on nodes, of the window's length up to rounding), and every node with a node one
+    window to its right starting a window.  Anything else: None.
+    """
+    from .mesh import Mesh
+    x = np.asarray(solution.x, float)
+    T, w = float(base.T), float(base.window)
+    scale = 1e-9 * max(1.0, T)
+    if x.size < 2 or x[0] != 0 or abs(x[-1] - T) > scale or not np.all(np.diff(x) > 0):
+        return None
+    a, b = np.asarray(solution.window_start, float), np.asarray(solution.window_end, float)
+    i = np.clip(np.searchsorted(x, a), 0, x.size - 1)
+    j = np.clip(np.searchsorted(x, b), 0, x.size - 1)
+    if a.size == 0 or not (np.all(x[i] == a) and np.all(x[j] == b)) or np.abs(b - a - w).max() > scale:
+        return None
+    # shift-closed: a node x_k ≤ T − w has its partner x_k + w, and starts one window exactly
+    k = np.flatnonzero(x <= T - w + scale)
+    partner = np.clip(np.searchsorted(x, x[k] + w - scale), 0, x.size - 1)
+    if not np.all(np.abs(x[partner] - x[k] - w) <= scale) or not np.array_equal(np.sort(i), k):
+        return None
+    pairs = np.stack([i, j], 1).astype(np.int64)
+    return Mesh(x=x, pairs=pairs, T=float(x[-1]), window=w, h=base.h, per_turn=base.per_turn)

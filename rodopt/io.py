@@ -248,8 +248,13 @@ _ARRAYS = {  # name: (dimension, long_name, units)
 }
 
 
-def _solution_contents(sol: Solution, an: Analysis | None = None, extra_info: dict | None = None):
-    """The variables ``{name: (dims, values, attrs)}`` and the global attributes of ``solution.nc``."""
+def _solution_contents(sol: Solution, an: Analysis | None = None, extra_info: dict | None = None, mesh=None):
+    """The variables ``{name: (dims, values, attrs)}`` and the global attributes of ``solution.nc``.
+
+    A `mesh` built by :func:`rodopt.mesh.lattice_mesh` (the structure-fitted mesh of a point of a
+    continuation in T) adds ``mesh_kind = 'lattice'`` and the ``mesh_lattice_residues`` and
+    ``mesh_lattice_counts`` it is built from, so that a reader can build it again.
+    """
     data = {}
     for name, (dim, long_name, units) in _ARRAYS.items():
         data[name] = ((dim,), np.asarray(getattr(sol, name), float), {"long_name": long_name, "units": units})
@@ -271,6 +276,11 @@ def _solution_contents(sol: Solution, an: Analysis | None = None, extra_info: di
         "versions": json.dumps(sol.versions),
         "info": json.dumps(jsonable({**sol.info, **(extra_info or {})})),
     }
+    lattice = getattr(mesh, "lattice", None)
+    if lattice is not None:
+        attrs["mesh_kind"] = "lattice"
+        attrs["mesh_lattice_residues"] = np.asarray(lattice[0], float)
+        attrs["mesh_lattice_counts"] = np.asarray(lattice[1], np.int64)
     if an is None:
         return data, attrs
     x = sol.x
@@ -292,10 +302,10 @@ def _solution_contents(sol: Solution, an: Analysis | None = None, extra_info: di
     return data, attrs
 
 
-def solution_dataset(sol: Solution, an: Analysis | None = None, extra_info: dict | None = None):
+def solution_dataset(sol: Solution, an: Analysis | None = None, extra_info: dict | None = None, mesh=None):
     """The :class:`xarray.Dataset` of ``solution.nc``: the solution, and the analysis (f, g, H, atoms) if given."""
     import xarray as xr
-    data, attrs = _solution_contents(sol, an, extra_info)
+    data, attrs = _solution_contents(sol, an, extra_info, mesh)
     ds = xr.Dataset({k: xr.Variable(*v) for k, v in data.items()})
     ds.attrs.update(attrs)
     return ds
@@ -313,7 +323,7 @@ def _nc_attr(v):
 
 
 def write_solution(path: str | os.PathLike, sol: Solution, an: Analysis | None = None,
-                   extra_info: dict | None = None) -> Path:
+                   extra_info: dict | None = None, mesh=None) -> Path:
     """Write ``solution.nc`` (netCDF-4/HDF5, CF-style attributes), atomically.
 
     `extra_info` is stored beside the solution's own records in the ``info`` attribute
@@ -321,9 +331,12 @@ def write_solution(path: str | os.PathLike, sol: Solution, an: Analysis | None =
     describes, written with h5py directly as a netCDF-4 file (dimension scales, ``_FillValue``,
     CF attributes): netCDF-C, xarray and h5netcdf read it back as the dataset xarray writes
     itself (``tests/test_fast_paths.py``); it costs a fraction of writing through xarray, which
-    was most of a warm sweep's time (``python benchmarks/bench_io.py``).
+    was most of a warm sweep's time (``python benchmarks/bench_io.py``).  A `mesh` built by
+    :func:`rodopt.mesh.lattice_mesh` (a point on the structure-fitted mesh) is described in the
+    attributes ``mesh_kind``, ``mesh_lattice_residues`` and ``mesh_lattice_counts``, from which
+    :func:`load_point` builds it again to check the nodes.
     """
-    data = _solution_bytes(sol, an, extra_info)
+    data = _solution_bytes(sol, an, extra_info, mesh)
     with atomic_path(path) as tmp:
         _write_bytes(tmp, data)
     return Path(path)
@@ -337,12 +350,13 @@ def _write_bytes(path: Path, data: bytes) -> None:
         fh.write(data)
 
 
-def _solution_bytes(sol: Solution, an: Analysis | None = None, extra_info: dict | None = None) -> bytes:
+def _solution_bytes(sol: Solution, an: Analysis | None = None, extra_info: dict | None = None,
+                    mesh=None) -> bytes:
     """The bytes of a solution file: the netCDF-4 file :func:`write_solution` describes, built in memory."""
     import io
     import h5netcdf
     import h5py
-    data, attrs = _solution_contents(sol, an, extra_info)
+    data, attrs = _solution_contents(sol, an, extra_info, mesh)
     dims: dict[str, int] = {}
     for dnames, values, _ in data.values():
         for d, n in zip(dnames, values.shape):
@@ -536,7 +550,7 @@ def _layout_problem(ds, kw: dict, config: dict) -> str | None:
         if bad.size:
             k = int(bad[0])
             return f"window {k} [{a[k]:.17g}, {b[k]:.17g}] has length {b[k] - a[k]:.17g}, not the window {w}"
-    return _mesh_problem(x, a, config, scale)
+    return _mesh_problem(x, a, config, scale, ds.attrs)
 
 
 def _on_nodes(v: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -545,9 +559,40 @@ def _on_nodes(v: np.ndarray, x: np.ndarray) -> np.ndarray:
     return x[j] == v
 
 
-def _mesh_problem(x: np.ndarray, a: np.ndarray, config: dict, scale: float) -> str | None:
-    """Whether nodes and windows are those of the mesh of the stored config (when it has one)."""
-    from .mesh import make_mesh
+def _lattice_of(attrs) -> tuple | str | None:
+    """The (residues, counts) of a structure-fitted mesh stored in a file's attributes, None if it
+    has none (a uniform mesh), or what is wrong with them."""
+    kind = attrs.get("mesh_kind")
+    if kind is None:
+        return None
+    if kind != "lattice":
+        return f"attribute 'mesh_kind' is {str(kind)[:40]!r}; this rodopt knows 'lattice'"
+    try:
+        res = np.atleast_1d(np.asarray(attrs["mesh_lattice_residues"], float))
+        counts = np.atleast_1d(np.asarray(attrs["mesh_lattice_counts"]))
+    except KeyError as exc:
+        return f"mesh_kind 'lattice' without the attribute {exc.args[0]!r}"
+    except (TypeError, ValueError):
+        return "attribute 'mesh_lattice_residues' is not an array of numbers"
+    if res.ndim != 1 or not np.all(np.isfinite(res)):
+        return "attribute 'mesh_lattice_residues' is not a finite one-dimensional array"
+    if counts.ndim != 1 or counts.dtype.kind not in "iu" or not np.all(counts >= 1):
+        return "attribute 'mesh_lattice_counts' is not an array of positive integers"
+    return tuple(float(r) for r in res), tuple(int(m) for m in counts)
+
+
+def _mesh_problem(x: np.ndarray, a: np.ndarray, config: dict, scale: float, attrs=None) -> str | None:
+    """Whether nodes and windows are those of the mesh of the stored config (when it has one).
+
+    The mesh is the uniform one of :func:`rodopt.mesh.make_mesh`, or, for a file whose
+    attributes describe a structure-fitted mesh (``mesh_kind = 'lattice'``, the point of a
+    continuation in T), the :func:`rodopt.mesh.lattice_mesh` through the stored residues with
+    the stored counts.
+    """
+    from .mesh import lattice_mesh, make_mesh
+    lattice = _lattice_of(attrs or {})
+    if isinstance(lattice, str):
+        return lattice
     dom, msh, con = config.get("domain"), config.get("mesh"), config.get("constraint") or {}
     if not (isinstance(dom, dict) and isinstance(msh, dict) and isinstance(con, dict)):
         return None                     # saved from a Problem: no config to compare with
@@ -557,7 +602,19 @@ def _mesh_problem(x: np.ndarray, a: np.ndarray, config: dict, scale: float) -> s
         return "its config has no usable domain.T and mesh.per_turn"
     if not (T > 0 and per_turn >= 2 and window > 0 and 0.5 * T * per_turn <= x.size <= 2 * T * per_turn + 2):
         return f"its {x.size} nodes cannot be the mesh of its config (T = {T:g}, {per_turn} per turn)"
-    mesh = make_mesh(T, per_turn, window)
+    if lattice is not None:
+        if sum(lattice[1]) > 2 * per_turn * window + len(lattice[1]):
+            return (f"its fitted-mesh attributes divide a turn into {sum(lattice[1])} cells, "
+                    f"not about {per_turn} (mesh.per_turn)")
+        try:
+            mesh = lattice_mesh(T, per_turn, lattice[0], window, lattice[1])[0]
+        except ValueError as exc:
+            return f"its fitted-mesh attributes do not make a mesh at T = {T:g} ({exc})"
+        if mesh.n != x.size or np.abs(mesh.x - x).max() > scale:
+            return (f"its {x.size} nodes are not the structure-fitted mesh its attributes describe "
+                    f"({mesh.n} nodes at T = {T:g}, {per_turn} per turn)")
+    else:
+        mesh = make_mesh(T, per_turn, window)
     if mesh.n != x.size or np.abs(mesh.x - x).max() > scale:
         return f"its {x.size} nodes are not the mesh of its config ({mesh.n} nodes at T = {T:g}, {per_turn} per turn)"
     expect = 0 if con.get("kind") == "none" else len(mesh.pairs)

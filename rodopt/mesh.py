@@ -9,7 +9,7 @@ arithmetic, never by comparing floats, so they are exact by construction.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -39,6 +39,10 @@ class Mesh:
         Domain length, window length, nominal spacing.
     per_turn : int
         The requested nodes per unit of x.
+    lattice : tuple or None
+        Of a mesh built by :func:`lattice_mesh`: (special residues, cells per arc), from which
+        ``lattice_mesh(T, per_turn, residues, window, counts)`` builds it again (a solution file
+        stores them); None for the uniform mesh of :func:`make_mesh`.
     """
 
     x: np.ndarray
@@ -47,6 +51,7 @@ class Mesh:
     window: float
     h: float
     per_turn: int
+    lattice: tuple | None = field(default=None, compare=False, repr=False)
 
     @property
     def n(self) -> int:
@@ -241,4 +246,6 @@ def lattice_mesh(T: float, per_turn: int, residues, window: float = 1.0,
     i = np.flatnonzero(ok)
     pairs = np.stack([i, pos[nxt[ok]]], 1)
     pairs = pairs[np.argsort(pairs[:, 0])]
-    return Mesh(x=x, pairs=pairs.astype(np.int64), T=float(T), window=w, h=h, per_turn=int(per_turn)), tuple(counts)
+    lattice = (tuple(float(r) for r in special), tuple(int(m) for m in counts))
+    return Mesh(x=x, pairs=pairs.astype(np.int64), T=float(T), window=w, h=h, per_turn=int(per_turn),
+                lattice=lattice), tuple(counts)

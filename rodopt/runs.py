@@ -251,8 +251,10 @@ def _write_run(out: Path, cfg: Config, key: str, res, rows: list[dict], specials
     for row, p in zip(rows, pts):
         point_cfg = with_value(cfg, key, p.param).to_dict() if key else data
         sol = replace(res.solution(p), config=point_cfg, versions=vers)
+        # a point on the structure-fitted mesh (in T) stores the residues and counts of its mesh
         write_solution(out / point_file(row["branch"], row["point"]), sol,
-                       extra_info={"continuation_row": {k: row[k] for k in ("branch", "point", "param", "kind")}})
+                       extra_info={"continuation_row": {k: row[k] for k in ("branch", "point", "param", "kind")}},
+                       mesh=p.mesh)
     keep = {Path(r["file"]).name for r in rows}
     for f in (out / "points").glob("*.nc") if (out / "points").is_dir() else []:
         if re.fullmatch(r"\d+_\d+\.nc", f.name) and f.name not in keep:
