@@ -505,7 +505,9 @@ def _solve_offsets(system: _System, z: np.ndarray, tol: float, jacobian: np.ndar
             system.remesh(theta, T)          # a lattice passed a chain: divide the arcs anew
         new = system.evaluate(nxt, cur["u"], cur["f"], cur["mesh"].x)
         s = new["z"] - cur["z"]
-        J = J + np.outer(new["r"] - cur["r"] - J @ s, s) / (s @ s)      # Broyden's update
+        ss = float(s @ s)
+        if ss > 0 and np.isfinite(ss):      # (a step of 0 would put 0/0 into every entry of J)
+            J = J + np.outer(new["r"] - cur["r"] - J @ s, s) / ss      # Broyden's update
         cur = new
     if np.abs(cur["r"]).max(initial=0) < tol:
         system.jacobian = J
