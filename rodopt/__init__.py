@@ -23,7 +23,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 from ._version import __version__  # noqa: E402
 
 from .analysis import Analysis, Check, Diagnostics  # noqa: E402
-from .api import analyze, check, continue_branch, crosscheck, fit, run, solve, trace_event, verify  # noqa: E402
+from .api import analyze, check, crosscheck, fit, run, solve, verify  # noqa: E402
+from .runs import continue_branch, trace_event  # noqa: E402
 from .build import Setup, build, build_problem  # noqa: E402
 from .config import Config, ConfigError  # noqa: E402
 from .constraints import Constraint, Length, Shortening, Windows  # noqa: E402

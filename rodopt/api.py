@@ -10,7 +10,9 @@
 - :func:`trace_event` — where an event (onset, fold, …) happens in the plane of two keys
   (``rodopt continue --event``; ``curve.csv``, ``curve.json``).
 
-The last two, with their run folders, live in :mod:`rodopt.runs`; they are imported here.
+The last two, with their run folders, live in :mod:`rodopt.runs`, above this module (they solve
+and analyze through it); their names are forwarded here, looked up when first used (PEP 562), so
+``rodopt.api.continue_branch`` keeps working without this module importing the runs.
 """
 
 from __future__ import annotations
@@ -41,9 +43,6 @@ from .solution import Solution
 from .solve import SolverOptions, solve_problem
 from .thickness import THIN_THEOREM_NOT_APPLICABLE, ThicknessContinuation, analyze_thickness
 from .transcribe import Problem
-from .runs import (CONTINUATION_PROGRESS_SECONDS, CONTINUE_WORDS, ContinuationRun,
-                   ContinuationStartError, DEFAULT_MAX_BRANCHES, TRACE_EVENTS, TraceError,
-                   TraceRun, continue_branch, trace_event)  # noqa: F401  (the API's own names)
 
 __all__ = ["solve", "analyze", "crosscheck", "run", "leave_saddle", "check", "verify", "as_config", "continue_branch",
            "ContinuationRun", "ContinuationStartError", "trace_event", "TraceRun", "TraceError", "TRACE_EVENTS"]
@@ -428,3 +427,15 @@ def fit(solution: Solution, problem: Problem | None = None, *, tol: float = 1e-1
     from .fitted import fit as fit_on_lattices
     arg.number(tol, "fit", "tol", positive=True)
     return fit_on_lattices(solution, _problem_of(solution, problem, "fit"), tol=tol)
+
+
+#: The names of :mod:`rodopt.runs` that ``rodopt.api`` forwards.
+RUNS_NAMES = ("CONTINUATION_PROGRESS_SECONDS", "CONTINUE_WORDS", "ContinuationRun", "ContinuationStartError",
+              "DEFAULT_MAX_BRANCHES", "TRACE_EVENTS", "TraceError", "TraceRun", "continue_branch", "trace_event")
+
+
+def __getattr__(name: str):
+    if name in RUNS_NAMES:
+        from . import runs      # a forwarder (PEP 562): this module itself stays below the runs
+        return getattr(runs, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -415,7 +415,7 @@ def _sweep(args) -> int:
 
 def _continue(args) -> int:
     from contextlib import ExitStack, contextmanager
-    from .api import CONTINUE_WORDS, DEFAULT_MAX_BRANCHES, continue_branch
+    from .runs import CONTINUE_WORDS, DEFAULT_MAX_BRANCHES, continue_branch
     from .config import Config, UsageError, check_output_dir
     from .workers import folder_lock
     two = [f"--{n}" for n in ("param2", "from2", "to2") if getattr(args, n) is not None]
@@ -453,7 +453,7 @@ def _continue(args) -> int:
 
     args.log_dir = out
     if args.event is not None:
-        from .api import trace_event
+        from .runs import trace_event
         trace_event(cfg, args.event, args.param, args.param2, (args.from2, args.to2), (args.start, args.stop), out,
                     method=args.method, log=print, lock=lock)
         print(f"  rodopt plot {out} draws the curve (curve.png)")

@@ -769,7 +769,8 @@ def _curve_other(out: Path, run_key: str) -> dict | None:
 
 
 def _curve_finished(out: Path, run_key: str):
-    from .io import read_curve, read_curve_record
+    from .io import read_curve_record
+    from .twoparam import read_curve
     rec = RunFolder(out, "curve").finished(run_key, read_curve_record)
     if rec is None:
         return None

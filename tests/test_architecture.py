@@ -99,13 +99,23 @@ def _module(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+def _forwarder(node) -> bool:
+    """A module-level ``__getattr__`` (PEP 562): it forwards names that moved to a module above
+    (``rodopt.api.continue_branch`` to :mod:`rodopt.runs`, ``rodopt.io.read_curve`` to
+    :mod:`rodopt.twoparam`) for their old import paths; nothing of the module's own calls it."""
+    return isinstance(node, ast.FunctionDef) and node.name == "__getattr__"
+
+
 def _runtime_imports(tree):
-    """The ImportFrom nodes of a module, imports under ``if TYPE_CHECKING:`` left out (annotations only)."""
+    """The ImportFrom nodes of a module, imports under ``if TYPE_CHECKING:`` left out (annotations
+    only), and those of a module's forwarder of moved names (:func:`_forwarder`)."""
     todo = [tree]
     while todo:
         node = todo.pop()
         if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
             todo.extend(node.orelse)
+            continue
+        if node in getattr(tree, "body", ()) and _forwarder(node):
             continue
         if isinstance(node, ast.ImportFrom):
             yield node
@@ -177,9 +187,8 @@ def _floors(graph: dict) -> tuple[int, list]:
 
 
 #: The longest import chain between rodopt's layers (a subpackage counts once) is at most this
-#: many modules.  17 before Multistart was given its diagnosis; what stands between this and
-#: 11 is listed in docs/architecture.rst ("The import picture").
-MAX_FLOORS = 15
+#: many modules (17 before the moves listed in docs/architecture.rst, "The import picture").
+MAX_FLOORS = 11
 
 
 def test_the_import_picture_has_at_most_max_floors():
@@ -209,6 +218,23 @@ def _private_imports(tree) -> list[str]:
 def test_no_private_name_is_imported_across_modules():
     bad = {m: names for m, p in _modules().items() if (names := _private_imports(ast.parse(p.read_text())))}
     assert bad == {}
+
+
+def test_moved_names_are_forwarded_from_their_old_paths_and_only_those():
+    import rodopt.api
+    import rodopt.io
+    import rodopt.runs
+    import rodopt.twoparam
+    assert all(getattr(rodopt.api, n) is getattr(rodopt.runs, n) for n in rodopt.api.RUNS_NAMES)
+    assert rodopt.io.read_curve is rodopt.twoparam.read_curve
+    for mod in (rodopt.api, rodopt.io):
+        with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
+            getattr(mod, "nothing_here")
+    # a forwarder's imports are left out of the picture, any other function's are not
+    planted = ast.parse("def __getattr__(n):\n    from .runs import x\ndef f():\n    from .kkt import y\n")
+    assert [n.module for n in _runtime_imports(planted)] == ["kkt"]
+    forwarders = sorted(m for m, p in _modules().items() if any(_forwarder(n) for n in ast.parse(p.read_text()).body))
+    assert forwarders == ["api", "io"]
 
 
 def test_no_test_module_imports_another():

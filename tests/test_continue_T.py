@@ -355,6 +355,7 @@ def rod_in_T():
     return follow_branch(DomainFamily(rod), T0, T0, T1, rodopt.solve(rod), direction=+1)
 
 
+@pytest.mark.slow                   # 4-6 s each: CI runs them with -m slow
 def test_every_contact_event_and_fork_of_the_rod_in_T_is_a_change_at_windows_at_zero_and_a_convex_problem_has_none(
         rod_in_T):
     """Whatever path rounding takes: every point of the rod's branch is a certified KKT point whose
@@ -393,6 +394,7 @@ def test_every_contact_event_and_fork_of_the_rod_in_T_is_a_change_at_windows_at_
     assert res.events and not any(e.event.forks for e in res.events if e.type == "event")
 
 
+@pytest.mark.slow                   # 4-6 s each: CI runs them with -m slow
 def test_max_jump_takes_the_rod_past_where_its_piece_ends_by_recorded_jumps(tmp_path, capsys, rod_in_T):
     """Where the piece followed from T = 3 ends without a continuation, --max-jump steps onto the
     nearby KKT point: an event with passage "jump" whose bracket starts where the plain run
