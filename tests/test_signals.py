@@ -193,12 +193,14 @@ def judge(command: str, sig, code: int, err: str, out: Path, before: dict, refer
 
 
 def reference_run(command: str, tmp: Path):
+    """The uninterrupted run: its wall time, the span from its first to its last line (its work,
+    rodopt's handlers in place) and its result."""
     cfg, out = prepare(command, tmp)
     t0 = time.monotonic()
     run = Run(ARGS[command](cfg, out))
     code, err = run.finish()
     assert code == 0, err
-    return time.monotonic() - t0, result(command, out)
+    return time.monotonic() - t0, run.seen[-1] - run.seen[0], result(command, out)
 
 
 # ---- fast: one signal per command, at a marker of its output ---------------------------------
@@ -247,7 +249,7 @@ MOMENTS = 20
 def test_a_signal_at_any_of_20_moments_leaves_every_file_as_it_was_or_complete(tmp_path, command):
     ref_dir = tmp_path / "ref"
     ref_dir.mkdir()
-    seconds, reference = reference_run(command, ref_dir)
+    seconds, work, reference = reference_run(command, ref_dir)
     kinds = []
     for k in range(MOMENTS):
         sig = (signal.SIGINT, signal.SIGTERM)[k % 2]
@@ -256,8 +258,14 @@ def test_a_signal_at_any_of_20_moments_leaves_every_file_as_it_was_or_complete(t
         cfg, out = prepare(command, tmp)
         before = snapshot(out)
         run = Run(ARGS[command](cfg, out))
-        # from the start-up to a little past the uninterrupted run's end (its shutdown)
-        time.sleep(max(0.0, run.t0 + seconds * 1.1 * (k + 0.5) / MOMENTS - time.monotonic()))
+        if k % 2 == 0:
+            # from the start-up to a little past the uninterrupted run's end (its shutdown)
+            time.sleep(max(0.0, run.t0 + seconds * 1.1 * (k + 0.5) / MOMENTS - time.monotonic()))
+        else:
+            # within the work: from the first line (the start-up's length varies with the load)
+            # over the span of the reference's lines
+            run.wait_for("")
+            time.sleep(work * (k - 1) / MOMENTS)
         sent = time.monotonic() if run.proc.poll() is None else None
         if sent is not None:
             run.proc.send_signal(sig)
