@@ -202,6 +202,26 @@ def _factor(H: sp.csr_matrix, pairs: np.ndarray, W, N: int):
     Returns solve(rhs) for 1-D or 2-D right-hand sides, or None if the matrix is singular.
     """
     n, m = N - 2, pairs.shape[0]
+    ends = pairs[:, 1]
+    if isinstance(W, tuple) and (m < 2 or bool(np.all(ends[1:] >= ends[:-1]))):
+        K, perm = _along_x_sorted(H, pairs, W[0], N)
+    else:
+        K, perm = _along_x(H, pairs, W, N)
+    try:
+        lu = spla.splu(K, permc_spec="NATURAL")
+    except RuntimeError:                      # "Factor is exactly singular": a dependent active set
+        return None
+
+    def solve(rhs):
+        out = np.empty_like(rhs)
+        out[perm] = lu.solve(np.ascontiguousarray(rhs[perm]))
+        return out
+    return solve
+
+
+def _along_x(H, pairs: np.ndarray, W, N: int):
+    """(K in CSC, perm) for :func:`_factor`, any window order: every entry placed by its position along x."""
+    n, m = N - 2, pairs.shape[0]
     # position of each unknown in the order along x: node k ↦ key k, window row ↦ its end + 0.25
     key = np.concatenate([np.arange(1, N - 1, dtype=float), pairs[:, 1] + 0.25])
     perm = np.argsort(key, kind="stable")
@@ -216,17 +236,34 @@ def _factor(H: sp.csr_matrix, pairs: np.ndarray, W, N: int):
     rows = np.concatenate([Hc.row, n + wr, wc])
     cols = np.concatenate([Hc.col, wc, n + wr])
     vals = np.concatenate([Hc.data, wv, wv])
-    K = sp.csc_matrix((vals, (pos[rows], pos[cols])), shape=(n + m, n + m))
-    try:
-        lu = spla.splu(K, permc_spec="NATURAL")
-    except RuntimeError:                      # "Factor is exactly singular": a dependent active set
-        return None
+    return sp.csc_matrix((vals, (pos[rows], pos[cols])), shape=(n + m, n + m)), perm
 
-    def solve(rhs):
-        out = np.empty_like(rhs)
-        out[perm] = lu.solve(np.ascontiguousarray(rhs[perm]))
-        return out
-    return solve
+
+def _along_x_sorted(H, pairs: np.ndarray, x: np.ndarray, N: int):
+    """:func:`_along_x` for windows sorted by their end node: the same matrix, built column-wise.
+
+    With the ends sorted the order along x needs no sort (window j sits after the free nodes up
+    to its end and the j windows before it), and the window columns come out of
+    :func:`rodopt.kkt.window_entries` row by row in that order, so their CSC arrays are written
+    directly and the window rows are their transpose; the COO round trip of :func:`_along_x`
+    (a sort of every entry) was a third of a factorization at 8·10⁴ nodes.
+    """
+    n, m = N - 2, pairs.shape[0]
+    ends = pairs[:, 1]
+    upto = np.cumsum(np.bincount(ends, minlength=N))          # windows ending at or before node k
+    pos_node = np.arange(n) + upto[:n]                        # free node k + 1: k nodes and upto[k] windows before it
+    pos_w = np.minimum(ends, n) + np.arange(m)
+    perm = np.empty(n + m, dtype=np.intp)
+    perm[pos_node] = np.arange(n)
+    perm[pos_w] = n + np.arange(m)
+    wr, wc, wv = window_entries(x, pairs)
+    per_col = np.zeros(n + m, dtype=np.int64)
+    per_col[pos_w] = np.bincount(wr, minlength=m)
+    indptr = np.concatenate([[0], np.cumsum(per_col)])
+    Wt = sp.csc_matrix((wv, pos_node[wc], indptr), shape=(n + m, n + m))      # the window columns
+    Hc = H[1:-1, 1:-1].tocoo() if not isinstance(H, sp.coo_matrix) else H
+    Hp = sp.csc_matrix((Hc.data, (pos_node[Hc.row], pos_node[Hc.col])), shape=(n + m, n + m))
+    return (Hp + Wt + Wt.T.tocsc()).tocsc(), perm
 
 
 def _kkt_solve(H: sp.csr_matrix, pairs: np.ndarray, W: sp.csr_matrix, N: int, rhs_u: np.ndarray,
