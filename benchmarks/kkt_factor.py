@@ -13,7 +13,11 @@ round of the corrector factorizes.  Side by side in one process, best of ``--rep
   so its pivot is the (nonzero) Schur complement −W H⁻¹ Wᵀ there;
 - ``colamd`` / ``mmd_ata+a``: SuperLU's own fill-reducing column orders;
 - ``banded LAPACK``: the along-x matrix as a band (``scipy.linalg.solve_banded``, one
-  factorization and solve; its half-bandwidths are printed).
+  factorization and solve; its half-bandwidths are printed);
+- ``assemble COO`` / ``assemble column``: building that matrix from the active windows, by
+  :func:`rodopt.corrector._along_x` (every entry placed and sorted, any window order) and by
+  :func:`rodopt.corrector._along_x_sorted` (windows sorted by end: the CSC arrays written
+  directly), with whether the two give the same CSC arrays.
 
 Per row: seconds, the factors' entries per unknown (SuperLU) and the residual of one solve.
 """
@@ -29,7 +33,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from rodopt import Problem, SolverOptions, make_mesh, make_model
-from rodopt.corrector import FromCoarse
+from rodopt.corrector import FromCoarse, _along_x, _along_x_sorted
 from rodopt.mesh import window_matrix
 
 
@@ -99,6 +103,20 @@ def main(argv=None):
         x, t = best(lambda: sla.solve_banded((kl, ku), ab, b), 1)
         r = float(np.abs(K @ x - b).max())
         print(f"{T:>6g} {n:>9} {'banded LAPACK':<16} {t:>8.3f} {'kl=' + str(kl):>7} {r:>9.1e}  (ku={ku})", flush=True)
+        from rodopt.kkt import energy_derivatives
+        Hc = energy_derivatives(p, np.zeros(p.mesh.n))[2].tocsr()[1:-1, 1:-1].tocoo()
+        pairs = p.windows[sol.force != 0]
+        built = {}
+        for name, fn in (("assemble COO", _along_x), ("assemble column", _along_x_sorted)):
+            arg = (p.mesh.x, None) if fn is _along_x else p.mesh.x
+            (K2, perm), t = best(lambda: fn(Hc, pairs, arg, p.mesh.n), a.repeat)
+            K2.sum_duplicates()
+            built[name] = (K2, perm)
+            print(f"{T:>6g} {n:>9} {name:<16} {t:>8.3f}", flush=True)
+        (Ka, pa), (Kb, pb) = built.values()
+        same = all(np.array_equal(u, v) for u, v in ((Ka.indptr, Kb.indptr), (Ka.indices, Kb.indices),
+                                                      (Ka.data, Kb.data), (pa, pb)))
+        print(f"{T:>6g} {'':>9} the two assemblies give the same CSC arrays and order: {same}", flush=True)
 
 
 if __name__ == "__main__":

@@ -154,3 +154,34 @@ def test_the_corrector_rounds_do_not_grow_with_the_length():
         assert st.linear_solves <= st.rounds + 1
     assert max(rounds.values()) <= 20, rounds
     assert rounds[200.0] <= rounds[100.0] + 8, rounds          # (the earlier rules: 13 → 32)
+
+
+def test_the_kkt_matrix_built_by_columns_is_the_sorted_one_and_solves():
+    """Windows sorted by end: the column-wise assembly equals the entry-by-entry one; any order still solves."""
+    from rodopt.corrector import _along_x, _along_x_sorted, _factor
+    from rodopt.kkt import energy_derivatives, window_entries
+
+    p = _problem(12.3, 40)
+    N, x = p.mesh.n, p.mesh.x
+    Hc = energy_derivatives(p, np.zeros(N))[2].tocsr()[1:-1, 1:-1].tocoo()
+    rng = np.random.default_rng(3)
+    for active in (np.ones(p.windows.shape[0], bool), rng.random(p.windows.shape[0]) < 0.3):
+        pairs = p.windows[active]
+        (Ka, pa), (Kb, pb) = _along_x(Hc, pairs, (x, None), N), _along_x_sorted(Hc, pairs, x, N)
+        Ka.sum_duplicates()
+        assert np.array_equal(pa, pb)
+        assert abs(Ka - Kb).max() == 0.0 and Ka.nnz == Kb.nnz
+    # the KKT system itself, in both window orders: [[H, Wᵀ], [W, 0]] [v; y] = b
+    pairs = p.windows[rng.random(p.windows.shape[0]) < 0.15]
+    n, m = N - 2, pairs.shape[0]
+    wr, wc, wv = window_entries(x, pairs)
+    W = np.zeros((m, n))
+    W[wr, wc] = wv
+    K = np.block([[Hc.toarray(), W.T], [W, np.zeros((m, m))]])
+    b = rng.standard_normal(n + m)
+    for order in (np.arange(m), rng.permutation(m)):          # sorted ends, then any order
+        solve = _factor(Hc, pairs[order], (x, None), N)
+        sol = solve(np.concatenate([b[:n], b[n:][order]]))
+        v, y = sol[:n], np.empty(m)
+        y[order] = sol[n:]
+        assert np.abs(K @ np.concatenate([v, y]) - b).max() <= 1e-8 * np.abs(K).max() * max(1.0, np.abs(sol).max())
