@@ -1,6 +1,6 @@
 """The floor of a continuation step: a minimal numpy/scipy pseudo-arclength loop against ``rodopt continue``.
 
-Run:  python benchmarks/continuation_floor.py [--nodes 400] [--repeat 3]
+Run:  python benchmarks/continuation_floor.py [--nodes 400] [--repeat 3] [--baseline DIR]
 
 The problem: −u'' = λ eᵘ on (0, 1), u(0) = u(1) = 0, no windows, from λ = 0.5 on the lower
 branch around the fold λ* = 8 / sinh² s (s tanh s = 1, λ* = 3.5138307…) back to λ = 0.5 on the
@@ -19,14 +19,20 @@ upper branch.
 
 Both are timed side by side, ``--repeat`` times each (the best is kept: the machine is
 shared), and the ratio printed with each one's points, fold and fold error (both O(h²); the
-two discretizations differ, so their constants do too).  Nothing is optimised here: it
-measures.
+two discretizations differ, so their constants do too).  ``--baseline DIR`` times a second
+rodopt, the source tree in DIR (another checkout, e.g. the main branch), in a child process
+in the same rounds, so a change is measured against what it replaces under the same load.
+Nothing is optimised here: it measures.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -131,24 +137,68 @@ def rodopt_loop(N: int, lam0: float = 0.5) -> dict:
     return {"points": len(br.points), "fold": folds[0] if folds else None, "lam_end": float(br.param[-1])}
 
 
+_CHILD = """
+import json, sys, time
+sys.path.insert(0, {bench!r})
+import continuation_floor as cf
+import rodopt
+cf.rodopt_loop(50)
+print(json.dumps({{"rodopt": rodopt.__file__}}), flush=True)
+for line in sys.stdin:                   # one round per line: the parent's rounds and these alternate
+    t0 = time.perf_counter()
+    r = cf.rodopt_loop({nodes})
+    print(json.dumps({{"t": time.perf_counter() - t0, **r}}), flush=True)
+"""
+
+
+def baseline_child(src: str, nodes: int) -> subprocess.Popen:
+    """A child process that times `rodopt_loop` with the rodopt of the source tree `src`, one round
+    per line written to it (so it never runs at the same time as the parent's rounds)."""
+    env = {**os.environ, "PYTHONPATH": os.path.abspath(src)}
+    code = _CHILD.format(bench=os.path.dirname(os.path.abspath(__file__)), nodes=nodes)
+    proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            text=True, env=env, cwd=os.path.abspath(src))
+    where = json.loads(proc.stdout.readline())["rodopt"]
+    if not os.path.abspath(where).startswith(os.path.abspath(src)):
+        raise SystemExit(f"--baseline {src}: the child imported rodopt from {where}, not from that tree")
+    return proc
+
+
+def baseline_round(proc: subprocess.Popen) -> dict:
+    proc.stdin.write("go\n")
+    proc.stdin.flush()
+    return json.loads(proc.stdout.readline())
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--nodes", type=int, default=400, help="interior nodes")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--baseline", metavar="DIR", help="also time the rodopt of this source tree (a checkout)")
     a = ap.parse_args(argv)
     ref = lam_star()
     rodopt_loop(50)                                  # CasADi's first build outside the timing
-    t_floor, t_rod = [], []
-    for _ in range(a.repeat):                        # side by side: the machine's load falls on both
+    child = baseline_child(a.baseline, a.nodes) if a.baseline else None
+    t_floor, t_rod, t_base, base = [], [], [], None
+    for _ in range(a.repeat):                        # side by side: the machine's load falls on all
         t0 = time.perf_counter()
         fl = floor_loop(a.nodes)
         t_floor.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         ro = rodopt_loop(a.nodes)
         t_rod.append(time.perf_counter() - t0)
+        if child is not None:
+            base = baseline_round(child)
+            t_base.append(base["t"])
+    if child is not None:
+        child.stdin.close()
+        child.wait()
     print(f"-u'' = lam e^u on (0, 1), {a.nodes} interior nodes, lam 0.5 -> fold -> 0.5; lam* = {ref:.9f}")
     print(f"{'loop':<34} {'best s':>8} {'points':>7} {'ms/point':>9} {'fold':>13} {'fold error':>11}")
-    for name, t, r in (("numpy/scipy floor (FD, bordered)", t_floor, fl), ("rodopt continue (P1 + Gauss)", t_rod, ro)):
+    rows = [("numpy/scipy floor (FD, bordered)", t_floor, fl), ("rodopt continue (P1 + Gauss)", t_rod, ro)]
+    if base is not None:
+        rows.append((f"baseline rodopt ({os.path.basename(os.path.abspath(a.baseline))})", t_base, base))
+    for name, t, r in rows:
         err = (r["fold"] - ref) if r["fold"] is not None else float("nan")
         print(f"{name:<34} {min(t):>8.3f} {r['points']:>7d} {1e3 * min(t) / r['points']:>9.2f} "
               f"{r['fold'] if r['fold'] is not None else float('nan'):>13.8f} {err:>+11.2e}")
@@ -156,6 +206,9 @@ def main(argv=None):
     print(f"floor: Morse index 0 on {int((m == 0).sum())} points, 1 on {int((m == 1).sum())}; "
           f"ends at lam = {fl['lam_end']:.4f}; rodopt ends at {ro['lam_end']:.4f}")
     print(f"ratio rodopt / floor (best of {a.repeat}): {min(t_rod) / min(t_floor):.2f}x (target <= 2x)")
+    if base is not None:
+        print(f"ratio baseline / floor (best of {len(t_base)}): {min(t_base) / min(t_floor):.2f}x; "
+              f"baseline / rodopt: {min(t_base) / min(t_rod):.2f}x")
 
 
 if __name__ == "__main__":

@@ -47,7 +47,7 @@ import scipy.sparse.linalg as spla
 from .contact import ATOM_GAP, contact_intervals, window_g
 from .mesh import primitive, window_integrals, window_matrix
 from .tolerances import Tolerances
-from .transcribe import Problem, Transcription, cell_derivatives, transcribe
+from .transcribe import Problem, Transcription, cell_derivatives, cell_derivatives_family, transcribe
 
 __all__ = ["KKTPoint", "SecondOrder", "energy_derivatives", "kkt_residual", "nullspace_smallest", "polish",
            "second_order"]
@@ -107,7 +107,7 @@ def cached_per_model(cache: dict, model, n_cells: int, build):
 def _buffered(fn, n_cells: int) -> tuple:
     """(fn, buf, run, ins, outs): `fn` evaluated in place on NumPy arrays through a CasADi buffer."""
     buf, run = fn.buffer()
-    ins = [np.empty(n_cells) for _ in range(fn.n_in())]
+    ins = [np.empty(fn.nnz_in(i)) for i in range(fn.n_in())]
     outs = [np.empty(fn.size1_out(i) * fn.size2_out(i)) for i in range(fn.n_out())]
     for i, a in enumerate(ins):
         buf.set_arg(i, memoryview(a))
@@ -116,16 +116,38 @@ def _buffered(fn, n_cells: int) -> tuple:
     return fn, buf, run, ins, outs
 
 
+#: Mapped cell-derivative functions of a model family by (family, cells), the parameters an
+#: input shared by all cells: a continuation in a parameter makes a model per value, and
+#: building the functions per model cost more than all else in a step.
+_MAPPED_FAMILY: dict = {}
+
+
+def _family_cells(family, n_cells: int) -> tuple:
+    key = (family.key, n_cells)
+    hit = _MAPPED_FAMILY.get(key)
+    if hit is None:
+        if len(_MAPPED_FAMILY) > 16:
+            _MAPPED_FAMILY.clear()
+        fn = cell_derivatives_family(family).map("cells", "serial", n_cells, [3], [])
+        hit = _MAPPED_FAMILY[key] = (family,) + _buffered(fn, n_cells)
+    return hit
+
+
 def _mapped_cells(model, n_cells: int):
+    if model.family is not None:
+        return _family_cells(model.family, n_cells)
     return (model,) + cached_per_model(_MAPPED, model, n_cells,
                                        lambda: _buffered(cell_derivatives(model).map(n_cells), n_cells))
 
 
 def _cells(problem: Problem, u: np.ndarray):
     n = problem.mesh.n - 1
-    _, _, _, run, ins, outs = _mapped_cells(problem.model, n)
+    model = problem.model
+    _, _, _, run, ins, outs = _mapped_cells(model, n)
     for a, v in zip(ins, (u[:-1], u[1:], problem.mesh.cells)):
         np.copyto(a, v)
+    if model.family is not None:
+        ins[3][:] = model.family.values(model)
     run()
     # CasADi is column-major: a 2 × n output is n rows of 2 in the flat buffer
     return outs[0].copy(), outs[1].reshape(n, -1).T.copy(), outs[2].reshape(n, -1).T.copy()
@@ -136,13 +158,37 @@ def energy_derivatives(problem: Problem, u: np.ndarray) -> tuple[float, np.ndarr
     N = problem.mesh.n
     e, g, H = _cells(problem, np.asarray(u, float))
     grad = np.zeros(N)
-    np.add.at(grad, np.arange(N - 1), g[0])
-    np.add.at(grad, np.arange(1, N), g[1])
-    k = np.arange(N - 1)
-    rows = np.concatenate([k, k, k + 1, k + 1])
-    cols = np.concatenate([k, k + 1, k, k + 1])
-    hess = sp.coo_matrix((np.concatenate([H[0], H[2], H[1], H[3]]), (rows, cols)), shape=(N, N)).tocsr()
+    grad[:-1] += g[0]
+    grad[1:] += g[1]
+    # the tridiagonal CSR filled in place (its pattern kept per N): assembling it through COO
+    # cost more than evaluating the cells in a continuation step
+    indices, indptr = _tridiagonal_pattern(N)
+    data = np.empty((N, 3))
+    data[1:, 0] = H[1]                      # (k + 1, k)
+    data[:, 1] = 0.0
+    data[:-1, 1] += H[0]                    # (k, k)
+    data[1:, 1] += H[3]                     # (k + 1, k + 1)
+    data[:-1, 2] = H[2]                     # (k, k + 1)
+    hess = sp.csr_matrix((data.ravel()[1:-1], indices, indptr), shape=(N, N))
     return float(e.sum()), grad, hess
+
+
+_PATTERNS: dict = {}
+
+
+def _tridiagonal_pattern(N: int) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, indptr) of an N × N tridiagonal CSR matrix, rows in column order."""
+    hit = _PATTERNS.get(N)
+    if hit is None:
+        if len(_PATTERNS) > 64:
+            _PATTERNS.clear()
+        cols = (np.arange(N)[:, None] + np.arange(-1, 2)[None, :]).ravel()[1:-1].astype(np.int32)
+        indptr = np.concatenate([[0], np.arange(1, N + 1) * 3 - 1]).astype(np.int32)
+        indptr[-1] = cols.size
+        hit = _PATTERNS[N] = (cols, indptr)
+        for a in hit:
+            a.setflags(write=False)
+    return hit
 
 
 def _free_nodes(problem: Problem, u: np.ndarray, eps: float = 1e-12) -> np.ndarray:

@@ -14,6 +14,7 @@ to ``eval``.  Expressions are bounded in length and nesting (:data:`MAX_EXPRESSI
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 import re
@@ -24,7 +25,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-__all__ = ["Model", "ModelError", "make_model", "parse_expression", "PRESETS"]
+__all__ = ["Model", "ModelFamily", "ModelError", "make_model", "parse_expression", "PRESETS"]
 
 
 from .errors import ModelError  # noqa: E402  (rodopt.errors; importable here as before)
@@ -46,6 +47,11 @@ class Model:
     a, b : callable
         Elementwise densities; accept CasADi SX/MX or NumPy arrays.
 
+    family : ModelFamily, optional
+        The expressions of `a` and `b` with the parameters as inputs, shared by every model
+        :func:`make_model` builds from the same preset or expressions and parameter names
+        (None for a model built by hand, a blend or an effective model).
+
     Whether the energy is a quadratic form (:attr:`quadratic`) or known to be
     convex (:attr:`convex`) is decided from the symbolic expressions, not from
     the name.  The derivative functions are built once per model and cached
@@ -56,6 +62,7 @@ class Model:
     params: dict = field(default_factory=dict)
     a: Density = field(default=None, repr=False, compare=False)
     b: Density = field(default=None, repr=False, compare=False)
+    family: "ModelFamily | None" = field(default=None, repr=False, compare=False)
 
     @cached_property
     def _symbolic(self) -> tuple[ca.SX, dict[str, ca.SX]]:
@@ -141,6 +148,50 @@ class Model:
             k = int(np.argmax(av <= 0))
             raise ModelError(f"model.a: a(u) must be positive, but a({u[k]:.6g}) = {av[k]:.6g} "
                              f"(sampled range [{lo:g}, {hi:g}])")
+
+
+@dataclass(frozen=True, eq=False)
+class ModelFamily:
+    """The densities of a preset or of custom expressions with their parameters left free.
+
+    Every :class:`Model` that :func:`make_model` builds from the same preset (or the same
+    expressions) and the same parameter names shares one family, whatever the values.
+    Functions compiled from :meth:`densities` with the parameters as a CasADi input serve the
+    whole family: a continuation in a model parameter then builds its cell functions once,
+    not once per value (:func:`rodopt.transcribe.cell_derivatives_family`).
+
+    Attributes
+    ----------
+    key : tuple
+        What identifies the family (preset name or expressions, parameter names); hashable.
+    names : tuple of str
+        The parameters, in the order of :meth:`values`.
+    """
+
+    key: tuple
+    names: tuple
+    _build: Callable = field(repr=False)
+
+    def densities(self, p: dict):
+        """(a, b) with the parameters taken from `p` (name → number or CasADi symbol)."""
+        return self._build(p)
+
+    def values(self, model: "Model") -> np.ndarray:
+        """`model`'s parameter values in the order of :attr:`names`."""
+        return np.array([model.params[k] for k in self.names], float)
+
+
+#: One family per key, so that a cache keyed by the family finds it again.
+_FAMILIES: dict = {}
+
+
+def _family(key: tuple, names: tuple, build: Callable) -> ModelFamily:
+    fam = _FAMILIES.get(key)
+    if fam is None:
+        if len(_FAMILIES) > 256:
+            _FAMILIES.clear()
+        fam = _FAMILIES[key] = ModelFamily(key, names, build)
+    return fam
 
 
 #: CasADi operations with a kink or a jump: second derivatives by AD miss them
@@ -288,15 +339,19 @@ def make_model(name: str, params: dict | None = None, a: str | float | None = No
         if a is None or b is None:
             missing = "model.a" if a is None else "model.b"
             raise ModelError(f"{missing}: a custom model needs both 'a' and 'b' expressions")
-        dens = {}
+        programs = {}
         for key, value in (("model.a", a), ("model.b", b)):
             try:
-                dens[key] = parse_expression(expression_text(value), params, key=key)
+                programs[key] = _compile(expression_text(value), tuple(params), key)
             except ModelError:
                 raise
             except ValueError as exc:
                 raise ModelError(f"{key}: {exc}") from None
-        return Model(name, params, dens["model.a"], dens["model.b"])
+        pa, pb = programs["model.a"], programs["model.b"]
+        names = tuple(params)
+        family = _family(("custom", expression_text(a), expression_text(b), names), names,
+                         lambda p: (_bind(pa, p), _bind(pb, p)))
+        return Model(name, params, _bind(pa, dict(params)), _bind(pb, dict(params)), family)
     if name not in PRESETS:
         raise ModelError(f"model.name: unknown model {name!r}; valid: "
                          + ", ".join([*PRESETS, "custom"]))
@@ -313,7 +368,8 @@ def make_model(name: str, params: dict | None = None, a: str | float | None = No
         if not math.isfinite(params[k]) or not ok(params[k]):
             raise ModelError(f"model.params.{k}: {why or 'must be finite'} (got {params[k]!r})")
     fa, fb = build(params)
-    return Model(name, params, fa, fb)
+    names = tuple(sorted(params))
+    return Model(name, params, fa, fb, _family((name, names), names, build))
 
 
 # ---------------------------------------------------------------------------
@@ -361,7 +417,7 @@ def _tokenize(text: str, key: str) -> list[tuple[str, str, int]]:
     return tokens
 
 
-def _run(code: tuple, u):
+def _run(code: tuple, u, params: dict):
     """Evaluate compiled postfix `code` on `u` with a value stack (no recursion, whatever the depth)."""
     stack = []
     push, pop = stack.append, stack.pop
@@ -370,6 +426,8 @@ def _run(code: tuple, u):
             push(u)
         elif op == "const":
             push(arg)
+        elif op == "param":
+            push(params[arg])
         elif op == "neg":
             push(-pop())
         elif op == "call":
@@ -378,6 +436,12 @@ def _run(code: tuple, u):
             right = pop()
             push(arg(pop(), right))
     return pop()
+
+
+def _bind(program: tuple, params: dict) -> Density:
+    """The density of a compiled `program` with its parameters taken from `params`."""
+    # Constants must still broadcast like u, so the result always has u's shape.
+    return lambda u: _run(program, u, params) + 0.0 * u
 
 
 def parse_expression(text: str, params: dict[str, float], key: str = "expression") -> Density:
@@ -398,6 +462,19 @@ def parse_expression(text: str, params: dict[str, float], key: str = "expression
     ModelError
         With the key, the offending token and its position, or the limit exceeded.
     """
+    if not isinstance(text, str) or not text.strip():
+        raise ModelError(f"{key}: expected a non-empty expression string, got {text!r}")
+    return _bind(_compile(text, tuple(params), key), dict(params))
+
+
+@functools.lru_cache(maxsize=256)
+def _compile(text: str, names: tuple, key: str) -> tuple:
+    """`text` compiled to postfix operations, the parameters `names` left as ``("param", name)``.
+
+    Cached: a continuation in a custom model's parameter builds a model per value from the
+    same text, and parsing it each time cost more than using it.
+    """
+    params = dict.fromkeys(names)
     if not isinstance(text, str) or not text.strip():
         raise ModelError(f"{key}: expected a non-empty expression string, got {text!r}")
     if len(text) > MAX_EXPRESSION_CHARS:
@@ -481,7 +558,7 @@ def parse_expression(text: str, params: dict[str, float], key: str = "expression
                 emit(("u", None))
                 return
             if val in params:
-                emit(("const", params[val]))
+                emit(("param", val))
                 return
             if val in _CONSTANTS:
                 emit(("const", _CONSTANTS[val]))
@@ -500,6 +577,4 @@ def parse_expression(text: str, params: dict[str, float], key: str = "expression
     if peek()[0] != "end":
         t = peek()
         raise ModelError(f"{key}: unexpected {t[1]!r} at position {t[2]} in {_excerpt(text, t[2])}")
-    program = tuple(code)
-    # Constants must still broadcast like u, so the result always has u's shape.
-    return lambda u: _run(program, u) + 0.0 * u
+    return tuple(code)

@@ -26,7 +26,7 @@ from .constraints import Constraint, IntegralConstraint, Layout, Windows
 from .mesh import Mesh, gauss2, primitive
 from .models import Model
 
-__all__ = ["Problem", "Transcription", "transcribe", "cell_energy", "cell_derivatives"]
+__all__ = ["Problem", "Transcription", "transcribe", "cell_energy", "cell_derivatives", "cell_derivatives_family"]
 
 
 @dataclass(frozen=True)
@@ -184,12 +184,14 @@ class Transcription:
         return np.concatenate([v, primitive(mesh.x, u)] + [c.pack(mesh, u) for c in self.problem.constraints])
 
 
+def _cell_expression(a, b, ul, ur, h):
+    return h * a(0.5 * (ul + ur)) * ((ur - ul) / h) ** 2 + gauss2(b, ul, ur, h)
+
+
 def cell_energy(model: Model) -> ca.Function:
     """Energy of one cell, e(u_k, u_{k+1}, h_k), as an SX function."""
     ul, ur, h = ca.SX.sym("ul"), ca.SX.sym("ur"), ca.SX.sym("h")
-    du = ur - ul
-    e = h * model.a(0.5 * (ul + ur)) * (du / h) ** 2 + gauss2(model.b, ul, ur, h)
-    return ca.Function("cell_energy", [ul, ur, h], [e])
+    return ca.Function("cell_energy", [ul, ur, h], [_cell_expression(model.a, model.b, ul, ur, h)])
 
 
 def cell_derivatives(model: Model) -> ca.Function:
@@ -200,6 +202,18 @@ def cell_derivatives(model: Model) -> ca.Function:
     e = f(ul, ur, h)
     H, g = ca.hessian(e, uu)
     return ca.Function("cell_derivatives", [ul, ur, h], [e, g, ca.reshape(H, 4, 1)])
+
+
+def cell_derivatives_family(family) -> ca.Function:
+    """:func:`cell_derivatives` of a whole :class:`~rodopt.models.ModelFamily`: the parameters are
+    an input, (ul, ur, h, p) -> (e, [2], [2x2]) with p the values in the order of
+    ``family.names``, so one compiled function serves every parameter value."""
+    ul, ur, h = ca.SX.sym("ul"), ca.SX.sym("ur"), ca.SX.sym("h")
+    p = ca.SX.sym("p", len(family.names))
+    a, b = family.densities({k: p[i] for i, k in enumerate(family.names)})
+    H, g = ca.hessian(_cell_expression(a, b, ul, ur, h), ca.vertcat(ul, ur))
+    return ca.Function("cell_derivatives_family", [ul, ur, h, p],
+                       [_cell_expression(a, b, ul, ur, h), g, ca.reshape(H, 4, 1)])
 
 
 def _recursion_matrix(layout: Layout) -> sp.csr_matrix:

@@ -54,6 +54,22 @@ def spectrum(Hd: np.ndarray, m: np.ndarray, C: np.ndarray, vectors: bool = False
     return mu, d[:, None] * (Z @ Y)
 
 
+def lowest_spectrum(Hd: np.ndarray, m: np.ndarray, C: np.ndarray, vectors: bool, k: int):
+    """The smallest eigenpairs of :func:`spectrum`, at least `k` and up to the first positive one.
+
+    Every negative eigenvalue is then among them (the Morse index is exact), and so is the one
+    nearest zero (the mode of a fold or a bifurcation), so the caller sees what the full
+    spectrum would tell it; nothing held (tridiagonal), the subset costs O(n) per eigenvalue
+    where the full spectrum and its vectors cost O(n²).
+    """
+    n = Hd.shape[0]
+    while True:
+        mu, V = spectrum(Hd, m, C, vectors, min(k, n))
+        if k >= n or (mu.size and mu[-1] > 0):
+            return mu, V
+        k *= 2
+
+
 def sparse_smallest(H: sp.csc_matrix, m: np.ndarray, C: sp.csr_matrix, k: int):
     """The k smallest eigenpairs of the pencil (H, diag m) on {C v = 0} (:func:`rodopt.kkt.nullspace_smallest`)."""
     return nullspace_smallest(H, m, C, min(k, H.shape[0] - C.shape[0] - 1), vectors=True)
@@ -129,7 +145,8 @@ def second_variation(H, Wf, mf, f, B, active, kind, t: Tolerances, o: Continuati
         Hd = Hf.toarray()
         Cs = Wf[S].toarray()
         Cl = np.vstack([Cs, Wf[Wk].toarray()]) if Wk.size and face else Cs
-        muP, VP = spectrum(Hd, mf, Cs, vectors)
+        muP, VP = lowest_spectrum(Hd, mf, Cs, vectors, max(o.n_eigs, 2)) if Cs.shape[0] == 0 else \
+            spectrum(Hd, mf, Cs, vectors)
         muL, VL = spectrum(Hd, mf, Cl, vectors) if Wk.size and face else (muP, VP)
     else:
         k = max(o.n_eigs, 2)
