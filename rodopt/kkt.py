@@ -47,9 +47,10 @@ import scipy.sparse.linalg as spla
 from .contact import ATOM_GAP, contact_intervals, window_g
 from .mesh import primitive, window_integrals, window_matrix
 from .tolerances import Tolerances
-from .transcribe import Problem, Transcription, cell_derivatives, cell_derivatives_family, transcribe
+from .transcribe import (Problem, Transcription, cell_derivatives, cell_derivatives_family,
+                         cell_parameter_derivatives, transcribe)
 
-__all__ = ["KKTPoint", "SecondOrder", "energy_derivatives", "kkt_residual", "nullspace_smallest", "polish",
+__all__ = ["KKTPoint", "SecondOrder", "energy_derivatives", "energy_parameter_derivatives", "kkt_residual", "nullspace_smallest", "polish",
            "second_order"]
 
 
@@ -122,41 +123,64 @@ def _buffered(fn, n_cells: int) -> tuple:
 _MAPPED_FAMILY: dict = {}
 
 
-def _family_cells(family, n_cells: int) -> tuple:
-    key = (family.key, n_cells)
+def _family_cells(family, n_cells: int, with_p: bool = False) -> tuple:
+    key = (family.key, n_cells, with_p)
     hit = _MAPPED_FAMILY.get(key)
     if hit is None:
         if len(_MAPPED_FAMILY) > 16:
             _MAPPED_FAMILY.clear()
-        fn = cell_derivatives_family(family).map("cells", "serial", n_cells, [3], [])
-        hit = _MAPPED_FAMILY[key] = (family,) + _buffered(fn, n_cells)
+        cell = (cell_parameter_derivatives if with_p else cell_derivatives_family)(family)
+        hit = _MAPPED_FAMILY[key] = (family,) + _buffered(cell.map("cells", "serial", n_cells, [3], []), n_cells)
     return hit
 
 
-def _mapped_cells(model, n_cells: int):
+def _mapped_cells(model, n_cells: int, with_p: bool = False):
     if model.family is not None:
-        return _family_cells(model.family, n_cells)
+        return _family_cells(model.family, n_cells, with_p)
     return (model,) + cached_per_model(_MAPPED, model, n_cells,
                                        lambda: _buffered(cell_derivatives(model).map(n_cells), n_cells))
 
 
-def _cells(problem: Problem, u: np.ndarray):
+def _cells(problem: Problem, u: np.ndarray, with_p: bool = False):
     n = problem.mesh.n - 1
     model = problem.model
-    _, _, _, run, ins, outs = _mapped_cells(model, n)
+    _, _, _, run, ins, outs = _mapped_cells(model, n, with_p)
     for a, v in zip(ins, (u[:-1], u[1:], problem.mesh.cells)):
         np.copyto(a, v)
     if model.family is not None:
         ins[3][:] = model.family.values(model)
     run()
     # CasADi is column-major: a 2 × n output is n rows of 2 in the flat buffer
-    return outs[0].copy(), outs[1].reshape(n, -1).T.copy(), outs[2].reshape(n, -1).T.copy()
+    return tuple([outs[0].copy()] + [o.reshape(n, -1).T.copy() for o in outs[1:]])
 
 
 def energy_derivatives(problem: Problem, u: np.ndarray) -> tuple[float, np.ndarray, sp.csr_matrix]:
     """Discrete energy F_h(u), its gradient and (tridiagonal) Hessian in the nodal values."""
-    N = problem.mesh.n
-    e, g, H = _cells(problem, np.asarray(u, float))
+    return _assemble(problem.mesh.n, _cells(problem, np.asarray(u, float)))
+
+
+def energy_parameter_derivatives(problem: Problem, u: np.ndarray):
+    """:func:`energy_derivatives` and the gradient's derivative in the model's parameters.
+
+    Returns (F_h, ∇F_h, Hessian, ∂∇F_h/∂p) with the last an (N, k) array, column j the
+    derivative in ``problem.model.family.names[j]``; it is None for a model without a
+    :class:`~rodopt.models.ModelFamily` (the derivative is then the caller's, by differences).
+    """
+    u = np.asarray(u, float)
+    if problem.model.family is None:
+        return energy_derivatives(problem, u) + (None,)
+    out = _cells(problem, u, True)
+    N, k = problem.mesh.n, len(problem.model.family.names)
+    gp = np.zeros((N, k))
+    # per cell, column-major 2 × k: rows (u_k, u_{k+1}) of each parameter's column
+    G = out[3].reshape(k, 2, -1) if k else np.zeros((0, 2, N - 1))
+    gp[:-1] += G[:, 0].T
+    gp[1:] += G[:, 1].T
+    return _assemble(N, out[:3]) + (gp,)
+
+
+def _assemble(N: int, cells: tuple):
+    e, g, H = cells
     grad = np.zeros(N)
     grad[:-1] += g[0]
     grad[1:] += g[1]

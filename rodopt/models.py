@@ -123,6 +123,8 @@ class Model:
         u = np.asarray(u, dtype=float)
         if u.size == 0:
             return np.zeros(u.shape)
+        if self.family is not None:
+            return self.family.evaluate(which, u, self.family.values(self))
         # map(n) (cached by CasADi) is several times faster than letting the scalar
         # function broadcast over a 1 x n row itself
         f = self._functions[which].map(u.size)
@@ -171,10 +173,32 @@ class ModelFamily:
     key: tuple
     names: tuple
     _build: Callable = field(repr=False)
+    _maps: dict = field(default_factory=dict, repr=False)
 
     def densities(self, p: dict):
         """(a, b) with the parameters taken from `p` (name → number or CasADi symbol)."""
         return self._build(p)
+
+    @cached_property
+    def _functions(self) -> dict[str, ca.Function]:
+        """``a, da, dda, b, db, ddb`` as CasADi functions of (u, p), p the values of :attr:`names`."""
+        u, p = ca.SX.sym("u"), ca.SX.sym("p", len(self.names))
+        a, b = self.densities({k: p[i] for i, k in enumerate(self.names)})
+        a, b = a(u), b(u)
+        da, db = ca.jacobian(a, u), ca.jacobian(b, u)
+        ex = dict(a=a, da=da, dda=ca.jacobian(da, u), b=b, db=db, ddb=ca.jacobian(db, u))
+        return {k: ca.Function(k, [u, p], [e]) for k, e in ex.items()}
+
+    def evaluate(self, which: str, u: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """:meth:`Model.evaluate` for the model with parameter values `values` (one function per
+        family and size, not per model)."""
+        key = (which, u.size)
+        f = self._maps.get(key)
+        if f is None:
+            if len(self._maps) > 64:
+                self._maps.clear()
+            f = self._maps[key] = self._functions[which].map(f"{which}_{u.size}", "serial", u.size, [1], [])
+        return np.asarray(f(u.reshape(1, -1), values)).reshape(u.shape)
 
     def values(self, model: "Model") -> np.ndarray:
         """`model`'s parameter values in the order of :attr:`names`."""

@@ -26,7 +26,8 @@ from .constraints import Constraint, IntegralConstraint, Layout, Windows
 from .mesh import Mesh, gauss2, primitive
 from .models import Model
 
-__all__ = ["Problem", "Transcription", "transcribe", "cell_energy", "cell_derivatives", "cell_derivatives_family"]
+__all__ = ["Problem", "Transcription", "transcribe", "cell_energy", "cell_derivatives", "cell_derivatives_family",
+           "cell_parameter_derivatives"]
 
 
 @dataclass(frozen=True)
@@ -214,6 +215,18 @@ def cell_derivatives_family(family) -> ca.Function:
     H, g = ca.hessian(_cell_expression(a, b, ul, ur, h), ca.vertcat(ul, ur))
     return ca.Function("cell_derivatives_family", [ul, ur, h, p],
                        [_cell_expression(a, b, ul, ur, h), g, ca.reshape(H, 4, 1)])
+
+
+def cell_parameter_derivatives(family) -> ca.Function:
+    """:func:`cell_derivatives_family` with one more output, the cell gradient's derivative in the
+    parameters: (ul, ur, h, p) -> (e, [2], [2x2], [2 x len(p)])."""
+    ul, ur, h = ca.SX.sym("ul"), ca.SX.sym("ur"), ca.SX.sym("h")
+    p = ca.SX.sym("p", len(family.names))
+    a, b = family.densities({k: p[i] for i, k in enumerate(family.names)})
+    e = _cell_expression(a, b, ul, ur, h)
+    H, g = ca.hessian(e, ca.vertcat(ul, ur))
+    return ca.Function("cell_parameter_derivatives", [ul, ur, h, p],
+                       [e, g, ca.reshape(H, 4, 1), ca.reshape(ca.jacobian(g, p), 2 * len(family.names), 1)])
 
 
 def _recursion_matrix(layout: Layout) -> sp.csr_matrix:

@@ -13,9 +13,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..diagnostics import escape_threshold
-from ..kkt import cached_per_model, energy_derivatives
+from ..kkt import cached_per_model, energy_derivatives, energy_parameter_derivatives
 from ..mesh import Mesh, make_mesh, window_matrix
-from ..models import PRESETS, make_model
+from ..models import PRESETS, ModelError, make_model
 from ..transcribe import Problem, cell_energy
 from .options import THRESHOLDS as TH
 from .options import ContinuationOptions
@@ -185,6 +185,8 @@ class Family:
                 self.mirror[hit] = cand[hit]
         self.u_max = opts.u_max if opts.u_max is not None else escape_threshold(p0.model)
         self._growth: dict = {}
+        self._rates: dict = {}      # λ -> dp/dλ of the model's parameters, or False (:meth:`_exact_lam`)
+        self._gp = None             # (λ, v, ∂∇F_h/∂p) of the last residual that computed it
 
     def escape_bound(self, lam: float, u_abs: float) -> float:
         """The max ``|u|`` past which a point at λ is an escape: :attr:`ContinuationOptions.u_max` when
@@ -223,10 +225,56 @@ class Family:
         """(G, F_h, ∇F_h, Hessian, u) at (v, f, λ) for the active windows A (index array)."""
         p = self.problem(lam)
         u = self.full_u(v, lam)
-        e, g, H = energy_derivatives(p, u)
+        if self._exact_lam(lam) is not None:
+            e, g, H, gp = energy_parameter_derivatives(p, u)
+            self._gp = (float(lam), np.array(v, float), gp)
+        else:
+            e, g, H = energy_derivatives(p, u)
         WA, WfA, _ = self.rows(A, lam)
         r = np.concatenate([g[1:-1] - WfA.T @ f, WA @ u])
         return r, e, g, H, u
+
+    def _exact_lam(self, lam: float) -> np.ndarray | None:
+        """dp/dλ of the model's parameters where λ enters only through them, else None.
+
+        Then G_λ = ∂∇F_h/∂p · dp/dλ on the free nodes (the window rows do not depend on λ): exact,
+        from the cell functions' own derivative, where a difference quotient needs the residual
+        at another λ (a new problem, every cell evaluated again: half the residuals of a
+        Newton step).  It applies when the problems at λ ± d differ from the one at λ only in
+        the values of one :class:`~rodopt.models.ModelFamily` (same mesh, ends, constraints,
+        bounds) and the family's residual is this class's; dp/dλ is the central difference of
+        the values, exact for parameters affine in λ (a model parameter as the key).
+        """
+        if type(self).residual is not Family.residual:
+            return None
+        key = float(lam)
+        hit = self._rates.get(key)
+        if hit is None:
+            d = self.opts.fd_step * max(1.0, abs(lam))
+            try:
+                p, hi, lo = self.problem(key), self.problem(key + d), self.problem(key - d)
+            except (ModelError, ValueError):      # λ ± d refused (a preset's range): the difference decides
+                return None
+            fam = p.model.family
+            same = fam is not None and all(
+                q.model.family is fam and q.mesh is p.mesh and q.u_left == p.u_left and q.u_right == p.u_right
+                and q.constraints == p.constraints and q.bounds == p.bounds and q.symmetric == p.symmetric
+                for q in (hi, lo))
+            hit = (fam.values(hi.model) - fam.values(lo.model)) / (2 * d) if same else False
+            if len(self._rates) > 256:
+                self._rates.clear()
+            self._rates[key] = hit
+        return None if hit is False else hit
+
+    def _exact_r_lam(self, v, f, lam, A) -> np.ndarray | None:
+        rate = self._exact_lam(lam)
+        if rate is None:
+            return None
+        hit = self._gp
+        if hit is None or hit[0] != float(lam) or not np.array_equal(hit[1], v):
+            self.residual(v, f, lam, A)
+            hit = self._gp
+        return np.concatenate([hit[2][1:-1] @ rate, np.zeros(len(A))])
 
     def rows(self, A, lam: float | None = None) -> tuple:
         """(W_A, W_A at the free nodes, W_A at the free nodes as COO), cached per active set.
@@ -278,13 +326,22 @@ class Family:
         return self.problem(lam)
 
     def r_lam(self, v, f, lam, A) -> np.ndarray:
+        """G_λ at (v, f, λ): exact where λ is a model parameter (:meth:`_exact_lam`), else a central
+        difference."""
+        exact = self._exact_r_lam(v, f, lam, A)
+        if exact is not None:
+            return exact
         d = self.opts.fd_step * max(1.0, abs(lam))
         return (self.residual(v, f, lam + d, A)[0] - self.residual(v, f, lam - d, A)[0]) / (2 * d)
 
     def r_lam_newton(self, v, f, lam, A, r) -> np.ndarray:
-        """G_λ for a corrector's Newton step, given G = `r` at (v, f, λ): a forward difference (one
-        residual, each a new problem at λ + d, instead of two; its O(d) error, 1e-6 relative, slows
+        """G_λ for a corrector's Newton step, given G = `r` at (v, f, λ): exact where λ is a model
+        parameter (from the evaluation that gave `r`), else a forward difference (one residual,
+        each a new problem at λ + d, instead of two; its O(d) error, 1e-6 relative, slows
         Newton's last step only — the tangent is the central difference's)."""
+        exact = self._exact_r_lam(v, f, lam, A)
+        if exact is not None:
+            return exact
         d = self.opts.fd_step * max(1.0, abs(lam))
         return (self.residual(v, f, lam + d, A)[0] - r) / d
 
@@ -295,11 +352,11 @@ class Family:
         """[[H_ff, −W_Aᵀ, col_u], [W_A, 0, col_w], [row]] (the λ column and the border when given;
         W_A at `lam` where the windows move with λ)."""
         n, m = self.n, len(A)
-        Hc = H[1:-1, 1:-1].tocoo()
+        hr, hc, hv = _free_block(H)
         Wc = self.rows(A, lam)[2]
-        rows = [Hc.row, Wc.col, n + Wc.row]
-        cols = [Hc.col, n + Wc.row, Wc.col]
-        vals = [Hc.data, -Wc.data, Wc.data]
+        rows = [hr, Wc.col, n + Wc.row]
+        cols = [hc, n + Wc.row, Wc.col]
+        vals = [hv, -Wc.data, Wc.data]
         size = n + m
         if col is not None:
             rows.append(np.arange(n + m))
@@ -311,6 +368,19 @@ class Family:
             cols.append(np.arange(row.size))
             vals.append(row)
         return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(size, size))
+
+
+def _free_block(H) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, cols, values) of H[1:-1, 1:-1], the free nodes' block, as COO triplets (from a CSR
+    H in NumPy: scipy's slicing and conversions cost more than the rest of a Jacobian)."""
+    N = H.shape[0]
+    if not sp.isspmatrix_csr(H):
+        Hc = sp.csr_matrix(H)[1:-1, 1:-1].tocoo()
+        return Hc.row, Hc.col, Hc.data
+    row = np.repeat(np.arange(N), np.diff(H.indptr))
+    col = H.indices
+    keep = (row > 0) & (row < N - 1) & (col > 0) & (col < N - 1)
+    return row[keep] - 1, col[keep] - 1, H.data[keep]
 
 
 def lu_solve(J: sp.csc_matrix, rhs: np.ndarray) -> np.ndarray | None:
