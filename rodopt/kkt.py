@@ -129,9 +129,24 @@ def _family_cells(family, n_cells: int, with_p: bool = False) -> tuple:
     if hit is None:
         if len(_MAPPED_FAMILY) > 16:
             _MAPPED_FAMILY.clear()
-        cell = (cell_parameter_derivatives if with_p else cell_derivatives_family)(family)
+        cell = _family_cell(family, with_p)
         hit = _MAPPED_FAMILY[key] = (family,) + _buffered(cell.map("cells", "serial", n_cells, [3], []), n_cells)
     return hit
+
+
+#: The (unmapped) cell function of each family: a sweep or a continuation in T has a new number
+#: of cells at every point, and only the map needs building for it.
+_FAMILY_CELL: dict = {}
+
+
+def _family_cell(family, with_p: bool):
+    key = (family.key, with_p)
+    fn = _FAMILY_CELL.get(key)
+    if fn is None:
+        if len(_FAMILY_CELL) > 64:
+            _FAMILY_CELL.clear()
+        fn = _FAMILY_CELL[key] = (cell_parameter_derivatives if with_p else cell_derivatives_family)(family)
+    return fn
 
 
 def _mapped_cells(model, n_cells: int, with_p: bool = False):

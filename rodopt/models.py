@@ -192,13 +192,19 @@ class ModelFamily:
     def evaluate(self, which: str, u: np.ndarray, values: np.ndarray) -> np.ndarray:
         """:meth:`Model.evaluate` for the model with parameter values `values` (one function per
         family and size, not per model)."""
-        key = (which, u.size)
+        # maps of 2^k values, the input padded: a sweep samples its model on a new number of nodes
+        # at every point, and a map per size cost more than evaluating it
+        n = 1 << max(0, (u.size - 1).bit_length())
+        key = (which, n)
         f = self._maps.get(key)
         if f is None:
             if len(self._maps) > 64:
                 self._maps.clear()
-            f = self._maps[key] = self._functions[which].map(f"{which}_{u.size}", "serial", u.size, [1], [])
-        return np.asarray(f(u.reshape(1, -1), values)).reshape(u.shape)
+            f = self._maps[key] = self._functions[which].map(f"{which}_{n}", "serial", n, [1], [])
+        flat = u.ravel()
+        if n > flat.size:
+            flat = np.concatenate([flat, np.full(n - flat.size, flat[0])])
+        return np.asarray(f(flat.reshape(1, -1), values)).ravel()[:u.size].reshape(u.shape)
 
     def values(self, model: "Model") -> np.ndarray:
         """`model`'s parameter values in the order of :attr:`names`."""
