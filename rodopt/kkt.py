@@ -171,7 +171,22 @@ def _cells(problem: Problem, u: np.ndarray, with_p: bool = False):
 
 def energy_derivatives(problem: Problem, u: np.ndarray) -> tuple[float, np.ndarray, sp.csr_matrix]:
     """Discrete energy F_h(u), its gradient and (tridiagonal) Hessian in the nodal values."""
-    return _assemble(problem.mesh.n, _cells(problem, np.asarray(u, float)))
+    u = np.asarray(u, float)
+    # the last few results, for the same model, mesh and u: the analysis of one point asks for
+    # them three or four times (its KKT residual, the certificate, the contact measures)
+    key = (id(problem.model), id(problem.mesh), u.tobytes())
+    hit = _LAST.get(key)
+    if hit is not None and hit[0] is problem.model and hit[1] is problem.mesh:
+        e, g, H = hit[2]
+        return e, g.copy(), H.copy()
+    out = _assemble(problem.mesh.n, _cells(problem, u))
+    if len(_LAST) >= 4:
+        _LAST.pop(next(iter(_LAST)))
+    _LAST[key] = (problem.model, problem.mesh, (out[0], out[1].copy(), out[2].copy()))
+    return out
+
+
+_LAST: dict = {}
 
 
 def energy_parameter_derivatives(problem: Problem, u: np.ndarray):
