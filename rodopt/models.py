@@ -196,15 +196,26 @@ class ModelFamily:
         # at every point, and a map per size cost more than evaluating it
         n = 1 << max(0, (u.size - 1).bit_length())
         key = (which, n)
-        f = self._maps.get(key)
-        if f is None:
+        hit = self._maps.get(key)
+        if hit is None:
             if len(self._maps) > 64:
                 self._maps.clear()
-            f = self._maps[key] = self._functions[which].map(f"{which}_{n}", "serial", n, [1], [])
+            f = self._functions[which].map(f"{which}_{n}", "serial", n, [1], [])
+            # evaluated in place through a buffer: converting to and from DM cost more than the call
+            buf, run = f.buffer()
+            x, p, out = np.empty(n), np.empty(len(self.names)), np.zeros(n)
+            buf.set_arg(0, memoryview(x))
+            buf.set_arg(1, memoryview(p))
+            if f.nnz_out(0):                # else structurally zero (a'(u) of a constant a): stays 0
+                buf.set_res(0, memoryview(out))
+            hit = self._maps[key] = (f, buf, run, x, p, out)
+        _, _, run, x, p, out = hit
         flat = u.ravel()
-        if n > flat.size:
-            flat = np.concatenate([flat, np.full(n - flat.size, flat[0])])
-        return np.asarray(f(flat.reshape(1, -1), values)).ravel()[:u.size].reshape(u.shape)
+        x[:flat.size] = flat
+        x[flat.size:] = flat[0]
+        p[:] = values
+        run()
+        return out[:flat.size].copy().reshape(u.shape)
 
     def values(self, model: "Model") -> np.ndarray:
         """`model`'s parameter values in the order of :attr:`names`."""

@@ -213,8 +213,10 @@ def cell_derivatives_family(family) -> ca.Function:
     p = ca.SX.sym("p", len(family.names))
     a, b = family.densities({k: p[i] for i, k in enumerate(family.names)})
     H, g = ca.hessian(_cell_expression(a, b, ul, ur, h), ca.vertcat(ul, ur))
+    # dense outputs: the buffers they are read through hold every entry (a parameter that does
+    # not appear, or a structurally zero entry, would otherwise shift the others)
     return ca.Function("cell_derivatives_family", [ul, ur, h, p],
-                       [_cell_expression(a, b, ul, ur, h), g, ca.reshape(H, 4, 1)])
+                       [ca.densify(x) for x in (_cell_expression(a, b, ul, ur, h), g, ca.reshape(H, 4, 1))])
 
 
 def cell_parameter_derivatives(family) -> ca.Function:
@@ -226,7 +228,8 @@ def cell_parameter_derivatives(family) -> ca.Function:
     e = _cell_expression(a, b, ul, ur, h)
     H, g = ca.hessian(e, ca.vertcat(ul, ur))
     return ca.Function("cell_parameter_derivatives", [ul, ur, h, p],
-                       [e, g, ca.reshape(H, 4, 1), ca.reshape(ca.jacobian(g, p), 2 * len(family.names), 1)])
+                       [ca.densify(x) for x in (e, g, ca.reshape(H, 4, 1),
+                                                ca.reshape(ca.jacobian(g, p), 2 * len(family.names), 1))])
 
 
 def _recursion_matrix(layout: Layout) -> sp.csr_matrix:

@@ -48,7 +48,7 @@ def test_models_of_one_family_share_it_and_each_gets_its_own_values(name, params
         assert e == pytest.approx(e0, rel=1e-13, abs=1e-13)
         np.testing.assert_allclose(g, g0, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(g0).max()))
         assert abs(H - H0).max() <= 1e-12 * max(1.0, abs(H0).max())
-        for which in ("a", "da", "b", "ddb"):
+        for which in ("a", "da", "dda", "b", "db", "ddb"):
             np.testing.assert_allclose(m.evaluate(which, u), ref.evaluate(which, u), rtol=1e-13, atol=1e-13)
         energies.append(e)
     if params:                                   # the values reach the shared functions
@@ -75,6 +75,20 @@ def test_the_parameter_derivative_of_the_gradient_is_the_central_difference(name
         hi = energy_derivatives(Problem(make_model(name, {**params, k: params[k] + d}, a, b), mesh), u)[1]
         lo = energy_derivatives(Problem(make_model(name, {**params, k: params[k] - d}, a, b), mesh), u)[1]
         np.testing.assert_allclose(gp[:, j], (hi - lo) / (2 * d), rtol=1e-6, atol=1e-7 * np.abs(gp[:, j]).max())
+
+
+def test_a_parameter_that_no_expression_uses_has_a_zero_derivative_and_moves_nothing_else():
+    mesh = make_mesh(3.0, 20)
+    u = np.random.default_rng(2).uniform(0.1, 1.0, mesh.n)
+    m = make_model("custom", {"unused": 5.0, "k": 2.0}, "1", "k*(u + 1)^2/2")
+    e, g, H, gp = energy_parameter_derivatives(Problem(m, mesh), u)
+    ref = make_model("custom", {"k": 2.0}, "1", "k*(u + 1)^2/2")
+    e0, g0, H0, gp0 = energy_parameter_derivatives(Problem(ref, mesh), u)
+    assert e == pytest.approx(e0, rel=1e-14)
+    np.testing.assert_allclose(g, g0, rtol=1e-13, atol=1e-13)
+    assert not gp[:, 0].any()
+    np.testing.assert_allclose(gp[:, 1], gp0[:, 0], rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(m.evaluate("da", u), 0.0)
 
 
 def test_a_model_without_family_has_no_parameter_derivative():
