@@ -174,6 +174,7 @@ class ModelFamily:
     names: tuple
     _build: Callable = field(repr=False)
     _maps: dict = field(default_factory=dict, repr=False)
+    _state: dict = field(default_factory=dict, repr=False)
 
     def densities(self, p: dict):
         """(a, b) with the parameters taken from `p` (name → number or CasADi symbol)."""
@@ -217,6 +218,27 @@ class ModelFamily:
         run()
         return out[:flat.size].copy().reshape(u.shape)
 
+    def agrees(self, params: dict, a: Density, b: Density) -> bool:
+        """Whether the family's functions give the densities `a`, `b` of the values `params`
+        (sampled; decided once per family, on its first model).
+
+        A preset whose code needs numbers (``float`` or ``math.sqrt`` of a parameter: on a
+        CasADi symbol the first is NaN, the second raises) cannot serve as a family; its models
+        then get none and are evaluated one by one.
+        """
+        ok = self._state.get("agrees")
+        if ok is None:
+            u = np.array([-2.0, -0.7, 0.0, 0.3, 1.0, 2.5])
+            vals = np.array([params[k] for k in self.names], float)
+            try:
+                with np.errstate(all="ignore"):
+                    ok = all(np.allclose(self.evaluate(w, u, vals), np.asarray(f(u), float) + 0.0 * u,
+                                         rtol=1e-12, atol=1e-300, equal_nan=True) for w, f in (("a", a), ("b", b)))
+            except Exception:       # noqa: BLE001  (any failure means: evaluate per model instead)
+                ok = False
+            self._state["agrees"] = ok
+        return ok
+
     def values(self, model: "Model") -> np.ndarray:
         """`model`'s parameter values in the order of :attr:`names`."""
         return np.array([model.params[k] for k in self.names], float)
@@ -226,13 +248,14 @@ class ModelFamily:
 _FAMILIES: dict = {}
 
 
-def _family(key: tuple, names: tuple, build: Callable) -> ModelFamily:
+def _family(key: tuple, names: tuple, build: Callable, params: dict, a: Density, b: Density) -> ModelFamily | None:
+    """The family of `key` (one object per key), or None where it does not give `a`, `b`."""
     fam = _FAMILIES.get(key)
     if fam is None:
         if len(_FAMILIES) > 256:
             _FAMILIES.clear()
         fam = _FAMILIES[key] = ModelFamily(key, names, build)
-    return fam
+    return fam if fam.agrees(params, a, b) else None
 
 
 #: CasADi operations with a kink or a jump: second derivatives by AD miss them
@@ -390,9 +413,10 @@ def make_model(name: str, params: dict | None = None, a: str | float | None = No
                 raise ModelError(f"{key}: {exc}") from None
         pa, pb = programs["model.a"], programs["model.b"]
         names = tuple(params)
+        fa, fb = _bind(pa, dict(params)), _bind(pb, dict(params))
         family = _family(("custom", expression_text(a), expression_text(b), names), names,
-                         lambda p: (_bind(pa, p), _bind(pb, p)))
-        return Model(name, params, _bind(pa, dict(params)), _bind(pb, dict(params)), family)
+                         lambda p: (_bind(pa, p), _bind(pb, p)), params, fa, fb)
+        return Model(name, params, fa, fb, family)
     if name not in PRESETS:
         raise ModelError(f"model.name: unknown model {name!r}; valid: "
                          + ", ".join([*PRESETS, "custom"]))
@@ -410,7 +434,7 @@ def make_model(name: str, params: dict | None = None, a: str | float | None = No
             raise ModelError(f"model.params.{k}: {why or 'must be finite'} (got {params[k]!r})")
     fa, fb = build(params)
     names = tuple(sorted(params))
-    return Model(name, params, fa, fb, _family((name, names), names, build))
+    return Model(name, params, fa, fb, _family((name, names), names, build, params, fa, fb))
 
 
 # ---------------------------------------------------------------------------

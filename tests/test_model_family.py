@@ -91,6 +91,18 @@ def test_a_parameter_that_no_expression_uses_has_a_zero_derivative_and_moves_not
     np.testing.assert_allclose(m.evaluate("da", u), 0.0)
 
 
+def test_a_preset_whose_code_needs_numbers_gets_no_family_and_still_works(monkeypatch):
+    import math as _math
+    from rodopt import models
+    monkeypatch.setitem(models.PRESETS, "sqrt-k", ({"k": (lambda v: v > 0, "")},
+                        lambda p: ((lambda u: 1.0 + 0.0 * u), (lambda u: _math.sqrt(p["k"]) * u ** 2))))
+    m = make_model("sqrt-k", {"k": 4.0})
+    assert m.family is None
+    mesh = make_mesh(2.0, 10)
+    u = np.linspace(0.0, 1.0, mesh.n)
+    assert energy_derivatives(Problem(m, mesh), u)[0] == pytest.approx(_energy_by_numpy(m, mesh.x, u), rel=1e-12)
+
+
 def test_a_model_without_family_has_no_parameter_derivative():
     m = make_model("custom", {"lam": 0.7}, "1", "-2*lam*exp(u)")
     p = Problem(rodopt.Model(m.name, m.params, m.a, m.b), make_mesh(1.0, 10), 0.0, 0.0, ())
