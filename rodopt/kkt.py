@@ -47,9 +47,10 @@ import scipy.sparse.linalg as spla
 from .contact import ATOM_GAP, contact_intervals, window_g
 from .mesh import primitive, window_integrals, window_matrix
 from .tolerances import Tolerances
-from .transcribe import Problem, Transcription, cell_derivatives, transcribe
+from .transcribe import (Problem, Transcription, cell_derivatives, cell_derivatives_family,
+                         cell_parameter_derivatives, transcribe)
 
-__all__ = ["KKTPoint", "SecondOrder", "energy_derivatives", "kkt_residual", "nullspace_smallest", "polish",
+__all__ = ["KKTPoint", "SecondOrder", "energy_derivatives", "energy_parameter_derivatives", "kkt_residual", "nullspace_smallest", "polish",
            "second_order"]
 
 
@@ -107,7 +108,7 @@ def cached_per_model(cache: dict, model, n_cells: int, build):
 def _buffered(fn, n_cells: int) -> tuple:
     """(fn, buf, run, ins, outs): `fn` evaluated in place on NumPy arrays through a CasADi buffer."""
     buf, run = fn.buffer()
-    ins = [np.empty(n_cells) for _ in range(fn.n_in())]
+    ins = [np.empty(fn.nnz_in(i)) for i in range(fn.n_in())]
     outs = [np.empty(fn.size1_out(i) * fn.size2_out(i)) for i in range(fn.n_out())]
     for i, a in enumerate(ins):
         buf.set_arg(i, memoryview(a))
@@ -116,33 +117,132 @@ def _buffered(fn, n_cells: int) -> tuple:
     return fn, buf, run, ins, outs
 
 
-def _mapped_cells(model, n_cells: int):
+#: Mapped cell-derivative functions of a model family by (family, cells), the parameters an
+#: input shared by all cells: a continuation in a parameter makes a model per value, and
+#: building the functions per model cost more than all else in a step.
+_MAPPED_FAMILY: dict = {}
+
+
+def _family_cells(family, n_cells: int, with_p: bool = False) -> tuple:
+    key = (family.key, n_cells, with_p)
+    hit = _MAPPED_FAMILY.get(key)
+    if hit is None:
+        if len(_MAPPED_FAMILY) > 16:
+            _MAPPED_FAMILY.clear()
+        cell = _family_cell(family, with_p)
+        hit = _MAPPED_FAMILY[key] = (family,) + _buffered(cell.map("cells", "serial", n_cells, [3], []), n_cells)
+    return hit
+
+
+#: The (unmapped) cell function of each family: a sweep or a continuation in T has a new number
+#: of cells at every point, and only the map needs building for it.
+_FAMILY_CELL: dict = {}
+
+
+def _family_cell(family, with_p: bool):
+    key = (family.key, with_p)
+    fn = _FAMILY_CELL.get(key)
+    if fn is None:
+        if len(_FAMILY_CELL) > 64:
+            _FAMILY_CELL.clear()
+        fn = _FAMILY_CELL[key] = (cell_parameter_derivatives if with_p else cell_derivatives_family)(family)
+    return fn
+
+
+def _mapped_cells(model, n_cells: int, with_p: bool = False):
+    if model.family is not None:
+        return _family_cells(model.family, n_cells, with_p)
     return (model,) + cached_per_model(_MAPPED, model, n_cells,
                                        lambda: _buffered(cell_derivatives(model).map(n_cells), n_cells))
 
 
-def _cells(problem: Problem, u: np.ndarray):
+def _cells(problem: Problem, u: np.ndarray, with_p: bool = False):
     n = problem.mesh.n - 1
-    _, _, _, run, ins, outs = _mapped_cells(problem.model, n)
+    model = problem.model
+    _, _, _, run, ins, outs = _mapped_cells(model, n, with_p)
     for a, v in zip(ins, (u[:-1], u[1:], problem.mesh.cells)):
         np.copyto(a, v)
+    if model.family is not None:
+        ins[3][:] = model.family.values(model)
     run()
     # CasADi is column-major: a 2 × n output is n rows of 2 in the flat buffer
-    return outs[0].copy(), outs[1].reshape(n, -1).T.copy(), outs[2].reshape(n, -1).T.copy()
+    return tuple([outs[0].copy()] + [o.reshape(n, -1).T.copy() for o in outs[1:]])
 
 
 def energy_derivatives(problem: Problem, u: np.ndarray) -> tuple[float, np.ndarray, sp.csr_matrix]:
     """Discrete energy F_h(u), its gradient and (tridiagonal) Hessian in the nodal values."""
-    N = problem.mesh.n
-    e, g, H = _cells(problem, np.asarray(u, float))
+    u = np.asarray(u, float)
+    # the last few results, for the same model, mesh and u: the analysis of one point asks for
+    # them three or four times (its KKT residual, the certificate, the contact measures)
+    key = (id(problem.model), id(problem.mesh), u.tobytes())
+    hit = _LAST.get(key)
+    if hit is not None and hit[0] is problem.model and hit[1] is problem.mesh:
+        e, g, H = hit[2]
+        return e, g.copy(), H.copy()
+    out = _assemble(problem.mesh.n, _cells(problem, u))
+    if len(_LAST) >= 4:
+        _LAST.pop(next(iter(_LAST)))
+    _LAST[key] = (problem.model, problem.mesh, (out[0], out[1].copy(), out[2].copy()))
+    return out
+
+
+_LAST: dict = {}
+
+
+def energy_parameter_derivatives(problem: Problem, u: np.ndarray):
+    """:func:`energy_derivatives` and the gradient's derivative in the model's parameters.
+
+    Returns (F_h, ∇F_h, Hessian, ∂∇F_h/∂p) with the last an (N, k) array, column j the
+    derivative in ``problem.model.family.names[j]``; it is None for a model without a
+    :class:`~rodopt.models.ModelFamily` (the derivative is then the caller's, by differences).
+    """
+    u = np.asarray(u, float)
+    if problem.model.family is None:
+        return energy_derivatives(problem, u) + (None,)
+    out = _cells(problem, u, True)
+    N, k = problem.mesh.n, len(problem.model.family.names)
+    gp = np.zeros((N, k))
+    # per cell, column-major 2 × k: rows (u_k, u_{k+1}) of each parameter's column
+    G = out[3].reshape(k, 2, -1) if k else np.zeros((0, 2, N - 1))
+    gp[:-1] += G[:, 0].T
+    gp[1:] += G[:, 1].T
+    return _assemble(N, out[:3]) + (gp,)
+
+
+def _assemble(N: int, cells: tuple):
+    e, g, H = cells
     grad = np.zeros(N)
-    np.add.at(grad, np.arange(N - 1), g[0])
-    np.add.at(grad, np.arange(1, N), g[1])
-    k = np.arange(N - 1)
-    rows = np.concatenate([k, k, k + 1, k + 1])
-    cols = np.concatenate([k, k + 1, k, k + 1])
-    hess = sp.coo_matrix((np.concatenate([H[0], H[2], H[1], H[3]]), (rows, cols)), shape=(N, N)).tocsr()
+    grad[:-1] += g[0]
+    grad[1:] += g[1]
+    # the tridiagonal CSR filled in place (its pattern kept per N): assembling it through COO
+    # cost more than evaluating the cells in a continuation step
+    indices, indptr = _tridiagonal_pattern(N)
+    data = np.empty((N, 3))
+    data[1:, 0] = H[1]                      # (k + 1, k)
+    data[:, 1] = 0.0
+    data[:-1, 1] += H[0]                    # (k, k)
+    data[1:, 1] += H[3]                     # (k + 1, k + 1)
+    data[:-1, 2] = H[2]                     # (k, k + 1)
+    hess = sp.csr_matrix((data.ravel()[1:-1], indices, indptr), shape=(N, N))
     return float(e.sum()), grad, hess
+
+
+_PATTERNS: dict = {}
+
+
+def _tridiagonal_pattern(N: int) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, indptr) of an N × N tridiagonal CSR matrix, rows in column order."""
+    hit = _PATTERNS.get(N)
+    if hit is None:
+        if len(_PATTERNS) > 64:
+            _PATTERNS.clear()
+        cols = (np.arange(N)[:, None] + np.arange(-1, 2)[None, :]).ravel()[1:-1].astype(np.int32)
+        indptr = np.concatenate([[0], np.arange(1, N + 1) * 3 - 1]).astype(np.int32)
+        indptr[-1] = cols.size
+        hit = _PATTERNS[N] = (cols, indptr)
+        for a in hit:
+            a.setflags(write=False)
+    return hit
 
 
 def _free_nodes(problem: Problem, u: np.ndarray, eps: float = 1e-12) -> np.ndarray:

@@ -14,6 +14,7 @@ to ``eval``.  Expressions are bounded in length and nesting (:data:`MAX_EXPRESSI
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 import re
@@ -24,7 +25,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-__all__ = ["Model", "ModelError", "make_model", "parse_expression", "PRESETS"]
+__all__ = ["Model", "ModelFamily", "ModelError", "make_model", "parse_expression", "PRESETS"]
 
 
 from .errors import ModelError  # noqa: E402  (rodopt.errors; importable here as before)
@@ -46,6 +47,11 @@ class Model:
     a, b : callable
         Elementwise densities; accept CasADi SX/MX or NumPy arrays.
 
+    family : ModelFamily, optional
+        The expressions of `a` and `b` with the parameters as inputs, shared by every model
+        :func:`make_model` builds from the same preset or expressions and parameter names
+        (None for a model built by hand, a blend or an effective model).
+
     Whether the energy is a quadratic form (:attr:`quadratic`) or known to be
     convex (:attr:`convex`) is decided from the symbolic expressions, not from
     the name.  The derivative functions are built once per model and cached
@@ -56,6 +62,7 @@ class Model:
     params: dict = field(default_factory=dict)
     a: Density = field(default=None, repr=False, compare=False)
     b: Density = field(default=None, repr=False, compare=False)
+    family: "ModelFamily | None" = field(default=None, repr=False, compare=False)
 
     @cached_property
     def _symbolic(self) -> tuple[ca.SX, dict[str, ca.SX]]:
@@ -116,6 +123,8 @@ class Model:
         u = np.asarray(u, dtype=float)
         if u.size == 0:
             return np.zeros(u.shape)
+        if self.family is not None:
+            return self.family.evaluate(which, u, self.family.values(self))
         # map(n) (cached by CasADi) is several times faster than letting the scalar
         # function broadcast over a 1 x n row itself
         f = self._functions[which].map(u.size)
@@ -141,6 +150,112 @@ class Model:
             k = int(np.argmax(av <= 0))
             raise ModelError(f"model.a: a(u) must be positive, but a({u[k]:.6g}) = {av[k]:.6g} "
                              f"(sampled range [{lo:g}, {hi:g}])")
+
+
+@dataclass(frozen=True, eq=False)
+class ModelFamily:
+    """The densities of a preset or of custom expressions with their parameters left free.
+
+    Every :class:`Model` that :func:`make_model` builds from the same preset (or the same
+    expressions) and the same parameter names shares one family, whatever the values.
+    Functions compiled from :meth:`densities` with the parameters as a CasADi input serve the
+    whole family: a continuation in a model parameter then builds its cell functions once,
+    not once per value (:func:`rodopt.transcribe.cell_derivatives_family`).
+
+    Attributes
+    ----------
+    key : tuple
+        What identifies the family (preset name or expressions, parameter names); hashable.
+    names : tuple of str
+        The parameters, in the order of :meth:`values`.
+    """
+
+    key: tuple
+    names: tuple
+    _build: Callable = field(repr=False)
+    _maps: dict = field(default_factory=dict, repr=False)
+    _state: dict = field(default_factory=dict, repr=False)
+
+    def densities(self, p: dict):
+        """(a, b) with the parameters taken from `p` (name → number or CasADi symbol)."""
+        return self._build(p)
+
+    @cached_property
+    def _functions(self) -> dict[str, ca.Function]:
+        """``a, da, dda, b, db, ddb`` as CasADi functions of (u, p), p the values of :attr:`names`."""
+        u, p = ca.SX.sym("u"), ca.SX.sym("p", len(self.names))
+        a, b = self.densities({k: p[i] for i, k in enumerate(self.names)})
+        a, b = a(u), b(u)
+        da, db = ca.jacobian(a, u), ca.jacobian(b, u)
+        ex = dict(a=a, da=da, dda=ca.jacobian(da, u), b=b, db=db, ddb=ca.jacobian(db, u))
+        return {k: ca.Function(k, [u, p], [e]) for k, e in ex.items()}
+
+    def evaluate(self, which: str, u: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """:meth:`Model.evaluate` for the model with parameter values `values` (one function per
+        family and size, not per model)."""
+        # maps of 2^k values, the input padded: a sweep samples its model on a new number of nodes
+        # at every point, and a map per size cost more than evaluating it
+        n = 1 << max(0, (u.size - 1).bit_length())
+        key = (which, n)
+        hit = self._maps.get(key)
+        if hit is None:
+            if len(self._maps) > 64:
+                self._maps.clear()
+            f = self._functions[which].map(f"{which}_{n}", "serial", n, [1], [])
+            # evaluated in place through a buffer: converting to and from DM cost more than the call
+            buf, run = f.buffer()
+            x, p, out = np.empty(n), np.empty(len(self.names)), np.zeros(n)
+            buf.set_arg(0, memoryview(x))
+            buf.set_arg(1, memoryview(p))
+            if f.nnz_out(0):                # else structurally zero (a'(u) of a constant a): stays 0
+                buf.set_res(0, memoryview(out))
+            hit = self._maps[key] = (f, buf, run, x, p, out)
+        _, _, run, x, p, out = hit
+        flat = u.ravel()
+        x[:flat.size] = flat
+        x[flat.size:] = flat[0]
+        p[:] = values
+        run()
+        return out[:flat.size].copy().reshape(u.shape)
+
+    def agrees(self, params: dict, a: Density, b: Density) -> bool:
+        """Whether the family's functions give the densities `a`, `b` of the values `params`
+        (sampled; decided once per family, on its first model).
+
+        A preset whose code needs numbers (``float`` or ``math.sqrt`` of a parameter: on a
+        CasADi symbol the first is NaN, the second raises) cannot serve as a family; its models
+        then get none and are evaluated one by one.
+        """
+        ok = self._state.get("agrees")
+        if ok is None:
+            u = np.array([-2.0, -0.7, 0.0, 0.3, 1.0, 2.5])
+            vals = np.array([params[k] for k in self.names], float)
+            try:
+                with np.errstate(all="ignore"):
+                    ok = all(np.allclose(self.evaluate(w, u, vals), np.asarray(f(u), float) + 0.0 * u,
+                                         rtol=1e-12, atol=1e-300, equal_nan=True) for w, f in (("a", a), ("b", b)))
+            except Exception:       # noqa: BLE001  (any failure means: evaluate per model instead)
+                ok = False
+            self._state["agrees"] = ok
+        return ok
+
+    def values(self, model: "Model") -> np.ndarray:
+        """`model`'s parameter values in the order of :attr:`names`."""
+        return np.array([model.params[k] for k in self.names], float)
+
+
+#: One family per key, so that a cache keyed by the family finds it again.
+_FAMILIES: dict = {}
+
+
+def _family(key: tuple, names: tuple, build: Callable, params: dict, a: Density, b: Density) -> ModelFamily | None:
+    """The family of `key` (one object per key), or None where it does not give `a`, `b`."""
+    fam = _FAMILIES.get(key)
+    if fam is None:
+        if len(_FAMILIES) > 256:
+            _FAMILIES.clear()
+        fam = _FAMILIES[key] = ModelFamily(key, names, build)
+    return fam if fam.agrees(params, a, b) else None
 
 
 #: CasADi operations with a kink or a jump: second derivatives by AD miss them
@@ -288,15 +403,20 @@ def make_model(name: str, params: dict | None = None, a: str | float | None = No
         if a is None or b is None:
             missing = "model.a" if a is None else "model.b"
             raise ModelError(f"{missing}: a custom model needs both 'a' and 'b' expressions")
-        dens = {}
+        programs = {}
         for key, value in (("model.a", a), ("model.b", b)):
             try:
-                dens[key] = parse_expression(expression_text(value), params, key=key)
+                programs[key] = _compile(expression_text(value), tuple(params), key)
             except ModelError:
                 raise
             except ValueError as exc:
                 raise ModelError(f"{key}: {exc}") from None
-        return Model(name, params, dens["model.a"], dens["model.b"])
+        pa, pb = programs["model.a"], programs["model.b"]
+        names = tuple(params)
+        fa, fb = _bind(pa, dict(params)), _bind(pb, dict(params))
+        family = _family(("custom", expression_text(a), expression_text(b), names), names,
+                         lambda p: (_bind(pa, p), _bind(pb, p)), params, fa, fb)
+        return Model(name, params, fa, fb, family)
     if name not in PRESETS:
         raise ModelError(f"model.name: unknown model {name!r}; valid: "
                          + ", ".join([*PRESETS, "custom"]))
@@ -313,7 +433,8 @@ def make_model(name: str, params: dict | None = None, a: str | float | None = No
         if not math.isfinite(params[k]) or not ok(params[k]):
             raise ModelError(f"model.params.{k}: {why or 'must be finite'} (got {params[k]!r})")
     fa, fb = build(params)
-    return Model(name, params, fa, fb)
+    names = tuple(sorted(params))
+    return Model(name, params, fa, fb, _family((name, names), names, build, params, fa, fb))
 
 
 # ---------------------------------------------------------------------------
@@ -361,7 +482,7 @@ def _tokenize(text: str, key: str) -> list[tuple[str, str, int]]:
     return tokens
 
 
-def _run(code: tuple, u):
+def _run(code: tuple, u, params: dict):
     """Evaluate compiled postfix `code` on `u` with a value stack (no recursion, whatever the depth)."""
     stack = []
     push, pop = stack.append, stack.pop
@@ -370,6 +491,8 @@ def _run(code: tuple, u):
             push(u)
         elif op == "const":
             push(arg)
+        elif op == "param":
+            push(params[arg])
         elif op == "neg":
             push(-pop())
         elif op == "call":
@@ -378,6 +501,12 @@ def _run(code: tuple, u):
             right = pop()
             push(arg(pop(), right))
     return pop()
+
+
+def _bind(program: tuple, params: dict) -> Density:
+    """The density of a compiled `program` with its parameters taken from `params`."""
+    # Constants must still broadcast like u, so the result always has u's shape.
+    return lambda u: _run(program, u, params) + 0.0 * u
 
 
 def parse_expression(text: str, params: dict[str, float], key: str = "expression") -> Density:
@@ -398,6 +527,19 @@ def parse_expression(text: str, params: dict[str, float], key: str = "expression
     ModelError
         With the key, the offending token and its position, or the limit exceeded.
     """
+    if not isinstance(text, str) or not text.strip():
+        raise ModelError(f"{key}: expected a non-empty expression string, got {text!r}")
+    return _bind(_compile(text, tuple(params), key), dict(params))
+
+
+@functools.lru_cache(maxsize=256)
+def _compile(text: str, names: tuple, key: str) -> tuple:
+    """`text` compiled to postfix operations, the parameters `names` left as ``("param", name)``.
+
+    Cached: a continuation in a custom model's parameter builds a model per value from the
+    same text, and parsing it each time cost more than using it.
+    """
+    params = dict.fromkeys(names)
     if not isinstance(text, str) or not text.strip():
         raise ModelError(f"{key}: expected a non-empty expression string, got {text!r}")
     if len(text) > MAX_EXPRESSION_CHARS:
@@ -481,7 +623,7 @@ def parse_expression(text: str, params: dict[str, float], key: str = "expression
                 emit(("u", None))
                 return
             if val in params:
-                emit(("const", params[val]))
+                emit(("param", val))
                 return
             if val in _CONSTANTS:
                 emit(("const", _CONSTANTS[val]))
@@ -500,6 +642,4 @@ def parse_expression(text: str, params: dict[str, float], key: str = "expression
     if peek()[0] != "end":
         t = peek()
         raise ModelError(f"{key}: unexpected {t[1]!r} at position {t[2]} in {_excerpt(text, t[2])}")
-    program = tuple(code)
-    # Constants must still broadcast like u, so the result always has u's shape.
-    return lambda u: _run(program, u) + 0.0 * u
+    return tuple(code)
