@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import Analysis, Diagnostics
+from .curve import EventCurve
 from .errors import InputFileError
 from .solution import HomotopyPath, HomotopyStep, Minimum, MultistartRecord, Result, Solution, SolvePath
 
@@ -38,7 +39,8 @@ __all__ = ["atomic_path", "write_json", "jsonable", "FORMAT_VERSION", "SUMMARY_V
            "write_special_points", "read_special_points", "write_continuation", "read_continuation",
            "is_continuation_dir", "PROGRESS_DIR", "PROGRESS_FILE", "PROGRESS_VERSION", "write_progress",
            "read_progress", "write_arrays", "read_arrays", "ProgressFolder", "CURVE_VERSION", "CURVE_FILE", "CURVE_RECORD_FILE", "CURVE_VALUE_COLUMNS",
-           "write_curve_table", "read_curve_table", "write_curve_record", "read_curve_record", "is_curve_dir"]
+           "write_curve_table", "read_curve_table", "write_curve_record", "read_curve_record", "read_curve",
+           "is_curve_dir"]
 
 
 @contextmanager
@@ -1153,16 +1155,42 @@ def read_curve_record(path: str | os.PathLike) -> dict:
     return _read_record(_folder_file(path, CURVE_RECORD_FILE), CURVE_VERSION, "curve record", ("key2",))
 
 
+def read_curve(path: str | os.PathLike):
+    """The curve of a folder written by ``rodopt continue --event`` as an
+    :class:`~rodopt.twoparam.EventCurve` (``curve.csv`` and ``curve.json``; the solutions are
+    not stored: ``u`` has no columns).
+
+    Raises
+    ------
+    ValueError
+        If a file is missing or unreadable, or the table's columns do not match the record's keys.
+    """
+    path = Path(path)
+    folder = path if path.is_dir() else path.parent
+    table = read_curve_table(folder)
+    rec = read_curve_record(folder)
+    key, key2 = rec.get("key"), rec.get("key2")
+    if list(table)[:2] != [key2, key]:
+        raise InputFileError(f"{str(folder / CURVE_FILE)!r}: columns {list(table)[:2]} do not match curve.json's keys "
+                         f"[{key2!r}, {key!r}]")
+    s = rec.get("summary", {})
+    n = table[key].size
+    cost = np.asarray(s.get("cost", [0] * n), int)
+    windows = np.asarray(s.get("windows", [-1] * n), int)
+    if cost.size != n:
+        cost = np.zeros(n, int)
+    if windows.size != n:
+        windows = np.full(n, -1, int)
+    return EventCurve(kind=str(s.get("kind", rec.get("event", ""))), key=key, key2=key2, mu=table[key2],
+                      lam=table[key], error=table["error"], energy=table["energy"],
+                      tolerance=float(s.get("tolerance", np.nan)), method=str(s.get("method", "")), cost=cost,
+                      windows=windows, u=np.zeros((n, 0)), start=int(s.get("start", 0)),
+                      ends=tuple(s.get("ends", ("", ""))), detail=str(s.get("detail", "")),
+                      seconds=float(s.get("curve_seconds", 0.0)),
+                      extra={c: v for c, v in list(table.items())[4:]})
+
+
 def is_curve_dir(path: str | os.PathLike) -> bool:
     """Whether `path` is a folder holding a two-parameter continuation's ``curve.csv``."""
     path = Path(path)
     return path.is_dir() and (path / CURVE_FILE).is_file()
-
-
-def __getattr__(name: str):
-    # read_curve builds a rodopt.twoparam.EventCurve, a record of a stage above this module, and
-    # lives there since 0.2; the old path is forwarded (PEP 562), not imported at load time
-    if name == "read_curve":
-        from .twoparam import read_curve
-        return read_curve
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

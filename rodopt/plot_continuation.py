@@ -272,7 +272,7 @@ ERROR_BAND_VISIBLE = 1e-3
 
 def _as_curve(source):
     """An EventCurve from a curve folder (or its curve.csv), a TraceRun or an EventCurve."""
-    from .twoparam import read_curve
+    from .io import read_curve
     from .twoparam import EventCurve
     if isinstance(source, EventCurve):
         return source

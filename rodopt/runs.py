@@ -769,8 +769,7 @@ def _curve_other(out: Path, run_key: str) -> dict | None:
 
 
 def _curve_finished(out: Path, run_key: str):
-    from .io import read_curve_record
-    from .twoparam import read_curve
+    from .io import read_curve, read_curve_record
     rec = RunFolder(out, "curve").finished(run_key, read_curve_record)
     if rec is None:
         return None

@@ -101,8 +101,8 @@ def _module(path: Path) -> str:
 
 def _forwarder(node) -> bool:
     """A module-level ``__getattr__`` (PEP 562): it forwards names that moved to a module above
-    (``rodopt.api.continue_branch`` to :mod:`rodopt.runs`, ``rodopt.io.read_curve`` to
-    :mod:`rodopt.twoparam`) for their old import paths; nothing of the module's own calls it."""
+    (``rodopt.api.continue_branch`` to :mod:`rodopt.runs`) for their old import paths; nothing of
+    the module's own calls it."""
     return isinstance(node, ast.FunctionDef) and node.name == "__getattr__"
 
 
@@ -222,19 +222,15 @@ def test_no_private_name_is_imported_across_modules():
 
 def test_moved_names_are_forwarded_from_their_old_paths_and_only_those():
     import rodopt.api
-    import rodopt.io
     import rodopt.runs
-    import rodopt.twoparam
     assert all(getattr(rodopt.api, n) is getattr(rodopt.runs, n) for n in rodopt.api.RUNS_NAMES)
-    assert rodopt.io.read_curve is rodopt.twoparam.read_curve
-    for mod in (rodopt.api, rodopt.io):
-        with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
-            getattr(mod, "nothing_here")
+    with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
+        rodopt.api.nothing_here
     # a forwarder's imports are left out of the picture, any other function's are not
     planted = ast.parse("def __getattr__(n):\n    from .runs import x\ndef f():\n    from .kkt import y\n")
     assert [n.module for n in _runtime_imports(planted)] == ["kkt"]
     forwarders = sorted(m for m, p in _modules().items() if any(_forwarder(n) for n in ast.parse(p.read_text()).body))
-    assert forwarders == ["api", "io"]
+    assert forwarders == ["api"]
 
 
 def test_no_test_module_imports_another():

@@ -84,7 +84,6 @@ from .curves import (EVENT_NAMES, KINDS, MODE_TOL, SEARCH_CHUNK, SYMMETRY_TOL, C
                      EventCurve, trace_special_point)
 from .phase import PhaseDiagram, phase_diagram, plot_phase_diagram
 from .plane import contact_structure
-from .stored import read_curve
 
 __all__ = ["CurveOptions", "EventCurve", "PhaseDiagram", "trace_special_point", "phase_diagram",
-           "contact_structure", "plot_phase_diagram", "read_curve", "KINDS", "EVENT_NAMES", "SEARCH_CHUNK"]
+           "contact_structure", "plot_phase_diagram", "KINDS", "EVENT_NAMES", "SEARCH_CHUNK"]
