@@ -109,13 +109,11 @@ def _forwarder(node) -> bool:
 def _runtime_imports(tree):
     """The ImportFrom nodes of a module, imports under ``if TYPE_CHECKING:`` left out (annotations
     only), and those of a module's forwarder of moved names (:func:`_forwarder`)."""
-    todo = [tree]
+    todo = [n for n in tree.body if not _forwarder(n)] if isinstance(tree, ast.Module) else [tree]
     while todo:
         node = todo.pop()
         if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
             todo.extend(node.orelse)
-            continue
-        if node in getattr(tree, "body", ()) and _forwarder(node):
             continue
         if isinstance(node, ast.ImportFrom):
             yield node
